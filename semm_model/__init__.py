@@ -1,0 +1,25 @@
+"""SEMM detail model library: learned facial wrinkle maps driven by expression, age and wrinkle lines.
+
+    from semm_model import DetailModel
+    model = DetailModel.load()                       # the bundled default
+    code = model.encode(displacement)                # once per identity
+    frame = model.decode(model.edit(code, expression, age=40))
+
+Never imports bpy. Heavy modules (torch) load on first use of `DetailModel`, `DetailCode`, `ModelConfig`.
+"""
+
+from .errors import CheckpointError, DetailMapError, InputError, SEMMError
+
+__version__ = "0.1.0"
+__all__ = ["DetailModel", "DetailCode", "ModelConfig", "SEMMError", "CheckpointError", "DetailMapError",
+           "InputError"]
+
+
+def __getattr__(name: str):
+    if name in ("DetailModel", "DetailCode"):
+        from . import model
+        return getattr(model, name)
+    if name == "ModelConfig":
+        from .config import ModelConfig
+        return ModelConfig
+    raise AttributeError(f"module 'semm_model' has no attribute {name!r}")

@@ -1,0 +1,68 @@
+"""Architecture configuration: one small dataclass, and the named configs (`paper`, `small`, `realtime`)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Every number that shapes the networks. `paper` is the official SEMM architecture."""
+
+    name: str = "paper"
+    encoder_channels: tuple[int, ...] = (8, 16, 32, 64, 128, 256)  # FromRGB, then after each 2x downsampling
+    encoder_global_channels: tuple[int, ...] = (512, 512)  # the two convolutions down to the texture code
+    structure_channels: int = 8  # structure code: structure_channels x 8 x 8
+    texture_dim: int = 64  # texture code length
+    generator_head_channels: tuple[int, ...] = (64, 128)  # resolution-preserving blocks at 8 x 8
+    generator_up_channels: tuple[int, ...] = (128, 128, 128, 64, 32)  # 16, 32, 64, 128, 256
+    discriminator_channels: tuple[int, ...] = (32, 64, 128, 256, 256, 512, 512)  # 256 down to 4
+    num_expression: int = 29  # condition width of T_exp: 29 (official columns) or 51 (all channels)
+    mapping_dim: int = 512  # hidden width of T_exp / T_age
+    mapping_layers: int = 4
+    num_logits: int = 27  # discriminator heads: 20 key expressions + 7 age groups
+    image_channels: int = 2  # [distance field, displacement]
+    size: int = 256
+
+    @property
+    def structure_size(self) -> int:
+        return self.size >> (len(self.encoder_channels) - 1)
+
+    @property
+    def structure_numel(self) -> int:
+        return self.structure_channels * self.structure_size ** 2
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "ModelConfig":
+        """Build from a JSON dict; unknown keys are an error so that typos do not pass silently."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown config keys: {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+CONFIGS: dict[str, ModelConfig] = {
+    "paper": ModelConfig(),
+    # For CPU training and everyday use: reads all 51 channels, about a quarter of the paper's compute.
+    "small": ModelConfig(
+        name="small", generator_head_channels=(64, 96), generator_up_channels=(96, 96, 64, 32, 16),
+        discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=512,
+    ),
+    # Interactive playback: thin high-resolution layers, where the paper's decoder spends its time.
+    "realtime": ModelConfig(
+        name="realtime", generator_head_channels=(48, 64), generator_up_channels=(64, 64, 32, 16, 8),
+        discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=256,
+    ),
+}
+
+
+def get_config(name: str) -> ModelConfig:
+    """A named config; raises ValueError listing the names there are."""
+    try:
+        return CONFIGS[name]
+    except KeyError:
+        raise ValueError(f"unknown model config {name!r}; choose one of {sorted(CONFIGS)}") from None

@@ -1,0 +1,180 @@
+"""Displacement maps in the canonical detail frame: validation and 16-bit PNG / EXR files.
+
+Model units: d = (png16 - 32768) / 32768, positive outward along the normal (DESIGN.md). Array row 0 is the
+top of the face. Every reader returns float32 (256, 256) in model units and every writer takes the same.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DetailMapError
+
+MAP_SIZE = 256
+PNG_NEUTRAL = 32768
+
+
+def check_map(array, name: str = "displacement map", size: int = MAP_SIZE) -> np.ndarray:
+    """Return `array` as float32 (size, size) or raise DetailMapError saying what is wrong with it."""
+    try:
+        a = np.asarray(array)
+    except Exception as exc:  # objects numpy cannot turn into an array
+        raise DetailMapError(f"{name}: cannot be read as an array ({exc})") from None
+    if a.dtype == bool or not np.issubdtype(a.dtype, np.number):
+        raise DetailMapError(f"{name}: expected floats in model units, got dtype {a.dtype}")
+    if a.ndim == 3 and a.shape[0] == 1:
+        a = a[0]
+    if a.ndim == 3 and a.shape[-1] == 1:
+        a = a[..., 0]
+    if a.shape != (size, size):
+        raise DetailMapError(
+            f"{name}: expected shape ({size}, {size}) in the canonical frame, got {a.shape}; "
+            "resample it to the canonical 256 x 256 frame first"
+        )
+    a = a.astype(np.float32, copy=False)
+    if not np.isfinite(a).all():
+        bad = int((~np.isfinite(a)).sum())
+        raise DetailMapError(f"{name}: {bad} pixels are NaN or infinite; fix or fill them before use")
+    return a
+
+
+def check_line_map(array, name: str = "line map") -> np.ndarray:
+    """Return a binary line map as bool (256, 256); accepts bool, 0/1 or 0/255 arrays."""
+    a = np.asarray(array)
+    if a.ndim == 3 and a.shape[-1] in (3, 4):
+        a = a[..., 0]
+    if a.shape != (MAP_SIZE, MAP_SIZE):
+        raise DetailMapError(f"{name}: expected shape (256, 256), got {a.shape}")
+    if a.dtype == bool:
+        return a
+    if not np.issubdtype(a.dtype, np.number) or not np.isfinite(a).all():
+        raise DetailMapError(f"{name}: expected a binary mask (0/1 or 0/255), got dtype {a.dtype}")
+    return a > (127 if a.max() > 1 else 0.5)
+
+
+def _require_file(path: Path, what: str) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise DetailMapError(f"{what} not found: {path}")
+    return path
+
+
+def read_png16(path: str | os.PathLike) -> np.ndarray:
+    """Read a 16-bit greyscale PNG displacement map (neutral 32768) into model units."""
+    import cv2
+
+    path = _require_file(Path(path), "displacement map")
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise DetailMapError(f"{path}: not a readable PNG image (truncated or another format?)")
+    if raw.dtype != np.uint16:
+        raise DetailMapError(
+            f"{path}: is {raw.dtype} but displacement maps are 16-bit PNG (neutral 32768); "
+            "an 8-bit image has too little depth for wrinkles"
+        )
+    if raw.ndim == 3:
+        if not (raw[..., :1] == raw[..., :3]).all():
+            raise DetailMapError(f"{path}: has colour channels; a displacement map is greyscale")
+        raw = raw[..., 0]
+    return check_map((raw.astype(np.float32) - PNG_NEUTRAL) / PNG_NEUTRAL, str(path))
+
+
+def write_png16(path: str | os.PathLike, displacement) -> None:
+    """Write model units to a 16-bit PNG (neutral 32768), clipping to the PNG range; atomic."""
+    import cv2
+
+    d = check_map(displacement)
+    raw = np.clip(np.rint(d * PNG_NEUTRAL + PNG_NEUTRAL), 0, 65535).astype(np.uint16)
+    ok, data = cv2.imencode(".png", raw)
+    if not ok:
+        raise DetailMapError(f"{path}: PNG encoding failed")
+    _atomic_write(Path(path), data.tobytes())
+
+
+def read_exr(path: str | os.PathLike) -> np.ndarray:
+    """Read a single-channel (or first channel of an RGB) EXR displacement map in model units."""
+    import OpenEXR
+
+    path = _require_file(Path(path), "displacement map")
+    try:
+        with OpenEXR.File(str(path)) as f:
+            channels = f.channels()
+            for name in ("Y", "R", "displacement", *channels.keys()):
+                if name in channels:
+                    pixels = np.array(channels[name].pixels)
+                    break
+    except Exception as exc:
+        raise DetailMapError(f"{path}: not a readable EXR file ({exc})") from None
+    if pixels.ndim == 3:  # interleaved RGB(A) channel
+        pixels = pixels[..., 0]
+    return check_map(pixels, str(path))
+
+
+def write_exr(path: str | os.PathLike, displacement, channel: str = "Y") -> None:
+    """Write model units to a float32 single-channel EXR (ZIP compressed); atomic."""
+    import OpenEXR
+
+    d = np.ascontiguousarray(check_map(displacement))
+    path = Path(path)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".exr")
+    os.close(fd)
+    try:
+        with OpenEXR.File(header, {channel: d}) as f:
+            f.write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_map(path: str | os.PathLike) -> np.ndarray:
+    """Read a displacement map by extension: .png (16-bit) or .exr."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".png":
+        return read_png16(path)
+    if suffix == ".exr":
+        return read_exr(path)
+    raise DetailMapError(f"{path}: unknown displacement map format {suffix!r}; use .png (16-bit) or .exr")
+
+
+def write_map(path: str | os.PathLike, displacement) -> None:
+    """Write a displacement map by extension: .png (16-bit) or .exr."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".png":
+        write_png16(path, displacement)
+    elif suffix == ".exr":
+        write_exr(path, displacement)
+    else:
+        raise DetailMapError(f"{path}: unknown displacement map format {suffix!r}; use .png or .exr")
+
+
+def read_line_map(path: str | os.PathLike) -> np.ndarray:
+    """Read a wrinkle-line mask image (lines = 255, or any non-zero) as bool (256, 256)."""
+    import cv2
+
+    path = _require_file(Path(path), "line map")
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise DetailMapError(f"{path}: not a readable image")
+    if raw.ndim == 3:
+        raw = raw[..., :3].max(axis=-1)
+    return check_line_map(raw > 0, str(path))
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write bytes to a temporary file beside `path`, then rename, so readers never see half a file."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -1,0 +1,216 @@
+"""`DetailModel`: the one small API everything else uses (load, encode, edit, decode, set_noise).
+
+A face's details are a `DetailCode` (structure + texture code). Encoding runs once per identity; each
+animation frame is `decode(edit(code, expression, age))`. The generator's noise is fixed per model (seeded)
+so equal inputs give equal maps on every frame and every run.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import torch
+
+from . import vocabulary
+from .checkpoints import load_checkpoint, save_checkpoint, select_weights
+from .config import ModelConfig, get_config
+from .detail_maps import check_line_map, check_map
+from .distance_field import LINE_VALUE, distance_field as make_distance_field
+from .errors import CheckpointError, DetailMapError, InputError
+from .networks import SEMM
+
+DEFAULT_WEIGHTS = "default.safetensors"
+NOISE_PREFIX = "noise."
+
+Expression = Mapping[str, float] | Sequence[float] | np.ndarray
+
+
+@dataclass(frozen=True)
+class DetailCode:
+    """The latent code of one face's details: structure (C, 8, 8) and texture (64,), float32."""
+
+    structure: np.ndarray
+    texture: np.ndarray
+
+    _MAGIC = b"SEMMCODE"
+    _HEADER = struct.Struct("<8sBHHHH")  # magic, version, C, H, W, texture length
+
+    def to_bytes(self) -> bytes:
+        """Compact binary form (float16; 1.2 kB for the paper's 576 numbers), e.g. to store in a .blend."""
+        c, h, w = self.structure.shape
+        header = self._HEADER.pack(self._MAGIC, 1, c, h, w, self.texture.shape[0])
+        return header + self.structure.astype("<f2").tobytes() + self.texture.astype("<f2").tobytes()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "DetailCode":
+        n = cls._HEADER.size
+        try:
+            magic, version, c, h, w, t = cls._HEADER.unpack(bytes(data[:n]))
+        except struct.error:
+            raise InputError("not a DetailCode: the data is too short") from None
+        if magic != cls._MAGIC or version != 1:
+            raise InputError("not a DetailCode (wrong magic bytes or version)")
+        values = np.frombuffer(bytes(data[n:]), dtype="<f2").astype(np.float32)
+        if values.size != c * h * w + t:
+            raise InputError(f"DetailCode data is truncated: {values.size} of {c * h * w + t} values")
+        return cls(values[: c * h * w].reshape(c, h, w), values[c * h * w:])
+
+    def save(self, path: str | os.PathLike) -> None:
+        Path(path).write_bytes(self.to_bytes())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "DetailCode":
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"detail code file not found: {path}")
+        return cls.from_bytes(path.read_bytes())
+
+
+class DetailModel:
+    """A SEMM detail model ready for inference; `DetailModel.load()` gives the bundled default."""
+
+    def __init__(self, net: SEMM, info: dict | None = None, noise_seed: int = 0):
+        self.net = net.eval().requires_grad_(False)
+        self.config: ModelConfig = net.cfg
+        self.info = dict(info or {})
+        self._noise_layers = net.G.noise_layers()
+        self.set_noise(self.default_noise(noise_seed))
+
+    # ------------------------------------------------------------------ construction and files
+    @classmethod
+    def load(cls, path: str | os.PathLike | None = None) -> "DetailModel":
+        """Load a model file: None -> the bundled default; `.safetensors` (+ JSON) -> our own format;
+        anything else is read as an official SEMM `.pth` state dict (recognised by its keys)."""
+        if path is None:
+            path = Path(str(resources.files("semm_model") / "weights" / DEFAULT_WEIGHTS))
+            if not path.is_file():
+                raise CheckpointError(
+                    f"the bundled default model is missing ({path}); reinstall the package, or train one "
+                    "with `python -m semm_model.train` and pass its path")
+        config, state, meta = load_checkpoint(path)
+        net = SEMM(config)
+        weights = select_weights(state, with_discriminator=False)
+        expected = net.state_dict()
+        missing = sorted(set(expected) - set(weights))
+        if missing:
+            raise CheckpointError(f"{path}: {len(missing)} parameters are missing, e.g. {missing[:3]}")
+        for key, value in weights.items():
+            if key not in expected:
+                raise CheckpointError(f"{path}: unexpected parameter {key} for a {config.name} model")
+            if value.shape != expected[key].shape:
+                raise CheckpointError(f"{path}: {key} has shape {tuple(value.shape)}, the architecture "
+                                      f"inferred from the file needs {tuple(expected[key].shape)}")
+        net.load_state_dict(weights)
+        model = cls(net, info={**meta, "path": str(path)}, noise_seed=int(meta.get("noise_seed", 0)))
+        noise = [state[k] for k in sorted(k for k in state if k.startswith(NOISE_PREFIX))]
+        if noise:
+            model.set_noise(noise)
+        return model
+
+    @classmethod
+    def random(cls, config: str | ModelConfig = "small", seed: int = 0) -> "DetailModel":
+        """An untrained model with seeded random weights (for tests, and for rigging before training)."""
+        cfg = get_config(config) if isinstance(config, str) else config
+        torch.manual_seed(seed)
+        return cls(SEMM(cfg), info={"training": "none (random initialisation)", "seed": seed}, noise_seed=seed)
+
+    def save(self, path: str | os.PathLike, info: dict | None = None) -> Path:
+        """Save as safetensors (weights and the fixed noise) plus a JSON config beside it."""
+        state = {k: v for k, v in self.net.state_dict().items() if not k.startswith("D.")}
+        state.update({f"{NOISE_PREFIX}{i:02d}": n.fixed_noise for i, n in enumerate(self._noise_layers)})
+        keep = {k: v for k, v in self.info.items() if k not in ("path", "config", "format", "format_version")}
+        return save_checkpoint(path, state, self.config, {**keep, **(info or {})})
+
+    # ------------------------------------------------------------------ noise
+    def noise_shapes(self) -> list[tuple[int, ...]]:
+        """Shapes of the generator's noise maps in module order: (1, 1, r, r), two per block."""
+        sizes = [self.config.structure_size] * len(self.config.generator_head_channels)
+        sizes += [self.config.structure_size * 2 ** (j + 1) for j in range(len(self.config.generator_up_channels))]
+        return [(1, 1, r, r) for r in sizes for _ in range(2)]
+
+    def default_noise(self, seed: int) -> list[torch.Tensor]:
+        g = torch.Generator().manual_seed(seed)
+        return [torch.randn(s, generator=g) for s in self.noise_shapes()]
+
+    def set_noise(self, maps: Sequence) -> None:
+        """Fix the generator's noise maps (module order, as the official list `noise_00`..)."""
+        shapes = self.noise_shapes()
+        if len(maps) != len(shapes):
+            raise InputError(f"expected {len(shapes)} noise maps, got {len(maps)}")
+        for i, (layer, m, shape) in enumerate(zip(self._noise_layers, maps, shapes)):
+            t = torch.as_tensor(np.asarray(m, dtype=np.float32)).reshape(-1)
+            if t.numel() != int(np.prod(shape)) or not torch.isfinite(t).all():
+                raise InputError(f"noise map {i} must be {shape} finite floats, got {tuple(np.shape(m))}")
+            layer.fixed_noise = t.reshape(shape)
+
+    # ------------------------------------------------------------------ inference
+    @torch.inference_mode()
+    def encode(self, displacement, lines=None, distance_field=None) -> DetailCode:
+        """Encode a displacement map (model units) with its wrinkle lines: a binary line map, or a ready
+        distance-field channel; with neither, lines are extracted from the displacement."""
+        d = check_map(displacement, "displacement")
+        if distance_field is not None:
+            if lines is not None:
+                raise InputError("give either `lines` or `distance_field`, not both")
+            df = check_map(distance_field, "distance field")
+            if df.min() < LINE_VALUE - 1e-4 or df.max() > 1e-4:
+                raise DetailMapError(f"distance field must lie in [-0.1, 0], got [{df.min():.3g}, {df.max():.3g}]; "
+                                     "pass a binary map as `lines` instead")
+        else:
+            if lines is None:
+                from .wrinkle_lines import extract_lines
+                lines = extract_lines(d)
+            df = make_distance_field(check_line_map(lines))
+        x = torch.from_numpy(np.stack([df, d])[None]).float()
+        structure, texture = self.net.E(x)
+        return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy())
+
+    @torch.inference_mode()
+    def edit(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> DetailCode:
+        """Move a code to an expression (the 51-vector in FaceScape order, or a dict of channel names)
+        and/or an age in years: expression alone applies T_exp, age alone T_age, both T_exp then T_age."""
+        structure, texture = self._code_tensors(code)
+        if expression is not None:
+            structure = self.net.TExp(structure, torch.from_numpy(self.expression_condition(expression))[None])
+        if age is not None:
+            value = torch.tensor([vocabulary.age_to_network(age)], dtype=torch.float32)
+            structure, texture = self.net.TAge(structure, texture, value)
+        return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy())
+
+    @torch.inference_mode()
+    def decode(self, code: DetailCode) -> np.ndarray:
+        """The displacement map (256, 256) float32 in model units."""
+        return self.generate(code)[1]
+
+    @torch.inference_mode()
+    def generate(self, code: DetailCode) -> tuple[np.ndarray, np.ndarray]:
+        """Both output channels: (distance field in [-0.1, 0], displacement)."""
+        out = self.net.G(*self._code_tensors(code))[0].numpy()
+        return out[0].copy(), out[1].copy()
+
+    def expression_condition(self, expression: Expression) -> np.ndarray:
+        """The T_exp condition for a 51-channel expression: the 29 official columns, or all 51."""
+        vec = vocabulary.expression_vector(expression)
+        if self.config.num_expression == len(vocabulary.PAPER_COLUMNS):
+            return vocabulary.paper_condition(vec).astype(np.float32)
+        if self.config.num_expression == len(vec):
+            return vec.astype(np.float32)
+        raise InputError(f"this model reads {self.config.num_expression} expression columns, which fits no "
+                         "known vocabulary (29 official or 51 FaceScape channels)")
+
+    def _code_tensors(self, code: DetailCode) -> tuple[torch.Tensor, torch.Tensor]:
+        if not isinstance(code, DetailCode):
+            raise InputError(f"expected a DetailCode (from model.encode), got {type(code).__name__}")
+        cfg = self.config
+        s_shape = (cfg.structure_channels, cfg.structure_size, cfg.structure_size)
+        if code.structure.shape != s_shape or code.texture.shape != (cfg.texture_dim,):
+            raise InputError(f"this code has shapes {code.structure.shape} + {code.texture.shape}, but the model "
+                             f"expects {s_shape} + ({cfg.texture_dim},): was it made by another model?")
+        return (torch.from_numpy(np.asarray(code.structure, np.float32))[None],
+                torch.from_numpy(np.asarray(code.texture, np.float32))[None])

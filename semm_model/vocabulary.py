@@ -1,0 +1,359 @@
+"""The expression and age vocabulary of SEMM: 51 FaceScape channels, ARKit names, key expressions, age units."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .errors import InputError
+
+N_CHANNELS = 51
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One of the 51 FaceScape/FaceShift blendshape channels of an expression vector."""
+
+    index: int
+    facescape: str
+    arkit: str
+    used_by_paper: bool
+
+
+# (facescape name, arkit name, read by the official 29-column model), in FaceScape order
+# (copied from shared/data/blendshapes/facescape51_arkit52.tsv; ARKit's tongueOut has no channel).
+_CHANNEL_TABLE = (
+    ("EyeBlink_L", "eyeBlinkLeft", True), ("EyeBlink_R", "eyeBlinkRight", True),
+    ("EyeSquint_L", "eyeSquintLeft", False), ("EyeSquint_R", "eyeSquintRight", False),
+    ("EyeDown_L", "eyeLookDownLeft", False), ("EyeDown_R", "eyeLookDownRight", False),
+    ("EyeIn_L", "eyeLookInLeft", False), ("EyeIn_R", "eyeLookInRight", False),
+    ("EyeOpen_L", "eyeWideLeft", False), ("EyeOpen_R", "eyeWideRight", False),
+    ("EyeOut_L", "eyeLookOutLeft", False), ("EyeOut_R", "eyeLookOutRight", False),
+    ("EyeUp_L", "eyeLookUpLeft", True), ("EyeUp_R", "eyeLookUpRight", True),
+    ("BrowsD_L", "browDownLeft", True), ("BrowsD_R", "browDownRight", True),
+    ("BrowsU_C", "browInnerUp", True),
+    ("BrowsU_L", "browOuterUpLeft", True), ("BrowsU_R", "browOuterUpRight", True),
+    ("JawOpen", "jawOpen", True), ("LipsTogether", "mouthClose", False),
+    ("JawLeft", "jawLeft", True), ("JawRight", "jawRight", True), ("JawFwd", "jawForward", True),
+    ("LipsUpperUp_L", "mouthUpperUpLeft", False), ("LipsUpperUp_R", "mouthUpperUpRight", False),
+    ("LipsLowerDown_L", "mouthLowerDownLeft", False), ("LipsLowerDown_R", "mouthLowerDownRight", False),
+    ("LipsUpperClose", "mouthRollUpper", True), ("LipsLowerClose", "mouthRollLower", True),
+    ("MouthSmile_L", "mouthSmileLeft", True), ("MouthSmile_R", "mouthSmileRight", True),
+    ("MouthDimple_L", "mouthDimpleLeft", True), ("MouthDimple_R", "mouthDimpleRight", True),
+    ("LipsStretch_L", "mouthStretchLeft", False), ("LipsStretch_R", "mouthStretchRight", False),
+    ("MouthFrown_L", "mouthFrownLeft", True), ("MouthFrown_R", "mouthFrownRight", True),
+    ("MouthPress_L", "mouthPressLeft", False), ("MouthPress_R", "mouthPressRight", False),
+    ("LipsPucker", "mouthPucker", True), ("LipsFunnel", "mouthFunnel", True),
+    ("MouthLeft", "mouthLeft", True), ("MouthRight", "mouthRight", True),
+    ("ChinLowerRaise", "mouthShrugLower", False), ("ChinUpperRaise", "mouthShrugUpper", True),
+    ("Sneer_L", "noseSneerLeft", False), ("Sneer_R", "noseSneerRight", False),
+    ("Puff", "cheekPuff", True), ("CheekSquint_L", "cheekSquintLeft", True),
+    ("CheekSquint_R", "cheekSquintRight", True),
+)
+
+CHANNELS: tuple[Channel, ...] = tuple(Channel(i, fs, ak, used) for i, (fs, ak, used) in enumerate(_CHANNEL_TABLE))
+PAPER_COLUMNS: tuple[int, ...] = tuple(c.index for c in CHANNELS if c.used_by_paper)
+
+# The 20 FaceScape key expressions, nonzero entries only (copied from facescape_key_expressions.tsv).
+_KEY_TABLE = (
+    ("1_neutral", {}),
+    ("2_smile", {30: 0.6, 31: 0.6}),
+    ("3_mouth_stretch", {19: 0.7}),
+    ("4_anger", {14: 1, 15: 1, 36: 0.3, 37: 0.3}),
+    ("5_jaw_left", {21: 1}),
+    ("6_jaw_right", {22: 1}),
+    ("7_jaw_forward", {23: 1}),
+    ("8_mouth_left", {42: 1}),
+    ("9_mouth_right", {43: 1}),
+    ("10_dimpler", {32: 1, 33: 1}),
+    ("11_chin_raiser", {29: 0.6, 45: 1}),
+    ("12_lip_puckerer", {40: 1}),
+    ("13_lip_funneler", {41: 1}),
+    ("14_sadness", {14: 0.5, 15: 0.5, 36: 0.8, 37: 0.8}),
+    ("15_lip_roll", {19: 0.23, 28: 0.8, 29: 0.6}),
+    ("16_grin", {30: 0.5, 31: 0.5, 45: 1, 49: 1, 50: 1}),
+    ("17_cheek_blowing", {48: 1}),
+    ("18_eye_closed", {0: 1, 1: 1}),
+    ("19_brow_raiser", {12: 0.8, 13: 0.8, 16: 0.4, 17: 0.4, 18: 0.4}),
+    ("20_brow_lower", {14: 1, 15: 1}),
+)
+
+
+def _key_row(entries: Mapping[int, float]) -> np.ndarray:
+    row = np.zeros(N_CHANNELS, np.float32)
+    for i, v in entries.items():
+        row[i] = v
+    row.setflags(write=False)
+    return row
+
+
+KEY_EXPRESSIONS: Mapping[str, np.ndarray] = MappingProxyType({n: _key_row(e) for n, e in _KEY_TABLE})
+
+
+def key_expression(name: str | int) -> np.ndarray:
+    """A key expression as a fresh float32 (51,) vector: "2_smile", "smile", "Mouth stretch", "2" or 2."""
+    names = list(KEY_EXPRESSIONS)
+    if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+        if 1 <= name <= len(names):
+            return KEY_EXPRESSIONS[names[int(name) - 1]].copy()
+    elif isinstance(name, str):
+        key = re.sub(r"[\s\-_.]+", "_", name.strip().lower())
+        if key.isdigit():
+            return key_expression(int(key))
+        for full in names:
+            if key in (full, full.split("_", 1)[1]):
+                return KEY_EXPRESSIONS[full].copy()
+    raise InputError(f"unknown key expression {name!r}; valid names: {', '.join(names)} (or their ids 1-20)")
+
+
+# ---- matching shape-key / capture names to channels ----------------------------------------------------
+
+_SIDE_WORDS = {"L": ("l", "left"), "R": ("r", "right")}
+_CENTRE_WORDS = ("c", "center", "centre")
+# Single (centre) channels that rigs such as ICT-FaceKit split into _L/_R halves: channel -> stems of the halves.
+SPLIT_CHANNELS: Mapping[int, tuple[str, ...]] = MappingProxyType({16: ("browInnerUp",), 48: ("cheekPuff", "Puff")})
+_IGNORED = frozenset({"tongueout"})  # ARKit keys with no FaceScape channel
+
+
+def _squash(text: str) -> str:
+    return re.sub(r"[^0-9a-z]", "", text.lower())
+
+
+def _build_lookup() -> dict[str, tuple[int, str]]:
+    """Squashed name -> (channel, half); half is "" for the whole channel, "L"/"R" for a split half."""
+    table: dict[str, tuple[int, str]] = {}
+
+    def add(key: str, value: tuple[int, str]) -> None:
+        if table.setdefault(key, value) != value:
+            raise RuntimeError(f"ambiguous name variant {key!r}")  # a bug in the tables above
+
+    for c in CHANNELS:
+        side = c.facescape[-1] if c.facescape[-2:] in ("_L", "_R") else ""
+        if not side:  # centre or directional (jawLeft, mouthLeft): no side to vary
+            for n in (c.facescape, c.arkit):
+                add(_squash(n), (c.index, ""))
+            continue
+        word = "Left" if side == "L" else "Right"
+        for stem in (_squash(c.facescape[:-2]), _squash(c.arkit[: -len(word)])):
+            for w in _SIDE_WORDS[side]:
+                add(stem + w, (c.index, ""))
+                add(w + stem, (c.index, ""))
+    for w in _CENTRE_WORDS:
+        add("browinnerup" + w, (16, ""))
+        add("browsu" + w, (16, ""))
+    for index, stems in SPLIT_CHANNELS.items():
+        for stem in stems:
+            for half, words in _SIDE_WORDS.items():
+                for w in words:
+                    add(_squash(stem) + w, (index, half))
+    return table
+
+
+_LOOKUP = _build_lookup()
+_SEPARATOR = re.compile(r"[._:|/\\\-\s]+")
+
+
+def _candidates(name: str) -> Iterable[str]:
+    """`name` and its tails after each separator (drops "blendShape1.", "BS_", "ARKit_", "A01_", "head:")."""
+    name = name.strip()
+    for text in dict.fromkeys((name, re.sub(r"\.\d{3}$", "", name))):  # Blender's ".001" duplicates
+        yield text
+        for m in _SEPARATOR.finditer(text):
+            yield text[m.end():]
+
+
+def _resolve(name: str) -> tuple[int, str] | str | None:
+    """(channel, half), "ignored" for tongueOut, or None."""
+    if not isinstance(name, str):
+        raise InputError(f"shape-key names must be strings, got {type(name).__name__}")
+    for text in _candidates(name):
+        key = _squash(text)
+        if key in _LOOKUP:
+            return _LOOKUP[key]
+        if key in _IGNORED:
+            return "ignored"
+    return None
+
+
+def channel_index(name: str) -> int | None:
+    """The channel a shape-key or capture name drives, or None (tongueOut and unknown names).
+
+    Case and separators are ignored, so "eyeBlinkLeft", "EyeBlinkLeft" (Live Link Face), "eyeBlink_L"
+    (ICT-FaceKit), "eyeBlink.L", "eye_blink_left", "EyeBlinkL", "L_eyeBlink" and the FaceScape/FaceShift names
+    ("EyeBlink_L", "BrowsU_C", "LipsPucker", "Sneer_L") all match. Namespace prefixes ending in a separator are
+    dropped ("blendShape1.", "BS_", "ARKit_", "A01_", "head:") as is Blender's ".001" suffix. The halves of a
+    split centre channel ("browInnerUp_L", "cheekPuff_R") return that centre channel. Directional channels
+    take no side letter: "jawLeft" matches, "jaw_L" does not. Beware that FaceScape's "BrowsU_L" is ARKit's
+    browOuterUpLeft (17), not a half of browInnerUp (16), and "EyeOpen_L" is eyeWideLeft.
+    """
+    hit = _resolve(name)
+    return hit[0] if isinstance(hit, tuple) else None
+
+
+def match_shape_keys(names: Iterable[str]) -> dict[int, list[tuple[str, float]]]:
+    """For each channel that some of `names` drive (ascending index): [(shape key, weight), ...].
+
+    Reading a channel from the rig: channel value = sum(weight * key value). A key usually stands alone
+    (weight 1.0); the ICT-FaceKit halves "browInnerUp_L"/"browInnerUp_R" (and cheekPuff) both land on the
+    single channel with weight 0.5, so the channel is their mean; any other repeat (the same key on two
+    meshes) is averaged the same way. Driving the rig from a 51-vector (the reverse direction, e.g. the
+    Blender add-on) must NOT apply the weights: set every key listed for channel c to value[c], so both
+    halves of browInnerUp get the channel value and their mean reproduces it. Names that match nothing
+    (see `unmatched`) are left out, and channels no key drives are absent.
+    """
+    groups: dict[int, list[str]] = {}
+    for name in names:
+        index = channel_index(name)
+        if index is not None:
+            groups.setdefault(index, []).append(name)
+    return {i: [(n, 1.0 / len(groups[i])) for n in groups[i]] for i in sorted(groups)}
+
+
+def unmatched(names: Iterable[str]) -> list[str]:
+    """The names, in order, that drive no channel (tongueOut included)."""
+    return [n for n in names if channel_index(n) is None]
+
+
+# ---- expression vectors --------------------------------------------------------------------------------
+
+def _finite(values: np.ndarray, what: str, labels: Sequence[str] | None = None) -> None:
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        where = [labels[i] for i in bad[:5]] if labels is not None and values.ndim == 1 else bad[:5].tolist()
+        raise InputError(f"{what} has non-finite values (NaN or inf) at {where}")
+
+
+def _as_float_array(values, what: str) -> np.ndarray:
+    if isinstance(values, (str, bytes)):
+        raise InputError(f"{what} must be numbers, got a string")
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what} must be numbers ({exc})") from None
+    return arr
+
+
+def expression_vector(values: Mapping[str, float] | Sequence[float]) -> np.ndarray:
+    """A validated float32 (51,) expression vector in FaceScape order.
+
+    `values` is either 51 numbers in FaceScape order or a mapping from channel names (any variant that
+    `channel_index` accepts) to weights; missing channels are 0, tongueOut is ignored, split halves
+    ("browInnerUp_L"/"_R") are averaged and any other channel given twice is an error.
+    """
+    labels = [c.facescape for c in CHANNELS]
+    if isinstance(values, Mapping):
+        out = np.zeros(N_CHANNELS, np.float64)
+        given: dict[int, dict[str, str]] = {}  # channel -> half -> name
+        unknown = []
+        for name, value in values.items():
+            hit = _resolve(name)
+            if hit is None:
+                unknown.append(name)
+                continue
+            if hit == "ignored":
+                continue
+            index, half = hit
+            halves = given.setdefault(index, {})
+            if half in halves or (half == "") != ("" in halves or not halves):
+                raise InputError(f"channel {labels[index]} given more than once: "
+                                 f"{', '.join(map(repr, [*halves.values(), name]))}")
+            halves[half] = name
+            v = _as_float_array(value, f"value of {name!r}")
+            if v.shape != ():
+                raise InputError(f"value of {name!r} must be one number, got shape {v.shape}")
+            out[index] += float(v)
+        if unknown:
+            raise InputError(f"unknown expression channel names: {', '.join(map(repr, unknown))}; use FaceScape "
+                             "names (e.g. 'EyeBlink_L') or ARKit names (e.g. 'eyeBlinkLeft')")
+        for index, halves in given.items():
+            out[index] /= len(halves)
+    else:
+        out = _as_float_array(values, "expression vector")
+        if out.shape != (N_CHANNELS,):
+            got = out.shape[0] if out.ndim == 1 else f"an array of shape {out.shape}"
+            hint = "; expand a 29-value paper condition with expand_paper_condition" if out.shape == (29,) else ""
+            raise InputError(f"expression vector must have 51 values in FaceScape order, got {got}{hint}")
+    _finite(out, "expression vector", labels)
+    return out.astype(np.float32)
+
+
+def paper_condition(expression51) -> np.ndarray:
+    """The 29 channels the official model reads (PAPER_COLUMNS), float32 (29,) or (..., 29) for a batch."""
+    arr = np.asarray(expression51) if isinstance(expression51, np.ndarray) else None
+    if arr is not None and arr.ndim >= 2:
+        arr = _as_float_array(arr, "expression vectors")
+        if arr.shape[-1] != N_CHANNELS:
+            raise InputError(f"expression vector must have 51 values in FaceScape order, got {arr.shape[-1]}")
+        _finite(arr, "expression vectors")
+        return arr[..., list(PAPER_COLUMNS)].astype(np.float32)
+    return expression_vector(expression51)[list(PAPER_COLUMNS)]
+
+
+def expand_paper_condition(x29) -> np.ndarray:
+    """Inverse of `paper_condition`: float32 (..., 51) with the 29 values at PAPER_COLUMNS, zeros elsewhere."""
+    arr = _as_float_array(x29, "paper condition")
+    if arr.ndim == 0 or arr.shape[-1] != len(PAPER_COLUMNS):
+        got = arr.shape[-1] if arr.ndim else "a scalar"
+        raise InputError(f"paper condition must have 29 values in PAPER_COLUMNS order, got {got}")
+    _finite(arr, "paper condition")
+    out = np.zeros(arr.shape[:-1] + (N_CHANNELS,), np.float32)
+    out[..., list(PAPER_COLUMNS)] = arr
+    return out
+
+
+# ---- age -----------------------------------------------------------------------------------------------
+
+AGE_MIN = 16  # years at network value 0 (FaceScape's youngest subjects)
+AGE_SPAN = 52  # years per network unit, so 1.0 is 68 years
+AGE_MAX = AGE_MIN + AGE_SPAN
+AGE_LIMITS = (0.0, 120.0)  # plausible years; outside this range is an input error
+N_AGE_GROUPS = 7
+# The checkpoint's discriminator holds these 7 centres in its `age_cluster` buffer, (i + 0.5) / 7 in network
+# units, and scores an age with the head whose centre is nearest: i.e. 7 equal-width bins over 16..68 years.
+AGE_CLUSTER_CENTRES: tuple[float, ...] = tuple((i + 0.5) / N_AGE_GROUPS for i in range(N_AGE_GROUPS))
+AGE_GROUPS: tuple[tuple[float, float], ...] = tuple(
+    (AGE_MIN + AGE_SPAN * i / N_AGE_GROUPS, AGE_MIN + AGE_SPAN * (i + 1) / N_AGE_GROUPS) for i in range(N_AGE_GROUPS))
+
+
+def _number(value, what: str) -> float:
+    if isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{what} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise InputError(f"{what} must be finite, got {x}")
+    return x
+
+
+def _check_years(years: float, what: str) -> float:
+    lo, hi = AGE_LIMITS
+    if not lo <= years <= hi:
+        raise InputError(f"{what} must be between {lo:g} and {hi:g} years, got {years:g} "
+                         f"(the model was trained on {AGE_MIN}..{AGE_MAX})")
+    return years
+
+
+def age_to_network(years: float) -> float:
+    """Years -> the network's age label, (years - 16) / 52; 16 -> 0.0, 68 -> 1.0 (0..120 years accepted)."""
+    return (_check_years(_number(years, "age"), "age") - AGE_MIN) / AGE_SPAN
+
+
+def network_to_age(value: float) -> float:
+    """The network's age label -> years, 16 + 52 * value; the result must lie in 0..120 years."""
+    return _check_years(AGE_MIN + AGE_SPAN * _number(value, "network age"), "age from network value")
+
+
+def age_group(years: float) -> int:
+    """Which of the discriminator's 7 age heads (0..6) scores `years`: the nearest AGE_CLUSTER_CENTRES entry.
+
+    Equivalent to the AGE_GROUPS bin; ages below 16 fall in group 0 and above 68 in group 6.
+    """
+    x = age_to_network(years)
+    return int(np.argmin([abs(x - c) for c in AGE_CLUSTER_CENTRES]))
