@@ -31,7 +31,7 @@ NOISE_PREFIX = "noise."
 Expression = Mapping[str, float] | Sequence[float] | np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DetailCode:
     """The latent code of one face's details: structure (C, 8, 8) and texture (64,), float32."""
 

@@ -55,19 +55,24 @@ class ScaledLeakyReLU(nn.Module):
 
 
 class Blur(nn.Module):
-    """Pad, then filter every channel with a fixed blur kernel (upfirdn2d with up = down = 1)."""
+    """Pad, then filter every channel with a fixed blur kernel (upfirdn2d with up = down = 1).
+
+    The kernel is separable, so it runs as a vertical then a horizontal pass (same result, less work).
+    """
 
     def __init__(self, taps, pad: tuple[int, int], gain: float = 1.0, reflect: bool = False):
         super().__init__()
         self.register_buffer("kernel", make_kernel(taps) * gain, persistent=False)
-        self.pad, self.reflect = pad, reflect
+        k = torch.tensor(taps, dtype=torch.float32).flip(0)
+        self.register_buffer("taps", k / k.sum(), persistent=False)
+        self.gain, self.pad, self.reflect = gain, pad, reflect
 
     def forward(self, x):
         p0, p1 = self.pad
         x = F.pad(x, (p0, p1, p0, p1), mode="reflect" if self.reflect else "constant")
-        c = x.shape[1]
-        k = self.kernel.flip(0, 1).to(x.dtype)[None, None].expand(c, 1, -1, -1)
-        return F.conv2d(x, k, groups=c)
+        c, k = x.shape[1], self.taps.to(x.dtype)
+        x = F.conv2d(x, (k * self.gain).view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
+        return F.conv2d(x, k.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
 
 
 class EqualConv2d(nn.Module):
@@ -160,8 +165,11 @@ class ModulatedConv2d(nn.Module):
         s = self.modulation(style)
         if self.demodulate:
             s = s * torch.rsqrt(s.pow(2).mean(1, keepdim=True) + 1e-8)
-        x = x * s[:, :, None, None]
         w = self.conv_weight()
+        if x.shape[0] == 1:  # one face: scale the weight's input channels instead of the whole input
+            w = w * s.view(1, -1, 1, 1)
+        else:
+            x = x * s[:, :, None, None]
         if self.upsample:
             return self.blur(F.conv_transpose2d(x, w.transpose(0, 1), stride=2))
         return F.conv2d(x, w, padding=self.padding)
@@ -191,7 +199,12 @@ class StyledConv(nn.Module):
         self.activate = FusedLeakyReLU(cout)
 
     def forward(self, x, style):
-        return self.activate(self.noise(self.conv(x, style)))
+        out = self.conv(x, style)
+        if torch.is_grad_enabled() or self.noise.fixed_noise is None:
+            return self.activate(self.noise(out))
+        # inference: the same noise, bias and activation, in place
+        out.add_(self.noise.weight * self.noise.fixed_noise).add_(self.activate.bias.view(1, -1, 1, 1))
+        return F.leaky_relu_(out, 0.2).mul_(SQRT2)
 
 
 class ToRGB(nn.Module):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -259,7 +259,7 @@ def expression_vector(values: Mapping[str, float] | Sequence[float]) -> np.ndarr
                 continue
             index, half = hit
             halves = given.setdefault(index, {})
-            if half in halves or (half == "") != ("" in halves or not halves):
+            if half in halves or (halves and (half == "" or "" in halves)):
                 raise InputError(f"channel {labels[index]} given more than once: "
                                  f"{', '.join(map(repr, [*halves.values(), name]))}")
             halves[half] = name
@@ -284,14 +284,15 @@ def expression_vector(values: Mapping[str, float] | Sequence[float]) -> np.ndarr
 
 def paper_condition(expression51) -> np.ndarray:
     """The 29 channels the official model reads (PAPER_COLUMNS), float32 (29,) or (..., 29) for a batch."""
-    arr = np.asarray(expression51) if isinstance(expression51, np.ndarray) else None
-    if arr is not None and arr.ndim >= 2:
-        arr = _as_float_array(arr, "expression vectors")
+    if isinstance(expression51, Mapping):
+        return expression_vector(expression51)[list(PAPER_COLUMNS)]
+    arr = _as_float_array(expression51, "expression vector")
+    if arr.ndim >= 2:
         if arr.shape[-1] != N_CHANNELS:
             raise InputError(f"expression vector must have 51 values in FaceScape order, got {arr.shape[-1]}")
         _finite(arr, "expression vectors")
         return arr[..., list(PAPER_COLUMNS)].astype(np.float32)
-    return expression_vector(expression51)[list(PAPER_COLUMNS)]
+    return expression_vector(arr)[list(PAPER_COLUMNS)]
 
 
 def expand_paper_condition(x29) -> np.ndarray:

@@ -1,0 +1,78 @@
+"""Benchmark: median latency of encode, edit and decode (batch 1, CPU) for each model config.
+
+    .venv/bin/python scripts/bench_model.py [--runs 30] [--configs paper,small,realtime] [--json OUT]
+
+Targets on the 2-core dev machine: `paper` decode <= 60 ms; `realtime` edit + decode <= 15 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from semm_model import DetailModel  # noqa: E402
+from semm_model.config import CONFIGS  # noqa: E402
+
+
+def median_ms(fn, runs: int, warmup: int = 3) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1000)
+    return statistics.median(times)
+
+
+def bench(config: str, runs: int) -> dict:
+    model = DetailModel.random(config, seed=0)
+    rng = np.random.default_rng(0)
+    d = rng.normal(0, 0.05, (256, 256)).astype(np.float32)
+    lines = np.zeros((256, 256), bool)
+    lines[80, 40:200] = True
+    code = model.encode(d, lines=lines)
+    expression = np.zeros(51, np.float32)
+    expression[[30, 31]] = 0.6
+    edited = model.edit(code, expression, age=50)
+    return {
+        "config": config,
+        "encode_ms": median_ms(lambda: model.encode(d, lines=lines), runs),
+        "edit_ms": median_ms(lambda: model.edit(code, expression, age=50), runs),
+        "decode_ms": median_ms(lambda: model.decode(edited), runs),
+        "edit_decode_ms": median_ms(lambda: model.decode(model.edit(code, expression, age=50)), runs),
+        "parameters_inference": sum(p.numel() for p in model.net.parameters()),
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--runs", type=int, default=30, help="timed calls per measurement (median reported)")
+    p.add_argument("--configs", default=",".join(CONFIGS), help="comma-separated config names")
+    p.add_argument("--json", type=Path, help="also write the results here")
+    args = p.parse_args(argv)
+    results = [bench(c, args.runs) for c in args.configs.split(",")]
+    machine = f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads"
+    print(f"median of {args.runs} calls, batch 1, CPU ({machine}), torch {torch.__version__}")
+    print("| config | params | encode ms | edit ms | decode ms | edit+decode ms |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for r in results:
+        print(f"| {r['config']} | {r['parameters_inference'] / 1e6:.2f} M | {r['encode_ms']:.1f} | "
+              f"{r['edit_ms']:.2f} | {r['decode_ms']:.1f} | {r['edit_decode_ms']:.1f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"machine": machine, "runs": args.runs, "results": results}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

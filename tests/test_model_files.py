@@ -1,0 +1,119 @@
+"""Model files: our safetensors format round-trips, and bad or unsafe files give clear errors."""
+
+import json
+import pickle
+
+import numpy as np
+import pytest
+import torch
+
+from semm_model import CheckpointError, DetailModel
+from semm_model.model import DetailCode
+
+from conftest import shared
+
+
+@pytest.fixture(scope="module")
+def small():
+    return DetailModel.random("small", seed=3)
+
+
+def _some_code(model):
+    rng = np.random.default_rng(0)
+    return model.encode(rng.normal(0, 0.05, (256, 256)).astype(np.float32), lines=np.zeros((256, 256), bool))
+
+
+def test_save_and_load_round_trip_gives_identical_maps(tmp_path, small):
+    path = small.save(tmp_path / "face.safetensors", info={"training": "test"})
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["config"]["name"] == "small" and meta["training"] == "test"
+    loaded = DetailModel.load(path)
+    assert loaded.config == small.config
+    code = _some_code(small)
+    assert np.array_equal(loaded.decode(code), small.decode(code))
+    assert np.array_equal(loaded.decode(loaded.edit(code, age=60)), small.decode(small.edit(code, age=60)))
+
+
+def test_noise_is_fixed_so_equal_inputs_give_equal_maps():
+    small = DetailModel.random("small", seed=3)
+    for layer in small.net.G.noise_layers():  # untrained weights start at 0: let the noise through
+        layer.weight.data.fill_(0.2)
+    code = _some_code(small)
+    first = small.decode(code)
+    assert np.array_equal(first, small.decode(code))
+    other = DetailModel.random("small", seed=3)  # same seed, same weights, same noise
+    other.net.load_state_dict(small.net.state_dict())
+    assert np.array_equal(first, other.decode(code))
+    small.set_noise(small.default_noise(99))
+    assert not np.array_equal(first, small.decode(code))  # the noise does reach the output
+    small.set_noise(small.default_noise(3))
+    assert np.array_equal(first, small.decode(code))
+
+
+def test_detail_code_is_compact_and_faithful(tmp_path, small):
+    code = _some_code(small)
+    data = code.to_bytes()
+    assert len(data) < 1300  # 576 numbers as float16 plus a 17-byte header
+    again = DetailCode.from_bytes(data)
+    assert np.abs(again.structure - code.structure).max() < 1e-3
+    assert np.abs(small.decode(again) - small.decode(code)).max() < 2e-3
+    code.save(tmp_path / "id.semmcode")
+    assert np.array_equal(DetailCode.load(tmp_path / "id.semmcode").texture, again.texture)
+    with pytest.raises(Exception, match="truncated"):
+        DetailCode.from_bytes(data[:-10])
+    with pytest.raises(Exception, match="not a DetailCode"):
+        DetailCode.from_bytes(b"PNG" + data)
+
+
+def test_missing_empty_and_truncated_files(tmp_path, small):
+    with pytest.raises(CheckpointError, match="not found"):
+        DetailModel.load(tmp_path / "nope.pth")
+    (tmp_path / "empty.pth").write_bytes(b"")
+    with pytest.raises(CheckpointError, match="empty"):
+        DetailModel.load(tmp_path / "empty.pth")
+    torch.save({"E.x": torch.zeros(3)}, tmp_path / "full.pth")
+    data = (tmp_path / "full.pth").read_bytes()
+    (tmp_path / "cut.pth").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        DetailModel.load(tmp_path / "cut.pth")
+    path = small.save(tmp_path / "m.safetensors")
+    data = path.read_bytes()
+    (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
+    (tmp_path / "cut.json").write_text(path.with_suffix(".json").read_text())
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        DetailModel.load(tmp_path / "cut.safetensors")
+    path.with_suffix(".json").unlink()
+    with pytest.raises(CheckpointError, match="config m.json is missing"):
+        DetailModel.load(path)
+
+
+class _RunsCode:
+    def __reduce__(self):
+        import os
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_a_pickle_that_runs_code_is_refused_and_never_runs(tmp_path):
+    marker = tmp_path / "pwned"
+    payload = _RunsCode()
+    payload.marker = marker
+    path = tmp_path / "latest_checkpoint.pth"
+    torch.save({"E.FromRGB.Conv.weight": torch.zeros(1), "evil": payload}, path)
+    with pytest.raises(CheckpointError, match="refused to load"):
+        DetailModel.load(path)
+    assert not marker.exists()
+
+
+def test_keys_or_shapes_that_fit_no_architecture(tmp_path):
+    torch.save({"conv1.weight": torch.zeros(3, 3)}, tmp_path / "resnet.pth")
+    with pytest.raises(CheckpointError, match="not a SEMM checkpoint"):
+        DetailModel.load(tmp_path / "resnet.pth")
+    state = torch.load(shared("official_reference", "official_format_random_init.pth"), weights_only=True)
+    state["G.ToRGB.conv.weight"] = torch.zeros(1, 3, 32, 1, 1)  # three output channels: not SEMM
+    torch.save(state, tmp_path / "bad_shape.pth")
+    with pytest.raises(CheckpointError, match="G.ToRGB"):
+        DetailModel.load(tmp_path / "bad_shape.pth")
+    del state["E.ToGlobalCode.0.weight"]
+    torch.save(state, tmp_path / "missing_key.pth")
+    with pytest.raises(CheckpointError, match="E.ToGlobalCode.0.weight is missing"):
+        DetailModel.load(tmp_path / "missing_key.pth")
