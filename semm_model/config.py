@@ -57,6 +57,13 @@ CONFIGS: dict[str, ModelConfig] = {
         name="realtime", generator_head_channels=(48, 64), generator_up_channels=(64, 64, 32, 16, 8),
         discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=256,
     ),
+    # For tests and smoke runs only: trains a step in well under a second on a CPU.
+    "tiny": ModelConfig(
+        name="tiny", encoder_channels=(4, 8, 8, 16, 16, 32), encoder_global_channels=(32, 32),
+        structure_channels=4, texture_dim=16, generator_head_channels=(16, 16),
+        generator_up_channels=(16, 16, 8, 8, 4), discriminator_channels=(4, 8, 8, 16, 16, 32, 32),
+        num_expression=51, mapping_dim=64,
+    ),
 }
 
 

@@ -57,22 +57,29 @@ class ScaledLeakyReLU(nn.Module):
 class Blur(nn.Module):
     """Pad, then filter every channel with a fixed blur kernel (upfirdn2d with up = down = 1).
 
-    The kernel is separable, so it runs as a vertical then a horizontal pass (same result, less work).
+    The kernel is separable and tiny, so it runs as weighted sums of shifted views, rows then columns:
+    the same result as the 2-D filter, and much faster on the CPU than a depthwise convolution.
     """
 
     def __init__(self, taps, pad: tuple[int, int], gain: float = 1.0, reflect: bool = False):
         super().__init__()
         self.register_buffer("kernel", make_kernel(taps) * gain, persistent=False)
-        k = torch.tensor(taps, dtype=torch.float32).flip(0)
-        self.register_buffer("taps", k / k.sum(), persistent=False)
+        total = float(sum(taps))
+        self.taps = [t / total for t in reversed(taps)]  # flipped: upfirdn2d convolves, it does not correlate
         self.gain, self.pad, self.reflect = gain, pad, reflect
 
     def forward(self, x):
         p0, p1 = self.pad
         x = F.pad(x, (p0, p1, p0, p1), mode="reflect" if self.reflect else "constant")
-        c, k = x.shape[1], self.taps.to(x.dtype)
-        x = F.conv2d(x, (k * self.gain).view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
-        return F.conv2d(x, k.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
+        n = len(self.taps)
+        h, w = x.shape[2] - n + 1, x.shape[3] - n + 1
+        rows = x[:, :, 0:h] * (self.taps[0] * self.gain)
+        for i in range(1, n):
+            rows.add_(x[:, :, i:i + h], alpha=self.taps[i] * self.gain)
+        out = rows[..., 0:w] * self.taps[0]
+        for i in range(1, n):
+            out.add_(rows[..., i:i + w], alpha=self.taps[i])
+        return out
 
 
 class EqualConv2d(nn.Module):
@@ -314,9 +321,11 @@ class Generator(nn.Module):
         structure, texture = normalize(structure), normalize(texture)
         x = self.SpatialCodeModulation(structure, texture)
         for block in self.blocks:
+            if isinstance(block, UpsamplingResnetBlock):  # oneDNN's fast layout for the large maps
+                x = x.contiguous(memory_format=torch.channels_last)
             x = block(x, texture)
         out = self.ToRGB(x, texture)
-        return torch.cat([out[:, :1].clamp(-0.1, 0.0), out[:, 1:]], dim=1)
+        return torch.cat([out[:, :1].clamp(-0.1, 0.0), out[:, 1:]], dim=1).contiguous()
 
 
 # ----------------------------------------------------------------------------- T_exp and T_age

@@ -1,0 +1,1 @@
+"""Training data: procedural displacement maps and canonical-frame facts."""

@@ -1,0 +1,53 @@
+"""Training runs end to end on a CPU: a few steps of the tiny config, resumable, reproducible, and under
+torchrun-style DistributedDataParallel with one process."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from semm_model import DetailModel
+from semm_model.train import main
+
+pytest.importorskip("semm_model.data.procedural")
+
+ARGS = ["--config", "tiny", "--batch", "2", "--save-every", "2", "--seed", "5"]
+
+
+def _weights(path):
+    return {k: v.clone() for k, v in DetailModel.load(path).net.state_dict().items()}
+
+
+def test_a_few_steps_write_a_loadable_model(tmp_path):
+    assert main(ARGS + ["--out", str(tmp_path / "a"), "--steps", "4"]) == 0
+    model = DetailModel.load(tmp_path / "a" / "model.safetensors")
+    assert model.config.name == "tiny" and "4 steps" in model.info["training"]
+    assert model.decode(model.edit(model.encode(np.zeros((256, 256), np.float32),
+                                                lines=np.zeros((256, 256), bool)), age=40)).shape == (256, 256)
+    assert (tmp_path / "a" / "train_state.pt").is_file()
+
+
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path):
+    assert main(ARGS + ["--out", str(tmp_path / "full"), "--steps", "4", "--w-adv", "0"]) == 0
+    assert main(ARGS + ["--out", str(tmp_path / "cut"), "--steps", "2", "--w-adv", "0"]) == 0
+    assert main(ARGS + ["--out", str(tmp_path / "cut"), "--steps", "4", "--w-adv", "0", "--resume"]) == 0
+    full, cut = _weights(tmp_path / "full" / "model.safetensors"), _weights(tmp_path / "cut" / "model.safetensors")
+    assert all(torch.allclose(full[k], cut[k], atol=1e-6) for k in full)
+    steps = [json.loads(line)["step"] for line in (tmp_path / "cut" / "log.jsonl").read_text().splitlines()]
+    assert steps == sorted(steps)
+
+
+def test_distributed_data_parallel_with_one_process(tmp_path, monkeypatch):
+    for key, value in {"WORLD_SIZE": "1", "RANK": "0", "LOCAL_RANK": "0", "MASTER_ADDR": "127.0.0.1",
+                       "MASTER_PORT": str(29500 + os.getpid() % 1000)}.items():
+        monkeypatch.setenv(key, value)
+    assert main(ARGS + ["--out", str(tmp_path / "ddp"), "--steps", "2"]) == 0
+    assert not torch.distributed.is_initialized()  # cleaned up after the run
+    assert (tmp_path / "ddp" / "model.safetensors").is_file()
+
+
+def test_bad_arguments_give_a_one_line_error(tmp_path, capsys):
+    assert main(["--config", "huge", "--out", str(tmp_path)]) == 2
+    assert "unknown model config 'huge'" in capsys.readouterr().err
