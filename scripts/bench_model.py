@@ -24,7 +24,7 @@ from semm_model import DetailModel  # noqa: E402
 from semm_model.config import CONFIGS  # noqa: E402
 
 
-def median_ms(fn, runs: int, warmup: int = 3) -> float:
+def median_ms(fn, runs: int, warmup: int = 2) -> float:
     for _ in range(warmup):
         fn()
     times = []
@@ -35,7 +35,8 @@ def median_ms(fn, runs: int, warmup: int = 3) -> float:
     return statistics.median(times)
 
 
-def bench(config: str, runs: int) -> dict:
+def setup(config: str):
+    """A seeded model and the inputs one animation frame needs."""
     model = DetailModel.random(config, seed=0)
     rng = np.random.default_rng(0)
     d = rng.normal(0, 0.05, (256, 256)).astype(np.float32)
@@ -46,31 +47,45 @@ def bench(config: str, runs: int) -> dict:
     expression[[30, 31]] = 0.6
     edited = model.edit(code, expression, age=50)
     return {
-        "config": config,
-        "encode_ms": median_ms(lambda: model.encode(d, lines=lines), runs),
-        "edit_ms": median_ms(lambda: model.edit(code, expression, age=50), runs),
-        "decode_ms": median_ms(lambda: model.decode(edited), runs),
-        "edit_decode_ms": median_ms(lambda: model.decode(model.edit(code, expression, age=50)), runs),
-        "parameters_inference": sum(p.numel() for p in model.net.parameters()),
-    }
+        "encode_ms": lambda: model.encode(d, lines=lines),
+        "edit_ms": lambda: model.edit(code, expression, age=50),
+        "decode_ms": lambda: model.decode(edited),
+        "edit_decode_ms": lambda: model.decode(model.edit(code, expression, age=50)),
+    }, sum(p.numel() for p in model.net.parameters())
+
+
+def bench(configs: list[str], runs: int, rounds: int) -> list[dict]:
+    """Medians over `rounds` interleaved rounds of `runs` calls each, so that a slow spell of a shared
+    machine hits every config alike instead of one."""
+    cases = {c: setup(c) for c in configs}
+    samples = {c: {k: [] for k in cases[c][0]} for c in configs}
+    for _ in range(rounds):
+        for c in configs:
+            for key, fn in cases[c][0].items():
+                samples[c][key].append(median_ms(fn, runs))
+    return [{"config": c, "parameters_inference": cases[c][1],
+             **{k: statistics.median(v) for k, v in samples[c].items()},
+             "round_medians": samples[c]} for c in configs]
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--runs", type=int, default=30, help="timed calls per measurement (median reported)")
+    p.add_argument("--runs", type=int, default=20, help="timed calls per round (median taken)")
+    p.add_argument("--rounds", type=int, default=5, help="interleaved rounds (median of the round medians)")
     p.add_argument("--configs", default=",".join(CONFIGS), help="comma-separated config names")
     p.add_argument("--json", type=Path, help="also write the results here")
     args = p.parse_args(argv)
-    results = [bench(c, args.runs) for c in args.configs.split(",")]
+    results = bench(args.configs.split(","), args.runs, args.rounds)
     machine = f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads"
-    print(f"median of {args.runs} calls, batch 1, CPU ({machine}), torch {torch.__version__}")
+    print(f"median of {args.rounds} rounds x {args.runs} calls, batch 1, CPU ({machine}), torch {torch.__version__}")
     print("| config | params | encode ms | edit ms | decode ms | edit+decode ms |")
     print("|---|---:|---:|---:|---:|---:|")
     for r in results:
         print(f"| {r['config']} | {r['parameters_inference'] / 1e6:.2f} M | {r['encode_ms']:.1f} | "
               f"{r['edit_ms']:.2f} | {r['decode_ms']:.1f} | {r['edit_decode_ms']:.1f} |")
     if args.json:
-        args.json.write_text(json.dumps({"machine": machine, "runs": args.runs, "results": results}, indent=2))
+        args.json.write_text(json.dumps({"machine": machine, "runs": args.runs, "rounds": args.rounds,
+                                         "results": results}, indent=2))
     return 0
 
 

@@ -93,14 +93,32 @@ class LPIPS(torch.nn.Module):
             raise InputError(f"LPIPS needs two (N, 3, H, W) batches of one shape, got {tuple(x0.shape)} "
                              f"and {tuple(x1.shape)}")
         n = x0.shape[0]
-        total = x0.new_zeros(n)
-        for i, f in enumerate(self.features(torch.cat([x0, x1]))):
-            a, b = _unit(f[:n]), _unit(f[n:])
+        feats = [_unit(f) for f in self.features(torch.cat([x0, x1]))]
+        return self.compare([f[:n] for f in feats], [f[n:] for f in feats])
+
+    def compare(self, f0: list[torch.Tensor], f1: list[torch.Tensor]) -> torch.Tensor:
+        """LPIPS (N,) from two lists of unit-normalised features (`embed`), aligned pairwise."""
+        total = f0[0].new_zeros(f0[0].shape[0])
+        for i, (a, b) in enumerate(zip(f0, f1)):
             total = total + ((a - b) ** 2 * getattr(self, f"lin{i}")).sum(1).mean((1, 2))
         return total
 
     @torch.inference_mode()
-    def distance(self, a, b, batch_size: int = 32) -> np.ndarray | float:
+    def embed(self, maps, batch_size: int = 16) -> list[torch.Tensor]:
+        """Unit-normalised AlexNet features of displacement maps (N, H, W) in model units, for `compare`.
+
+        Lets one map be compared with many (all-to-all evaluation) at the cost of one forward pass each;
+        about 2.5 MB of features per 256 x 256 map.
+        """
+        maps = np.asarray(maps, np.float32)
+        if maps.ndim != 3:
+            raise InputError(f"LPIPS.embed needs a stack (N, H, W) of maps, got shape {maps.shape}")
+        parts = [[_unit(f) for f in self.features(displacement_to_rgb(maps[i:i + batch_size]))]
+                 for i in range(0, len(maps), batch_size)]
+        return [torch.cat(layer) for layer in zip(*parts)]
+
+    @torch.inference_mode()
+    def distance(self, a, b, batch_size: int = 16) -> np.ndarray | float:
         """LPIPS between displacement maps in model units: (H, W) pairs -> float; (N, H, W) -> (N,) array.
 
         Each map is clamped to [-1, 1] and repeated to three grey channels (`displacement_to_rgb`).

@@ -57,28 +57,34 @@ class ScaledLeakyReLU(nn.Module):
 class Blur(nn.Module):
     """Pad, then filter every channel with a fixed blur kernel (upfirdn2d with up = down = 1).
 
-    The kernel is separable and tiny, so it runs as weighted sums of shifted views, rows then columns:
-    the same result as the 2-D filter, and much faster on the CPU than a depthwise convolution.
+    The kernel is separable: rows, then columns. For inference that runs as weighted sums of shifted
+    views, much faster on a CPU than a depthwise convolution; with autograd on, as depthwise
+    convolutions, whose backward pass is cheap.
     """
 
     def __init__(self, taps, pad: tuple[int, int], gain: float = 1.0, reflect: bool = False):
         super().__init__()
         self.register_buffer("kernel", make_kernel(taps) * gain, persistent=False)
-        total = float(sum(taps))
-        self.taps = [t / total for t in reversed(taps)]  # flipped: upfirdn2d convolves, it does not correlate
+        flipped = torch.tensor(taps[::-1], dtype=torch.float32)  # upfirdn2d convolves, it does not correlate
+        self.register_buffer("taps", flipped / flipped.sum(), persistent=False)
         self.gain, self.pad, self.reflect = gain, pad, reflect
 
     def forward(self, x):
         p0, p1 = self.pad
         x = F.pad(x, (p0, p1, p0, p1), mode="reflect" if self.reflect else "constant")
-        n = len(self.taps)
+        if torch.is_grad_enabled():
+            c, k = x.shape[1], self.taps.to(x.dtype)
+            x = F.conv2d(x, (k * self.gain).view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
+            return F.conv2d(x, k.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
+        taps = self.taps.tolist()
+        n = len(taps)
         h, w = x.shape[2] - n + 1, x.shape[3] - n + 1
-        rows = x[:, :, 0:h] * (self.taps[0] * self.gain)
+        rows = x[:, :, 0:h] * (taps[0] * self.gain)
         for i in range(1, n):
-            rows.add_(x[:, :, i:i + h], alpha=self.taps[i] * self.gain)
-        out = rows[..., 0:w] * self.taps[0]
+            rows.add_(x[:, :, i:i + h], alpha=taps[i] * self.gain)
+        out = rows[..., 0:w] * taps[0]
         for i in range(1, n):
-            out.add_(rows[..., i:i + w], alpha=self.taps[i])
+            out.add_(rows[..., i:i + w], alpha=taps[i])
         return out
 
 

@@ -244,7 +244,7 @@ class Trainer:
             loss.backward()
             self.opt_d.step()
             logs.update(d_logs)
-        return {k: float(v) for k, v in logs.items()}
+        return {k: float(v.detach()) for k, v in logs.items()}
 
     # ------------------------------------------------------------------ checkpoints
     def save(self) -> None:
@@ -295,7 +295,7 @@ class Trainer:
             self.step += 1
             bar.update(1)
             bar.set_postfix({k: f"{v:.3g}" for k, v in logs.items() if k in ("recon", "edit_exp", "edit_age", "adv_d")})
-            if self.rank == 0 and self.step % 10 == 0:
+            if self.rank == 0:
                 with open(self.out / "log.jsonl", "a") as f:
                     f.write(json.dumps({"step": self.step, "time_s": round(time.monotonic() - start, 1), **logs}) + "\n")
             out_of_time = cfg.time_limit_min > 0 and time.monotonic() - start > cfg.time_limit_min * 60

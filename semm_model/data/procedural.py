@@ -1,0 +1,749 @@
+"""Procedural facial detail maps: seeded identities rendered under any expression (51 channels) and age.
+
+Why: FaceScape maps cannot be redistributed, so the bundled model trains on maps made here. A render is a
+256 x 256 high-passed displacement map in model units (canonical SEMM frame, row 0 = forehead, positive
+outward, 0 outside the face) plus the exact 1-px centrelines of the wrinkles visible in it, so the line
+channel of every training pair is known without running an extractor.
+
+How: an `Identity` holds every per-person choice as plain data: a face outline, skin texture parameters and
+a list of `Element`s (wrinkle lines, anatomical creases, blobs) placed from the canonical iBUG landmarks.
+Each element has a response: a rest depth that grows with age, and a dynamic depth that grows smoothly with
+a *drive* (a weighted sum of the 51 channels that cause that wrinkle family; left/right channels drive
+their own side). Geometry (a unit template patch per element, the texture fields, the face mask) is
+computed once and cached, so `render` is a weighted sum of small patches, one masked high-pass (the same
+Gaussian sigma 10 as the real data's preprocessing) and a threshold on the centrelines.
+
+Sides: iBUG's subject-right eye (36-41) lies at small u, so subject-left ("...Left" / "_L" channels) is the
+image's right half (col > 128). Constants marked "fitted" come from scripts/calibrate_procedural.py run on
+the 8-subject FaceScape sample (scalar statistics only; no real pixels are stored here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..vocabulary import KEY_EXPRESSIONS, N_CHANNELS, channel_index
+from .landmarks import LANDMARKS_RC
+
+SIZE = 256
+MID_COL = 127.7  # facial midline (landmarks 27-30, 51, 57, 8)
+HIGH_PASS_SIGMA = 10.0  # as semm_model.high_pass
+
+# ---- fitted constants (scripts/calibrate_procedural.py, FaceScape sample, 8 subjects x 20 expressions) ----
+# Face support: left/right edge column at these rows (median over subjects of the nonzero support).
+FACE_EDGE_ROWS = (0, 16, 32, 48, 64, 80, 96, 112, 128, 144, 160, 176, 192, 208, 224, 240, 256)
+FACE_EDGE_LEFT = (66, 49, 34, 20, 9, 6, 5, 3, 5, 7, 6, 7, 12, 22, 26, 36, 38)
+FACE_EDGE_RIGHT = (190, 206, 219, 228, 240, 241, 242, 242, 241, 239, 238, 235, 230, 227, 218, 210, 209)
+# Real neutral maps: std of d over the face 0.049..0.108 (median ~0.057); target band for the identities.
+SKIN_NOISE_AMP = (0.020, 0.045)  # std of the fine skin noise before high-pass (per identity range)
+SKIN_SLOPE = (0.8, 1.5)  # power-spectrum slope of the fine noise (P ~ k^-slope); real maps: 1.44 on k 8..90
+SKIN_ROLLOFF = 110.0
+SKIN_KMIN = 10.0  # real high-passed maps carry little power below ~10 cycles/map  # Gaussian roll-off (cycles/map) standing in for the real bilateral denoising
+PORE_DENSITY = (0.08, 0.18)  # pores per face pixel
+PORE_DEPTH = (0.03, 0.08)
+WRINKLE_DEPTH = 0.22  # typical valley depth of a fully expressed dynamic wrinkle, model units
+FEATURE_DEPTH = 0.40  # eye outline, mouth slit, alar crease
+VISIBLE_DEPTH = 0.035  # a centreline pixel counts as a visible line when its valley is at least this deep
+RIM_AMP = (0.0, 0.15)  # scan-edge rim at the face boundary (real maps show a bright edge)
+
+AGE_MIN, AGE_MAX = 16.0, 80.0
+
+
+def _L(i: int) -> np.ndarray:
+    return np.array(LANDMARKS_RC[i], np.float64)
+
+
+def _ch(name: str) -> int:
+    i = channel_index(name)
+    assert i is not None, name
+    return i
+
+
+# ---- drives: family -> channel weights (side "L" = subject's left = image right) -------------------------
+
+def _sided(side: str, **weights: float) -> dict[int, float]:
+    """Channel weights where names ending in '_' get the side's suffix (Left/Right)."""
+    out: dict[int, float] = {}
+    for name, w in weights.items():
+        key = name[:-1] + ("Left" if side == "L" else "Right") if name.endswith("_") else name
+        out[_ch(key)] = out.get(_ch(key), 0.0) + w
+    return out
+
+
+def _drive_table() -> dict[str, dict[int, float]]:
+    t: dict[str, dict[int, float]] = {
+        "none": {},
+        "forehead_C": {_ch("browInnerUp"): 1.0, _ch("browOuterUpLeft"): 0.25, _ch("browOuterUpRight"): 0.25},
+        "procerus": {_ch("browDownLeft"): 0.5, _ch("browDownRight"): 0.5, _ch("noseSneerLeft"): 0.35,
+                     _ch("noseSneerRight"): 0.35},
+        "perioral": {_ch("mouthPucker"): 1.0, _ch("mouthFunnel"): 0.8, _ch("mouthPressLeft"): 0.2,
+                     _ch("mouthPressRight"): 0.2, _ch("mouthRollUpper"): 0.3, _ch("mouthRollLower"): 0.2},
+        "chin": {_ch("mouthShrugLower"): 1.0, _ch("mouthShrugUpper"): 0.8, _ch("mouthPressLeft"): 0.2,
+                 _ch("mouthPressRight"): 0.2, _ch("mouthFrownLeft"): 0.2, _ch("mouthFrownRight"): 0.2},
+        "mentolabial": {_ch("mouthShrugUpper"): 0.8, _ch("mouthShrugLower"): 0.5, _ch("mouthRollLower"): 0.6,
+                        _ch("mouthPucker"): 0.3, _ch("mouthFrownLeft"): 0.2, _ch("mouthFrownRight"): 0.2},
+        "lip": {_ch("mouthPucker"): 1.0, _ch("mouthFunnel"): 0.6},
+    }
+    for s in "LR":
+        other = "Right" if s == "L" else "Left"
+        t["forehead_" + s] = _sided(s, browOuterUp_=1.0, browInnerUp=0.4)
+        t["glabella_" + s] = _sided(s, browDown_=1.0, noseSneer_=0.3, eyeSquint_=0.15)
+        t["crow_" + s] = _sided(s, eyeSquint_=0.7, cheekSquint_=0.7, mouthSmile_=0.55, eyeBlink_=0.35)
+        t["undereye_" + s] = _sided(s, eyeSquint_=0.6, cheekSquint_=0.6, mouthSmile_=0.35)
+        t["nasolabial_" + s] = _sided(s, mouthSmile_=1.0, cheekSquint_=0.6, noseSneer_=0.6, mouthUpperUp_=0.5,
+                                      mouthDimple_=0.3, mouthStretch_=0.25, jawOpen=0.15)
+        t["nasolabial_" + s][_ch("mouth" + ("Left" if s == "L" else "Right"))] = 0.5
+        t["bunny_" + s] = _sided(s, noseSneer_=1.0, cheekSquint_=0.25, browDown_=0.2)
+        t["marionette_" + s] = _sided(s, mouthFrown_=1.0, mouthStretch_=0.3)
+        t["marionette_" + s][_ch("mouth" + other)] = 0.3
+        t["dimple_" + s] = _sided(s, mouthDimple_=1.0, mouthSmile_=0.3, mouthPress_=0.3)
+        t["eyelid_" + s] = _sided(s, eyeBlink_=1.0, eyeSquint_=0.3)
+    return t
+
+
+DRIVES: dict[str, dict[int, float]] = _drive_table()
+DRIVE_NAMES: tuple[str, ...] = tuple(DRIVES)
+_DRIVE_MATRIX = np.zeros((len(DRIVE_NAMES), N_CHANNELS), np.float32)
+for _k, _name in enumerate(DRIVE_NAMES):
+    for _c, _w in DRIVES[_name].items():
+        _DRIVE_MATRIX[_k, _c] = _w
+# Cheek puff and jaw opening stretch the skin and flatten these families.
+_STRETCHED = {"nasolabial", "perioral", "marionette", "mentolabial", "chin", "dimple"}
+
+
+# ---- data --------------------------------------------------------------------------------------------------
+
+@dataclass(eq=False)
+class Element:
+    """One wrinkle line, crease or blob of a face, as data.
+
+    `points` (N, 2) row/col polyline for lines (`width` = valley sigma in px); blobs give `points` (1, 2) centre
+    and `radius` (r_rows, r_cols, angle). Depth: `sign * depth * (rest(age) + dyn * s(drive))` with
+    rest(age) = rest_max * clip((age - onset) / 25, 0, 1) (+ `rest0` from birth) and s a smoothstep from
+    drive = `threshold` to `threshold + 0.5`. `kind` is "static" (editable wrinkle), "dynamic", "feature"
+    (anatomy) or "blob"; only lines (not blobs) appear in the line map.
+    """
+
+    kind: str
+    family: str
+    drive: str
+    points: np.ndarray
+    width: float = 1.5
+    depth: float = WRINKLE_DEPTH
+    sign: float = -1.0
+    rest0: float = 0.0
+    rest_max: float = 0.0
+    onset: float = 40.0
+    dyn: float = 1.0
+    threshold: float = 0.0
+    shoulder: float = 0.25
+    radius: tuple[float, float, float] | None = None
+    taper_power: float = 0.6
+    _template: tuple | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.kind in ("feature", "blob") and self.drive == "none" and self.rest0 == 0 and self.rest_max == 0:
+            self.rest0 = 1.0  # static anatomy
+        if self.kind == "feature" and self.drive != "none" and self.rest0 == 0:
+            self.rest0 = 1.0
+
+    @property
+    def is_line(self) -> bool:
+        return self.radius is None and self.kind != "blob"
+
+
+@dataclass(eq=False)
+class Identity:
+    """All per-person parameters of a procedural face (plain data plus seeds; geometry is cached lazily).
+
+    `elements`: wrinkles/creases/blobs; `gains`: per-family response strength; `texture_seed` and the skin
+    parameters make the pore and fine-noise fields; `edge_jitter` perturbs the face outline; `brow_hair` and
+    `beard` add hair-like noise in those regions; `rim` the scan-edge rim.
+    """
+
+    seed: int
+    elements: tuple[Element, ...]
+    gains: dict[str, float]
+    texture_seed: int
+    noise_amp: float
+    noise_slope: float
+    pore_density: float
+    pore_depth: float
+    pore_size: float
+    brow_hair: float
+    beard: float
+    rim: float
+    edge_jitter: tuple[float, ...]
+    asymmetry: float
+    _cache: dict = field(default_factory=dict, repr=False)
+
+
+# ---- geometry helpers --------------------------------------------------------------------------------------
+
+def _mirror(p: np.ndarray) -> np.ndarray:
+    q = np.array(p, np.float64)
+    q[..., 1] = 2 * MID_COL - q[..., 1]
+    return q
+
+
+def _bezier(p0, p1, p2, n: int = 24) -> np.ndarray:
+    t = np.linspace(0, 1, n)[:, None]
+    return (1 - t) ** 2 * np.asarray(p0, float) + 2 * (1 - t) * t * np.asarray(p1, float) + t**2 * np.asarray(p2, float)
+
+
+def _wobble(pts: np.ndarray, rng: np.random.Generator, amp: float) -> np.ndarray:
+    """Low-frequency sideways wobble along a polyline (amp in px)."""
+    if amp <= 0 or len(pts) < 3:
+        return pts
+    t = np.linspace(0, 1, len(pts))
+    tang = np.gradient(pts, axis=0)
+    normal = np.stack([-tang[:, 1], tang[:, 0]], 1) / (np.linalg.norm(tang, axis=1, keepdims=True) + 1e-9)
+    off = sum(amp * rng.uniform(0.3, 1) * np.sin(2 * np.pi * (f * t + rng.uniform())) for f in (0.5, 1.3))
+    return pts + normal * off[:, None]
+
+
+def _arc(center, direction_deg: float, start: float, length: float, bend: float, n: int = 16) -> np.ndarray:
+    """A gently curved stroke starting `start` px from `center` along `direction_deg` (0 = +col, 90 = -row)."""
+    a = np.deg2rad(direction_deg)
+    d = np.array([-np.sin(a), np.cos(a)])
+    nrm = np.array([-d[1], d[0]])
+    s = np.linspace(0, 1, n)[:, None]
+    return np.asarray(center, float) + d * (start + length * s) + nrm * (bend * length * (s * (1 - s)) * 4)
+
+
+def _build_template(e: Element) -> tuple:
+    """(r0, c0, patch float32 unit-depth, centreline flat indices, centreline taper) for an element."""
+    import cv2
+
+    pts = np.asarray(e.points, np.float64)
+    if not e.is_line:
+        ry, rx, ang = e.radius
+        reach = 3.0 * max(ry, rx) + 2
+        r0, c0 = int(np.floor(pts[0, 0] - reach)), int(np.floor(pts[0, 1] - reach))
+        h = w = int(2 * reach + 2)
+        rr, cc = np.mgrid[r0:r0 + h, c0:c0 + w].astype(np.float64)
+        y, x = rr - pts[0, 0], cc - pts[0, 1]
+        ca, sa = np.cos(np.deg2rad(ang)), np.sin(np.deg2rad(ang))
+        u, v = (x * ca - y * sa) / rx, (x * sa + y * ca) / ry
+        patch = np.exp(-0.5 * (u * u + v * v)).astype(np.float32)
+        return _clip_patch(r0, c0, patch) + (np.zeros(0, np.int64), np.zeros(0, np.float32))
+    margin = int(np.ceil(4.5 * e.width + 3))
+    r0, c0 = int(np.floor(pts[:, 0].min())) - margin, int(np.floor(pts[:, 1].min())) - margin
+    h = int(np.ceil(pts[:, 0].max())) + margin - r0 + 1
+    w = int(np.ceil(pts[:, 1].max())) + margin - c0 + 1
+    canvas = np.zeros((h, w), np.uint8)
+    xy = np.round((pts[:, ::-1] - [c0, r0]) * 16).astype(np.int32)
+    cv2.polylines(canvas, [xy], False, 1, thickness=1, lineType=cv2.LINE_8, shift=4)
+    rows, cols = np.nonzero(canvas)
+    # arc-length parameter of each centreline pixel from the nearest densified polyline sample
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    dense_s = np.linspace(0, s[-1], max(int(s[-1] * 2), 2))
+    dense = np.stack([np.interp(dense_s, s, pts[:, 0]), np.interp(dense_s, s, pts[:, 1])], 1) - [r0, c0]
+    near = np.argmin((rows[:, None] - dense[None, :, 0]) ** 2 + (cols[:, None] - dense[None, :, 1]) ** 2, axis=1)
+    t_pix = dense_s[near] / max(s[-1], 1e-6)
+    taper_pix = np.clip(np.sin(np.pi * t_pix), 0, 1) ** e.taper_power
+    dist, labels = cv2.distanceTransformWithLabels((1 - canvas) * 255, cv2.DIST_L2, 5,
+                                                   labelType=cv2.DIST_LABEL_PIXEL)
+    lut = np.zeros(labels.max() + 1, np.float32)
+    lut[labels[rows, cols]] = taper_pix
+    taper = lut[labels]
+    sig = e.width
+    profile = np.exp(-0.5 * (dist / sig) ** 2) - e.shoulder * np.exp(-0.5 * ((dist - 2.4 * sig) / sig) ** 2)
+    patch = (profile * taper).astype(np.float32)
+    r0c, c0c, patch_c = _clip_patch(r0, c0, patch)
+    rr, cc = rows + r0, cols + c0
+    ok = (rr >= 0) & (rr < SIZE) & (cc >= 0) & (cc < SIZE)
+    return r0c, c0c, patch_c, (rr[ok] * SIZE + cc[ok]).astype(np.int64), taper_pix[ok].astype(np.float32)
+
+
+def _clip_patch(r0: int, c0: int, patch: np.ndarray) -> tuple[int, int, np.ndarray]:
+    h, w = patch.shape
+    a, b = max(0, -r0), max(0, -c0)
+    e, f = min(h, SIZE - r0), min(w, SIZE - c0)
+    return r0 + a, c0 + b, np.ascontiguousarray(patch[a:e, b:f]) if e > a and f > b else np.zeros((0, 0), np.float32)
+
+
+def _template(e: Element) -> tuple:
+    if e._template is None:
+        e._template = _build_template(e)
+    return e._template
+
+
+# ---- face outline, regions, texture --------------------------------------------------------------------------
+
+def face_mask(edge_jitter: tuple[float, ...] = ()) -> np.ndarray:
+    """Bool (256, 256) face support: between the fitted left/right edge curves, optionally jittered (px)."""
+    rows = np.arange(SIZE) + 0.5
+    left = np.interp(rows, FACE_EDGE_ROWS, FACE_EDGE_LEFT)
+    right = np.interp(rows, FACE_EDGE_ROWS, FACE_EDGE_RIGHT)
+    if edge_jitter:
+        j = np.asarray(edge_jitter, np.float64)
+        k = len(j) // 2
+        left = left + np.interp(rows, np.linspace(0, SIZE, k), j[:k])
+        right = right + np.interp(rows, np.linspace(0, SIZE, k), j[k:])
+    cols = np.arange(SIZE)[None, :] + 0.5
+    return (cols >= left[:, None]) & (cols <= right[:, None])
+
+
+def _spectral_noise(rng: np.random.Generator, slope: float, kmin: float = 1.0) -> np.ndarray:
+    """Unit-std Gaussian noise with radial power spectrum ~ k^-slope (k in cycles per map)."""
+    white = rng.standard_normal((SIZE, SIZE))
+    ky = np.fft.fftfreq(SIZE)[:, None] * SIZE
+    kx = np.fft.rfftfreq(SIZE)[None, :] * SIZE
+    k = np.sqrt(kx * kx + ky * ky)
+    filt = np.where(k < kmin, 0.0, np.maximum(k, kmin) ** (-slope / 2)) * np.exp(-0.5 * (k / SKIN_ROLLOFF) ** 2)
+    f = np.fft.irfft2(np.fft.rfft2(white) * filt, s=(SIZE, SIZE))
+    return (f / (f.std() + 1e-12)).astype(np.float32)
+
+
+def _soft_region(center, radii, angle: float = 0.0) -> np.ndarray:
+    rr, cc = np.mgrid[0:SIZE, 0:SIZE].astype(np.float64) + 0.5
+    y, x = rr - center[0], cc - center[1]
+    ca, sa = np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))
+    u, v = (x * ca - y * sa) / radii[1], (x * sa + y * ca) / radii[0]
+    return np.exp(-0.5 * (u * u + v * v) ** 2).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=1)
+def _region_fields() -> dict[str, np.ndarray]:
+    """Smooth weights for brows, beard area and per-region skin texture strength."""
+    brow_r = (_L(17) + _L(19) + _L(21)) / 3
+    brow_l = (_L(22) + _L(24) + _L(26)) / 3
+    brows = _soft_region(brow_r + [2, 0], (6, 28), -10) + _soft_region(brow_l + [2, 0], (6, 28), 10)
+    beard = (_soft_region(_L(57) + [28, 0], (24, 48)) + _soft_region(_L(51) - [8, 0], (6, 30))
+             + _soft_region((195, 60), (30, 22)) + _soft_region((195, 196), (30, 22)))
+    # pores are strongest on nose and cheeks, weaker on the eyelids
+    pores = (0.7 + 0.5 * _soft_region((125, 128), (30, 18)) + 0.3 * _soft_region((130, 70), (30, 30))
+             + 0.3 * _soft_region((130, 186), (30, 30)) - 0.5 * _soft_region(_L(37) * 0.5 + _L(40) * 0.5, (6, 16))
+             - 0.5 * _soft_region(_L(44) * 0.5 + _L(46) * 0.5, (6, 16)))
+    return {"brows": np.clip(brows, 0, 1), "beard": np.clip(beard, 0, 1), "pores": np.clip(pores, 0.2, 1.6)}
+
+
+def _textures(ident: Identity) -> dict[str, np.ndarray]:
+    """Cached per-identity fields: face mask, normaliser, young/old skin texture, hair noise, rim."""
+    c = ident._cache
+    if "drive_idx" not in c:
+        c.update(_element_arrays(ident))
+    if "young" in c:
+        return c
+    import cv2
+
+    rng = np.random.default_rng(ident.texture_seed)
+    mask = face_mask(ident.edge_jitter)
+    mf = mask.astype(np.float32)
+    regions = _region_fields()
+    fine = _spectral_noise(rng, ident.noise_slope, kmin=SKIN_KMIN)
+    coarse = _spectral_noise(rng, ident.noise_slope + 0.6, kmin=0.6 * SKIN_KMIN)
+    n = int(ident.pore_density * mask.sum())
+    pr, pc = rng.integers(0, SIZE, n), rng.integers(0, SIZE, n)
+    depths = rng.uniform(0.4, 1.0, n) * ident.pore_depth
+    imp = np.zeros((SIZE, SIZE), np.float32)
+    np.add.at(imp, (pr, pc), -depths.astype(np.float32))
+    pores = {}
+    for key, s in (("young", ident.pore_size), ("old", ident.pore_size * 1.35)):
+        pores[key] = cv2.GaussianBlur(imp, (0, 0), s) * (2 * np.pi * s * s)
+    hair = _spectral_noise(rng, 0.6, kmin=20.0)
+    c["mask"] = mask
+    c["norm"] = cv2.GaussianBlur(mf, (0, 0), HIGH_PASS_SIGMA) + 1e-6
+    c["young"] = (ident.noise_amp * fine + pores["young"] * regions["pores"]).astype(np.float32)
+    c["old"] = (ident.noise_amp * (0.8 * fine + 0.6 * coarse) * 1.15 + 1.2 * pores["old"] * regions["pores"]
+                ).astype(np.float32)
+    c["hair"] = (hair * (ident.brow_hair * regions["brows"] + ident.beard * regions["beard"])).astype(np.float32)
+    inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    c["rim"] = (ident.rim * np.exp(-0.5 * ((inside - 2.0) / 1.5) ** 2) * mask).astype(np.float32)
+    return c
+
+
+def _element_arrays(ident: Identity) -> dict[str, np.ndarray]:
+    """Per-element response parameters as vectors, for a vectorised amplitude computation."""
+    els = ident.elements
+    fam_gain = np.array([ident.gains.get(e.family, 1.0) for e in els], np.float32)
+    return {
+        "drive_idx": np.array([DRIVE_NAMES.index(e.drive) for e in els], np.int64),
+        "depth": np.array([e.sign * e.depth for e in els], np.float32) * fam_gain,
+        "rest0": np.array([e.rest0 for e in els], np.float32),
+        "rest_max": np.array([e.rest_max for e in els], np.float32),
+        "onset": np.array([e.onset for e in els], np.float32),
+        "dyn": np.array([e.dyn for e in els], np.float32),
+        "thr": np.array([e.threshold for e in els], np.float32),
+        "stretched": np.array([e.family in _STRETCHED for e in els], np.float32),
+        "feature": np.array([e.kind == "feature" for e in els], np.float32),
+    }
+
+
+# ---- identity sampling -----------------------------------------------------------------------------------------
+
+def _side_points(pts: np.ndarray, side: str, rng: np.random.Generator, asym: float) -> np.ndarray:
+    """Points designed on the image-left (subject-right, "R") side, mirrored for "L" with a small jitter."""
+    if side == "R":
+        return pts
+    return _mirror(pts) + rng.normal(0, asym, 2)
+
+
+def _forehead(rng, out: list) -> None:
+    n = int(rng.integers(3, 8))
+    top, bottom = rng.uniform(6, 12), rng.uniform(28, 34)
+    ys = np.sort(rng.uniform(top, bottom, n)) if rng.uniform() < 0.3 else np.linspace(top, bottom, n)
+    ys = ys + rng.normal(0, 0.8, n)
+    curv, dip = rng.uniform(-2, 7), rng.uniform(-3, 3)
+    for k, y in enumerate(ys):
+        half = np.interp(y, FACE_EDGE_ROWS, FACE_EDGE_RIGHT) - MID_COL - rng.uniform(10, 25)
+        cols = np.linspace(MID_COL - half, MID_COL + half, 40)
+        x = (cols - MID_COL) / 70
+        rows = y + curv * x * x + dip * np.exp(-x * x / 0.08) + rng.normal(0, 0.3)
+        pts = _wobble(np.stack([rows, cols], 1), rng, rng.uniform(0.3, 1.5))
+        cuts = np.sort(rng.choice(np.arange(6, 34), int(rng.integers(1, 5)), replace=False))
+        pieces = np.split(np.arange(40), cuts)
+        static = rng.uniform() < 0.7
+        onset = rng.uniform(22, 60)
+        for piece in pieces:
+            if len(piece) < 4 or rng.uniform() < 0.12:
+                continue
+            seg = pts[piece[1:-1]] if len(piece) > 6 else pts[piece]
+            mid = seg[:, 1].mean() - MID_COL
+            drive = "forehead_C" if abs(mid) < 28 else ("forehead_L" if mid > 0 else "forehead_R")
+            out.append(Element("static" if static else "dynamic", "forehead", drive, seg,
+                               width=rng.uniform(1.2, 2.2), depth=WRINKLE_DEPTH * rng.uniform(0.6, 1.2),
+                               rest_max=rng.uniform(0.5, 0.9) if static else 0.3, onset=onset,
+                               threshold=rng.uniform(0, 0.35) + 0.05 * k, shoulder=0.3))
+
+
+def _glabella(rng, out: list, asym: float) -> None:
+    for side in "RL":
+        for k in range(int(rng.integers(1, 4))):
+            x = MID_COL - rng.uniform(4, 13)
+            top, bot = rng.uniform(46, 56), rng.uniform(70, 80)
+            tilt = rng.uniform(-1, 6)
+            p = _bezier((top, x - tilt), (0.5 * (top + bot), x - tilt * 0.3 + rng.uniform(-2, 2)), (bot, x))
+            out.append(Element("dynamic", "glabella", "glabella_" + side, _side_points(p, side, rng, asym),
+                               width=rng.uniform(1.2, 2.0), depth=WRINKLE_DEPTH * rng.uniform(0.8, 1.4),
+                               rest_max=0.45, onset=rng.uniform(28, 50), threshold=rng.uniform(0, 0.35) + 0.1 * k,
+                               shoulder=0.35))
+    if rng.uniform() < 0.7:
+        y = rng.uniform(74, 82)
+        p = _bezier((y, MID_COL - 10), (y - rng.uniform(-2, 2), MID_COL), (y, MID_COL + 10), 12)
+        out.append(Element("dynamic", "glabella", "procerus", p, width=1.4, depth=WRINKLE_DEPTH * 0.8,
+                           rest_max=0.3, onset=45, threshold=rng.uniform(0.1, 0.4)))
+
+
+def _crows_feet(rng, out: list, asym: float) -> None:
+    canthus = _L(36) + [0, -3]
+    for side in "RL":
+        n = int(rng.integers(3, 7))
+        angles = np.sort(rng.uniform(-50, 50, n)) + 180  # pointing to image-left (outward for R side)
+        for k, a in enumerate(angles):
+            p = _arc(canthus, a, rng.uniform(4, 9), rng.uniform(10, 24), rng.uniform(-0.15, 0.15))
+            p = _wobble(p, rng, 0.5)
+            out.append(Element("dynamic", "crow", "crow_" + side, _side_points(p, side, rng, asym),
+                               width=rng.uniform(1.0, 1.6), depth=WRINKLE_DEPTH * rng.uniform(0.6, 1.1),
+                               rest_max=0.4, onset=rng.uniform(28, 50), threshold=rng.uniform(0, 0.4),
+                               shoulder=0.3))
+
+
+def _under_eye(rng, out: list, asym: float) -> None:
+    lid = np.array([_L(36), _L(41), _L(40), _L(39)])
+    for side in "RL":
+        for k in range(int(rng.integers(1, 4))):
+            off = rng.uniform(5, 9) + 4.5 * k
+            p = _bezier(lid[0] + [off * 0.6, -3], 0.5 * (lid[1] + lid[2]) + [off + 2, 0], lid[3] + [off * 0.7, 2])
+            out.append(Element("dynamic", "undereye", "undereye_" + side, _side_points(_wobble(p, rng, 0.6), side, rng, asym),
+                               width=rng.uniform(1.0, 1.6), depth=WRINKLE_DEPTH * rng.uniform(0.5, 0.9),
+                               rest_max=0.7, onset=rng.uniform(25, 55), threshold=rng.uniform(0, 0.4)))
+
+
+def _nasolabial(rng, out: list, asym: float) -> None:
+    for side in "RL":
+        top = _L(31) + [rng.uniform(-7, -2), rng.uniform(-9, -5)]
+        end = _L(48) + [rng.uniform(8, 18), rng.uniform(-12, -5)]
+        ctrl = 0.5 * (top + end) + [0, -rng.uniform(4, 10)]
+        p = _wobble(_bezier(top, ctrl, end, 30), rng, 0.5)
+        out.append(Element("dynamic", "nasolabial", "nasolabial_" + side, _side_points(p, side, rng, asym),
+                           width=rng.uniform(1.8, 2.8), depth=WRINKLE_DEPTH * rng.uniform(1.0, 1.5),
+                           rest0=rng.uniform(0.35, 0.6), rest_max=0.6, onset=16, threshold=0.0,
+                           taper_power=0.4, shoulder=0.4))
+        if rng.uniform() < 0.6:  # a second, lateral smile line
+            q = p[6:] + [rng.uniform(1, 4), -rng.uniform(4, 8)]
+            out.append(Element("dynamic", "nasolabial", "nasolabial_" + side, _side_points(q, side, rng, asym),
+                               width=rng.uniform(1.2, 2.0), depth=WRINKLE_DEPTH * rng.uniform(0.5, 0.9),
+                               rest_max=0.4, onset=rng.uniform(30, 55), threshold=rng.uniform(0.15, 0.45)))
+        # cheek bunching lateral to the fold (positive, broad)
+        c = 0.5 * (top + end) + [0, -14]
+        out.append(Element("blob", "nasolabial", "nasolabial_" + side, _side_points(c[None], side, rng, asym),
+                           depth=WRINKLE_DEPTH * 0.5, sign=1.0, radius=(9.0, 6.0, 35.0 if side == "R" else -35.0)))
+
+
+def _bunny(rng, out: list, asym: float) -> None:
+    for side in "RL":
+        for k in range(int(rng.integers(2, 5))):
+            start = np.array([rng.uniform(88, 108), MID_COL - rng.uniform(5, 9)])
+            p = _arc(start, rng.uniform(195, 230), 0, rng.uniform(7, 14), rng.uniform(-0.2, 0.2), 10)
+            out.append(Element("dynamic", "bunny", "bunny_" + side, _side_points(p, side, rng, asym),
+                               width=rng.uniform(1.0, 1.5), depth=WRINKLE_DEPTH * rng.uniform(0.6, 1.0),
+                               rest_max=0.2, onset=50, threshold=rng.uniform(0, 0.4)))
+
+
+def _perioral(rng, out: list) -> None:
+    for k in range(int(rng.integers(4, 12))):
+        upper = rng.uniform() < 0.6
+        c = rng.uniform(98, 158)
+        if abs(c - MID_COL) < 6:
+            continue
+        if upper:
+            y0 = np.interp(c, [92, 111, 128, 144, 162], [176, 165, 165, 165, 176]) - 1.5
+            p = _arc((y0, c), 90 + rng.uniform(-20, 20) + (c - MID_COL) * 0.4, 0, rng.uniform(5, 11), rng.uniform(-0.2, 0.2), 8)
+        else:
+            y0 = np.interp(c, [92, 114, 128, 138, 162], [180, 188, 190, 188, 180]) + 1.5
+            p = _arc((y0, c), -90 + rng.uniform(-20, 20) - (c - MID_COL) * 0.4, 0, rng.uniform(4, 9), rng.uniform(-0.2, 0.2), 8)
+        out.append(Element("dynamic", "perioral", "perioral", p, width=rng.uniform(0.9, 1.3),
+                           depth=WRINKLE_DEPTH * rng.uniform(0.5, 0.9), rest_max=0.6, onset=rng.uniform(40, 65),
+                           threshold=rng.uniform(0, 0.4), shoulder=0.3))
+
+
+def _chin(rng, out: list) -> None:
+    y = _L(57)[0] + rng.uniform(11, 16)
+    p = _bezier((y + 3, MID_COL - 18), (y - 3, MID_COL), (y + 3, MID_COL + 18), 16)
+    out.append(Element("dynamic", "mentolabial", "mentolabial", p, width=rng.uniform(1.6, 2.4),
+                       depth=WRINKLE_DEPTH * rng.uniform(0.7, 1.2), rest0=0.3, rest_max=0.5, onset=30,
+                       threshold=0.0))
+    for k in range(int(rng.integers(8, 16))):  # dimpling ("peau d'orange") of the mentalis
+        c = np.array([rng.uniform(y + 6, y + 30), MID_COL + rng.uniform(-20, 20)])
+        r = rng.uniform(1.5, 3.0)
+        out.append(Element("blob", "chin", "chin", c[None], depth=WRINKLE_DEPTH * rng.uniform(0.4, 0.9),
+                           radius=(r, r * rng.uniform(0.8, 1.4), rng.uniform(0, 180)), threshold=rng.uniform(0, 0.3)))
+    out.append(Element("blob", "chin", "chin", np.array([[y + 18, MID_COL]]), depth=WRINKLE_DEPTH * 0.4,
+                       sign=1.0, radius=(10.0, 16.0, 0.0)))
+
+
+def _marionette(rng, out: list, asym: float) -> None:
+    for side in "RL":
+        start = _L(48) + [rng.uniform(3, 6), rng.uniform(-3, 0)]
+        p = _arc(start, rng.uniform(-110, -95), 0, rng.uniform(16, 28), rng.uniform(-0.15, 0.1), 14)
+        out.append(Element("dynamic", "marionette", "marionette_" + side, _side_points(p, side, rng, asym),
+                           width=rng.uniform(1.4, 2.2), depth=WRINKLE_DEPTH * rng.uniform(0.7, 1.1),
+                           rest_max=0.7, onset=rng.uniform(35, 55), threshold=rng.uniform(0, 0.2)))
+        d = _L(48) + [rng.uniform(-6, 4), -rng.uniform(6, 10)]
+        q = _arc(d, rng.uniform(-100, -70), -5, rng.uniform(10, 16), rng.uniform(-0.2, 0.2), 10)
+        out.append(Element("dynamic", "dimple", "dimple_" + side, _side_points(q, side, rng, asym),
+                           width=rng.uniform(1.3, 2.0), depth=WRINKLE_DEPTH * rng.uniform(0.6, 1.0),
+                           rest_max=0.2, onset=45, threshold=rng.uniform(0, 0.3)))
+
+
+def _features(rng, out: list, asym: float) -> None:
+    """Anatomy that the real high-passed maps show at every expression: eyes, nose, lips."""
+    j = lambda: rng.normal(0, 0.6, 2)  # noqa: E731
+    for side, idx in (("R", (36, 37, 38, 39, 40, 41)), ("L", (45, 44, 43, 42, 47, 46))):
+        ring = np.array([_L(i) for i in idx])
+        upper, lower = ring[[0, 1, 2, 3]], np.vstack([ring[[3, 4, 5, 0]]])
+        up = _bezier(upper[0] + j(), 0.5 * (upper[1] + upper[2]) + [-3, 0], upper[3] + j())
+        lo = _bezier(lower[0], 0.5 * (lower[1] + lower[2]) + [2.5, 0], lower[3])
+        g = "eyelid_" + side
+        out.append(Element("feature", "eye", "none", up, width=1.3, depth=FEATURE_DEPTH, taper_power=0.25))
+        out.append(Element("feature", "eye", "none", lo, width=1.2, depth=FEATURE_DEPTH * 0.7, taper_power=0.25))
+        crease = up + [-rng.uniform(5, 8), 0]
+        out.append(Element("feature", "eye", g, crease, width=1.3, depth=FEATURE_DEPTH * rng.uniform(0.4, 0.7),
+                           dyn=0.6, taper_power=0.5))
+        ctr = ring.mean(0)
+        out.append(Element("blob", "eye", "none", (ctr + [0.5, 0])[None], depth=FEATURE_DEPTH * 0.7, sign=1.0,
+                           radius=(5.5, 15.0, 0.0)))
+        # closed lids crinkle: short lines on the upper lid
+        for k in range(3):
+            p = _bezier(up[4] + [-2.0 - 1.5 * k, 0], up[12] + [-3.5 - 1.5 * k, 0], up[20] + [-2.0 - 1.5 * k, 0], 10)
+            out.append(Element("dynamic", "eyelid", g, p, width=0.9, depth=WRINKLE_DEPTH * 0.5,
+                               threshold=0.3 + 0.15 * k))
+    for side in "RL":  # alar crease and nostril
+        a = _L(31)
+        p = _bezier(a + [-14, 3], a + [-6, -10], a + [6, 2], 20)
+        out.append(Element("feature", "nose", "nasolabial_" + side, _side_points(p, side, rng, asym), width=1.6,
+                           depth=FEATURE_DEPTH * rng.uniform(0.9, 1.2), dyn=0.3, taper_power=0.3))
+        out.append(Element("blob", "nose", "none", _side_points((a + [2, 6])[None], side, rng, asym),
+                           depth=FEATURE_DEPTH * 1.2, radius=(2.5, 4.0, 20.0 if side == "R" else -20.0)))
+        out.append(Element("blob", "nose", "none", _side_points((a + [-5, 1])[None], side, rng, asym),
+                           depth=FEATURE_DEPTH * 0.6, sign=1.0, radius=(5.0, 4.0, 0.0)))
+    mouth = np.array([_L(i) for i in (48, 60, 61, 62, 63, 64, 54)])
+    out.append(Element("feature", "lip", "none", mouth, width=1.5, depth=FEATURE_DEPTH * 1.2, taper_power=0.15))
+    upper = np.array([_L(i) for i in (48, 49, 50, 51, 52, 53, 54)]) + [-1.5, 0]
+    lower = np.array([_L(i) for i in (54, 55, 56, 57, 58, 59, 48)]) + [1.5, 0]
+    for p in (upper, lower):
+        out.append(Element("feature", "lip", "lip", p, width=1.3, depth=FEATURE_DEPTH * rng.uniform(0.4, 0.7),
+                           dyn=0.3, taper_power=0.3))
+    out.append(Element("blob", "lip", "none", np.array([[_L(51)[0] + 4, MID_COL]]), depth=FEATURE_DEPTH * 0.5,
+                       sign=1.0, radius=(2.5, 20.0, 0.0)))
+    out.append(Element("blob", "lip", "none", np.array([[_L(57)[0] - 5, MID_COL]]), depth=FEATURE_DEPTH * 0.5,
+                       sign=1.0, radius=(3.0, 19.0, 0.0)))
+
+
+_FINE_AREAS = (  # (centre row, centre col, half-height, half-width, direction deg, spread deg) for fine lines;
+    # repeated entries weight the draw towards where the real masks are densest (forehead, glabella, eyes, chin)
+    (20, 128, 14, 58, 0, 15), (20, 128, 14, 58, 0, 15), (20, 128, 14, 58, 0, 40), (100, 60, 14, 18, 120, 30),
+    (100, 196, 14, 18, 60, 30), (150, 55, 22, 18, 100, 25), (150, 200, 22, 18, 80, 25), (125, 128, 6, 6, 0, 60),
+    (212, 128, 14, 28, 0, 60), (212, 128, 14, 28, 90, 40), (62, 128, 10, 10, 90, 25), (62, 128, 10, 10, 0, 30),
+    (92, 86, 6, 18, 0, 25), (92, 170, 6, 18, 0, 25), (70, 86, 5, 20, 0, 20), (70, 170, 5, 20, 0, 20),
+)
+
+
+def _fine_line(rng: np.random.Generator, onset: float | None = None) -> Element:
+    """One short static line at a plausible place (fine wrinkles; also what `with_line_edit` adds)."""
+    cy, cx, hy, hx, ang, spread = _FINE_AREAS[int(rng.integers(len(_FINE_AREAS)))]
+    c = np.array([cy + rng.uniform(-hy, hy), cx + rng.uniform(-hx, hx)])
+    a = ang + rng.uniform(-spread, spread) + (180 if rng.uniform() < 0.5 else 0)
+    p = _arc(c, a, -rng.uniform(3, 8), rng.uniform(7, 18), rng.uniform(-0.25, 0.25), 10)
+    return Element("static", "fine", "none", p, width=rng.uniform(0.9, 1.4),
+                   depth=WRINKLE_DEPTH * rng.uniform(0.45, 0.8), rest0=float(rng.uniform(0.0, 0.7) ** 2),
+                   rest_max=1.0,
+                   onset=rng.uniform(16, 60) if onset is None else onset)
+
+
+def sample_identity(rng: np.random.Generator) -> Identity:
+    """A random person: outline, skin, static and dynamic wrinkles, per-family gains (all seeded by `rng`)."""
+    seed = int(rng.integers(2**63))
+    g = np.random.default_rng(seed)
+    asym = g.uniform(0.3, 1.5)
+    els: list[Element] = []
+    _features(g, els, asym)
+    _forehead(g, els)
+    _glabella(g, els, asym)
+    _crows_feet(g, els, asym)
+    _under_eye(g, els, asym)
+    _nasolabial(g, els, asym)
+    _bunny(g, els, asym)
+    _perioral(g, els)
+    _chin(g, els)
+    _marionette(g, els, asym)
+    els += [_fine_line(g) for _ in range(int(g.integers(40, 100)))]
+    families = {e.family for e in els}
+    gains = {f: float(g.lognormal(0, 0.3)) for f in sorted(families)}
+    gains["eye"] = gains["nose"] = gains["lip"] = float(g.uniform(0.8, 1.2))
+    return Identity(
+        seed=seed, elements=tuple(els), gains=gains, texture_seed=int(g.integers(2**63)),
+        noise_amp=float(g.uniform(*SKIN_NOISE_AMP)), noise_slope=float(g.uniform(*SKIN_SLOPE)),
+        pore_density=float(g.uniform(*PORE_DENSITY)), pore_depth=float(g.uniform(*PORE_DEPTH)),
+        pore_size=float(g.uniform(0.7, 1.1)), brow_hair=float(g.uniform(0.05, 0.12)),
+        beard=float(g.uniform(0.02, 0.06)) if g.uniform() < 0.35 else 0.0, rim=float(g.uniform(*RIM_AMP)),
+        edge_jitter=tuple(float(x) for x in g.normal(0, 2.5, 12)), asymmetry=float(asym))
+
+
+# ---- rendering -----------------------------------------------------------------------------------------------
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3 - 2 * x)
+
+
+def amplitudes(identity: Identity, expression: np.ndarray, age: float) -> np.ndarray:
+    """Signed depth (model units) of every element of `identity` under `expression` and `age`."""
+    c = _textures(identity)
+    e = np.clip(np.asarray(expression, np.float32).reshape(N_CHANNELS), 0.0, 1.0)
+    drive = np.clip(_DRIVE_MATRIX @ e, 0.0, 1.0)[c["drive_idx"]]
+    a = float(np.clip(age, AGE_MIN, AGE_MAX))
+    rest = c["rest0"] + c["rest_max"] * np.clip((a - c["onset"]) / 25.0, 0.0, 1.0)
+    dyn = c["dyn"] * _smoothstep((drive - c["thr"]) / 0.5)
+    aging = 1.0 + 0.5 * np.clip((a - 25.0) / 45.0, 0.0, 1.0) * (1 - c["feature"])
+    stretch = 1.0 - c["stretched"] * (0.6 * e[_ch("cheekPuff")] + 0.2 * e[_ch("jawOpen")])
+    return (c["depth"] * (rest + dyn) * aging * stretch).astype(np.float32)
+
+
+def render(identity: Identity, expression: np.ndarray, age: float) -> tuple[np.ndarray, np.ndarray]:
+    """Render (displacement float32 (256, 256) model units, lines bool (256, 256)) for one expression and age.
+
+    The displacement is high-passed (Gaussian sigma 10 inside the face) and exactly 0 outside the face
+    mask; `lines` holds the 1-px centrelines of the wrinkles and creases whose valley is at least
+    VISIBLE_DEPTH deep. Deterministic: equal inputs give equal outputs.
+    """
+    import cv2
+
+    c = _textures(identity)
+    a = float(np.clip(age, AGE_MIN, AGE_MAX))
+    w_old = (a - AGE_MIN) / (AGE_MAX - AGE_MIN)
+    d = (1 - w_old) * c["young"] + w_old * c["old"] + c["hair"] + c["rim"]
+    amps = amplitudes(identity, expression, a)
+    lines = np.zeros(SIZE * SIZE, bool)
+    for e, amp in zip(identity.elements, amps):
+        if abs(amp) < 1e-4:
+            continue
+        r0, c0, patch, pix, taper = _template(e)
+        if patch.size:
+            d[r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] += amp * patch
+        if pix.size and amp < 0:
+            lines[pix[-amp * taper >= VISIBLE_DEPTH]] = True
+    mask = c["mask"]
+    d = d * mask
+    d = d - cv2.GaussianBlur(d, (0, 0), HIGH_PASS_SIGMA) / c["norm"]
+    d = np.where(mask, d, 0.0).astype(np.float32)
+    return d, lines.reshape(SIZE, SIZE) & mask
+
+
+# ---- line edits and expressions ------------------------------------------------------------------------------
+
+def with_line_edit(identity: Identity, rng: np.random.Generator, age: float | None = None) -> Identity:
+    """The same person with one static wrinkle line added (at a plausible place) or one removed.
+
+    With `age`, a removed line is one visible at neutral at that age (so the pair differs) and an added
+    line is visible at that age; without, the removed line is the earliest-onset static one of a random
+    pick of three, and the added line shows from age 16. Texture and the other elements are shared.
+    """
+    static = [i for i, e in enumerate(identity.elements) if e.kind == "static"]
+    if age is not None:  # keep lines that show at neutral with >= 8 pixels no other line covers
+        amps = amplitudes(identity, np.zeros(N_CHANNELS, np.float32), age)
+        mask = _textures(identity)["mask"].ravel()
+        vis = {}
+        for i, (e, amp) in enumerate(zip(identity.elements, amps)):
+            pix, taper = _template(e)[3:]
+            if pix.size and amp < 0:
+                vis[i] = pix[(-amp * taper >= VISIBLE_DEPTH) & mask[pix]]
+        cover = np.bincount(np.concatenate(list(vis.values()) + [np.zeros(0, np.int64)]), minlength=SIZE * SIZE)
+        static = [i for i in static if i in vis and (cover[vis[i]] == 1).sum() >= 8]
+    els = list(identity.elements)
+    if static and rng.uniform() < 0.5:
+        if age is None:
+            pick = rng.choice(static, min(3, len(static)), replace=False)
+            drop = min(pick, key=lambda i: els[i].onset)
+        else:
+            drop = static[int(rng.integers(len(static)))]
+        del els[int(drop)]
+    else:
+        new = _fine_line(rng, onset=16.0)
+        new.depth = WRINKLE_DEPTH * rng.uniform(0.7, 1.1)
+        els.append(new)
+    cache = {k: v for k, v in identity._cache.items() if k in ("mask", "norm", "young", "old", "hair", "rim")}
+    return dataclasses.replace(identity, elements=tuple(els), _cache=cache)
+
+
+_KEYS = np.stack([KEY_EXPRESSIONS[k] for k in KEY_EXPRESSIONS]).astype(np.float32)
+
+
+def random_expression(rng: np.random.Generator) -> np.ndarray:
+    """A plausible 51-vector in [0, 1]: a key expression (scaled), a blend of two or three, or sparse channels."""
+    kind = rng.uniform()
+    if kind < 0.3:
+        e = _KEYS[int(rng.integers(len(_KEYS)))] * rng.uniform(0.5, 1.4)
+    elif kind < 0.7:
+        idx = rng.choice(len(_KEYS), int(rng.integers(2, 4)), replace=False)
+        e = (rng.dirichlet(np.ones(len(idx))) * rng.uniform(0.8, 2.0)) @ _KEYS[idx]
+    else:
+        e = np.zeros(N_CHANNELS, np.float32)
+        ch = rng.choice(N_CHANNELS, int(rng.integers(1, 6)), replace=False)
+        e[ch] = rng.uniform(0.2, 1.0, len(ch))
+        if rng.uniform() < 0.5:  # symmetric partner for sided channels
+            e = np.maximum(e, _mirror_channels(e))
+    return np.clip(e, 0.0, 1.0).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=1)
+def _partner() -> np.ndarray:
+    from ..vocabulary import CHANNELS
+
+    p = np.arange(N_CHANNELS)
+    for ch in CHANNELS:
+        if ch.facescape.endswith(("_L", "_R")):
+            other = ch.facescape[:-1] + ("R" if ch.facescape.endswith("L") else "L")
+            p[ch.index] = next(c.index for c in CHANNELS if c.facescape == other)
+    return p
+
+
+def _mirror_channels(e: np.ndarray) -> np.ndarray:
+    return e[_partner()]

@@ -1,0 +1,385 @@
+"""Evaluate a detail model on a FaceScape-format folder: the paper's metrics, beside the static-copy baseline.
+
+    python -m semm_model.evaluate --data DIR [--ids A,B] [--model PATH | random:small] \\
+        --lpips-weights lpips_alex_v0.1.npz [--json OUT] [--out DIR] [--quick]
+
+Per subject and overall:
+
+- reconstruction: encode each map with its line mask, decode; LPIPS and L1;
+- expression editing (expression only, T_age is not applied): from `1_neutral` to each other key expression,
+  and all-to-all (every expression to every other, 20 x 19 per subject; `--quick` skips it), against the
+  real map; the static-copy baseline (the input map as the prediction) beside every figure; the change
+  correlation: Pearson correlation of (prediction - input) with (target - input), averaged over pairs;
+- age: encode neutral, edit to 20, 30, ..., 70 years; the wrinkle energy (mean squared high-pass
+  displacement) must rise at every step (`age_monotonic`);
+- structure: the neutral line map with one synthetic cheek stroke added and one line component removed;
+  encode with the edited lines, `generate`, and score the lines of the output (extracted from the
+  displacement, and read from the distance-field channel) against the edited map at 2 px (`line_f1`).
+
+Conventions: L1 is the mean absolute difference in model units over the face region, the pixels where the
+real (target) map is non-zero (the scan's coverage; about 82 % of the frame), and the change correlation
+uses the same pixels. LPIPS is `semm_model.lpips` on the whole map (clamped model units, grey to RGB).
+Figures are means over maps (pairs) per subject, and means over subjects overall. Exit code 2 with a
+one-line reason for a missing data folder, weights file or model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .data.facescape import FaceScapeFolder
+from .errors import SEMMError
+from .vocabulary import key_expression
+
+NEUTRAL = "1_neutral"
+AGES = (20, 30, 40, 50, 60, 70)
+GRID_EXPRESSIONS = ("2_smile", "4_anger", "19_brow_raiser")
+LINE_TOLERANCE = 2.0
+SUMMARY_KEYS = ("recon_lpips", "recon_l1", "edit_lpips_from_neutral", "edit_l1_from_neutral",
+                "static_lpips_from_neutral", "static_l1_from_neutral", "change_correlation", "edit_lpips_all",
+                "edit_l1_all", "static_lpips_all", "static_l1_all", "change_correlation_all", "age_monotonic",
+                "line_f1", "line_f1_distance_field", "line_f1_static", "added_line_recall",
+                "removed_line_residual")
+
+
+# ---------------------------------------------------------------------------------------------- metrics
+
+def l1(prediction: np.ndarray, target: np.ndarray) -> float:
+    """Mean absolute difference over the face region (pixels where `target` is non-zero)."""
+    face = target != 0
+    return float(np.abs(prediction - target)[face].mean()) if face.any() else float("nan")
+
+
+def change_correlation(prediction: np.ndarray, source: np.ndarray, target: np.ndarray) -> float:
+    """Pearson correlation of (prediction - source) with (target - source) over the target's face region;
+    NaN when either change is constant there (e.g. the static copy)."""
+    face = (target != 0) & (source != 0)
+    a, b = (prediction - source)[face].astype(np.float64), (target - source)[face].astype(np.float64)
+    a, b = a - a.mean(), b - b.mean()
+    denom = np.sqrt((a * a).sum() * (b * b).sum())
+    return float((a * b).sum() / denom) if denom > 0 else float("nan")
+
+
+def wrinkle_energy(displacement: np.ndarray, face: np.ndarray) -> float:
+    """Mean squared high-pass displacement (model units squared) over `face`."""
+    from .high_pass import high_pass
+
+    return float((high_pass(displacement)[face] ** 2).mean())
+
+
+def _mean(values) -> float | None:
+    values = [v for v in values if v is not None and np.isfinite(v)]
+    return float(np.mean(values)) if values else None
+
+
+# ---------------------------------------------------------------------------------------------- structure
+
+def _stroke_centre(lines: np.ndarray, face: np.ndarray) -> tuple[int, int]:
+    """The cheek pixel farthest from existing lines (both cheeks searched; inside the face)."""
+    from scipy import ndimage
+
+    from .data.landmarks import LANDMARKS_RC as L
+
+    box = np.zeros_like(face)
+    r0, r1 = int(L[31, 0]) - 25, int(L[48, 0]) - 5  # subject's right cheek, image left
+    box[r0:r1, int(L[2, 1]) + 15:int(L[48, 1]) - 5] = True
+    r0, r1 = int(L[35, 0]) - 25, int(L[54, 0]) - 5  # left cheek, image right
+    box[r0:r1, int(L[54, 1]) + 5:int(L[13, 1]) - 15] = True
+    inner = ndimage.binary_erosion(face, iterations=16)
+    far = ndimage.distance_transform_edt(~lines) if lines.any() else np.full(face.shape, 1e3)
+    score = np.where(box & inner, far, -1)
+    r, c = np.unravel_index(np.argmax(score), score.shape)
+    return int(r), int(c)
+
+
+def edit_line_map(lines: np.ndarray, face: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A structure edit of a line map: (edited lines, the added stroke, the removed component).
+
+    Adds a 3 px wide curved stroke about 26 px long (the masks' own width) in the cheek where no line is
+    near, and removes the largest 8-connected line component that lies inside the face (at least 8 px from
+    the scan's border, so a real wrinkle rather than the hairline).
+    """
+    import cv2
+    from scipy import ndimage
+
+    r, c = _stroke_centre(lines, face)
+    t = np.linspace(0, 1, 32)[:, None]
+    p0, p1, p2 = np.array([c - 12, r - 8]), np.array([c + 2, r + 4]), np.array([c + 10, r + 12])
+    curve = ((1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t ** 2 * p2).round().astype(np.int32)
+    canvas = np.zeros(lines.shape, np.uint8)
+    cv2.polylines(canvas, [curve[:, None]], False, 1, thickness=3)
+    added = (canvas > 0) & face & ~lines
+    inner = ndimage.binary_erosion(face, iterations=8)
+    labels, count = ndimage.label(lines, structure=np.ones((3, 3), bool))
+    removed = np.zeros_like(lines)
+    if count:
+        sizes = np.bincount(labels.ravel(), minlength=count + 1)
+        outside = np.unique(labels[lines & ~inner])
+        sizes[outside] = 0
+        sizes[0] = 0
+        if sizes.max() > 0:
+            removed = labels == int(np.argmax(sizes))
+    return (lines & ~removed) | added, added, removed
+
+
+def _near(pixels: np.ndarray, lines: np.ndarray, tolerance: float = LINE_TOLERANCE) -> float | None:
+    """Fraction of `pixels` within `tolerance` of a line pixel."""
+    from scipy import ndimage
+
+    if not pixels.any():
+        return None
+    if not lines.any():
+        return 0.0
+    return float((ndimage.distance_transform_edt(~lines)[pixels] <= tolerance).mean())
+
+
+def structure_scores(model, displacement: np.ndarray, lines: np.ndarray) -> tuple[dict, dict]:
+    """Line F1 of the output against an edited line map (see `edit_line_map`); also the pictures."""
+    from .distance_field import LINE_VALUE, TRUNCATION
+    from .wrinkle_lines import extract_lines, line_scores
+
+    face = displacement != 0
+    edited, added, removed = edit_line_map(lines, face)
+    field, out = model.generate(model.encode(displacement, lines=edited))
+    half_pixel = 0.5 / 256 / TRUNCATION / 10  # distance-field units of half a pixel
+    from_field = (field <= LINE_VALUE + half_pixel) & face
+    from_map = extract_lines(out, roi=face)
+    static = extract_lines(displacement, roi=face)
+    return {
+        "line_f1": line_scores(from_map, edited, LINE_TOLERANCE)["f1"],
+        "line_f1_distance_field": line_scores(from_field, edited, LINE_TOLERANCE)["f1"],
+        "line_f1_static": line_scores(static, edited, LINE_TOLERANCE)["f1"],
+        "added_line_recall": _near(added, from_map),
+        "removed_line_residual": _near(removed, from_map),
+    }, {"edited_lines": edited, "output": out, "output_lines": from_map}
+
+
+# ---------------------------------------------------------------------------------------------- evaluation
+
+def _pairs_lpips(lpips, pred_feats, target_feats, targets: list[int]) -> np.ndarray:
+    import torch
+
+    with torch.inference_mode():
+        idx = torch.as_tensor(targets)
+        return lpips.compare(pred_feats, [f[idx] for f in target_feats]).numpy()
+
+
+def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_all: bool = True,
+                     progress=None) -> tuple[dict, list[tuple[str, np.ndarray]]]:
+    """All figures for one subject, and its row of the picture grid (label, map) tiles."""
+    names = data.expressions(subject)
+    maps = np.stack([data.displacement(subject, e) for e in names])
+    lines = [data.lines(subject, e) for e in names]
+    target_feats = lpips.embed(maps)
+    codes = [model.encode(d, lines=l) for d, l in zip(maps, lines)]
+    recon = np.stack([model.decode(c) for c in codes])
+    res: dict = {"expressions": len(names)}
+    res["recon_lpips"] = float(_pairs_lpips(lpips, lpips.embed(recon), target_feats, list(range(len(names)))).mean())
+    res["recon_l1"] = float(np.mean([l1(p, t) for p, t in zip(recon, maps)]))
+    if progress is not None:
+        progress.update(1)
+
+    n = names.index(NEUTRAL) if NEUTRAL in names else None
+    sources = range(len(names)) if all_to_all else ([] if n is None else [n])
+    rows, previews = [], {}
+    for i in sources:
+        js = [j for j in range(len(names)) if j != i]
+        preds = np.stack([model.decode(model.edit(codes[i], expression=key_expression(names[j]))) for j in js])
+        edit = _pairs_lpips(lpips, lpips.embed(preds), target_feats, js)
+        static = _pairs_lpips(lpips, [f[[i] * len(js)] for f in target_feats], target_feats, js)
+        for k, j in enumerate(js):
+            rows.append({"source": names[i], "target": names[j], "edit_lpips": float(edit[k]),
+                         "static_lpips": float(static[k]), "edit_l1": l1(preds[k], maps[j]),
+                         "static_l1": l1(maps[i], maps[j]),
+                         "change_correlation": change_correlation(preds[k], maps[i], maps[j])})
+            if i == n and names[j] in GRID_EXPRESSIONS:
+                previews[names[j]] = (preds[k], maps[j])
+        if progress is not None:
+            progress.update(1)
+
+    def summary(selected: list[dict], suffix: str) -> None:
+        for key in ("edit_lpips", "edit_l1", "static_lpips", "static_l1"):
+            res[f"{key}_{suffix}"] = _mean(r[key] for r in selected)
+        res["change_correlation" + ("" if suffix == "from_neutral" else "_all")] = \
+            _mean(r["change_correlation"] for r in selected)
+
+    from_neutral = [r for r in rows if r["source"] == NEUTRAL]
+    summary(from_neutral, "from_neutral")
+    summary(rows if all_to_all else [], "all")
+    res["per_expression_from_neutral"] = {r["target"]: {k: r[k] for k in ("edit_lpips", "static_lpips", "edit_l1",
+                                                                          "static_l1", "change_correlation")}
+                                          for r in from_neutral}
+    tiles: list[tuple[str, np.ndarray]] = []
+    if n is not None:
+        neutral = maps[n]
+        energies = [wrinkle_energy(model.decode(model.edit(codes[n], age=a)), neutral != 0) for a in AGES]
+        res["age_energy"] = dict(zip(map(str, AGES), energies))
+        res["age_monotonic"] = bool(np.all(np.diff(energies) > 0))
+        scores, _ = structure_scores(model, neutral, lines[n])
+        res.update(scores)
+        tiles.append((f"{subject} {NEUTRAL}", neutral))
+        for name in GRID_EXPRESSIONS:
+            if name in previews:
+                tiles += [(f"pred {name}", previews[name][0]), (f"real {name}", previews[name][1])]
+    else:
+        res["age_monotonic"] = None
+    if progress is not None:
+        progress.update(1)
+    return res, tiles
+
+
+def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, all_to_all: bool = True,
+             show_progress: bool = True) -> tuple[dict, list[list[tuple[str, np.ndarray]]]]:
+    """Every figure per subject and overall (JSON-ready), and the picture grid's rows."""
+    from tqdm import tqdm
+
+    ids = data.subjects if ids is None else ids
+    steps = sum(2 + (len(data.expressions(s)) if all_to_all else 1) for s in ids)
+    per_subject, grid = {}, []
+    start = time.perf_counter()
+    with tqdm(total=steps, desc="evaluate", unit="step", file=sys.stderr, disable=not show_progress) as bar:
+        for s in ids:
+            bar.set_postfix_str(f"subject {s}")
+            per_subject[s], tiles = evaluate_subject(model, lpips, data, s, all_to_all, bar)
+            grid.append(tiles)
+    overall: dict = {}
+    for key in SUMMARY_KEYS:
+        values = [r.get(key) for r in per_subject.values()]
+        overall[key] = _mean([float(v) for v in values if v is not None])
+    overall.update({
+        "subjects": list(ids), "all_to_all": all_to_all, "seconds": round(time.perf_counter() - start, 1),
+        "conventions": {
+            "lpips": "LPIPS v0.1 AlexNet on the displacement in model units, clamped to [-1, 1], grey to RGB",
+            "l1": "mean |prediction - target| in model units over pixels where the real target map != 0",
+            "editing": "expression only (T_exp); age unchanged (T_age not applied)",
+            "static": "the input map itself as the prediction",
+            "age_monotonic": f"fraction of subjects whose wrinkle energy rises at every step of ages {list(AGES)}",
+            "line_f1": f"F1 at {LINE_TOLERANCE:g} px of lines extracted from the output displacement against "
+                       "the edited line map (one cheek stroke added, one component removed)",
+        },
+        "per_subject": per_subject,
+    })
+    return overall, grid
+
+
+# ---------------------------------------------------------------------------------------------- reports
+
+_COLUMNS = (("recon LPIPS", "recon_lpips"), ("recon L1", "recon_l1"),
+            ("edit LPIPS (neutral)", "edit_lpips_from_neutral"), ("static LPIPS (neutral)", "static_lpips_from_neutral"),
+            ("edit L1 (neutral)", "edit_l1_from_neutral"), ("static L1 (neutral)", "static_l1_from_neutral"),
+            ("change corr", "change_correlation"), ("edit LPIPS (all)", "edit_lpips_all"),
+            ("static LPIPS (all)", "static_lpips_all"), ("age monotonic", "age_monotonic"),
+            ("line F1", "line_f1"), ("line F1 (DF)", "line_f1_distance_field"), ("line F1 (static)", "line_f1_static"))
+
+
+def _cell(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return f"{value:.4f}"
+
+
+def markdown_table(result: dict) -> str:
+    """The per-subject and overall figures as a Markdown table."""
+    lines = ["| subject | " + " | ".join(c for c, _ in _COLUMNS) + " |", "|---" * (len(_COLUMNS) + 1) + "|"]
+    for s, r in result["per_subject"].items():
+        lines.append(f"| {s} | " + " | ".join(_cell(r.get(k)) for _, k in _COLUMNS) + " |")
+    lines.append("| **overall** | " + " | ".join(_cell(result.get(k)) for _, k in _COLUMNS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_grid(path: Path, grid: list[list[tuple[str, np.ndarray]]]) -> None:
+    """One row per subject: neutral input, then (prediction, real) for a few expressions; 0.5 + d, clipped."""
+    import cv2
+
+    grid = [row for row in grid if row]
+    if not grid:
+        return
+    width = max(len(row) for row in grid)
+    size, header = 256, 20
+    canvas = np.full((len(grid) * (size + header), width * size), 255, np.uint8)
+    for r, row in enumerate(grid):
+        for c, (label, tile) in enumerate(row):
+            y, x = r * (size + header), c * size
+            canvas[y + header:y + header + size, x:x + size] = np.clip((0.5 + tile) * 255, 0, 255).astype(np.uint8)
+            cv2.putText(canvas, label, (x + 4, y + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, 0, 1, cv2.LINE_AA)
+    if not cv2.imwrite(str(path), canvas):
+        raise SEMMError(f"could not write {path}")
+
+
+def _json_ready(value):
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return None if not np.isfinite(value) else float(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+# ---------------------------------------------------------------------------------------------- command line
+
+def load_model(spec: str | None):
+    """`None` -> the bundled default; `random:CONFIG` -> an untrained model; anything else is a path."""
+    from .model import DetailModel
+
+    if spec is None:
+        return DetailModel.load()
+    if spec.startswith("random:"):
+        return DetailModel.random(spec.split(":", 1)[1] or "small", seed=0)
+    return DetailModel.load(spec)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m semm_model.evaluate",
+                                     description="Evaluate a SEMM detail model on a FaceScape-format folder.")
+    parser.add_argument("--data", type=Path, required=True, help="folder with ID/dpmap, ID/mask_simp_v6, subjects.tsv")
+    parser.add_argument("--ids", help="comma-separated subject ids (default: all)")
+    parser.add_argument("--model", help="model file; default the bundled model; random:small for an untrained one")
+    parser.add_argument("--lpips-weights", type=Path, required=True, help="lpips_alex_v0.1.npz")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="write every figure to this JSON file")
+    parser.add_argument("--out", type=Path, metavar="DIR", help="write evaluation.md and grid.png here")
+    parser.add_argument("--quick", action="store_true", help="skip the all-to-all editing (from neutral only)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    args = parser.parse_args(argv)
+    try:
+        from .lpips import LPIPS
+
+        data = FaceScapeFolder(args.data)
+        ids = None
+        if args.ids:
+            ids = [s.strip() for s in args.ids.split(",") if s.strip()]
+            unknown = [s for s in ids if s not in data.subjects]
+            if unknown:
+                raise SEMMError(f"unknown subject ids {', '.join(unknown)}; {args.data} has {', '.join(data.subjects)}")
+        lpips = LPIPS.from_npz(args.lpips_weights)
+        model = load_model(args.model)
+        result, grid = evaluate(model, lpips, data, ids, all_to_all=not args.quick, show_progress=not args.no_progress)
+        result["model"] = args.model or "bundled default"
+        result = _json_ready(result)
+        table = markdown_table(result)
+        print(table, end="")
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result, indent=1) + "\n")
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "evaluation.md").write_text(f"# SEMM evaluation: {result['model']} on {args.data}\n\n{table}")
+            write_grid(args.out / "grid.png", grid)
+    except (SEMMError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
