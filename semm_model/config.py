@@ -52,9 +52,10 @@ CONFIGS: dict[str, ModelConfig] = {
         name="small", generator_head_channels=(64, 96), generator_up_channels=(96, 96, 64, 32, 16),
         discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=512,
     ),
-    # Interactive playback: thin high-resolution layers, where the paper's decoder spends its time.
+    # Interactive playback (the bundled default): thin high-resolution layers, where the paper's decoder
+    # spends its time, and a lighter texture branch in the encoder.
     "realtime": ModelConfig(
-        name="realtime", generator_head_channels=(48, 64), generator_up_channels=(64, 64, 32, 16, 8),
+        name="realtime", encoder_global_channels=(256, 256), generator_head_channels=(48, 64), generator_up_channels=(64, 64, 32, 16, 8),
         discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=256,
     ),
     # For tests and smoke runs only: trains a step in well under a second on a CPU.

@@ -1,7 +1,7 @@
 """Evaluate a detail model on a FaceScape-format folder: the paper's metrics, beside the static-copy baseline.
 
     python -m semm_model.evaluate --data DIR [--ids A,B] [--model PATH | random:small] \\
-        --lpips-weights lpips_alex_v0.1.npz [--json OUT] [--out DIR] [--quick]
+        --lpips-weights lpips_alex_v0.1.npz [--json OUT] [--out DIR] [--quick] [--threads N]
 
 Per subject and overall:
 
@@ -9,18 +9,25 @@ Per subject and overall:
 - expression editing (expression only, T_age is not applied): from `1_neutral` to each other key expression,
   and all-to-all (every expression to every other, 20 x 19 per subject; `--quick` skips it), against the
   real map; the static-copy baseline (the input map as the prediction) beside every figure; the change
-  correlation: Pearson correlation of (prediction - input) with (target - input), averaged over pairs;
+  correlation: Pearson correlation of (prediction - input) with (target - input), averaged over pairs,
+  beside what a flat (all-zero) prediction scores: about 0.58 on the FaceScape sample, because the scan
+  noise of the input differs from the target's, so "forgetting" the input already correlates;
 - age: encode neutral, edit to 20, 30, ..., 70 years; the wrinkle energy (mean squared high-pass
   displacement) must rise at every step (`age_monotonic`);
 - structure: the neutral line map with one synthetic cheek stroke added and one line component removed;
   encode with the edited lines, `generate`, and score the lines of the output (extracted from the
-  displacement, and read from the distance-field channel) against the edited map at 2 px (`line_f1`).
+  displacement, and read from the distance-field channel) against the edited map at 2 px (`line_f1`,
+  `line_f1_distance_field`; `line_f1_static` scores the input's own lines, the copy baseline).
 
 Conventions: L1 is the mean absolute difference in model units over the face region, the pixels where the
-real (target) map is non-zero (the scan's coverage; about 82 % of the frame), and the change correlation
-uses the same pixels. LPIPS is `semm_model.lpips` on the whole map (clamped model units, grey to RGB).
+real (target) map is non-zero (the scan's coverage; about 82 % of the frame); the change correlation uses
+the pixels where both the input and the target are non-zero. LPIPS is `semm_model.lpips` on the whole map (clamped model units, grey to RGB).
 Figures are means over maps (pairs) per subject, and means over subjects overall. Exit code 2 with a
 one-line reason for a missing data folder, weights file or model.
+
+Cost: the full run on the 8-subject sample with the `small` config takes about 4 minutes on one CPU thread
+(all-to-all is nearly all of it; `--quick` about 30 s). On a machine that other jobs keep busy, `--threads 1`
+is many times faster than torch's default thread count.
 """
 
 from __future__ import annotations
@@ -41,11 +48,14 @@ NEUTRAL = "1_neutral"
 AGES = (20, 30, 40, 50, 60, 70)
 GRID_EXPRESSIONS = ("2_smile", "4_anger", "19_brow_raiser")
 LINE_TOLERANCE = 2.0
-SUMMARY_KEYS = ("recon_lpips", "recon_l1", "edit_lpips_from_neutral", "edit_l1_from_neutral",
-                "static_lpips_from_neutral", "static_l1_from_neutral", "change_correlation", "edit_lpips_all",
-                "edit_l1_all", "static_lpips_all", "static_l1_all", "change_correlation_all", "age_monotonic",
-                "line_f1", "line_f1_distance_field", "line_f1_static", "added_line_recall",
-                "removed_line_residual")
+SUMMARY_KEYS = (
+    "recon_lpips", "recon_l1",
+    "edit_lpips_from_neutral", "edit_l1_from_neutral", "static_lpips_from_neutral", "static_l1_from_neutral",
+    "edit_lpips_all", "edit_l1_all", "static_lpips_all", "static_l1_all",
+    "change_correlation", "flat_change_correlation", "change_correlation_all", "flat_change_correlation_all",
+    "age_monotonic", "line_f1", "line_f1_distance_field", "line_f1_static", "added_line_recall",
+    "removed_line_residual",
+)
 
 
 # ---------------------------------------------------------------------------------------------- metrics
@@ -57,7 +67,7 @@ def l1(prediction: np.ndarray, target: np.ndarray) -> float:
 
 
 def change_correlation(prediction: np.ndarray, source: np.ndarray, target: np.ndarray) -> float:
-    """Pearson correlation of (prediction - source) with (target - source) over the target's face region;
+    """Pearson correlation of (prediction - source) with (target - source) where both maps are non-zero;
     NaN when either change is constant there (e.g. the static copy)."""
     face = (target != 0) & (source != 0)
     a, b = (prediction - source)[face].astype(np.float64), (target - source)[face].astype(np.float64)
@@ -80,6 +90,18 @@ def _mean(values) -> float | None:
 
 # ---------------------------------------------------------------------------------------------- structure
 
+def _feature_region(shape: tuple[int, int], pad: int = 4) -> np.ndarray:
+    """Boxes around the eyes, the nostrils and the lips (landmarks 36-47, 31-35, 48-59), padded."""
+    from .data.landmarks import LANDMARKS_RC
+
+    region = np.zeros(shape, bool)
+    for group in ((36, 42), (42, 48), (31, 36), (48, 60)):
+        pts = LANDMARKS_RC[group[0]:group[1]]
+        (r0, c0), (r1, c1) = pts.min(0).astype(int) - pad, pts.max(0).astype(int) + pad + 1
+        region[max(r0, 0):r1, max(c0, 0):c1] = True
+    return region
+
+
 def _stroke_centre(lines: np.ndarray, face: np.ndarray) -> tuple[int, int]:
     """The cheek pixel farthest from existing lines (both cheeks searched; inside the face)."""
     from scipy import ndimage
@@ -101,27 +123,29 @@ def _stroke_centre(lines: np.ndarray, face: np.ndarray) -> tuple[int, int]:
 def edit_line_map(lines: np.ndarray, face: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A structure edit of a line map: (edited lines, the added stroke, the removed component).
 
-    Adds a 3 px wide curved stroke about 26 px long (the masks' own width) in the cheek where no line is
-    near, and removes the largest 8-connected line component that lies inside the face (at least 8 px from
-    the scan's border, so a real wrinkle rather than the hairline).
+    Adds a 3 px wide curved stroke about 30 px long (the masks' own width) in the cheek where no line is
+    near, and removes the largest 8-connected line component that lies inside the face (at least 16 px from
+    the scan's border, so not the hairline) and mostly (70 %) outside the eye, nostril and lip contours,
+    so a wrinkle rather than a facial feature's outline.
     """
     import cv2
     from scipy import ndimage
 
     r, c = _stroke_centre(lines, face)
     t = np.linspace(0, 1, 32)[:, None]
-    p0, p1, p2 = np.array([c - 12, r - 8]), np.array([c + 2, r + 4]), np.array([c + 10, r + 12])
+    p0, p1, p2 = np.array([c - 12, r - 8]), np.array([c + 8, r - 6]), np.array([c + 10, r + 12])
     curve = ((1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t ** 2 * p2).round().astype(np.int32)
     canvas = np.zeros(lines.shape, np.uint8)
     cv2.polylines(canvas, [curve[:, None]], False, 1, thickness=3)
     added = (canvas > 0) & face & ~lines
-    inner = ndimage.binary_erosion(face, iterations=8)
+    inner = ndimage.binary_erosion(face, iterations=16)
     labels, count = ndimage.label(lines, structure=np.ones((3, 3), bool))
     removed = np.zeros_like(lines)
     if count:
         sizes = np.bincount(labels.ravel(), minlength=count + 1)
-        outside = np.unique(labels[lines & ~inner])
-        sizes[outside] = 0
+        in_features = np.bincount(labels[_feature_region(lines.shape)].ravel(), minlength=count + 1)
+        sizes[in_features > 0.3 * sizes] = 0
+        sizes[np.unique(labels[lines & ~inner])] = 0
         sizes[0] = 0
         if sizes.max() > 0:
             removed = labels == int(np.argmax(sizes))
@@ -147,7 +171,7 @@ def structure_scores(model, displacement: np.ndarray, lines: np.ndarray) -> tupl
     face = displacement != 0
     edited, added, removed = edit_line_map(lines, face)
     field, out = model.generate(model.encode(displacement, lines=edited))
-    half_pixel = 0.5 / 256 / TRUNCATION / 10  # distance-field units of half a pixel
+    half_pixel = 0.5 / 256 / TRUNCATION / 10  # half a pixel in distance-field units: lines within it count
     from_field = (field <= LINE_VALUE + half_pixel) & face
     from_map = extract_lines(out, roi=face)
     static = extract_lines(displacement, roi=face)
@@ -187,7 +211,7 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
 
     n = names.index(NEUTRAL) if NEUTRAL in names else None
     sources = range(len(names)) if all_to_all else ([] if n is None else [n])
-    rows, previews = [], {}
+    rows, previews, flat = [], {}, np.zeros_like(maps[0])
     for i in sources:
         js = [j for j in range(len(names)) if j != i]
         preds = np.stack([model.decode(model.edit(codes[i], expression=key_expression(names[j]))) for j in js])
@@ -197,7 +221,8 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
             rows.append({"source": names[i], "target": names[j], "edit_lpips": float(edit[k]),
                          "static_lpips": float(static[k]), "edit_l1": l1(preds[k], maps[j]),
                          "static_l1": l1(maps[i], maps[j]),
-                         "change_correlation": change_correlation(preds[k], maps[i], maps[j])})
+                         "change_correlation": change_correlation(preds[k], maps[i], maps[j]),
+                         "flat_change_correlation": change_correlation(flat, maps[i], maps[j])})
             if i == n and names[j] in GRID_EXPRESSIONS:
                 previews[names[j]] = (preds[k], maps[j])
         if progress is not None:
@@ -206,8 +231,8 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
     def summary(selected: list[dict], suffix: str) -> None:
         for key in ("edit_lpips", "edit_l1", "static_lpips", "static_l1"):
             res[f"{key}_{suffix}"] = _mean(r[key] for r in selected)
-        res["change_correlation" + ("" if suffix == "from_neutral" else "_all")] = \
-            _mean(r["change_correlation"] for r in selected)
+        for key in ("change_correlation", "flat_change_correlation"):
+            res[key + ("" if suffix == "from_neutral" else "_all")] = _mean(r[key] for r in selected)
 
     from_neutral = [r for r in rows if r["source"] == NEUTRAL]
     summary(from_neutral, "from_neutral")
@@ -259,6 +284,9 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
             "l1": "mean |prediction - target| in model units over pixels where the real target map != 0",
             "editing": "expression only (T_exp); age unchanged (T_age not applied)",
             "static": "the input map itself as the prediction",
+            "change_correlation": "Pearson r of (prediction - input) with (target - input) over the face; "
+                                  "flat_change_correlation is what a flat (all-zero) prediction scores, the "
+                                  "floor an uninformative model reaches (scan noise differs between captures)",
             "age_monotonic": f"fraction of subjects whose wrinkle energy rises at every step of ages {list(AGES)}",
             "line_f1": f"F1 at {LINE_TOLERANCE:g} px of lines extracted from the output displacement against "
                        "the edited line map (one cheek stroke added, one component removed)",
@@ -270,12 +298,15 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
 
 # ---------------------------------------------------------------------------------------------- reports
 
-_COLUMNS = (("recon LPIPS", "recon_lpips"), ("recon L1", "recon_l1"),
-            ("edit LPIPS (neutral)", "edit_lpips_from_neutral"), ("static LPIPS (neutral)", "static_lpips_from_neutral"),
-            ("edit L1 (neutral)", "edit_l1_from_neutral"), ("static L1 (neutral)", "static_l1_from_neutral"),
-            ("change corr", "change_correlation"), ("edit LPIPS (all)", "edit_lpips_all"),
-            ("static LPIPS (all)", "static_lpips_all"), ("age monotonic", "age_monotonic"),
-            ("line F1", "line_f1"), ("line F1 (DF)", "line_f1_distance_field"), ("line F1 (static)", "line_f1_static"))
+_COLUMNS = (
+    ("recon LPIPS", "recon_lpips"), ("recon L1", "recon_l1"),
+    ("edit LPIPS (neutral)", "edit_lpips_from_neutral"), ("static LPIPS (neutral)", "static_lpips_from_neutral"),
+    ("edit L1 (neutral)", "edit_l1_from_neutral"), ("static L1 (neutral)", "static_l1_from_neutral"),
+    ("change corr", "change_correlation"), ("change corr (flat)", "flat_change_correlation"),
+    ("edit LPIPS (all)", "edit_lpips_all"), ("static LPIPS (all)", "static_lpips_all"),
+    ("age monotonic", "age_monotonic"), ("line F1", "line_f1"), ("line F1 (DF)", "line_f1_distance_field"),
+    ("line F1 (static)", "line_f1_static"),
+)
 
 
 def _cell(value) -> str:
@@ -350,7 +381,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, metavar="DIR", help="write evaluation.md and grid.png here")
     parser.add_argument("--quick", action="store_true", help="skip the all-to-all editing (from neutral only)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--threads", type=int, metavar="N",
+                        help="torch CPU threads (default torch's choice; 1 is far faster on a busy machine)")
     args = parser.parse_args(argv)
+    import torch
+
+    threads = torch.get_num_threads()
+    if args.threads:
+        torch.set_num_threads(max(1, args.threads))
     try:
         from .lpips import LPIPS
 
@@ -378,6 +416,8 @@ def main(argv: list[str] | None = None) -> int:
     except (SEMMError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        torch.set_num_threads(threads)
     return 0
 
 

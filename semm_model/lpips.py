@@ -30,6 +30,7 @@ SCALE = (0.458, 0.448, 0.450)
 # (stride, padding, max-pool before the conv) of torchvision's AlexNet.features convs.
 _GEOMETRY = ((4, 2, False), (1, 2, True), (1, 1, True), (1, 1, False), (1, 1, False))
 _CHANNELS = (64, 192, 384, 256, 256)
+_KERNELS = (11, 5, 3, 3, 3)
 
 
 class LPIPS(torch.nn.Module):
@@ -58,13 +59,12 @@ class LPIPS(torch.nn.Module):
         except Exception as exc:
             raise InputError(f"{path}: not a readable .npz weights file ({exc})") from None
         convs, lins, c_in = [], [], 3
-        for i, (c_out, (stride, pad, _)) in enumerate(zip(_CHANNELS, _GEOMETRY)):
+        for i, (c_out, k) in enumerate(zip(_CHANNELS, _KERNELS)):
             names = (f"conv{i}_kernel_hwio", f"conv{i}_bias", f"lin{i}")
             missing = [n for n in names if n not in arrays]
             if missing:
                 raise InputError(f"{path}: not LPIPS AlexNet v0.1 weights: {', '.join(missing)} missing")
             kernel, bias, lin = (arrays[n] for n in names)
-            k = 11 if i == 0 else 5 if i == 1 else 3
             expected = ((k, k, c_in, c_out), (c_out,), (c_out,))
             for n, a, shape in zip(names, (kernel, bias, lin.reshape(-1)), expected):
                 if a.shape != shape or not np.isfinite(a).all():

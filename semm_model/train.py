@@ -53,6 +53,7 @@ class TrainConfig:
     extracted_lines: float = 0.5  # share of inputs whose lines come from `extract_lines`, as at run time
     save_every: int = 250
     time_limit_min: float = 0.0  # stop (and save) after this many minutes; 0 = no limit
+    threads: int = 0  # CPU threads for torch; 0 = torch's default (all cores)
 
 
 # ----------------------------------------------------------------------------- data
@@ -102,7 +103,8 @@ class RealPairs:
             subject, e1 = self.items[rng.integers(len(self.items))]
             exprs = f.expressions(subject)
             e2 = exprs[rng.integers(len(exprs))]
-            age = float(f.age(subject))
+            age = f.age(subject)
+            age = 30.0 if age is None else float(age)  # unknown ages: a typical adult age for the age heads
             x1 = _image(f.lines(subject, e1), f.displacement(subject, e1))
             x2 = _image(f.lines(subject, e2), f.displacement(subject, e2))
             rows.append(dict(x=x1, x_true=x1, e1=vocabulary.key_expression(e1), a1=age,
@@ -213,6 +215,8 @@ class Trainer:
                                    else "cpu")
         if "WORLD_SIZE" in os.environ and not dist.is_initialized():
             dist.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+        if cfg.threads > 0:
+            torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.model_cfg = get_config(cfg.config)
         self.net = SEMM(self.model_cfg, with_discriminator=cfg.w_adv > 0).to(self.device)

@@ -51,3 +51,16 @@ def test_distributed_data_parallel_with_one_process(tmp_path, monkeypatch):
 def test_bad_arguments_give_a_one_line_error(tmp_path, capsys):
     assert main(["--config", "huge", "--out", str(tmp_path)]) == 2
     assert "unknown model config 'huge'" in capsys.readouterr().err
+
+
+def test_the_same_command_trains_on_a_facescape_format_folder(tmp_path):
+    from conftest import shared
+    data = shared("facescape_sample")
+    assert main(ARGS + ["--out", str(tmp_path / "real"), "--steps", "2", "--data", str(data)]) == 0
+    model = DetailModel.load(tmp_path / "real" / "model.safetensors")
+    assert str(data) in model.info["training"]
+
+
+def test_a_missing_data_folder_is_reported(tmp_path, capsys):
+    assert main(ARGS + ["--out", str(tmp_path / "x"), "--steps", "1", "--data", str(tmp_path / "nowhere")]) == 2
+    assert "nowhere" in capsys.readouterr().err
