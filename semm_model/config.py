@@ -22,6 +22,8 @@ class ModelConfig:
     mapping_layers: int = 4
     num_logits: int = 27  # discriminator heads: 20 key expressions + 7 age groups
     image_channels: int = 2  # [distance field, displacement]
+    io_scale: float = 1.0  # maps are multiplied by this into E and divided by it out of G; the official
+    # model works in raw model units (1.0), ours in about unit variance, which trains far faster
     size: int = 256
 
     @property
@@ -51,19 +53,21 @@ CONFIGS: dict[str, ModelConfig] = {
     "small": ModelConfig(
         name="small", generator_head_channels=(64, 96), generator_up_channels=(96, 96, 64, 32, 16),
         discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=512,
+        io_scale=10.0,
     ),
     # Interactive playback (the bundled default): thin high-resolution layers, where the paper's decoder
     # spends its time, and a lighter texture branch in the encoder.
     "realtime": ModelConfig(
         name="realtime", encoder_global_channels=(256, 256), generator_head_channels=(48, 64), generator_up_channels=(64, 64, 32, 16, 8),
         discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=256,
+        io_scale=10.0,
     ),
     # For tests and smoke runs only: trains a step in well under a second on a CPU.
     "tiny": ModelConfig(
         name="tiny", encoder_channels=(4, 8, 8, 16, 16, 32), encoder_global_channels=(32, 32),
         structure_channels=4, texture_dim=16, generator_head_channels=(16, 16),
         generator_up_channels=(16, 16, 8, 8, 4), discriminator_channels=(4, 8, 8, 16, 16, 32, 32),
-        num_expression=51, mapping_dim=64,
+        num_expression=51, mapping_dim=64, io_scale=10.0,
     ),
 }
 

@@ -254,9 +254,10 @@ class Encoder(nn.Module):
              ConvLayer(gl[i], gl[i + 1], 3, downsample=True, blur=(1,), pad=0))
             for i in range(len(gl) - 1)))
         self.ToGlobalCode = nn.Sequential(EqualLinear(gl[-1], cfg.texture_dim))
+        self.io_scale = cfg.io_scale
 
     def forward(self, x):
-        mid = self.DownToSpatialCode(self.FromRGB(x))
+        mid = self.DownToSpatialCode(self.FromRGB(x * self.io_scale if self.io_scale != 1 else x))
         structure = self.ToSpatialCode(mid)
         texture = self.ToGlobalCode(self.DownToGlobalCode(mid).mean(dim=(2, 3)))
         return normalize(structure), normalize(texture)
@@ -317,6 +318,7 @@ class Generator(nn.Module):
             self.add_module(f"UpsamplingResBlock{2 ** (4 + j)}", UpsamplingResnetBlock(cin, cout, sd))
             cin = cout
         self.ToRGB = ToRGB(cin, cfg.image_channels, sd)
+        self.io_scale = cfg.io_scale
         self.blocks = [m for n, m in self.named_children() if "ResnetBlock" in n or "ResBlock" in n]
 
     def noise_layers(self) -> list[NoiseInjection]:
@@ -331,6 +333,8 @@ class Generator(nn.Module):
                 x = x.contiguous(memory_format=torch.channels_last)
             x = block(x, texture)
         out = self.ToRGB(x, texture)
+        if self.io_scale != 1:
+            out = out / self.io_scale
         return torch.cat([out[:, :1].clamp(-0.1, 0.0), out[:, 1:]], dim=1).contiguous()
 
 

@@ -42,6 +42,7 @@ class TrainConfig:
     steps: int = 2000
     batch: int = 4
     lr: float = 0.002
+    beta1: float = 0.0  # Adam's beta1: 0 as the official GAN training; 0.9 suits short supervised CPU runs
     mapping_lr_mult: float = 20.0  # T_exp / T_age layers have lr_mul 0.01; speed them up for short runs
     seed: int = 0
     w_recon: float = 1.0  # L1 + gradient L1 on the displacement, and the distance-field channel
@@ -122,11 +123,30 @@ def _stack(rows: list[dict]) -> dict[str, torch.Tensor]:
 
 # ----------------------------------------------------------------------------- losses
 
-def image_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """L1 on both channels plus L1 on the displacement's gradients (wrinkles are edges)."""
-    d, t = pred[:, 1:], target[:, 1:]
+def _gaussian(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    r = int(3 * sigma + 0.5)
+    k = torch.exp(-torch.arange(-r, r + 1, dtype=x.dtype, device=x.device) ** 2 / (2 * sigma ** 2))
+    k = (k / k.sum()).view(1, 1, -1)
+    c = x.shape[1]
+    x = F.conv2d(F.pad(x, (0, 0, r, r), mode="reflect"), k[..., None].expand(c, 1, -1, 1), groups=c)
+    return F.conv2d(F.pad(x, (r, r, 0, 0), mode="reflect"), k[:, :, None].expand(c, 1, 1, -1), groups=c)
+
+
+def image_l1(pred: torch.Tensor, target: torch.Tensor, w_lines: float = 4.0) -> torch.Tensor:
+    """The reconstruction loss of one image pair, in three parts:
+
+    - the distance-field channel (lines), weighted up: it is what the structure code must carry;
+    - the displacement lightly low-passed (sigma 1 px), with its gradients (wrinkles are edges): pore-level
+      noise cannot come back from 576 numbers, and in plain L1 it would drown the learnable structure;
+    - the local high-frequency energy (8 px cells): where the skin is rough and wrinkled, without asking
+      for its exact phase, so the generator keeps texture instead of settling on a smooth mean.
+    """
+    lines = (pred[:, :1] - target[:, :1]).abs().mean()
+    d, t = _gaussian(pred[:, 1:], 1.0), _gaussian(target[:, 1:], 1.0)
     grad = (d.diff(dim=2) - t.diff(dim=2)).abs().mean() + (d.diff(dim=3) - t.diff(dim=3)).abs().mean()
-    return (pred - target).abs().mean() + grad
+    energy = lambda x: F.avg_pool2d((x - _gaussian(x, 2.0)) ** 2, 8).add(1e-8).sqrt()  # noqa: E731
+    texture = (energy(pred[:, 1:]) - energy(target[:, 1:])).abs().mean()
+    return w_lines * lines + (d - t).abs().mean() + grad + texture
 
 
 def discriminator_heads(expressions: torch.Tensor, ages: torch.Tensor) -> torch.Tensor:
@@ -226,8 +246,8 @@ class Trainer:
         mapping = [p for n, p in self.net.named_parameters() if n.startswith(("TExp.", "TAge."))]
         others = [p for n, p in self.net.named_parameters() if not n.startswith(("TExp.", "TAge.", "D."))]
         self.opt_g = torch.optim.Adam([{"params": others}, {"params": mapping, "lr": cfg.lr * cfg.mapping_lr_mult}],
-                                      lr=cfg.lr, betas=(0.0, 0.99))
-        self.opt_d = (torch.optim.Adam(self.net.D.parameters(), lr=cfg.lr, betas=(0.0, 0.99))
+                                      lr=cfg.lr, betas=(cfg.beta1, 0.99))
+        self.opt_d = (torch.optim.Adam(self.net.D.parameters(), lr=cfg.lr, betas=(cfg.beta1, 0.99))
                       if cfg.w_adv > 0 else None)
         self.step = 0
         self.data = ProceduralPairs(cfg) if cfg.data == "procedural" else RealPairs(cfg)
