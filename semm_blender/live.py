@@ -1,0 +1,51 @@
+"""The persistent frame handler: every frame change recomputes (or fetches from the cache) each rig's map.
+
+An exception is reported once per object (console and `object.semm.last_error`) and never stops playback or
+rendering; the next successful frame clears it.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import rig
+
+
+def rigs(scene: bpy.types.Scene):
+    return [ob for ob in scene.objects if ob.type == "MESH" and ob.semm.is_rig]
+
+
+@persistent
+def on_frame_change(scene, depsgraph=None) -> None:
+    for ob in rigs(scene):
+        if not ob.semm.live:
+            continue
+        try:
+            rig.update(ob)
+            if ob.semm.last_error:
+                ob.semm.last_error = ""
+        except Exception as exc:  # never break playback or a render
+            message = f"SEMM: {ob.name}: {exc}"
+            if ob.semm.last_error != message:
+                ob.semm.last_error = message
+                print(message)
+
+
+@persistent
+def on_load(*_args) -> None:
+    """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""
+    rig.CACHE.clear()
+    on_frame_change(bpy.context.scene)
+
+
+def register() -> None:
+    for handlers, fn in ((bpy.app.handlers.frame_change_post, on_frame_change), (bpy.app.handlers.load_post, on_load)):
+        if fn not in handlers:
+            handlers.append(fn)
+
+
+def unregister() -> None:
+    for handlers, fn in ((bpy.app.handlers.frame_change_post, on_frame_change), (bpy.app.handlers.load_post, on_load)):
+        while fn in handlers:
+            handlers.remove(fn)

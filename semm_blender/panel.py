@@ -1,0 +1,53 @@
+"""The sidebar panel (3D View > N panel > "SEMM"): age, identity, live switch, channel mapping."""
+
+from __future__ import annotations
+
+import bpy
+
+
+class SEMM_PT_rig(bpy.types.Panel):
+    bl_label = "Wrinkle Rig"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "SEMM"
+
+    def draw(self, context):
+        layout, ob = self.layout, context.active_object
+        if ob is None or ob.type != "MESH":
+            layout.label(text="Select the face mesh")
+            return
+        s = ob.semm
+        if not s.is_rig:
+            layout.operator("semm.setup_rig")
+            return
+        if s.last_error:
+            layout.label(text=s.last_error, icon="ERROR")
+        row = layout.row()
+        row.prop(s, "live")
+        row.operator("semm.update", text="Update")
+        layout.prop(s, "age")
+        layout.prop(s, "strength")
+        box = layout.box()
+        box.prop(s, "identity_source")
+        if s.identity_source == "FILE":
+            box.prop(s, "identity_file")
+        else:
+            box.prop(s, "identity_seed")
+            box.prop(s, "identity_age")
+        box.operator("semm.update", text="Re-encode identity").reencode = True
+        box = layout.box()
+        unmapped = [c.name for c in s.channels if not c.shape_keys]
+        box.label(text=f"Channels: {len(s.channels) - len(unmapped)} mapped, {len(unmapped)} unmapped")
+        for c in s.channels:
+            row = box.row(align=True)
+            row.label(text=c.name, icon="CHECKMARK" if c.shape_keys else "BLANK1")
+            row.prop(c, "shape_keys", text="")
+            row.prop(c, "gain", text="")
+
+
+def register() -> None:
+    bpy.utils.register_class(SEMM_PT_rig)
+
+
+def unregister() -> None:
+    bpy.utils.unregister_class(SEMM_PT_rig)

@@ -1,0 +1,56 @@
+"""The rig's settings, stored on the object as `object.semm` (so they save with the .blend and animate)."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
+                       PointerProperty, StringProperty)
+
+# Scene units per model unit. FaceScape maps are in millimetre-scale units of a real head: a deep wrinkle
+# is about 0.2 model units and about 0.6 mm deep, so 3 mm per unit looks right on a head in metres.
+DEFAULT_STRENGTH = 0.003
+
+
+class SEMMChannel(bpy.types.PropertyGroup):
+    """One of the 51 expression channels: which shape keys drive it, and a gain."""
+
+    index: IntProperty(name="Channel", min=0, max=50)
+    shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged")
+    gain: FloatProperty(name="Gain", default=1.0, min=0.0, soft_max=2.0,
+                        description="Multiplies the key value (captures are often over- or under-driven)")
+
+
+class SEMMSettings(bpy.types.PropertyGroup):
+    is_rig: BoolProperty(name="Rigged", default=False, options={"HIDDEN"})
+    live: BoolProperty(name="Live", default=True, description="Update the wrinkle map on every frame change")
+    age: FloatProperty(name="Age", default=30.0, min=0.0, max=120.0, soft_min=16.0, soft_max=80.0,
+                       description="Age in years; keyframe it to age the face over a shot")
+    strength: FloatProperty(name="Strength", default=DEFAULT_STRENGTH, min=0.0, soft_max=0.02, precision=4,
+                            description="Scene units of displacement per model unit")
+    identity_source: EnumProperty(name="Identity", default="GENERATED", items=[
+        ("GENERATED", "Generated", "A procedural identity from an age and a seed"),
+        ("FILE", "Map file", "A displacement map in the canonical frame (16-bit PNG or EXR)")])
+    identity_file: StringProperty(name="Map file", subtype="FILE_PATH")
+    identity_seed: IntProperty(name="Seed", default=0, min=0)
+    identity_age: FloatProperty(name="Identity age", default=30.0, min=16.0, max=90.0,
+                                description="Age of the generated identity when it is encoded")
+    identity_code: StringProperty(name="Identity code", options={"HIDDEN"},
+                                  description="The encoded identity (base64), saved so files reopen without encoding")
+    image: PointerProperty(name="Detail image", type=bpy.types.Image)
+    channels: CollectionProperty(type=SEMMChannel)
+    last_error: StringProperty(name="Last error", options={"HIDDEN"})
+
+
+CLASSES = (SEMMChannel, SEMMSettings)
+
+
+def register() -> None:
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.semm = PointerProperty(type=SEMMSettings)
+
+
+def unregister() -> None:
+    del bpy.types.Object.semm
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,181 @@
+"""Rig logic over bpy: set a mesh up, read its shape keys and age, compute and write its detail map.
+
+Operators (`operators.py`) and the frame handler (`live.py`) are thin callers of these functions.
+"""
+
+from __future__ import annotations
+
+import base64
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from semm_model.detail_maps import MAP_SIZE
+from semm_model.errors import SEMMError
+
+from .channel_mapping import ChannelSource, auto_mapping, expression_from_keys
+from .frame_cache import MapCache, cache_key
+
+UV_LAYER = "SEMM"
+MATERIAL_NODE_PREFIX = "SEMM "
+_model = None
+CACHE = MapCache()
+
+
+class RigError(SEMMError):
+    """Something about the scene stops the rig; the message says what to do."""
+
+
+def model():
+    """The detail model, loaded once per session (the bundled default)."""
+    global _model
+    if _model is None:
+        from semm_model import DetailModel
+        _model = DetailModel.load()
+    return _model
+
+
+# ----------------------------------------------------------------------------- identity
+
+def encode_identity(ob: bpy.types.Object) -> None:
+    """Encode the identity the settings name and store its code on the object (saved in the .blend)."""
+    s = ob.semm
+    if s.identity_source == "FILE":
+        from semm_model.detail_maps import read_map
+        path = bpy.path.abspath(s.identity_file)
+        if not s.identity_file or not Path(path).is_file():
+            raise RigError(f"identity map not found: {path or '(none set)'}; choose a 16-bit PNG or EXR file")
+        displacement, lines = read_map(path), None
+    else:
+        from semm_model.data.procedural import render, sample_identity
+        face = sample_identity(np.random.default_rng(s.identity_seed))
+        displacement, lines = render(face, np.zeros(51, np.float32), s.identity_age)
+    code = model().encode(displacement, lines=lines)
+    s.identity_code = base64.b64encode(code.to_bytes()).decode("ascii")
+
+
+def identity(ob: bpy.types.Object):
+    from semm_model.model import DetailCode
+    if not ob.semm.identity_code:
+        raise RigError(f"{ob.name} has no identity code; run Setup Rig (semm.setup_rig) again")
+    return DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code))
+
+
+# ----------------------------------------------------------------------------- per frame
+
+def mapping(ob: bpy.types.Object) -> list[ChannelSource]:
+    return [ChannelSource(c.index, tuple(k for k in c.shape_keys.split(",") if k), c.gain) for c in ob.semm.channels]
+
+
+def shape_key_values(ob: bpy.types.Object) -> dict[str, float]:
+    keys = ob.data.shape_keys
+    return {kb.name: kb.value for kb in keys.key_blocks[1:]} if keys else {}
+
+
+def current_map(ob: bpy.types.Object) -> np.ndarray:
+    """The detail map (256 x 256, model units) for the object's current shape keys and age; cached."""
+    expression = expression_from_keys(mapping(ob), shape_key_values(ob))
+    code_bytes = ob.semm.identity_code.encode("ascii")
+    key = cache_key(code_bytes, expression, ob.semm.age)
+    m = model()
+    return CACHE.get(key, lambda: m.decode(m.edit(identity(ob), expression=expression, age=ob.semm.age)))
+
+
+def write_image(image: bpy.types.Image, displacement: np.ndarray) -> None:
+    """Float32 pixels in one `foreach_set`; Blender's row 0 is the bottom of the image, ours the top."""
+    if tuple(image.size) != (MAP_SIZE, MAP_SIZE):
+        raise RigError(f"detail image {image.name} is {image.size[0]} x {image.size[1]}; it must be 256 x 256 "
+                       "(run Setup Rig again to recreate it)")
+    rgba = np.empty((MAP_SIZE, MAP_SIZE, 4), np.float32)
+    rgba[..., :3] = displacement[::-1, :, None]
+    rgba[..., 3] = 1.0
+    image.pixels.foreach_set(rgba.ravel())
+    image.update()
+
+
+def update(ob: bpy.types.Object) -> None:
+    """Recompute and write the object's map now."""
+    write_image(ob.semm.image, current_map(ob))
+    ob.update_tag()
+
+
+# ----------------------------------------------------------------------------- setup
+
+def setup(ob: bpy.types.Object) -> list[str]:
+    """Make `ob` a wrinkle rig: image, material nodes, channel mapping, identity code. Returns warnings."""
+    if ob is None or ob.type != "MESH":
+        raise RigError("select a mesh object (the face) first")
+    me = ob.data
+    if not me.uv_layers:
+        raise RigError(f"{ob.name} has no UV map; the rig needs a '{UV_LAYER}' UV layer in the canonical frame")
+    if UV_LAYER not in me.uv_layers:
+        raise RigError(f"{ob.name} has no '{UV_LAYER}' UV layer mapping the face onto the canonical frame; "
+                       "use the template face (semm.add_template_face) or add the layer first")
+    warnings = []
+    names = [kb.name for kb in me.shape_keys.key_blocks[1:]] if me.shape_keys else []
+    if not names:
+        warnings.append(f"{ob.name} has no shape keys: the wrinkles will follow age only")
+    s = ob.semm
+    s.channels.clear()
+    for src in auto_mapping(names):
+        c = s.channels.add()
+        c.index, c.shape_keys, c.gain = src.index, ",".join(src.keys), src.gain
+        c.name = src.name
+    matched = sum(1 for c in s.channels if c.shape_keys)
+    if names and matched == 0:
+        warnings.append("no shape key name matched an expression channel; map them by hand in the panel")
+    encode_identity(ob)
+    s.image = _detail_image(ob)
+    _material(ob, s.image, s.strength)
+    s.is_rig = True
+    update(ob)
+    return warnings
+
+
+def _detail_image(ob) -> bpy.types.Image:
+    name = f"SEMM detail {ob.name}"
+    image = bpy.data.images.get(name)
+    if image is not None and (tuple(image.size) != (MAP_SIZE, MAP_SIZE) or not image.is_float):
+        bpy.data.images.remove(image)
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, MAP_SIZE, MAP_SIZE, alpha=True, float_buffer=True)
+    image.colorspace_settings.name = "Non-Color"
+    image.use_fake_user = True
+    return image
+
+
+def _material(ob, image, strength: float) -> None:
+    """Image Texture on the SEMM UV -> Displacement (Cycles) and Bump (EEVEE, viewport), in every slot."""
+    if not ob.data.materials:
+        ob.data.materials.append(bpy.data.materials.new(f"{ob.name} skin"))
+    for mat in {m for m in ob.data.materials if m is not None}:
+        nt = mat.node_tree
+        for node in [n for n in nt.nodes if n.name.startswith(MATERIAL_NODE_PREFIX)]:
+            nt.nodes.remove(node)
+        out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+        bsdf = next((n for n in nt.nodes if n.type == "BSDF_PRINCIPLED"), None)
+        uv = _node(nt, "ShaderNodeUVMap", "UV", (-900, -300))
+        uv.uv_map = UV_LAYER
+        tex = _node(nt, "ShaderNodeTexImage", "Detail", (-700, -300))
+        tex.image, tex.interpolation, tex.extension = image, "Cubic", "EXTEND"
+        nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
+        disp.inputs["Midlevel"].default_value = 0.0
+        disp.inputs["Scale"].default_value = strength
+        nt.links.new(tex.outputs["Color"], disp.inputs["Height"])
+        nt.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
+        if bsdf is not None:
+            bump = _node(nt, "ShaderNodeBump", "Bump", (-300, -150))
+            bump.inputs["Distance"].default_value = strength
+            nt.links.new(tex.outputs["Color"], bump.inputs["Height"])
+            nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+        mat.displacement_method = "BOTH"
+
+
+def _node(nt, kind: str, label: str, location):
+    node = nt.nodes.new(kind)
+    node.name = node.label = MATERIAL_NODE_PREFIX + label
+    node.location = location
+    return node

@@ -1,0 +1,145 @@
+"""The Blender rig in-process (bpy module): setup, live update from shape keys and age, cache, reopening,
+and clear errors. Uses a small seeded model; `test_rig_default_model.py` checks what the trained one does."""
+
+import os
+import tempfile
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
+bpy = pytest.importorskip("bpy")
+
+import semm_blender  # noqa: E402
+from semm_blender import rig  # noqa: E402
+from semm_model import DetailModel  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def addon():
+    semm_blender.register()
+    rig._model = DetailModel.random("tiny", seed=2)
+    for layer in rig._model.net.G.noise_layers():  # let the random model's outputs vary visibly
+        layer.weight.data.fill_(0.3)
+    yield
+    rig._model = None
+    semm_blender.unregister()
+
+
+@pytest.fixture(autouse=True)
+def empty_scene():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    rig.CACHE.clear()
+
+
+def make_face(name="Face", uv="SEMM", keys=("browInnerUp", "mouthSmile_L", "mouthSmile_R", "jawOpen")):
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=32, y_subdivisions=32, size=0.2, calc_uvs=uv is not None)
+    ob = bpy.context.active_object
+    ob.name = name
+    if uv:
+        ob.data.uv_layers[0].name = uv
+    if keys:
+        ob.shape_key_add(name="Basis")
+        for k in keys:
+            ob.shape_key_add(name=k)
+    return ob
+
+
+def pixels(ob):
+    a = np.empty(256 * 256 * 4, np.float32)
+    ob.semm.image.pixels.foreach_get(a)
+    return a.reshape(256, 256, 4)[::-1, :, 0]
+
+
+def test_setup_builds_image_material_and_mapping():
+    ob = make_face()
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    s = ob.semm
+    assert s.is_rig and s.identity_code
+    assert tuple(s.image.size) == (256, 256) and s.image.is_float
+    assert s.image.colorspace_settings.name == "Non-Color"
+    by_name = {c.name: c.shape_keys for c in s.channels}
+    assert len(s.channels) == 51
+    assert by_name["browInnerUp"] == "browInnerUp" and by_name["mouthSmileLeft"] == "mouthSmile_L"
+    assert by_name["eyeBlinkLeft"] == ""  # unmapped channels stay visible, empty
+    nt = ob.data.materials[0].node_tree
+    uv = next(n for n in nt.nodes if n.type == "UVMAP")
+    assert uv.uv_map == "SEMM"
+    out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+    assert out.inputs["Displacement"].is_linked
+    assert np.abs(pixels(ob)).max() > 0  # the current frame's map is written at once
+
+
+def test_shape_key_animation_drives_the_map_and_equal_frames_hit_the_cache():
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    kb = ob.data.shape_keys.key_blocks["browInnerUp"]
+    kb.value = 0.0
+    kb.keyframe_insert("value", frame=1)
+    kb.value = 1.0
+    kb.keyframe_insert("value", frame=10)
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    rest = pixels(ob).copy()
+    scene.frame_set(10)
+    raised = pixels(ob).copy()
+    assert not np.allclose(rest, raised)
+    assert np.array_equal(raised, rig.current_map(ob)[::1])
+    misses = rig.CACHE.misses
+    scene.frame_set(1)
+    scene.frame_set(10)
+    assert rig.CACHE.misses == misses  # both frames came from the cache
+    assert np.array_equal(pixels(ob), raised)
+    ob.semm.live = False
+    scene.frame_set(1)
+    assert np.array_equal(pixels(ob), raised)  # the off switch holds the map
+
+
+def test_age_is_keyframable_and_changes_the_map():
+    ob = make_face(keys=())
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}  # no shape keys: a warning, the rig runs on age
+    ob.semm.age = 20
+    ob.keyframe_insert("semm.age", frame=1)
+    ob.semm.age = 70
+    ob.keyframe_insert("semm.age", frame=20)
+    bpy.context.scene.frame_set(1)
+    young = pixels(ob).copy()
+    bpy.context.scene.frame_set(20)
+    assert abs(ob.semm.age - 70) < 1e-5
+    assert not np.allclose(young, pixels(ob))
+
+
+def test_a_saved_file_reopens_with_the_same_map_at_the_same_frame(tmp_path):
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    kb = ob.data.shape_keys.key_blocks["mouthSmile_L"]
+    kb.value = 0.2
+    kb.keyframe_insert("value", frame=1)
+    kb.value = 0.9
+    kb.keyframe_insert("value", frame=5)
+    bpy.context.scene.frame_set(4)
+    before = pixels(ob).copy()
+    path = str(tmp_path / "rig.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    rig.CACHE.clear()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    ob = bpy.data.objects["Face"]
+    code = ob.semm.identity_code
+    bpy.context.scene.frame_set(4)
+    assert ob.semm.identity_code == code  # no re-encoding on open
+    assert np.array_equal(pixels(ob), before)
+
+
+def test_errors_are_clear_and_never_break_playback():
+    make_face(name="NoUV", uv=None)
+    with pytest.raises(RuntimeError, match="no UV map"):
+        bpy.ops.semm.setup_rig()
+    make_face(name="OtherUV", uv="UVMap")
+    with pytest.raises(RuntimeError, match="no 'SEMM' UV layer"):
+        bpy.ops.semm.setup_rig()
+    ob = make_face(name="Rigged")
+    bpy.ops.semm.setup_rig()
+    ob.semm.image.scale(128, 128)  # someone resized the detail image
+    bpy.context.scene.frame_set(3)  # must not raise
+    assert "must be 256 x 256" in ob.semm.last_error
