@@ -92,7 +92,7 @@ def write_png16(path: str | os.PathLike, displacement) -> None:
     ok, data = cv2.imencode(".png", raw)
     if not ok:
         raise DetailMapError(f"{path}: PNG encoding failed")
-    _atomic_write(Path(path), data.tobytes())
+    atomic_write(Path(path), data.tobytes())
 
 
 def read_exr(path: str | os.PathLike) -> np.ndarray:
@@ -167,7 +167,7 @@ def read_line_map(path: str | os.PathLike) -> np.ndarray:
     return check_line_map(raw > 0, str(path))
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
     """Write bytes to a temporary file beside `path`, then rename, so readers never see half a file."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:

@@ -1,0 +1,120 @@
+"""Bake the detail animation to image sequences, and switch the material to the baked frames.
+
+`bake_rig` is shared by the operator `bpy.ops.semm.bake(...)` and the command line. A baked file renders
+on any machine: the material reads the sequence, and the rig is set not to recompute.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import bpy
+
+from . import rig
+from .bake_files import FORMATS, check_writable, frame_path, frames_to_bake, write_frame
+
+
+def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: int,
+             file_format: str = "OPEN_EXR", normals: bool = False, overwrite: bool = False,
+             use_baked: bool = True, progress=None) -> dict:
+    """Write one map per frame (resuming: finished frames are skipped unless `overwrite`); returns counts."""
+    if not ob.semm.is_rig:
+        raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
+    if file_format not in FORMATS:
+        raise rig.RigError(f"unknown file format {file_format!r}; use OPEN_EXR or PNG16")
+    if frame_end < frame_start:
+        raise rig.RigError(f"frame_end {frame_end} is before frame_start {frame_start}")
+    directory = str(check_writable(bpy.path.abspath(directory)))
+    scene = bpy.context.scene
+    frames = list(range(frame_start, frame_end + 1))
+    todo = frames_to_bake(directory, frames, file_format, normals, overwrite)
+    was_live, current = ob.semm.live, scene.frame_current
+    ob.semm.live = False  # the bake computes each frame itself; no double work in the handler
+    t0 = time.perf_counter()
+    try:
+        for i, frame in enumerate(todo):
+            scene.frame_set(frame)
+            write_frame(directory, frame, rig.current_map(ob), file_format, normals, ob.semm.strength)
+            if progress:
+                progress(i + 1, len(todo))
+            print(f"SEMM bake {ob.name}: frame {frame} ({i + 1}/{len(todo)})", file=sys.stderr)
+    finally:
+        ob.semm.live = was_live
+        scene.frame_set(current)
+    if use_baked:
+        use_baked_sequence(ob, directory, frame_start, frame_end, file_format)
+    return {"written": len(todo), "skipped": len(frames) - len(todo), "seconds": time.perf_counter() - t0}
+
+
+def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, file_format: str) -> None:
+    """Point the rig's Image Texture nodes at the baked sequence and stop live updates."""
+    first = frame_path(directory, frame_start, file_format)
+    image = bpy.data.images.load(str(first), check_existing=True)
+    image.source = "SEQUENCE"
+    image.colorspace_settings.name = "Non-Color"
+    for mat in {m for m in ob.data.materials if m is not None}:
+        tex = mat.node_tree.nodes.get(rig.MATERIAL_NODE_PREFIX + "Detail")
+        if tex is None:
+            continue
+        tex.image = image
+        user = tex.image_user
+        user.frame_start, user.frame_duration, user.frame_offset = frame_start, frame_end - frame_start + 1, frame_start - 1
+        user.use_auto_refresh = True
+    ob.semm.live = False
+
+
+def use_live(ob) -> None:
+    """Back from a baked sequence to the live detail image."""
+    for mat in {m for m in ob.data.materials if m is not None}:
+        tex = mat.node_tree.nodes.get(rig.MATERIAL_NODE_PREFIX + "Detail")
+        if tex is not None:
+            tex.image = ob.semm.image
+    ob.semm.live = True
+    rig.update(ob)
+
+
+class SEMM_OT_bake(bpy.types.Operator):
+    """Bake the wrinkle animation to an image sequence (resumes an interrupted bake)"""
+
+    bl_idname = "semm.bake"
+    bl_label = "Bake Wrinkles"
+    bl_options = {"REGISTER"}
+
+    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_bake/")
+    frame_start: bpy.props.IntProperty(name="Start", default=1)
+    frame_end: bpy.props.IntProperty(name="End", default=250)
+    file_format: bpy.props.EnumProperty(name="Format", default="OPEN_EXR", items=[
+        ("OPEN_EXR", "OpenEXR", "32-bit float, one channel"), ("PNG16", "PNG 16-bit", "neutral 32768")])
+    normals: bpy.props.BoolProperty(name="Normal maps", default=False)
+    overwrite: bpy.props.BoolProperty(name="Overwrite", default=False, description="Rewrite finished frames")
+    use_baked: bpy.props.BoolProperty(name="Use baked sequence", default=True,
+                                      description="Switch the material to the baked frames afterwards")
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.active_object
+        return ob is not None and ob.type == "MESH" and ob.semm.is_rig
+
+    def execute(self, context):
+        wm = context.window_manager
+        wm.progress_begin(0, 100)
+        try:
+            result = bake_rig(context.active_object, self.directory, self.frame_start, self.frame_end,
+                              self.file_format, self.normals, self.overwrite, self.use_baked,
+                              progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))))
+        except (rig.RigError, OSError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        self.report({"INFO"}, f"baked {result['written']} frames, skipped {result['skipped']} finished ones")
+        return {"FINISHED"}
+
+
+def register() -> None:
+    bpy.utils.register_class(SEMM_OT_bake)
+
+
+def unregister() -> None:
+    bpy.utils.unregister_class(SEMM_OT_bake)

@@ -1,0 +1,91 @@
+"""Baked image sequences on disk: frame file names, atomic writes, resuming, tangent-space normal maps.
+
+Plain Python (no bpy). Every file is written to a temporary name and renamed, so a file with the final name
+is always complete; an interrupted bake therefore resumes by skipping the frames whose files exist.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from semm_model.detail_maps import atomic_write, check_map, write_exr, write_png16
+
+FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
+DISPLACEMENT_PREFIX = "semm_disp_"
+NORMAL_PREFIX = "semm_normal_"
+# Scene units per texel of the canonical frame: the 256 px crop spans about 0.2 m of a real face.
+TEXEL_SIZE = 0.2 / 256
+
+
+def frame_path(directory: str | os.PathLike, frame: int, file_format: str, normal: bool = False) -> Path:
+    """`DIR/semm_disp_0001.exr` (Blender reads a sequence from the number at the end of the name)."""
+    prefix = NORMAL_PREFIX if normal else DISPLACEMENT_PREFIX
+    return Path(directory) / f"{prefix}{frame:04d}{FORMATS[file_format]}"
+
+
+def frames_to_bake(directory, frames, file_format: str, normals: bool, overwrite: bool) -> list[int]:
+    """The frames still to write: all of them when overwriting, else those with a file missing."""
+    if overwrite:
+        return list(frames)
+    return [f for f in frames if not frame_path(directory, f, file_format).is_file()
+            or (normals and not frame_path(directory, f, file_format, normal=True).is_file())]
+
+
+def normal_map(displacement: np.ndarray, strength: float, texel_size: float = TEXEL_SIZE) -> np.ndarray:
+    """Tangent-space normal map (256, 256, 3) in [0, 1] (OpenGL convention, +Y up) of a displacement map
+    in model units shown at `strength` scene units per model unit."""
+    height = check_map(displacement).astype(np.float64) * strength
+    dy, dx = np.gradient(height, texel_size)  # rows grow downwards, so +v is -row
+    n = np.stack([-dx, dy, np.ones_like(height)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return (n * 0.5 + 0.5).astype(np.float32)
+
+
+def write_frame(directory, frame: int, displacement: np.ndarray, file_format: str,
+                normals: bool = False, strength: float = 0.003) -> list[Path]:
+    """Write one frame's displacement (model units) and optionally its normal map; returns the paths."""
+    path = frame_path(directory, frame, file_format)
+    if file_format == "OPEN_EXR":
+        write_exr(path, displacement)
+    elif file_format == "PNG16":
+        write_png16(path, displacement)
+    else:
+        raise ValueError(f"unknown bake format {file_format!r}; use one of {sorted(FORMATS)}")
+    written = [path]
+    if normals:
+        n_path = frame_path(directory, frame, file_format, normal=True)
+        _write_rgb(n_path, normal_map(displacement, strength), file_format)
+        written.append(n_path)
+    return written
+
+
+def _write_rgb(path: Path, rgb: np.ndarray, file_format: str) -> None:
+    if file_format == "PNG16":
+        import cv2
+        ok, data = cv2.imencode(".png", np.rint(rgb[..., ::-1] * 65535).astype(np.uint16))
+        if not ok:
+            raise OSError(f"{path}: PNG encoding failed")
+        atomic_write(path, data.tobytes())
+        return
+    import OpenEXR
+    tmp = path.with_name(f".{path.name}.tmp.exr")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {"RGB": np.ascontiguousarray(rgb, np.float32)}) as f:
+        f.write(str(tmp))
+    os.replace(tmp, path)
+
+
+def check_writable(directory: str | os.PathLike) -> Path:
+    """Create the bake folder if needed and prove it writable; raise OSError saying which folder failed."""
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        probe = directory / ".semm_write_test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OSError(f"cannot write to the bake folder {directory}: {exc.strerror or exc}") from None
+    return directory

@@ -1,0 +1,117 @@
+"""Baking in-process: one atomic file per frame, resume, normal maps, the baked sequence in the material,
+and clear errors."""
+
+import os
+import tempfile
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
+bpy = pytest.importorskip("bpy")
+
+import semm_blender  # noqa: E402
+from semm_blender import rig  # noqa: E402
+from semm_blender.bake_files import frame_path  # noqa: E402
+from semm_model import DetailModel  # noqa: E402
+from semm_model.detail_maps import read_exr, read_png16  # noqa: E402
+
+from test_blender_rig import make_face  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def addon():
+    semm_blender.register()
+    rig._model = DetailModel.random("tiny", seed=2)
+    for layer in rig._model.net.G.noise_layers():
+        layer.weight.data.fill_(0.3)
+    yield
+    rig._model = None
+    semm_blender.unregister()
+
+
+@pytest.fixture
+def animated_face():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    rig.CACHE.clear()
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    kb = ob.data.shape_keys.key_blocks["browInnerUp"]
+    for frame, value in ((1, 0.0), (6, 1.0)):
+        kb.value = value
+        kb.keyframe_insert("value", frame=frame)
+    return ob
+
+
+def expected(ob, frame):
+    bpy.context.scene.frame_set(frame)
+    return rig.current_map(ob)
+
+
+def test_bake_writes_one_exact_map_per_frame(animated_face, tmp_path):
+    ob = animated_face
+    assert bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=6, use_baked=False) == {"FINISHED"}
+    files = sorted(tmp_path.glob("semm_disp_*.exr"))
+    assert [f.name for f in files] == [f"semm_disp_{i:04d}.exr" for i in range(1, 7)]
+    for frame in (1, 4, 6):
+        assert np.array_equal(read_exr(frame_path(tmp_path, frame, "OPEN_EXR")), expected(ob, frame))
+    assert not np.array_equal(read_exr(files[0]), read_exr(files[-1]))
+    assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+def test_an_interrupted_bake_resumes_without_rewriting_finished_frames(animated_face, tmp_path):
+    bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=3, use_baked=False)
+    stamps = {p: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
+    (tmp_path / ".semm_disp_0004.exr.partial.exr").write_bytes(b"half a file")  # a crash mid-write
+    bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=6, use_baked=False)
+    assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())
+    assert len(list(tmp_path.glob("semm_disp_*.exr"))) == 6
+    bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=2, use_baked=False, overwrite=True)
+    assert frame_path(tmp_path, 1, "OPEN_EXR").stat().st_mtime_ns != stamps[frame_path(tmp_path, 1, "OPEN_EXR")]
+
+
+def test_png16_and_normal_maps(animated_face, tmp_path):
+    ob = animated_face
+    bpy.ops.semm.bake(directory=str(tmp_path), frame_start=5, frame_end=6, file_format="PNG16", normals=True,
+                      use_baked=False)
+    d = read_png16(frame_path(tmp_path, 6, "PNG16"))
+    assert np.abs(d - expected(ob, 6)).max() < 1 / 32768 + 1e-6
+    import cv2
+    n = cv2.imread(str(frame_path(tmp_path, 6, "PNG16", normal=True)), cv2.IMREAD_UNCHANGED)
+    assert n.dtype == np.uint16 and n.shape == (256, 256, 3)
+    v = n[..., ::-1].astype(np.float64) / 65535 * 2 - 1
+    assert np.allclose(np.linalg.norm(v, axis=-1), 1, atol=1e-3) and (v[..., 2] > 0).all()
+
+
+def test_the_baked_sequence_renders_without_the_model(animated_face, tmp_path):
+    ob = animated_face
+    bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=6)
+    tex = ob.data.materials[0].node_tree.nodes["SEMM Detail"]
+    assert tex.image.source == "SEQUENCE" and tex.image.colorspace_settings.name == "Non-Color"
+    assert tex.image_user.frame_duration == 6 and not ob.semm.live
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.samples = 1
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.render.filepath = str(tmp_path / "render_")
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    camera.location = (0, 0, 0.5)  # looks down -Z at the face grid
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    misses, rig._model = rig.CACHE.misses, None  # no model from here on: only the files
+    try:
+        scene.frame_start, scene.frame_end = 2, 3
+        bpy.ops.render.render(animation=True)
+    finally:
+        rig._model = DetailModel.random("tiny", seed=2)
+    assert rig.CACHE.misses == misses
+    assert (tmp_path / "render_0002.png").is_file() and (tmp_path / "render_0003.png").is_file()
+
+
+def test_bake_errors(animated_face, tmp_path):
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    with pytest.raises(RuntimeError, match="cannot write to the bake folder"):
+        bpy.ops.semm.bake(directory=str(blocked / "sub"), frame_start=1, frame_end=2)
+    with pytest.raises(RuntimeError, match="before frame_start"):
+        bpy.ops.semm.bake(directory=str(tmp_path), frame_start=5, frame_end=2)
