@@ -115,3 +115,27 @@ def test_bake_errors(animated_face, tmp_path):
         bpy.ops.semm.bake(directory=str(blocked / "sub"), frame_start=1, frame_end=2)
     with pytest.raises(RuntimeError, match="before frame_start"):
         bpy.ops.semm.bake(directory=str(tmp_path), frame_start=5, frame_end=2)
+
+
+def test_command_line_bake_of_a_saved_file(animated_face, tmp_path):
+    from semm_blender.cli import run
+    path = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    assert run(["bake", str(path), "--start", "2", "--end", "4", "--out", str(tmp_path / "maps"),
+                "--format", "png16", "--normals"]) == 0
+    assert len(list((tmp_path / "maps").glob("semm_disp_*.png"))) == 3
+    assert len(list((tmp_path / "maps").glob("semm_normal_*.png"))) == 3
+    assert run(["bake", str(path), "--out", str(tmp_path / "x"), "--object", "Nobody"]) == 1
+
+
+def test_command_line_failure_is_one_line_and_nonzero(tmp_path):
+    import subprocess
+    import sys
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run([sys.executable, "-m", "semm_blender", "bake", str(tmp_path / "missing.blend"),
+                        "--out", str(tmp_path / "o")], capture_output=True, text=True, env=env,
+                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))), timeout=120)
+    assert r.returncode == 1
+    errors = [line for line in r.stderr.splitlines() if line.startswith("semm")]
+    assert errors == [f"semm bake: error: no such .blend file: {tmp_path / 'missing.blend'}"]
+    assert "Traceback" not in r.stderr

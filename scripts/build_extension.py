@@ -1,0 +1,51 @@
+"""Validate the manifest and build the Blender extension zip with Blender's own tool (shipped in bpy).
+
+    .venv/bin/python scripts/build_extension.py [--out dist]
+
+The zip holds the add-on (`semm_blender`), the library and bundled model (`semm_model`); Blender's Python
+also needs torch, scipy, opencv-python-headless, safetensors and OpenEXR (see README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def blender_ext_tool() -> Path:
+    """Blender's extension CLI (`blender_ext.py`), found inside the installed bpy module."""
+    import bpy
+
+    tool = Path(bpy.utils.system_resource("SCRIPTS")) / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py"
+    if not tool.is_file():
+        raise SystemExit(f"build_extension: Blender's extension tool not found at {tool}")
+    return tool
+
+
+def build(out: Path) -> Path:
+    tool = blender_ext_tool()
+    for cmd in (["validate", str(ROOT)], ["build", "--source-dir", str(ROOT), "--output-dir", str(out)]):
+        result = subprocess.run([sys.executable, str(tool), *cmd], capture_output=True, text=True)
+        if result.returncode != 0:
+            raise SystemExit(f"build_extension: {cmd[0]} failed:\n{result.stdout}{result.stderr}")
+    zips = sorted(out.glob("semm_wrinkle_rig-*.zip"))
+    if not zips:
+        raise SystemExit(f"build_extension: no zip was written to {out}")
+    return zips[-1]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=ROOT / "dist")
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(build(args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

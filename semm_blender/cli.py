@@ -1,0 +1,74 @@
+"""Command line: `python -m semm_blender bake FILE.blend --start S --end E --out DIR [...]`, and inside a
+Blender binary the same through `blender -b FILE.blend -c semm bake --start S --end E --out DIR [...]`.
+
+Exit code 0 on success; on failure 1 with a one-line reason on stderr (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+FORMAT_NAMES = {"exr": "OPEN_EXR", "png16": "PNG16"}
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="semm", description="SEMM wrinkle rig, headless")
+    sub = p.add_subparsers(dest="command", required=True)
+    bake = sub.add_parser("bake", help="bake every wrinkle rig of a .blend to image sequences")
+    bake.add_argument("file", nargs="?", help="the .blend (optional inside Blender, where -b loads it)")
+    bake.add_argument("--start", type=int, help="first frame (default: the scene's)")
+    bake.add_argument("--end", type=int, help="last frame (default: the scene's)")
+    bake.add_argument("--out", required=True, help="output folder (one subfolder per rig when several)")
+    bake.add_argument("--format", choices=sorted(FORMAT_NAMES), default="exr")
+    bake.add_argument("--normals", action="store_true", help="also write tangent-space normal maps")
+    bake.add_argument("--overwrite", action="store_true", help="rewrite frames already baked")
+    bake.add_argument("--object", help="bake only this object")
+    bake.add_argument("--save", action="store_true",
+                      help="save the .blend afterwards with its materials switched to the baked frames")
+    return p
+
+
+def run(argv: list[str]) -> int:
+    """Parse and run a command; the return value is the process exit code."""
+    args = parser().parse_args(argv)
+    try:
+        import bpy
+        from . import rig
+        from .bake import bake_rig
+
+        if args.file:
+            path = Path(args.file)
+            if not path.is_file():
+                raise FileNotFoundError(f"no such .blend file: {path}")
+            bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
+        scene = bpy.context.scene
+        rigs = [ob for ob in scene.objects if ob.type == "MESH" and ob.semm.is_rig]
+        if args.object:
+            rigs = [ob for ob in rigs if ob.name == args.object]
+        if not rigs:
+            raise rig.RigError(f"no wrinkle rig {'named ' + repr(args.object) + ' ' if args.object else ''}"
+                               f"in {bpy.data.filepath or 'the open file'}")
+        start = scene.frame_start if args.start is None else args.start
+        end = scene.frame_end if args.end is None else args.end
+        for ob in rigs:
+            out = Path(args.out) / ob.name if len(rigs) > 1 else Path(args.out)
+            result = bake_rig(ob, str(out), start, end, FORMAT_NAMES[args.format], args.normals,
+                              args.overwrite, use_baked=args.save)
+            print(f"semm bake: {ob.name}: {result['written']} frames written, {result['skipped']} already done "
+                  f"-> {out}")
+        if args.save:
+            bpy.ops.wm.save_mainfile()
+    except Exception as exc:  # the boundary: one line, no traceback
+        print(f"semm {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m semm_blender ...`: register the add-on in this process, then run."""
+    import bpy  # noqa: F401  (bpy as a module)
+    from . import register
+    register()
+    return run(sys.argv[1:] if argv is None else argv)
