@@ -1,5 +1,6 @@
-"""Command line: `python -m semm_blender bake FILE.blend --start S --end E --out DIR [...]`, and inside a
-Blender binary the same through `blender -b FILE.blend -c semm bake --start S --end E --out DIR [...]`.
+"""Command line: `python -m semm_blender bake FILE.blend --start S --end E --out DIR [...]` and
+`python -m semm_blender demo --out DIR`; inside a Blender binary the same through
+`blender -b FILE.blend -c semm bake --start S --end E --out DIR [...]`.
 
 Exit code 0 on success; on failure 1 with a one-line reason on stderr (no traceback).
 """
@@ -27,6 +28,10 @@ def parser() -> argparse.ArgumentParser:
     bake.add_argument("--object", help="bake only this object")
     bake.add_argument("--save", action="store_true",
                       help="save the .blend afterwards with its materials switched to the baked frames")
+    demo = sub.add_parser("demo", help="template face, animation, bake, Cycles renders and a contact sheet")
+    demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    demo.add_argument("--size", type=int, default=320, help="render size in pixels")
+    demo.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
     return p
 
 
@@ -34,6 +39,11 @@ def run(argv: list[str]) -> int:
     """Parse and run a command; the return value is the process exit code."""
     args = parser().parse_args(argv)
     try:
+        if args.command == "demo":
+            from .demo import run as run_demo
+            report = run_demo(Path(args.out), args.size, args.samples)
+            print(f"semm demo: wrote {report['contact_sheet']} and {report['blend']} in {report['seconds']} s")
+            return 0
         import bpy
         from . import rig
         from .bake import bake_rig

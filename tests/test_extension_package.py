@@ -55,3 +55,12 @@ def test_zip_installs_into_a_fresh_user_folder_and_registers_operators(extension
     assert result["result"] == ["FINISHED"]
     assert result["operators"] == ["setup_rig", "bake", "update"] and result["has_settings"]
     assert result["module"].startswith(str(user))  # the installed copy, not this checkout
+
+
+def test_blender_tests_script_runs_pytest_in_the_current_python(tmp_path):
+    r = subprocess.run([sys.executable, str(REPO / "scripts" / "blender_tests.py"), "--",
+                        "-k", "channel_index or key_expression", "tests/test_vocabulary.py"],
+                       capture_output=True, text=True, cwd=REPO, timeout=300,
+                       env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert " passed" in r.stdout

@@ -1,0 +1,73 @@
+"""Benchmark the live rig: one frame change that misses the cache (edit + decode + image write), in Blender.
+
+    .venv/bin/python scripts/bench_rig.py [--frames 40] [--model PATH] [--json OUT]
+
+Target on the 2-core dev machine: <= 20 ms per frame with the default model. Each timed frame has a new
+expression (a keyed ramp), so every frame misses the cache; a second pass over the same frames times hits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_bench_"))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--frames", type=int, default=40)
+    p.add_argument("--model", help="model file (default: the bundled model)")
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+
+    import bpy
+    import semm_blender
+    from semm_blender import rig
+    from semm_model import DetailModel
+
+    semm_blender.register()
+    rig._model = DetailModel.load(args.model)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=64, y_subdivisions=64, size=0.2, calc_uvs=True)
+    ob = bpy.context.active_object
+    ob.data.uv_layers[0].name = "SEMM"
+    ob.shape_key_add(name="Basis")
+    for name in ("browInnerUp", "mouthSmileLeft", "mouthSmileRight", "jawOpen"):
+        kb = ob.shape_key_add(name=name)
+        kb.value = 0.0
+        kb.keyframe_insert("value", frame=1)
+        kb.value = 1.0
+        kb.keyframe_insert("value", frame=args.frames + 1)
+    bpy.ops.semm.setup_rig()
+    scene = bpy.context.scene
+
+    def timed_pass() -> list[float]:
+        times = []
+        for frame in range(2, args.frames + 2):
+            t0 = time.perf_counter()
+            scene.frame_set(frame)
+            times.append((time.perf_counter() - t0) * 1000)
+        return times
+
+    misses = timed_pass()
+    hits = timed_pass()
+    result = {"model": rig._model.config.name, "frames": args.frames,
+              "miss_ms_median": statistics.median(misses), "hit_ms_median": statistics.median(hits),
+              "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits}
+    print(f"live rig ({result['model']} model): cache miss {result['miss_ms_median']:.1f} ms, "
+          f"hit {result['hit_ms_median']:.2f} ms per frame (median of {args.frames})")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,145 @@
+"""The main job: `python -m semm_blender demo --out DIR`.
+
+Template face, a 48-frame animation (smile, brow raise, frown, squint; age 25 -> 70), all frames baked, a
+few frames rendered with Cycles on the CPU with and without wrinkles, a contact sheet, and a .blend that
+reopens and plays (it reads the baked frames, so it needs no model).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+FRAMES = 48
+RENDER_FRAMES = (6, 18, 30, 42)
+# (first frame, last frame, {shape key: peak value}): each expression rises and falls within its span
+ACTS = [
+    (1, 12, "smile", {"mouthSmileLeft": 0.9, "mouthSmileRight": 0.9, "cheekSquintLeft": 0.4, "cheekSquintRight": 0.4}),
+    (13, 24, "brow raise", {"browInnerUp": 1.0, "browOuterUpLeft": 0.8, "browOuterUpRight": 0.8}),
+    (25, 36, "frown", {"browDownLeft": 1.0, "browDownRight": 1.0, "noseSneerLeft": 0.4, "noseSneerRight": 0.4}),
+    (37, 48, "squint", {"eyeSquintLeft": 1.0, "eyeSquintRight": 1.0, "cheekSquintLeft": 0.8, "cheekSquintRight": 0.8}),
+]
+AGES = (25.0, 70.0)
+
+
+def act_at(frame: int) -> str:
+    return next(name for a, b, name, _ in ACTS if a <= frame <= b)
+
+
+def animate(ob) -> None:
+    """Keyframe the acts on the shape keys and the age ramp on `object.semm.age`."""
+    keys = ob.data.shape_keys.key_blocks
+    for a, b, _, peaks in ACTS:
+        mid = (a + b) // 2
+        for name, peak in peaks.items():
+            kb = keys.get(name)
+            if kb is None:
+                continue
+            for frame, value in ((a, 0.0), (mid, peak), (b, 0.0)):
+                kb.value = value
+                kb.keyframe_insert("value", frame=frame)
+    ob.semm.age = AGES[0]
+    ob.keyframe_insert("semm.age", frame=1)
+    ob.semm.age = AGES[1]
+    ob.keyframe_insert("semm.age", frame=FRAMES)
+
+
+def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
+    """Camera, key light and Cycles settings for a head-and-shoulders portrait of `ob`."""
+    import bpy
+    from mathutils import Vector
+
+    corners = [ob.matrix_world @ Vector(c) for c in ob.bound_box]
+    lo = Vector([min(c[i] for c in corners) for i in range(3)])
+    hi = Vector([max(c[i] for c in corners) for i in range(3)])
+    centre, height = (lo + hi) / 2, hi.z - lo.z
+    cam = bpy.data.objects.new("SEMM Camera", bpy.data.cameras.new("SEMM Camera"))
+    cam.data.lens = 85
+    cam.location = centre + Vector((0.0, -height * 3.2, height * 0.05))
+    cam.rotation_euler = (math.radians(90), 0, 0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    for name, energy, offset in (("Key", 60.0, (-0.6, -1.0, 0.7)), ("Fill", 15.0, (0.8, -0.8, 0.1))):
+        light = bpy.data.objects.new(f"SEMM {name}", bpy.data.lights.new(name, "AREA"))
+        light.data.energy, light.data.size = energy, height
+        light.location = centre + Vector(offset) * height * 2.5
+        light.rotation_euler = (centre - light.location).to_track_quat("-Z", "Y").to_euler()
+        scene.collection.objects.link(light)
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    scene.cycles.use_denoising = False
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    world = scene.world or bpy.data.worlds.new("World")
+    scene.world = world
+    world.color = (0.05, 0.05, 0.06)
+
+
+def run(out: Path, size: int = 320, samples: int = 16) -> dict:
+    import bpy
+    from . import rig
+    from .bake import bake_rig
+
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.semm.add_template_face()
+    ob = bpy.context.active_object
+    ob.semm.identity_age = AGES[0]
+    ob.semm.identity_seed = 3
+    bpy.ops.semm.setup_rig()
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, FRAMES
+    animate(ob)
+    stage(scene, ob, size, samples)
+    bake = bake_rig(ob, str(out / "maps"), 1, FRAMES, "OPEN_EXR", normals=False, overwrite=True)
+    renders = []
+    strength = ob.semm.strength
+    for frame in RENDER_FRAMES:
+        scene.frame_set(frame)
+        for label, s in (("with", strength), ("without", 0.0)):
+            set_strength(ob, s)
+            scene.render.filepath = str(out / f"render_{frame:02d}_{label}.png")
+            bpy.ops.render.render(write_still=True)
+            renders.append(scene.render.filepath)
+        set_strength(ob, strength)
+    sheet = contact_sheet(out)
+    bpy.ops.wm.save_as_mainfile(filepath=str(out / "demo.blend"))
+    report = {"frames": FRAMES, "bake": bake, "renders": renders, "contact_sheet": str(sheet),
+              "blend": str(out / "demo.blend"), "model": rig.model().config.name,
+              "seconds": round(time.perf_counter() - t0, 1)}
+    (out / "demo.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report
+
+
+def set_strength(ob, strength: float) -> None:
+    from . import rig
+    for mat in {m for m in ob.data.materials if m is not None}:
+        nodes = mat.node_tree.nodes
+        for name, socket in (("Displacement", "Scale"), ("Bump", "Distance")):
+            node = nodes.get(rig.MATERIAL_NODE_PREFIX + name)
+            if node is not None:
+                node.inputs[socket].default_value = strength
+
+
+def contact_sheet(out: Path) -> Path:
+    """One row per rendered frame: with wrinkles, without, and the baked map as shaded relief."""
+    import cv2
+    from semm_model.detail_maps import read_exr
+    from semm_model.preview import grid, shade, write_png
+    from .bake_files import frame_path
+
+    tiles, labels = [], []
+    for frame in RENDER_FRAMES:
+        with_, without = (cv2.imread(str(out / f"render_{frame:02d}_{k}.png"), cv2.IMREAD_GRAYSCALE)
+                          for k in ("with", "without"))
+        relief = cv2.resize(shade(read_exr(frame_path(out / "maps", frame, "OPEN_EXR"))), with_.shape[::-1])
+        tiles.append([with_, without, relief])
+        age = AGES[0] + (AGES[1] - AGES[0]) * (frame - 1) / (FRAMES - 1)
+        labels.append([f"frame {frame}: {act_at(frame)}, age {age:.0f}", "without wrinkles", "detail map"])
+    return write_png(out / "contact_sheet.png", grid(tiles, labels))
