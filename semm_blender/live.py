@@ -32,6 +32,17 @@ def on_frame_change(scene, depsgraph=None) -> None:
                 print(message)
 
 
+    _redraw_views()
+
+
+def _redraw_views() -> None:
+    """Ask open 3D views and image editors to redraw (nothing to do headless)."""
+    screen = getattr(bpy.context, "screen", None)
+    for area in screen.areas if screen else ():
+        if area.type in {"VIEW_3D", "IMAGE_EDITOR"}:
+            area.tag_redraw()
+
+
 @persistent
 def on_load(*_args) -> None:
     """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""

@@ -143,3 +143,22 @@ def test_errors_are_clear_and_never_break_playback():
     ob.semm.image.scale(128, 128)  # someone resized the detail image
     bpy.context.scene.frame_set(3)  # must not raise
     assert "must be 256 x 256" in ob.semm.last_error
+
+
+def test_identity_from_a_map_file_and_re_encoding(tmp_path):
+    from semm_model.detail_maps import write_png16
+    rng = np.random.default_rng(4)
+    d = rng.normal(0, 0.05, (256, 256)).astype(np.float32)
+    d[100:103, 40:200] -= 0.3
+    write_png16(tmp_path / "scan.png", d)
+    ob = make_face()
+    ob.semm.identity_source = "FILE"
+    ob.semm.identity_file = str(tmp_path / "missing.png")
+    with pytest.raises(RuntimeError, match="identity map not found"):
+        bpy.ops.semm.setup_rig()
+    ob.semm.identity_file = str(tmp_path / "scan.png")
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    from_file = ob.semm.identity_code
+    ob.semm.identity_source = "GENERATED"
+    assert bpy.ops.semm.update(reencode=True) == {"FINISHED"}
+    assert ob.semm.identity_code != from_file
