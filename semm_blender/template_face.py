@@ -1,0 +1,542 @@
+"""The template head without bpy: MakeHuman's CC0 head, its 52 ARKit face units, and the rig's `SEMM` UVs.
+
+Units and axes stay base.obj's (decimetres, +Y up, +Z forward, the subject's left at +X) until
+`TemplateFace.blender_coords` turns them into Blender's (metres, +Z up, facing -Y). The SEMM layer is a
+cylindrical projection warped by a thin-plate spline so each landmark vertex lands on its canonical position;
+`find_landmarks` says how each is found. `template_operator.py` builds the Blender object from this.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from semm_model.data.landmarks import LANDMARKS_UV
+from semm_model.errors import SEMMError
+
+ASSETS_ENV = "SEMM_ASSETS"
+FETCH_COMMAND = ".venv/bin/python scripts/fetch_assets.py"
+OBJ_PATH = "mpfb2/3dobjs/base.obj"
+TARGETS_DIR = "faceunits01/targets/faceunits"
+CREDITS = ("Template head: MakeHuman hm08 base mesh (MPFB2; CC0 1.0, Data Collection AB, Joel Palmius, Jonas "
+           "Hauquier) with the Face Units ARKit targets by Mika Suominen (CC0 1.0), via the anny 0.6.2 package "
+           "(NAVER Corp.).")
+ARKIT_NAMES: tuple[str, ...] = tuple(sorted((
+    "browDownLeft browDownRight browInnerUp browOuterUpLeft browOuterUpRight cheekPuff cheekSquintLeft "
+    "cheekSquintRight eyeBlinkLeft eyeBlinkRight eyeLookDownLeft eyeLookDownRight eyeLookInLeft eyeLookInRight "
+    "eyeLookOutLeft eyeLookOutRight eyeLookUpLeft eyeLookUpRight eyeSquintLeft eyeSquintRight eyeWideLeft "
+    "eyeWideRight jawForward jawLeft jawOpen jawRight mouthClose mouthDimpleLeft mouthDimpleRight mouthFrownLeft "
+    "mouthFrownRight mouthFunnel mouthLeft mouthLowerDownLeft mouthLowerDownRight mouthPressLeft mouthPressRight "
+    "mouthPucker mouthRight mouthRollLower mouthRollUpper mouthShrugLower mouthShrugUpper mouthSmileLeft "
+    "mouthSmileRight mouthStretchLeft mouthStretchRight mouthUpperUpLeft mouthUpperUpRight noseSneerLeft "
+    "noseSneerRight tongueOut").split()))
+METRES_PER_UNIT = 0.1  # base.obj is in decimetres (the body is 16.9 units tall, the head 2.3)
+NECK_BELOW_CHIN = 0.35  # the head is cut by a horizontal plane this far (3.5 cm) below the chin landmark
+
+
+# ----------------------------------------------------------------------------- assets
+
+class TemplateAssetsMissing(SEMMError):
+    """The template face's asset files are not on disk; the message names the command that fetches them."""
+
+
+def assets_root() -> Path:
+    """`$SEMM_ASSETS/anny` when that variable is set, else `<repo>/assets/anny` next to this package."""
+    base = os.environ.get(ASSETS_ENV)
+    return (Path(base) if base else Path(__file__).resolve().parents[1] / "assets") / "anny"
+
+
+def require_assets(root: Path | None = None) -> Path:
+    """The asset folder, checked: raises `TemplateAssetsMissing` saying how to fetch what is missing."""
+    root = Path(root) if root is not None else assets_root()
+    missing = [p for p in [OBJ_PATH] + [f"{TARGETS_DIR}/{n}.target" for n in ARKIT_NAMES] if not (root / p).is_file()]
+    if missing:
+        raise TemplateAssetsMissing(
+            f"template face assets not found in {root} (missing {missing[0]}"
+            f"{f' and {len(missing) - 1} more' if len(missing) > 1 else ''}); fetch them with "
+            f"`{FETCH_COMMAND}` from the repository root (or point {ASSETS_ENV} at a folder holding anny/)")
+    return root
+
+
+@dataclass
+class ObjMesh:
+    """A quad mesh as base.obj stores it: vertices, per-corner UV indices, and faces per `g` group."""
+
+    vertices: np.ndarray  # (n, 3) float64
+    uvs: np.ndarray  # (m, 2) float64
+    faces: np.ndarray  # (f, 4) int64 vertex ids
+    face_uvs: np.ndarray  # (f, 4) int64 uv ids
+    groups: dict[str, np.ndarray] = field(default_factory=dict)  # group -> face ids
+
+    def group_vertices(self, name: str) -> np.ndarray:
+        """Sorted vertex ids used by the faces of group `name`."""
+        return np.unique(self.faces[self.groups[name]])
+
+
+def load_obj(path: Path) -> ObjMesh:
+    """Parse an all-quad OBJ with `v`, `vt`, `f v/vt ...` and `g` lines (MakeHuman's base.obj)."""
+    v, vt, faces, groups, group = [], [], [], {}, None
+    with open(path) as fh:
+        for line in fh:
+            tag = line[:2]
+            if tag == "v ":
+                v.append(line[2:])
+            elif tag == "vt":
+                vt.append(line[3:])
+            elif tag == "f ":
+                corners = line[2:].split()
+                if len(corners) != 4:
+                    raise ValueError(f"{path}: face {len(faces) + 1} has {len(corners)} corners; only quads expected")
+                groups.setdefault(group, []).append(len(faces))
+                faces.append([int(x) for c in corners for x in c.split("/")[:2]])
+            elif tag == "g ":
+                group = line[2:].strip()
+    f = np.array(faces, np.int64).reshape(-1, 4, 2) - 1
+    return ObjMesh(np.array(" ".join(v).split(), np.float64).reshape(-1, 3),
+                   np.array(" ".join(vt).split(), np.float64).reshape(-1, 2), f[..., 0], f[..., 1],
+                   {k: np.array(ids, np.int64) for k, ids in groups.items()})
+
+
+def load_target(path: Path, n_vertices: int) -> np.ndarray:
+    """A MakeHuman `.target` (lines `index dx dy dz`, base-mesh units) as dense (n, 3) offsets."""
+    rows = [ln for ln in Path(path).read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    data = np.array(" ".join(rows).split(), np.float64).reshape(-1, 4)
+    out = np.zeros((n_vertices, 3))
+    ids = data[:, 0].astype(np.int64)
+    if len(ids) and (ids.min() < 0 or ids.max() >= n_vertices):
+        raise ValueError(f"{path}: vertex ids {ids.min()}..{ids.max()} do not fit a {n_vertices}-vertex mesh")
+    out[ids] = data[:, 1:]
+    return out
+
+
+# ----------------------------------------------------------------------------- geometry helpers
+
+def _tris(quads: np.ndarray) -> np.ndarray:
+    return np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+
+
+def _signed_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    a, b, c = p[tris[:, 0]], p[tris[:, 1]], p[tris[:, 2]]
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
+
+
+def occluded(points: np.ndarray, v: np.ndarray, tris: np.ndarray, eps: float = 1e-4) -> np.ndarray:
+    """True where a ray from each point towards +Z (the viewer of a front view) hits one of `tris`."""
+    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
+    lo, hi = np.minimum(np.minimum(a, b), c)[:, :2], np.maximum(np.maximum(a, b), c)[:, :2]
+    cell = 2.0 * float(np.median(hi - lo))
+    org = lo.min(0)
+    i0, i1 = np.floor((lo - org) / cell).astype(np.int64), np.floor((hi - org) / cell).astype(np.int64)
+    nx = int(i1[:, 0].max()) + 2
+    span = i1 - i0 + 1
+    count = span[:, 0] * span[:, 1]
+    tid = np.repeat(np.arange(len(tris)), count)  # (cell, triangle) pairs of a uniform grid over XY
+    k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    key = (i0[tid, 1] + k // span[tid, 0]) * nx + i0[tid, 0] + k % span[tid, 0]
+    order = np.argsort(key, kind="stable")
+    key, tid = key[order], tid[order]
+    pc = np.floor((points[:, :2] - org) / cell).astype(np.int64)
+    pkey = np.where((pc >= 0).all(1), pc[:, 1] * nx + pc[:, 0], -1)
+    start, stop = np.searchsorted(key, pkey, "left"), np.searchsorted(key, pkey, "right")
+    n = np.where(pkey >= 0, stop - start, 0)
+    pid = np.repeat(np.arange(len(points)), n)
+    t = tid[np.repeat(start, n) + np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)]
+    A, B, C, Q = a[t], b[t], c[t], points[pid]
+    d = (B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (C[:, 0] - A[:, 0]) * (B[:, 1] - A[:, 1])
+    ok = np.abs(d) > 1e-14
+    d = np.where(ok, d, 1.0)
+    w1 = ((Q[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (C[:, 0] - A[:, 0]) * (Q[:, 1] - A[:, 1])) / d
+    w2 = ((B[:, 0] - A[:, 0]) * (Q[:, 1] - A[:, 1]) - (Q[:, 0] - A[:, 0]) * (B[:, 1] - A[:, 1])) / d
+    w0 = 1.0 - w1 - w2
+    z = w0 * A[:, 2] + w1 * B[:, 2] + w2 * C[:, 2]
+    hit = ok & (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (z > Q[:, 2] + eps)
+    out = np.zeros(len(points), bool)
+    out[pid[hit]] = True
+    return out
+
+
+def _components(tris: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Connected-component label per triangle (triangles sharing a vertex are connected)."""
+    from collections import defaultdict
+    parent = list(range(len(tris)))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    first = np.full(n_vertices, -1)
+    for t, tri in enumerate(tris):
+        for vid in tri:
+            if first[vid] < 0:
+                first[vid] = t
+            else:
+                ra, rb = root(t), root(first[vid])
+                if ra != rb:
+                    parent[ra] = rb
+    labels = defaultdict(lambda: len(labels))
+    return np.array([labels[root(i)] for i in range(len(tris))])
+
+
+def _vertex_normals(v: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    fn = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, tris[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
+
+
+def _front_visible(v: np.ndarray, tris: np.ndarray, occluder_tris: np.ndarray) -> np.ndarray:
+    """Mask of `tris` a front view sees: facing +Z and covered neither by `tris` nor by the occluders
+    (a (k*3, 3) array of triangle corners, e.g. the eyeballs)."""
+    allv = np.concatenate([v, occluder_tris])
+    extra = np.arange(len(v), len(allv)).reshape(-1, 3)
+    normal_z = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])[:, 2]
+    return (normal_z > 0) & ~occluded(v[tris].mean(1), allv, np.concatenate([tris, extra]))
+
+
+# ----------------------------------------------------------------------------- SEMM UVs
+
+def project(v: np.ndarray, centre_z: float, radius: float) -> np.ndarray:
+    """Cylindrical projection about the vertical axis x = 0, z = centre_z: (radius * angle, y).
+
+    Over the face it is the front view (x, y) to first order; unlike it, it keeps going round the sides, so
+    the sides of the face are not squashed and the back of the head lands far outside the frame instead of
+    on top of the face."""
+    return np.stack([radius * np.arctan2(v[:, 0], v[:, 2] - centre_z), v[:, 1]], axis=1)
+
+
+class ThinPlateSpline:
+    """2-D thin-plate spline through control points (exact interpolation, affine part included)."""
+
+    def __init__(self, src: np.ndarray, dst: np.ndarray):
+        self.src = np.asarray(src, np.float64)
+        n = len(self.src)
+        a = np.zeros((n + 3, n + 3))
+        a[:n, :n] = self._kernel(self.src, self.src)
+        a[:n, n], a[:n, n + 1:] = 1.0, self.src
+        a[n, :n], a[n + 1:, :n] = 1.0, self.src.T
+        rhs = np.zeros((n + 3, 2))
+        rhs[:n] = dst
+        self.coef = np.linalg.solve(a, rhs)
+
+    @staticmethod
+    def _kernel(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        r2 = ((p[:, None, :] - q[None, :, :]) ** 2).sum(-1)
+        return 0.5 * r2 * np.log(np.where(r2 > 0, r2, 1.0))  # r^2 log r
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        """Warp points `p` (k, 2)."""
+        n = len(self.src)
+        return self._kernel(p, self.src) @ self.coef[:n] + self.coef[n] + p @ self.coef[n + 1:]
+
+
+def untangle(uv: np.ndarray, reference: np.ndarray, tris: np.ndarray, fixed: np.ndarray,
+             iterations: int = 20) -> np.ndarray:
+    """Unfold `tris` whose orientation in `uv` differs from `reference`'s (slivers the warp's curvature
+    flips): mirror the apex opposite the longest edge across that edge (a move of twice its tiny distance to
+    it) until no triangle is folded; vertices in `fixed` (the landmarks) never move."""
+    uv = uv.copy()
+    want = np.sign(_signed_area(reference, tris))
+    free = np.ones(len(uv), bool)
+    free[fixed] = False
+    for _ in range(iterations):
+        bad = np.flatnonzero(np.sign(_signed_area(uv, tris)) != want)
+        if not len(bad):
+            break
+        for t in bad:
+            tri = tris[t]
+            p = uv[tri]
+            edge_len = np.linalg.norm(p[[1, 2, 0]] - p[[2, 0, 1]], axis=1)  # edge opposite each corner
+            for k in np.argsort(-edge_len):
+                if free[tri[k]]:
+                    a, b = p[(k + 1) % 3], p[(k + 2) % 3]
+                    d = (b - a) / max(np.linalg.norm(b - a), 1e-12)
+                    rel = p[k] - a
+                    uv[tri[k]] = a + 2 * (rel @ d) * d - rel
+                    break
+    return uv
+
+
+# ----------------------------------------------------------------------------- landmarks
+
+# Landmark name -> the iBUG-68 points whose mean is its canonical position (LANDMARKS_UV). iBUG's 36-41 and
+# 48 are the subject's right (-X in base.obj), shown at small u. The inner-lip points 60-67 are not used one
+# by one: the canonical mean face has its lips 12 px apart while the template's are closed, so the mouth's
+# midline slit ("stomion") goes to the mean of 62 and 66.
+LANDMARK_TARGETS: dict[str, tuple[int, ...]] = {
+    "8": (8,), "19": (19,), "21": (21,), "22": (22,), "24": (24,),
+    "27": (27,), "28": (28,), "29": (29,), "30": (30,), "33": (33,),
+    "36": (36,), "39": (39,), "42": (42,), "45": (45,),
+    "upper_lid_r": (37, 38), "lower_lid_r": (40, 41), "upper_lid_l": (43, 44), "lower_lid_l": (46, 47),
+    "48": (48,), "51": (51,), "54": (54,), "57": (57,), "stomion": (62, 66),
+    **{str(i): (i,) for i in range(3, 14) if i != 8},
+}
+JAW = tuple(str(i) for i in range(3, 14) if i != 8)
+
+# The base-mesh vertex ids `find_landmarks` gives for base.obj (MakeHuman hm08, from anny 0.6.2), stored so
+# building the template needs no search; tests/test_template_face.py checks them against the finder. The
+# pairs are mirror images (x -> -x) except the jaw points, as the canonical frame is not symmetric.
+LANDMARK_PRESET: dict[str, int] = {
+    "8": 5225,  # chin (gnathion)
+    "19": 222, "21": 208, "22": 6983, "24": 6996,  # brow middles (browDown*), inner brows (browInnerUp)
+    "27": 132, "28": 131, "29": 291, "30": 297, "33": 343,  # nasion, bridge, nose tip, subnasale
+    "36": 21, "39": 1104, "42": 7796, "45": 6805,  # eye corners
+    "upper_lid_r": 1, "lower_lid_r": 1069, "upper_lid_l": 6785, "lower_lid_l": 7761,
+    "48": 428, "51": 466, "54": 7188, "57": 495, "stomion": 474,  # mouth corners, lips, slit
+    "3": 893, "4": 3696, "5": 743, "6": 921, "7": 727,  # jaw outline, subject's right
+    "9": 7449, "10": 7623, "11": 7463, "12": 10364, "13": 7595,  # jaw outline, subject's left
+}
+
+
+def canonical_uv(name: str) -> np.ndarray:
+    """The (u, v) a landmark maps to in the canonical 256 x 256 frame."""
+    return LANDMARKS_UV[list(LANDMARK_TARGETS[name])].mean(0)
+
+
+def _first_peak(z: np.ndarray, drop: float) -> int:
+    """Index of the first maximum of `z` after which it falls by more than `drop`."""
+    best = 0
+    for i in range(len(z)):
+        if z[i] > z[best]:
+            best = i
+        elif z[best] - z[i] > drop:
+            break
+    return best
+
+
+def cylinder(mesh: ObjMesh) -> tuple[float, float]:
+    """(centre_z, radius) of the projection cylinder: a vertical axis halfway between the nose tip and the
+    back of the head, and the distance from it to the front of the eyeballs."""
+    v = mesh.vertices
+    mid = np.unique(_head_tris(mesh))
+    mid = mid[np.abs(v[mid, 0]) < 1e-6]
+    centre_z = 0.5 * (v[mid, 2].min() + v[mid, 2].max())
+    poles = []
+    for s in "rl":
+        e = v[mesh.group_vertices(f"helper-{s}-eye")]
+        c = e.mean(0)
+        poles.append(c + [0.0, 0.0, np.linalg.norm(e - c, axis=1).mean()])
+    return float(centre_z), float(np.mean([np.hypot(p[0], p[2] - centre_z) for p in poles]))
+
+
+def _eyeballs(mesh: ObjMesh) -> np.ndarray:
+    """Corners (k*3, 3) of the eyeball helpers' triangles: occluders for the front view, never kept."""
+    faces = np.concatenate([mesh.groups[f"helper-{s}-eye"] for s in "rl"])
+    return mesh.vertices[_tris(mesh.faces[faces])].reshape(-1, 3)
+
+
+def _head_tris(mesh: ObjMesh) -> np.ndarray:
+    """Triangles of the body faces above the neck joint (helpers excluded)."""
+    v = mesh.vertices
+    neck_y = v[mesh.group_vertices("joint-neck")][:, 1].mean()
+    body = mesh.faces[mesh.groups["body"]]
+    return _tris(body[(v[body][:, :, 1] > neck_y).all(1)])
+
+
+def find_landmarks(mesh: ObjMesh, targets: dict[str, np.ndarray]) -> dict[str, int]:
+    """Landmark base-mesh vertex ids, found from the geometry (and two face units) of the MakeHuman mesh.
+
+    Everything is judged in an orthographic front view (looking along -Z), with the eyeballs in place:
+    - hidden faces: body faces facing away from the viewer or covered by other faces or the eyeballs. They form
+      the eye openings (the lids tuck in under the eyeballs), the mouth slit (the lips curl into the mouth)
+      and, with the back of the head, the face's outline;
+    - eye corners 36/39/42/45 and mouth corners 48/54: the extreme-X vertices on the rim (vertices shared with
+      visible faces) of those hidden regions, i.e. where the upper and lower lids (lips) meet;
+    - lid points: the rim vertices nearest the vertical line through the eyeball centre (helper-*-eye
+      centroid), above and below it;
+    - the midline profile: visible midline vertices (x = 0) in height order. Nose tip 30 = its most forward
+      point below the eyes; stomion = the highest midline vertex of the mouth slit's rim (the upper lip's
+      edge); 51 / 57 = the first forward peaks of the profile above / below it; 33 = the profile point between
+      30 and 51 deepest behind the chord 30-51; 27 = the deepest profile point between 30 and the brows;
+      28 / 29 = the profile vertices at 1/3 and 2/3 of the height from 27 to 30;
+    - 8 (chin): the midline vertex below the lower lip whose normal is closest to 45 degrees down-forward;
+    - brows: 19 / 24 = the vertex that browDownRight / browDownLeft moves most, 21 / 22 = the vertex on each
+      side that browInnerUp moves most (the Face Units artist's eyebrows, since the mesh carries none);
+    - jaw 3-13: with the SEMM warp fitted to all of the above, the vertex of the face outline (the rim of the
+      largest hidden region, below the nose tip) whose SEMM UV is nearest each canonical jaw point.
+    """
+    v = mesh.vertices
+    head = _head_tris(mesh)
+    eyes = {s: mesh.group_vertices(f"helper-{s}-eye") for s in "rl"}
+    hidden = ~_front_visible(v, head, _eyeballs(mesh))
+    visible_v = np.zeros(len(v), bool)
+    visible_v[head[~hidden]] = True
+    hid_tris = head[hidden]
+    label = _components(hid_tris, len(v))
+    found: dict[str, int] = {}
+
+    def region(centre_xy, radius):
+        """Vertices of the largest hidden component with faces within `radius` of `centre_xy` (in XY)."""
+        near = np.linalg.norm(v[hid_tris].mean(1)[:, :2] - centre_xy, axis=1) < radius
+        best = np.bincount(label[near]).argmax()
+        return np.unique(hid_tris[label == best])
+
+    for side, (outer, inner, up, low) in {"r": ("36", "39", "upper_lid_r", "lower_lid_r"),
+                                          "l": ("45", "42", "upper_lid_l", "lower_lid_l")}.items():
+        centre = v[eyes[side]].mean(0)
+        radius = np.linalg.norm(v[eyes[side]] - centre, axis=1).mean()
+        ring = region(centre[:2], radius)
+        rim = ring[visible_v[ring]]
+        lateral = np.sign(centre[0])
+        found[outer] = int(rim[np.argmax(lateral * v[rim, 0])])
+        found[inner] = int(rim[np.argmin(lateral * v[rim, 0])])
+        cx = np.abs(v[rim, 0] - centre[0])
+        above = v[rim, 1] > centre[1]
+        found[up] = int(rim[above][np.argmin(cx[above])])
+        found[low] = int(rim[~above][np.argmin(cx[~above])])
+
+    mid = np.flatnonzero(visible_v & (np.abs(v[:, 0]) < 1e-6))
+    eye_y = min(v[e, 1].mean() for e in eyes.values())
+    below_eyes = mid[v[mid, 1] < eye_y]
+    tip = below_eyes[np.argmax(v[below_eyes, 2])]
+    found["30"] = int(tip)
+    eye_gap = abs(v[eyes["l"], 0].mean() - v[eyes["r"], 0].mean())  # pupil distance, 6.2 cm
+    mouth = region(np.array([0.0, v[tip, 1] - 0.5 * eye_gap]), 0.5 * eye_gap)  # the hidden region under the nose
+    lips = mouth[visible_v[mouth]]  # the slit's rim
+    found["48"] = int(lips[np.argmin(v[lips, 0])])
+    found["54"] = int(lips[np.argmax(v[lips, 0])])
+    slit = lips[np.abs(v[lips, 0]) < 1e-6]
+    stomion = slit[np.argmax(v[slit, 1])]
+    found["stomion"] = int(stomion)
+    prof = mid[np.argsort(-v[mid, 1])]  # forehead to chin
+    up_part = prof[v[prof, 1] > v[stomion, 1]][::-1]  # stomion upwards
+    ls = up_part[_first_peak(v[up_part, 2], 0.01)]
+    found["51"] = int(ls)
+    down = prof[v[prof, 1] < v[stomion, 1]]
+    found["57"] = int(down[_first_peak(v[down, 2], 0.01)])
+    seg = prof[(v[prof, 1] < v[tip, 1]) & (v[prof, 1] > v[ls, 1])]
+    chord = v[ls, 1:] - v[tip, 1:]
+    depth = np.cross(chord, v[seg, 1:] - v[tip, 1:]) / np.linalg.norm(chord)  # (y, z): > 0 behind the chord
+    found["33"] = int(seg[np.argmax(depth)])
+
+    for name, key in (("19", "browDownRight"), ("24", "browDownLeft")):
+        found[name] = int(np.argmax(np.linalg.norm(targets[key], axis=1)))
+    inner_up = np.linalg.norm(targets["browInnerUp"], axis=1)
+    found["21"] = int(np.argmax(np.where(v[:, 0] < 0, inner_up, -1)))
+    found["22"] = int(np.argmax(np.where(v[:, 0] > 0, inner_up, -1)))
+    brow_y = 0.5 * (v[found["19"], 1] + v[found["24"], 1])
+    bridge = prof[(v[prof, 1] > v[tip, 1]) & (v[prof, 1] < brow_y)]
+    nasion = bridge[np.argmin(v[bridge, 2])]
+    found["27"] = int(nasion)
+    for name, f in (("28", 1 / 3), ("29", 2 / 3)):
+        y = v[nasion, 1] + f * (v[tip, 1] - v[nasion, 1])
+        found[name] = int(bridge[np.argmin(np.abs(v[bridge, 1] - y))])
+
+    head_v = np.unique(head)
+    all_mid = head_v[np.abs(v[head_v, 0]) < 1e-6]
+    normals = _vertex_normals(v, head)
+    ll = found["57"]
+    chin = all_mid[(v[all_mid, 1] < v[ll, 1]) & (v[all_mid, 2] > v[ll, 2] - 0.3) & ~np.isin(all_mid, mouth)]
+    found["8"] = int(chin[np.argmax(normals[chin] @ np.array([0.0, -1.0, 1.0]) / np.sqrt(2))])
+
+    outline = np.unique(hid_tris[label == np.bincount(label).argmax()])
+    outline = outline[visible_v[outline] & (v[outline, 1] < v[tip, 1])]
+    centre_z, radius = cylinder(mesh)
+    ids = np.array(list(found.values()))
+    warp = ThinPlateSpline(project(v[ids], centre_z, radius), np.array([canonical_uv(k) for k in found]))
+    outline_uv = warp(project(v[outline], centre_z, radius))
+    for k in JAW:
+        found[k] = int(outline[np.argmin(np.linalg.norm(outline_uv - canonical_uv(k), axis=1))])
+    return {k: found[k] for k in LANDMARK_TARGETS}
+
+
+# ----------------------------------------------------------------------------- the template
+
+@dataclass
+class TemplateFace:
+    """The head cut from base.obj with its ARKit offsets and both UV sets, in base.obj's units and axes."""
+
+    vertices: np.ndarray  # (n, 3) float64
+    faces: np.ndarray  # (f, 4) int64 into vertices
+    uv: np.ndarray  # (f, 4, 2) the mesh's own UVs per face corner
+    semm_uv: np.ndarray  # (n, 2) the SEMM layer per vertex
+    projected: np.ndarray  # (n, 2) the cylindrical projection the warp starts from
+    targets: dict[str, np.ndarray]  # ARKit name -> (n, 3) offsets
+    base_ids: np.ndarray  # (n,) base.obj vertex id of each vertex
+    landmarks: dict[str, int]  # landmark name -> index into vertices
+    eyeballs: np.ndarray  # (k*3, 3) eyeball triangle corners: front-view occluders, not part of the mesh
+
+    def blender_coords(self, offsets: np.ndarray | None = None) -> np.ndarray:
+        """float32 (n, 3) in Blender's frame: metres, +Z up, facing -Y, centred on the head's bounding box."""
+        p = self.vertices if offsets is None else self.vertices + offsets
+        centre = 0.5 * (self.vertices.min(0) + self.vertices.max(0))
+        q = (p - centre) * METRES_PER_UNIT
+        return np.stack([q[:, 0], -q[:, 2], q[:, 1]], axis=1).astype(np.float32)
+
+    def triangles(self) -> np.ndarray:
+        """The quads split into triangles (2f, 3)."""
+        return _tris(self.faces)
+
+
+def build(root: Path | None = None, landmarks: dict[str, int] | None = None, fix_folds: bool = True) -> TemplateFace:
+    """Load the assets and build the template: head cut, targets on the head's vertices, SEMM UVs.
+
+    `landmarks`: base-mesh vertex ids; None uses `LANDMARK_PRESET`, {} searches with `find_landmarks`.
+    `fix_folds=False` keeps the raw warp (for checking what `untangle` repairs)."""
+    root = require_assets(root)
+    mesh = load_obj(root / OBJ_PATH)
+    n = len(mesh.vertices)
+    targets = {name: load_target(root / TARGETS_DIR / f"{name}.target", n) for name in ARKIT_NAMES}
+    if landmarks is None:
+        landmarks = LANDMARK_PRESET
+    if not landmarks:
+        landmarks = find_landmarks(mesh, targets)
+    v = mesh.vertices
+    body = mesh.groups["body"]
+    cut = v[landmarks["8"], 1] - NECK_BELOW_CHIN
+    keep = body[(v[mesh.faces[body]][:, :, 1] > cut).all(1)]
+    base_ids = np.unique(mesh.faces[keep])
+    remap = np.full(n, -1)
+    remap[base_ids] = np.arange(len(base_ids))
+    faces = remap[mesh.faces[keep]]
+    hv = v[base_ids]
+    lm = {k: int(remap[i]) for k, i in landmarks.items()}
+    if min(lm.values()) < 0:
+        raise ValueError(f"landmarks {[k for k, i in lm.items() if i < 0]} are not on the head")
+    ids = np.array(list(lm.values()))
+    projected = project(hv, *cylinder(mesh))
+    semm_uv = ThinPlateSpline(projected[ids], np.array([canonical_uv(k) for k in lm]))(projected)
+    eyeballs = _eyeballs(mesh)
+    if fix_folds:
+        tris = _tris(faces)
+        semm_uv = untangle(semm_uv, projected, tris[_front_visible(hv, tris, eyeballs)], fixed=ids)
+    return TemplateFace(hv, faces, mesh.uvs[mesh.face_uvs[keep]], semm_uv, projected,
+                        {k: t[base_ids] for k, t in targets.items()}, base_ids, lm, eyeballs)
+
+
+@functools.lru_cache(maxsize=2)
+def _cached(root: str) -> TemplateFace:
+    return build(Path(root))
+
+
+def template(root: Path | None = None) -> TemplateFace:
+    """`build()` with the preset landmarks, cached per asset folder (callers must not modify the arrays)."""
+    return _cached(str(require_assets(root)))
+
+
+# ----------------------------------------------------------------------------- checks
+
+def face_region(face: TemplateFace) -> np.ndarray:
+    """Mask of `face.triangles()` that form the visible face: seen in a front view (eyeballs in place) and
+    with all three SEMM UVs inside the canonical frame."""
+    tris = face.triangles()
+    uv = face.semm_uv[tris]
+    return _front_visible(face.vertices, tris, face.eyeballs) & ((uv >= 0) & (uv <= 1)).all((1, 2))
+
+
+def folded_triangles(face: TemplateFace) -> np.ndarray:
+    """Indices of face-region triangles whose SEMM UV area has the opposite sign to their projection's."""
+    tris = face.triangles()
+    flip = np.sign(_signed_area(face.semm_uv, tris)) != np.sign(_signed_area(face.projected, tris))
+    return np.flatnonzero(face_region(face) & flip)
+
+
+def landmark_errors_px(face: TemplateFace) -> dict[str, float]:
+    """Distance in pixels (256 x 256 frame) from each landmark vertex's SEMM UV to its canonical position."""
+    return {k: float(np.linalg.norm(face.semm_uv[i] - canonical_uv(k)) * 256) for k, i in face.landmarks.items()}

@@ -1,0 +1,85 @@
+"""Operator `semm.add_template_face`: a ready-to-rig CC0 head (MakeHuman + Face Units) with 52 ARKit keys."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from semm_model.errors import SEMMError
+
+from . import template_face
+from .rig import UV_LAYER
+
+OBJECT_NAME = "SEMM Template Face"
+MESH_UV = "UVMap"
+
+
+def add_template_face(context: bpy.types.Context) -> bpy.types.Object:
+    """Build the template head object at the 3D cursor, select it and make it active.
+
+    Raises `template_face.TemplateAssetsMissing` (naming the fetch command) when the assets are not there."""
+    face = template_face.template()
+    n, nf = len(face.vertices), len(face.faces)
+    me = bpy.data.meshes.new(OBJECT_NAME)
+    me.vertices.add(n)
+    me.vertices.foreach_set("co", face.blender_coords().ravel())
+    me.loops.add(4 * nf)
+    me.loops.foreach_set("vertex_index", face.faces.astype(np.int32).ravel())
+    me.polygons.add(nf)
+    me.polygons.foreach_set("loop_start", np.arange(0, 4 * nf, 4, dtype=np.int32))
+    me.update(calc_edges=True)
+    me.uv_layers.new(name=MESH_UV).uv.foreach_set("vector", face.uv.astype(np.float32).ravel())
+    semm = me.uv_layers.new(name=UV_LAYER)
+    semm.uv.foreach_set("vector", face.semm_uv[face.faces].astype(np.float32).ravel())
+    me.uv_layers.active = me.uv_layers[MESH_UV]
+    me.polygons.foreach_set("use_smooth", np.ones(nf, bool))
+    ob = bpy.data.objects.new(OBJECT_NAME, me)
+    context.collection.objects.link(ob)
+    ob.location = context.scene.cursor.location
+    ob.shape_key_add(name="Basis", from_mix=False)
+    for name in template_face.ARKIT_NAMES:
+        kb = ob.shape_key_add(name=name, from_mix=False)
+        kb.data.foreach_set("co", face.blender_coords(face.targets[name]).ravel())
+        kb.value = 0.0  # Blender 5.0 starts a new key at 1.0
+    ob["semm_credits"] = template_face.CREDITS
+    for other in context.selected_objects:
+        other.select_set(False)
+    ob.select_set(True)
+    context.view_layer.objects.active = ob
+    return ob
+
+
+class SEMM_OT_add_template_face(bpy.types.Operator):
+    """Add a CC0 template head (MakeHuman base mesh, Face Units ARKit shape keys) with a SEMM UV layer"""
+
+    bl_idname = "semm.add_template_face"
+    bl_label = "SEMM Template Face"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT"
+
+    def execute(self, context):
+        try:
+            ob = add_template_face(context)
+        except SEMMError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"{ob.name}: {len(ob.data.vertices)} vertices, "
+                              f"{len(ob.data.shape_keys.key_blocks) - 1} ARKit shape keys; run Setup Wrinkle Rig")
+        return {"FINISHED"}
+
+
+def _menu(self, context):
+    self.layout.operator(SEMM_OT_add_template_face.bl_idname, icon="USER")
+
+
+def register() -> None:
+    bpy.utils.register_class(SEMM_OT_add_template_face)
+    bpy.types.VIEW3D_MT_mesh_add.append(_menu)
+
+
+def unregister() -> None:
+    bpy.types.VIEW3D_MT_mesh_add.remove(_menu)
+    bpy.utils.unregister_class(SEMM_OT_add_template_face)
