@@ -57,11 +57,11 @@ def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
     centre, height = (lo + hi) / 2, hi.z - lo.z
     cam = bpy.data.objects.new("SEMM Camera", bpy.data.cameras.new("SEMM Camera"))
     cam.data.lens = 85
-    cam.location = centre + Vector((0.0, -height * 3.2, height * 0.05))
+    cam.location = centre + Vector((0.0, -height * 2.3, height * 0.02))
     cam.rotation_euler = (math.radians(90), 0, 0)
     scene.collection.objects.link(cam)
     scene.camera = cam
-    for name, energy, offset in (("Key", 60.0, (-0.6, -1.0, 0.7)), ("Fill", 15.0, (0.8, -0.8, 0.1))):
+    for name, energy, offset in (("Key", 12.0, (-0.9, -0.8, 0.9)), ("Fill", 2.0, (0.9, -0.9, 0.0))):
         light = bpy.data.objects.new(f"SEMM {name}", bpy.data.lights.new(name, "AREA"))
         light.data.energy, light.data.size = energy, height
         light.location = centre + Vector(offset) * height * 2.5
@@ -76,7 +76,12 @@ def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
     scene.render.image_settings.file_format = "PNG"
     world = scene.world or bpy.data.worlds.new("World")
     scene.world = world
-    world.color = (0.05, 0.05, 0.06)
+    world.color = (0.02, 0.02, 0.025)
+    for mat in ob.data.materials:  # a plain skin tone: wrinkles read by shading, not by colour
+        bsdf = next((n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
+        if bsdf is not None:
+            bsdf.inputs["Base Color"].default_value = (0.72, 0.52, 0.42, 1.0)
+            bsdf.inputs["Roughness"].default_value = 0.45
 
 
 def run(out: Path, size: int = 320, samples: int = 16) -> dict:

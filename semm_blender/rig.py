@@ -159,7 +159,7 @@ def _material(ob, image, strength: float) -> None:
         uv = _node(nt, "ShaderNodeUVMap", "UV", (-900, -300))
         uv.uv_map = UV_LAYER
         tex = _node(nt, "ShaderNodeTexImage", "Detail", (-700, -300))
-        tex.image, tex.interpolation, tex.extension = image, "Cubic", "EXTEND"
+        tex.image, tex.interpolation, tex.extension = image, "Cubic", "CLIP"  # no detail off the frame
         nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
         disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
         disp.inputs["Midlevel"].default_value = 0.0

@@ -1,0 +1,51 @@
+"""The main job, `python -m semm_blender demo`: template face, 48 baked frames, Cycles renders, a contact
+sheet and a .blend that reopens and plays from the baked frames (small renders and a small model here)."""
+
+import os
+import tempfile
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
+bpy = pytest.importorskip("bpy")
+
+import semm_blender  # noqa: E402
+from semm_blender import demo, rig  # noqa: E402
+from semm_blender.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
+from semm_model import DetailModel  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def addon():
+    try:
+        require_assets()
+    except TemplateAssetsMissing as exc:
+        pytest.skip(str(exc))
+    semm_blender.register()
+    rig._model = DetailModel.random("tiny", seed=2)
+    yield
+    rig._model = None
+    semm_blender.unregister()
+
+
+def test_demo_bakes_renders_and_saves_a_file_that_plays(tmp_path):
+    report = demo.run(tmp_path, size=48, samples=1)
+    assert report["bake"]["written"] == demo.FRAMES
+    assert len(list((tmp_path / "maps").glob("semm_disp_*.exr"))) == 48
+    assert len(report["renders"]) == 2 * len(demo.RENDER_FRAMES)
+    assert all(os.path.getsize(p) > 0 for p in report["renders"])
+    assert (tmp_path / "contact_sheet.png").stat().st_size > 5_000
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "demo.blend"))
+    ob = bpy.data.objects["SEMM Template Face"]
+    tex = ob.data.materials[0].node_tree.nodes["SEMM Detail"]
+    assert tex.image.source == "SEQUENCE" and tex.image_user.frame_duration == 48
+    ages = []
+    for frame in (1, 24, 48):
+        bpy.context.scene.frame_set(frame)
+        ages.append(ob.semm.age)
+    assert np.allclose([ages[0], ages[2]], [25, 70], atol=0.01) and 25 < ages[1] < 70  # the age ramp plays
+    smile = ob.data.shape_keys.key_blocks["mouthSmileLeft"]
+    bpy.context.scene.frame_set(6)
+    assert smile.value > 0.5
