@@ -28,6 +28,14 @@ def parser() -> argparse.ArgumentParser:
     bake.add_argument("--object", help="bake only this object")
     bake.add_argument("--save", action="store_true",
                       help="save the .blend afterwards with its materials switched to the baked frames")
+    cap = sub.add_parser("import-capture", help="key a FaceShift stream or Live Link Face CSV onto a face")
+    cap.add_argument("file", help="the .blend")
+    cap.add_argument("capture", help="FaceShift .txt stream or Live Link Face .csv")
+    cap.add_argument("--out", required=True, help="where to save the keyed .blend")
+    cap.add_argument("--object", help="the face object (default: the only rig, or the only mesh with shape keys)")
+    cap.add_argument("--frame-start", type=int, default=1)
+    cap.add_argument("--fps", type=float, help="the capture's rate (default: the scene's)")
+    cap.add_argument("--gain", type=float, default=1.0)
     demo = sub.add_parser("demo", help="template face, animation, bake, Cycles renders and a contact sheet")
     demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     demo.add_argument("--size", type=int, default=320, help="render size in pixels")
@@ -47,6 +55,9 @@ def run(argv: list[str]) -> int:
         import bpy
         from . import rig
         from .bake import bake_rig
+
+        if args.command == "import-capture":
+            return _import_capture(args)
 
         if args.file:
             path = Path(args.file)
@@ -73,6 +84,28 @@ def run(argv: list[str]) -> int:
     except Exception as exc:  # the boundary: one line, no traceback
         print(f"semm {args.command}: error: {exc}", file=sys.stderr)
         return 1
+    return 0
+
+
+def _import_capture(args) -> int:
+    import bpy
+    from .capture_import import import_capture
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such .blend file: {path}")
+    bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
+    faces = [ob for ob in bpy.context.scene.objects if ob.type == "MESH" and ob.data.shape_keys]
+    if args.object:
+        faces = [ob for ob in faces if ob.name == args.object]
+    rigged = [ob for ob in faces if ob.semm.is_rig]
+    faces = rigged if len(rigged) == 1 else faces
+    if len(faces) != 1:
+        raise ValueError(f"found {len(faces)} candidate faces; name one with --object")
+    r = import_capture(faces[0], args.capture, args.frame_start, args.fps, args.gain)
+    bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.out).resolve()))
+    print(f"semm import-capture: {faces[0].name}: {r['frames']} frames on {r['curves']} shape keys, "
+          f"{len(r['problems'])} bad lines skipped -> {args.out}")
     return 0
 
 

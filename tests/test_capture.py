@@ -1,0 +1,134 @@
+"""Facial capture import: FaceShift streams and Live Link Face CSV, parsed without Blender and keyed in
+bulk onto shape keys with Blender; bad lines are named and skipped."""
+
+import os
+import tempfile
+import time
+
+import numpy as np
+import pytest
+
+from semm_blender.capture import parse_timecode, read_capture
+from semm_model import InputError
+from semm_model.vocabulary import CHANNELS
+
+from conftest import shared
+
+ARKIT = [c.arkit for c in CHANNELS]
+
+
+def live_link_csv(path, rows=6, bad_line=None):
+    """A CSV in Live Link Face's layout: time codes at 60 fps, 52 ARKit columns (capitalised), head pose."""
+    names = [n[0].upper() + n[1:] for n in ARKIT] + ["TongueOut", "HeadYaw", "HeadPitch", "HeadRoll"]
+    lines = ["Timecode,BlendShapeCount," + ",".join(names)]
+    for i in range(rows):
+        values = np.zeros(len(names))
+        values[ARKIT.index("jawOpen")] = i / (rows - 1)
+        values[-3:] = 0.1
+        lines.append(f"10:20:30:{i * 2:02d}.000,52," + ",".join(f"{v:.4f}" for v in values))
+    if bad_line is not None:  # becomes line number `bad_line` of the file
+        lines.insert(bad_line - 1, "10:20:31:00.000,52,not,a,number")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_faceshift_clip_parses_all_frames():
+    clip = read_capture(shared("capture", "faceshift_clip.txt"))
+    assert clip.expressions.shape == (1053, 51) and clip.times is None and not clip.problems
+    assert 0 <= clip.expressions.min() and clip.expressions.max() <= 1.5
+    assert clip.expressions.std(axis=0).max() > 0.05  # a real performance moves
+
+
+def test_live_link_csv_timing_and_names(tmp_path):
+    cap = read_capture(live_link_csv(tmp_path / "take.csv"), timecode_fps=60)
+    assert cap.expressions.shape == (6, 51)
+    assert np.allclose(cap.expressions[:, ARKIT.index("jawOpen")], np.linspace(0, 1, 6))
+    assert np.allclose(cap.frames(1, scene_fps=30), [1, 2, 3, 4, 5, 6])  # 2 capture frames at 60 fps apart
+    assert parse_timecode("00:00:01:30.000", 60) == pytest.approx(1.5)
+
+
+def test_a_broken_line_is_named_and_the_rest_kept(tmp_path):
+    cap = read_capture(live_link_csv(tmp_path / "take.csv", bad_line=3))
+    assert len(cap.expressions) == 6 and cap.problems and cap.problems[0].startswith("line 3:")
+    fs = tmp_path / "stream.txt"
+    good = "FS 5 I 0 1 P 0 0 0 1 0 0 0 C 51 " + " ".join(["0.5"] * 51) + " E 0 0 0 0 M 0"
+    fs.write_text("\n".join([good, "FS 5 I 0 1 P 0 0 0 1 0 0 0 C 51 0.1 0.2", good]) + "\n")
+    cap = read_capture(fs)
+    assert len(cap.expressions) == 2 and cap.problems[0].startswith("line 2:")
+    with pytest.raises(InputError, match="not found"):
+        read_capture(tmp_path / "none.csv")
+
+
+@pytest.fixture(scope="module")
+def blender():
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
+    bpy = pytest.importorskip("bpy")
+    import semm_blender
+    from semm_blender import rig
+    from semm_model import DetailModel
+    semm_blender.register()
+    rig._model = DetailModel.random("tiny", seed=2)
+    for layer in rig._model.net.G.noise_layers():
+        layer.weight.data.fill_(0.3)
+    yield bpy
+    rig._model = None
+    semm_blender.unregister()
+
+
+def test_faceshift_clip_keys_fast_and_bakes_different_maps(blender, tmp_path):
+    bpy = blender
+    from test_blender_rig import make_face
+    bpy.ops.wm.read_homefile(use_empty=True)
+    ob = make_face(keys=ARKIT)
+    bpy.ops.semm.setup_rig()
+    t0 = time.perf_counter()
+    assert bpy.ops.semm.import_capture(filepath=str(shared("capture", "faceshift_clip.txt"))) == {"FINISHED"}
+    assert time.perf_counter() - t0 < 5
+    key = ob.data.shape_keys
+    fc = key.animation_data.action.fcurve_ensure_for_datablock(key, 'key_blocks["jawOpen"].value')
+    assert len(fc.keyframe_points) == 1053 and bpy.context.scene.frame_end >= 1053
+    clip = read_capture(shared("capture", "faceshift_clip.txt"))
+    distance = np.abs(clip.expressions[:, None] - clip.expressions[None, :200:20]).sum(-1)
+    a, b = np.unravel_index(np.argmax(distance), distance.shape)  # two frames with different expressions
+    frames = sorted({int(a) + 1, int(b) * 20 + 1})
+    from semm_blender.bake import bake_rig
+    from semm_blender.bake_files import frame_path
+    from semm_model.detail_maps import read_exr
+    for f in frames:
+        bake_rig(ob, str(tmp_path), f, f, use_baked=False)
+    maps = [read_exr(frame_path(tmp_path, f, "OPEN_EXR")) for f in frames]
+    assert not np.allclose(*maps)
+
+
+def test_live_link_csv_keys_at_the_right_frames(blender, tmp_path):
+    bpy = blender
+    from test_blender_rig import make_face
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.context.scene.render.fps = 30
+    ob = make_face(keys=("jawOpen", "eyeBlinkLeft"))
+    bpy.ops.semm.import_capture(filepath=str(live_link_csv(tmp_path / "take.csv", bad_line=4)), frame_start=10,
+                                fps=60)
+    key = ob.data.shape_keys
+    fc = key.animation_data.action.fcurve_ensure_for_datablock(key, 'key_blocks["jawOpen"].value')
+    co = np.empty(2 * len(fc.keyframe_points), np.float32)
+    fc.keyframe_points.foreach_get("co", co)
+    assert np.allclose(co[0::2], [10, 11, 12, 13, 14, 15]) and np.allclose(co[1::2], np.linspace(0, 1, 6))
+    bpy.context.scene.frame_set(12)
+    assert key.key_blocks["jawOpen"].value == pytest.approx(0.4, abs=1e-4)
+
+
+def test_import_capture_command_line(blender, tmp_path):
+    bpy = blender
+    from semm_blender.cli import run
+    from test_blender_rig import make_face
+    bpy.ops.wm.read_homefile(use_empty=True)
+    make_face(keys=("jawOpen", "mouthSmileLeft"))
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "face.blend"))
+    csv = live_link_csv(tmp_path / "take.csv")
+    assert run(["import-capture", str(tmp_path / "face.blend"), str(csv), "--out", str(tmp_path / "keyed.blend"),
+                "--fps", "60"]) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "keyed.blend"))
+    bpy.context.scene.frame_set(6)
+    assert bpy.data.objects["Face"].data.shape_keys.key_blocks["jawOpen"].value == pytest.approx(1.0)
+    assert run(["import-capture", str(tmp_path / "face.blend"), str(tmp_path / "none.csv"),
+                "--out", str(tmp_path / "x.blend")]) == 1

@@ -1,0 +1,71 @@
+"""The bundled default model: loads with no arguments, is small, was trained on redistributable data, and
+its edits do what animators rely on (forehead lines with browInnerUp, more wrinkles with age)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from semm_model import DetailModel
+from semm_model.data.landmarks import LANDMARKS_RC
+from semm_model.data.procedural import render, sample_identity
+from semm_model.high_pass import high_pass
+
+WEIGHTS = Path(__file__).resolve().parents[1] / "semm_model" / "weights"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return DetailModel.load()
+
+
+@pytest.fixture(scope="module")
+def codes(model):
+    out = []
+    for seed in range(4):
+        face = sample_identity(np.random.default_rng(100 + seed))
+        d, lines = render(face, np.zeros(51, np.float32), 30.0)
+        out.append(model.encode(d, lines=lines))
+    return out
+
+
+def region(rows, cols):
+    mask = np.zeros((256, 256), bool)
+    mask[slice(*rows), slice(*cols)] = True
+    return mask
+
+
+BROWS_TOP = int(LANDMARKS_RC[17:27, 0].min())
+FOREHEAD = region((max(BROWS_TOP - 45, 0), BROWS_TOP - 5), (70, 186))
+CHIN = region((int(LANDMARKS_RC[57, 0]) + 8, int(LANDMARKS_RC[57, 0]) + 35), (100, 156))
+
+
+def energy(d, mask):
+    return float((high_pass(d, bilateral_sigma_value=0) ** 2)[mask].mean())
+
+
+def test_default_loads_with_no_arguments_and_is_small(model):
+    assert model.config.name == "realtime"
+    size = (WEIGHTS / "default.safetensors").stat().st_size
+    assert size <= 25 * 2 ** 20
+    meta = json.loads((WEIGHTS / "default.json").read_text())
+    assert meta["training"].startswith("procedural")
+
+
+def test_brow_raise_adds_forehead_detail_and_leaves_the_chin(model, codes):
+    forehead, chin = [], []
+    for code in codes:
+        rest = model.decode(model.edit(code, {"browInnerUp": 0.0}, age=30))
+        raised = model.decode(model.edit(code, {"browInnerUp": 1.0}, age=30))
+        forehead.append(energy(raised, FOREHEAD) / energy(rest, FOREHEAD))
+        chin.append(abs(np.log(energy(raised, CHIN) / energy(rest, CHIN))))
+    assert np.mean(forehead) > 1.15
+    assert np.mean(chin) < 0.1
+
+
+def test_age_raises_wrinkle_energy(model, codes):
+    face = np.ones((256, 256), bool)
+    young = np.mean([energy(model.decode(model.edit(c, age=20)), face) for c in codes])
+    old = np.mean([energy(model.decode(model.edit(c, age=70)), face) for c in codes])
+    assert old > young * 1.05
