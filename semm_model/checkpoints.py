@@ -142,7 +142,7 @@ def config_from_state_dict(state: dict[str, torch.Tensor], source: str | Path = 
             dch += [shape(f"D.stylegan2_D.convs.{i}.conv2.Conv.weight")[0]
                     for i in range(1, count("D.stylegan2_D.convs."))]
             disc = {"discriminator_channels": tuple(dch),
-                    "num_logits": shape(f"D.stylegan2_D.final_linear.1.weight")[0]}
+                    "num_logits": shape("D.stylegan2_D.final_linear.1.weight")[0]}
         config = ModelConfig(
             name="official", encoder_channels=tuple(enc), encoder_global_channels=tuple(glob),
             structure_channels=structure_channels, texture_dim=texture_dim,

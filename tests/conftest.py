@@ -1,11 +1,16 @@
-"""Shared test fixtures: where ../shared lives, and a skip with a clear reason when it is absent."""
+"""Shared test fixtures: where ../shared lives (skipping with the reason when it is absent), and Blender
+with the add-on registered and a small seeded model."""
 
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
+# before any test imports bpy: keep Blender's user config out of ~/.config
+os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
 
 
 def shared(*parts: str) -> Path:
@@ -15,3 +20,40 @@ def shared(*parts: str) -> Path:
         pytest.skip(f"{path} not found: these tests read the team's shared data (../shared/data), "
                     "which a fresh clone does not have")
     return path
+
+
+def small_model(seed: int = 2):
+    """A seeded tiny model whose noise inputs are switched on, so its maps visibly vary with the inputs."""
+    from semm_model import DetailModel
+    model = DetailModel.random("tiny", seed=seed)
+    for layer in model.net.G.noise_layers():
+        layer.weight.data.fill_(0.3)
+    return model
+
+
+@pytest.fixture(scope="module")
+def blender():
+    """bpy with the add-on registered for one test module, the rig running on `small_model()`."""
+    bpy = pytest.importorskip("bpy")
+    import semm_blender
+    from semm_blender import rig
+    semm_blender.register()
+    rig._model = small_model()
+    yield bpy
+    rig._model = None
+    semm_blender.unregister()
+
+
+def make_face(name="Face", uv="SEMM", keys=("browInnerUp", "mouthSmile_L", "mouthSmile_R", "jawOpen")):
+    """A 0.2 m grid whose UVs stand in for a SEMM layer, with a Basis and the given shape keys at 0."""
+    import bpy
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=32, y_subdivisions=32, size=0.2, calc_uvs=uv is not None)
+    ob = bpy.context.active_object
+    ob.name = name
+    if uv:
+        ob.data.uv_layers[0].name = uv
+    if keys:
+        ob.shape_key_add(name="Basis")
+        for k in keys:
+            ob.shape_key_add(name=k).value = 0.0
+    return ob

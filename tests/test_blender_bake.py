@@ -2,32 +2,21 @@
 and clear errors."""
 
 import os
-import tempfile
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
-bpy = pytest.importorskip("bpy")
+from conftest import make_face, small_model
 
-import semm_blender  # noqa: E402
+bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
 from semm_blender.bake_files import frame_path  # noqa: E402
-from semm_model import DetailModel  # noqa: E402
 from semm_model.detail_maps import read_exr, read_png16  # noqa: E402
-
-from test_blender_rig import make_face  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
-def addon():
-    semm_blender.register()
-    rig._model = DetailModel.random("tiny", seed=2)
-    for layer in rig._model.net.G.noise_layers():
-        layer.weight.data.fill_(0.3)
+def addon(blender):
     yield
-    rig._model = None
-    semm_blender.unregister()
 
 
 @pytest.fixture
@@ -103,7 +92,7 @@ def test_the_baked_sequence_renders_without_the_model(animated_face, tmp_path):
         scene.frame_start, scene.frame_end = 2, 3
         bpy.ops.render.render(animation=True)
     finally:
-        rig._model = DetailModel.random("tiny", seed=2)
+        rig._model = small_model()
     assert rig.CACHE.misses == misses
     assert (tmp_path / "render_0002.png").is_file() and (tmp_path / "render_0003.png").is_file()
 

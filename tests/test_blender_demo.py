@@ -2,18 +2,13 @@
 sheet and a .blend that reopens and plays from the baked frames (small renders and a small model here)."""
 
 import os
-import tempfile
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
 bpy = pytest.importorskip("bpy")
-
-import semm_blender  # noqa: E402
-from semm_blender import demo, rig  # noqa: E402
+from semm_blender import demo  # noqa: E402
 from semm_blender.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
-from semm_model import DetailModel  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -22,11 +17,11 @@ def addon():
         require_assets()
     except TemplateAssetsMissing as exc:
         pytest.skip(str(exc))
-    semm_blender.register()
-    rig._model = DetailModel.random("tiny", seed=2)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered(addon, blender):
     yield
-    rig._model = None
-    semm_blender.unregister()
 
 
 def test_demo_bakes_renders_and_saves_a_file_that_plays(tmp_path):

@@ -1,48 +1,24 @@
 """The Blender rig in-process (bpy module): setup, live update from shape keys and age, cache, reopening,
 and clear errors. Uses a small seeded model; `test_rig_default_model.py` checks what the trained one does."""
 
-import os
-import tempfile
-
 import numpy as np
 import pytest
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
-bpy = pytest.importorskip("bpy")
+from conftest import make_face
 
-import semm_blender  # noqa: E402
+bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
-from semm_model import DetailModel  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
-def addon():
-    semm_blender.register()
-    rig._model = DetailModel.random("tiny", seed=2)
-    for layer in rig._model.net.G.noise_layers():  # let the random model's outputs vary visibly
-        layer.weight.data.fill_(0.3)
+def addon(blender):
     yield
-    rig._model = None
-    semm_blender.unregister()
 
 
 @pytest.fixture(autouse=True)
 def empty_scene():
     bpy.ops.wm.read_homefile(use_empty=True)
     rig.CACHE.clear()
-
-
-def make_face(name="Face", uv="SEMM", keys=("browInnerUp", "mouthSmile_L", "mouthSmile_R", "jawOpen")):
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=32, y_subdivisions=32, size=0.2, calc_uvs=uv is not None)
-    ob = bpy.context.active_object
-    ob.name = name
-    if uv:
-        ob.data.uv_layers[0].name = uv
-    if keys:
-        ob.shape_key_add(name="Basis")
-        for k in keys:
-            ob.shape_key_add(name=k)
-    return ob
 
 
 def pixels(ob):

@@ -1,8 +1,6 @@
 """Facial capture import: FaceShift streams and Live Link Face CSV, parsed without Blender and keyed in
 bulk onto shape keys with Blender; bad lines are named and skipped."""
 
-import os
-import tempfile
 import time
 
 import numpy as np
@@ -12,7 +10,7 @@ from semm_blender.capture import parse_timecode, read_capture
 from semm_model import InputError
 from semm_model.vocabulary import CHANNELS
 
-from conftest import shared
+from conftest import make_face, shared
 
 ARKIT = [c.arkit for c in CHANNELS]
 
@@ -59,25 +57,8 @@ def test_a_broken_line_is_named_and_the_rest_kept(tmp_path):
         read_capture(tmp_path / "none.csv")
 
 
-@pytest.fixture(scope="module")
-def blender():
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
-    bpy = pytest.importorskip("bpy")
-    import semm_blender
-    from semm_blender import rig
-    from semm_model import DetailModel
-    semm_blender.register()
-    rig._model = DetailModel.random("tiny", seed=2)
-    for layer in rig._model.net.G.noise_layers():
-        layer.weight.data.fill_(0.3)
-    yield bpy
-    rig._model = None
-    semm_blender.unregister()
-
-
 def test_faceshift_clip_keys_fast_and_bakes_different_maps(blender, tmp_path):
     bpy = blender
-    from test_blender_rig import make_face
     bpy.ops.wm.read_homefile(use_empty=True)
     ob = make_face(keys=ARKIT)
     bpy.ops.semm.setup_rig()
@@ -102,7 +83,6 @@ def test_faceshift_clip_keys_fast_and_bakes_different_maps(blender, tmp_path):
 
 def test_live_link_csv_keys_at_the_right_frames(blender, tmp_path):
     bpy = blender
-    from test_blender_rig import make_face
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.context.scene.render.fps = 30
     ob = make_face(keys=("jawOpen", "eyeBlinkLeft"))
@@ -120,7 +100,6 @@ def test_live_link_csv_keys_at_the_right_frames(blender, tmp_path):
 def test_import_capture_command_line(blender, tmp_path):
     bpy = blender
     from semm_blender.cli import run
-    from test_blender_rig import make_face
     bpy.ops.wm.read_homefile(use_empty=True)
     make_face(keys=("jawOpen", "mouthSmileLeft"))
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "face.blend"))

@@ -1,7 +1,6 @@
 """Model files: our safetensors format round-trips, and bad or unsafe files give clear errors."""
 
 import json
-import pickle
 
 import numpy as np
 import pytest

@@ -1,16 +1,10 @@
 """The rig on the template face with the bundled default model: keyframing browInnerUp 0 -> 1 raises
 detail energy on the forehead and leaves the chin nearly unchanged; an age ramp raises wrinkle energy."""
 
-import os
-import tempfile
-
 import numpy as np
 import pytest
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
 bpy = pytest.importorskip("bpy")
-
-import semm_blender  # noqa: E402
 from semm_blender import rig  # noqa: E402
 from semm_blender.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
 
@@ -18,15 +12,13 @@ from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
-def addon():
+def addon(blender):
     try:
         require_assets()
     except TemplateAssetsMissing as exc:
         pytest.skip(str(exc))
-    semm_blender.register()
     rig._model = None  # the bundled default
     yield
-    semm_blender.unregister()
 
 
 def detail(ob):

@@ -1,28 +1,18 @@
 """`semm.add_template_face` in-process (bpy module): the object, its UV layers and ARKit shape keys, rigging it
 with `semm.setup_rig`, and the error when the assets are missing. Uses a small seeded model."""
 
-import os
-import tempfile
 import time
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
 bpy = pytest.importorskip("bpy")
-
-import semm_blender  # noqa: E402
 from semm_blender import rig, template_face, template_operator  # noqa: E402
-from semm_model import DetailModel  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
-def addon():
-    semm_blender.register()
-    rig._model = DetailModel.random("tiny", seed=2)
+def addon(blender):
     yield
-    rig._model = None
-    semm_blender.unregister()
 
 
 @pytest.fixture(autouse=True)
