@@ -21,15 +21,10 @@ REPO = Path(__file__).resolve().parents[1]
 PACKAGE, VERSION = "anny", "0.6.2"
 WHEEL = f"{PACKAGE}-{VERSION}-py3-none-any.whl"
 WHEEL_SHA256 = "bad70bdc2be0dfa9880d60129c3a1339678f08f493184f637dc2825c3e27b8d2"
-ARKIT_52 = (
-    "browDownLeft browDownRight browInnerUp browOuterUpLeft browOuterUpRight cheekPuff cheekSquintLeft "
-    "cheekSquintRight eyeBlinkLeft eyeBlinkRight eyeLookDownLeft eyeLookDownRight eyeLookInLeft eyeLookInRight "
-    "eyeLookOutLeft eyeLookOutRight eyeLookUpLeft eyeLookUpRight eyeSquintLeft eyeSquintRight eyeWideLeft "
-    "eyeWideRight jawForward jawLeft jawOpen jawRight mouthClose mouthDimpleLeft mouthDimpleRight mouthFrownLeft "
-    "mouthFrownRight mouthFunnel mouthLeft mouthLowerDownLeft mouthLowerDownRight mouthPressLeft mouthPressRight "
-    "mouthPucker mouthRight mouthRollLower mouthRollUpper mouthShrugLower mouthShrugUpper mouthSmileLeft "
-    "mouthSmileRight mouthStretchLeft mouthStretchRight mouthUpperUpLeft mouthUpperUpRight noseSneerLeft "
-    "noseSneerRight tongueOut").split()
+sys.path.insert(0, str(REPO))
+from semm_model.vocabulary import CHANNELS  # noqa: E402  (numpy only: setup has installed it)
+
+ARKIT_52 = sorted([c.arkit for c in CHANNELS] + ["tongueOut"])
 # wheel member -> path under assets/anny/
 FILES = {
     "anny/data/mpfb2/3dobjs/base.obj": "mpfb2/3dobjs/base.obj",

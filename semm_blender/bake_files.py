@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semm_model.detail_maps import atomic_write, check_map, write_exr, write_png16
+from semm_model.detail_maps import atomic_write, check_map, write_map
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
@@ -47,13 +47,10 @@ def normal_map(displacement: np.ndarray, strength: float, texel_size: float = TE
 def write_frame(directory, frame: int, displacement: np.ndarray, file_format: str,
                 normals: bool = False, strength: float = 0.003) -> list[Path]:
     """Write one frame's displacement (model units) and optionally its normal map; returns the paths."""
-    path = frame_path(directory, frame, file_format)
-    if file_format == "OPEN_EXR":
-        write_exr(path, displacement)
-    elif file_format == "PNG16":
-        write_png16(path, displacement)
-    else:
+    if file_format not in FORMATS:
         raise ValueError(f"unknown bake format {file_format!r}; use one of {sorted(FORMATS)}")
+    path = frame_path(directory, frame, file_format)
+    write_map(path, displacement)  # by extension: float32 EXR or 16-bit PNG, both atomic
     written = [path]
     if normals:
         n_path = frame_path(directory, frame, file_format, normal=True)

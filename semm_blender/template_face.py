@@ -17,6 +17,7 @@ import numpy as np
 
 from semm_model.data.landmarks import LANDMARKS_UV
 from semm_model.errors import SEMMError
+from semm_model.vocabulary import CHANNELS
 
 ASSETS_ENV = "SEMM_ASSETS"
 FETCH_COMMAND = ".venv/bin/python scripts/fetch_assets.py"
@@ -25,15 +26,7 @@ TARGETS_DIR = "faceunits01/targets/faceunits"
 CREDITS = ("Template head: MakeHuman hm08 base mesh (MPFB2; CC0 1.0, Data Collection AB, Joel Palmius, Jonas "
            "Hauquier) with the Face Units ARKit targets by Mika Suominen (CC0 1.0), via the anny 0.6.2 package "
            "(NAVER Corp.).")
-ARKIT_NAMES: tuple[str, ...] = tuple(sorted((
-    "browDownLeft browDownRight browInnerUp browOuterUpLeft browOuterUpRight cheekPuff cheekSquintLeft "
-    "cheekSquintRight eyeBlinkLeft eyeBlinkRight eyeLookDownLeft eyeLookDownRight eyeLookInLeft eyeLookInRight "
-    "eyeLookOutLeft eyeLookOutRight eyeLookUpLeft eyeLookUpRight eyeSquintLeft eyeSquintRight eyeWideLeft "
-    "eyeWideRight jawForward jawLeft jawOpen jawRight mouthClose mouthDimpleLeft mouthDimpleRight mouthFrownLeft "
-    "mouthFrownRight mouthFunnel mouthLeft mouthLowerDownLeft mouthLowerDownRight mouthPressLeft mouthPressRight "
-    "mouthPucker mouthRight mouthRollLower mouthRollUpper mouthShrugLower mouthShrugUpper mouthSmileLeft "
-    "mouthSmileRight mouthStretchLeft mouthStretchRight mouthUpperUpLeft mouthUpperUpRight noseSneerLeft "
-    "noseSneerRight tongueOut").split()))
+ARKIT_NAMES: tuple[str, ...] = tuple(sorted([c.arkit for c in CHANNELS] + ["tongueOut"]))  # the 52 targets
 METRES_PER_UNIT = 0.1  # base.obj is in decimetres (the body is 16.9 units tall, the head 2.3)
 NECK_BELOW_CHIN = 0.35  # the head is cut by a horizontal plane this far (3.5 cm) below the chin landmark
 
