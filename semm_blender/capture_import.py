@@ -6,18 +6,25 @@ mapping as the rig (the object's channel table when it is rigged, else matched f
 
 from __future__ import annotations
 
+from typing import Mapping
+
 import bpy
 import numpy as np
 
 from semm_model.errors import SEMMError
+from semm_model.vocabulary import channel_index
 
 from .capture import read_capture
 from .channel_mapping import auto_mapping
 from .rig import RigError, mapping
 
 
-def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = None, gain: float = 1.0) -> dict:
-    """Key the capture onto `ob`'s shape keys; returns counts and the problems found in the file."""
+def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = None, gain: float = 1.0,
+                   channel_gains: Mapping[str, float] | None = None) -> dict:
+    """Key the capture onto `ob`'s shape keys; returns counts and the problems found in the file.
+
+    `gain` scales every channel; `channel_gains` ({channel name in any spelling: gain}) scales single ones
+    on top, for captures that over- or under-drive some channels."""
     if ob is None or ob.type != "MESH" or ob.data.shape_keys is None:
         raise RigError("select a mesh with shape keys (the face) to import a capture onto")
     key = ob.data.shape_keys
@@ -25,6 +32,12 @@ def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = 
     sources = [s for s in sources if s.keys]
     if not sources:
         raise RigError(f"no shape key of {ob.name} matches an expression channel; nothing to key")
+    per_channel = np.full(51, gain, np.float32)
+    for name, value in (channel_gains or {}).items():
+        index = channel_index(name)
+        if index is None:
+            raise RigError(f"--channel-gain: {name!r} names no expression channel")
+        per_channel[index] *= value
     scene = bpy.context.scene
     capture = read_capture(bpy.path.abspath(filepath), timecode_fps=fps or scene.render.fps)
     frames = capture.frames(frame_start, scene.render.fps / scene.render.fps_base, fps)
@@ -36,7 +49,7 @@ def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = 
     co[0::2] = frames
     curves = 0
     for src in sources:
-        co[1::2] = np.clip(capture.expressions[:, src.index] * gain, 0.0, 1.0)
+        co[1::2] = np.clip(capture.expressions[:, src.index] * per_channel[src.index], 0.0, 1.0)
         for name in src.keys:
             fc = ad.action.fcurve_ensure_for_datablock(key, f'key_blocks["{name}"].value')
             fc.keyframe_points.clear()

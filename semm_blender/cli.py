@@ -35,7 +35,9 @@ def parser() -> argparse.ArgumentParser:
     cap.add_argument("--object", help="the face object (default: the only rig, or the only mesh with shape keys)")
     cap.add_argument("--frame-start", type=int, default=1)
     cap.add_argument("--fps", type=float, help="the capture's rate (default: the scene's)")
-    cap.add_argument("--gain", type=float, default=1.0)
+    cap.add_argument("--gain", type=float, default=1.0, help="scale every channel")
+    cap.add_argument("--channel-gain", action="append", default=[], metavar="NAME=GAIN",
+                     help="scale one channel, e.g. jawOpen=0.8 (repeatable)")
     demo = sub.add_parser("demo", help="template face, animation, bake, Cycles renders and a contact sheet")
     demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     demo.add_argument("--size", type=int, default=320, help="render size in pixels")
@@ -102,7 +104,11 @@ def _import_capture(args) -> int:
     faces = rigged if len(rigged) == 1 else faces
     if len(faces) != 1:
         raise ValueError(f"found {len(faces)} candidate faces; name one with --object")
-    r = import_capture(faces[0], args.capture, args.frame_start, args.fps, args.gain)
+    gains = {}
+    for item in args.channel_gain:
+        name, _, value = item.partition("=")
+        gains[name] = float(value)
+    r = import_capture(faces[0], args.capture, args.frame_start, args.fps, args.gain, gains)
     bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.out).resolve()))
     print(f"semm import-capture: {faces[0].name}: {r['frames']} frames on {r['curves']} shape keys, "
           f"{len(r['problems'])} bad lines skipped -> {args.out}")

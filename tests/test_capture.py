@@ -105,9 +105,9 @@ def test_import_capture_command_line(blender, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "face.blend"))
     csv = live_link_csv(tmp_path / "take.csv")
     assert run(["import-capture", str(tmp_path / "face.blend"), str(csv), "--out", str(tmp_path / "keyed.blend"),
-                "--fps", "60"]) == 0
+                "--fps", "60", "--channel-gain", "JawOpen=0.5"]) == 0
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "keyed.blend"))
     bpy.context.scene.frame_set(6)
-    assert bpy.data.objects["Face"].data.shape_keys.key_blocks["jawOpen"].value == pytest.approx(1.0)
+    assert bpy.data.objects["Face"].data.shape_keys.key_blocks["jawOpen"].value == pytest.approx(0.5)
     assert run(["import-capture", str(tmp_path / "face.blend"), str(tmp_path / "none.csv"),
                 "--out", str(tmp_path / "x.blend")]) == 1
