@@ -329,8 +329,8 @@ class Generator(nn.Module):
         structure, texture = normalize(structure), normalize(texture)
         x = self.SpatialCodeModulation(structure, texture)
         for block in self.blocks:
-            if isinstance(block, UpsamplingResnetBlock):  # oneDNN's fast layout for the large maps
-                x = x.contiguous(memory_format=torch.channels_last)
+            if isinstance(block, UpsamplingResnetBlock) and not torch.is_grad_enabled():
+                x = x.contiguous(memory_format=torch.channels_last)  # oneDNN's fast layout for inference
             x = block(x, texture)
         out = self.ToRGB(x, texture)
         if self.io_scale != 1:
