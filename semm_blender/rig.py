@@ -95,9 +95,9 @@ def write_image(image: bpy.types.Image, displacement: np.ndarray) -> None:
 
 
 def update(ob: bpy.types.Object) -> None:
-    """Recompute and write the object's map now."""
+    """Recompute and write the object's map now. Shader image nodes read the new pixels without any
+    depsgraph tag (only a Displace modifier would need `ob.update_tag()`), so none is sent."""
     write_image(ob.semm.image, current_map(ob))
-    ob.update_tag()
 
 
 # ----------------------------------------------------------------------------- setup
