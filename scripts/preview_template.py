@@ -63,6 +63,7 @@ def render(out_dir: Path, samples: int) -> list[np.ndarray]:
     import cv2
 
     import semm_blender
+    from semm_blender.demo import use_cycles_cpu
 
     semm_blender.register()
     try:
@@ -87,13 +88,7 @@ def render(out_dir: Path, samples: int) -> list[np.ndarray]:
         ob.data.materials.append(mat)
 
         scene = bpy.context.scene
-        scene.render.engine = "CYCLES"
-        scene.cycles.device = "CPU"
-        scene.cycles.samples = samples
-        scene.cycles.use_denoising = False
-        scene.render.resolution_x = scene.render.resolution_y = SIZE
-        scene.render.resolution_percentage = 100
-        scene.render.image_settings.file_format = "PNG"
+        use_cycles_cpu(scene, SIZE, samples)
         scene.world = scene.world or bpy.data.worlds.new("World")
         scene.world.color = (0.25, 0.25, 0.25)
         sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))

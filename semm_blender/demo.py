@@ -67,13 +67,7 @@ def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
         light.location = centre + Vector(offset) * height * 2.5
         light.rotation_euler = (centre - light.location).to_track_quat("-Z", "Y").to_euler()
         scene.collection.objects.link(light)
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = samples
-    scene.cycles.use_denoising = False
-    scene.render.resolution_x = scene.render.resolution_y = size
-    scene.render.resolution_percentage = 100
-    scene.render.image_settings.file_format = "PNG"
+    use_cycles_cpu(scene, size, samples)
     world = scene.world or bpy.data.worlds.new("World")
     scene.world = world
     world.color = (0.02, 0.02, 0.025)
@@ -82,6 +76,17 @@ def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
         if bsdf is not None:
             bsdf.inputs["Base Color"].default_value = (0.72, 0.52, 0.42, 1.0)
             bsdf.inputs["Roughness"].default_value = 0.45
+
+
+def use_cycles_cpu(scene, size: int, samples: int) -> None:
+    """Square PNG renders with Cycles on the CPU, no denoiser (the same on every machine)."""
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    scene.cycles.use_denoising = False
+    scene.render.resolution_x = scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
 
 
 def run(out: Path, size: int = 320, samples: int = 16) -> dict:

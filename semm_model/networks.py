@@ -22,13 +22,6 @@ SQRT2 = math.sqrt(2.0)
 
 # ----------------------------------------------------------------------------- layers
 
-def make_kernel(taps: list[float]) -> torch.Tensor:
-    """Separable blur kernel from 1-D taps, normalised to sum 1."""
-    k = torch.tensor(taps, dtype=torch.float32)
-    k = k[None, :] * k[:, None]
-    return k / k.sum()
-
-
 def normalize(x: torch.Tensor) -> torch.Tensor:
     """L2-normalise along channels (per pixel for spatial codes), as the official `util.normalize`."""
     return x * torch.rsqrt(torch.sum(x ** 2, dim=1, keepdim=True) + 1e-8)
@@ -64,19 +57,18 @@ class Blur(nn.Module):
 
     def __init__(self, taps, pad: tuple[int, int], gain: float = 1.0, reflect: bool = False):
         super().__init__()
-        self.register_buffer("kernel", make_kernel(taps) * gain, persistent=False)
-        flipped = torch.tensor(taps[::-1], dtype=torch.float32)  # upfirdn2d convolves, it does not correlate
-        self.register_buffer("taps", flipped / flipped.sum(), persistent=False)
+        total = float(sum(taps))
+        self.taps = [t / total for t in reversed(taps)]  # flipped: upfirdn2d convolves, it does not correlate
         self.gain, self.pad, self.reflect = gain, pad, reflect
 
     def forward(self, x):
         p0, p1 = self.pad
         x = F.pad(x, (p0, p1, p0, p1), mode="reflect" if self.reflect else "constant")
         if torch.is_grad_enabled():
-            c, k = x.shape[1], self.taps.to(x.dtype)
+            c, k = x.shape[1], torch.tensor(self.taps, dtype=x.dtype, device=x.device)
             x = F.conv2d(x, (k * self.gain).view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
             return F.conv2d(x, k.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
-        taps = self.taps.tolist()
+        taps = self.taps
         n = len(taps)
         h, w = x.shape[2] - n + 1, x.shape[3] - n + 1
         rows = x[:, :, 0:h] * (taps[0] * self.gain)
