@@ -30,8 +30,6 @@ def on_frame_change(scene, depsgraph=None) -> None:
             if ob.semm.last_error != message:
                 ob.semm.last_error = message
                 print(message)
-
-
     _redraw_views()
 
 
@@ -50,13 +48,25 @@ def on_load(*_args) -> None:
     on_frame_change(bpy.context.scene)
 
 
+@persistent
+def on_undo(scene, *_args) -> None:
+    """Blender's undo and redo bring back an earlier identity code (a sketch, say): show its map."""
+    on_frame_change(scene)
+
+
+def _handlers():
+    h = bpy.app.handlers
+    return ((h.frame_change_post, on_frame_change), (h.load_post, on_load), (h.undo_post, on_undo),
+            (h.redo_post, on_undo))
+
+
 def register() -> None:
-    for handlers, fn in ((bpy.app.handlers.frame_change_post, on_frame_change), (bpy.app.handlers.load_post, on_load)):
+    for handlers, fn in _handlers():
         if fn not in handlers:
             handlers.append(fn)
 
 
 def unregister() -> None:
-    for handlers, fn in ((bpy.app.handlers.frame_change_post, on_frame_change), (bpy.app.handlers.load_post, on_load)):
+    for handlers, fn in _handlers():
         while fn in handlers:
             handlers.remove(fn)

@@ -1,4 +1,4 @@
-"""The sidebar panel (3D View > N panel > "SEMM"): age, identity, live switch, channel mapping."""
+"""The sidebar panel (3D View > N panel > "SEMM"): age, identity, sketching, live switch, channel mapping."""
 
 from __future__ import annotations
 
@@ -34,7 +34,17 @@ class SEMM_PT_rig(bpy.types.Panel):
         else:
             box.prop(s, "identity_seed")
             box.prop(s, "identity_age")
-        box.operator("semm.update", text="Re-encode identity").reencode = True
+        box.operator("semm.update", text="Re-encode identity (drops sketch edits)").reencode = True
+        box = layout.box()
+        box.label(text="Sketch wrinkles", icon="GREASEPENCIL")
+        row = box.row(align=True)
+        row.operator("semm.sketch_start", text="Start")
+        row.operator("semm.sketch_apply", text="Apply")
+        row.operator("semm.sketch_clear", text="Clear")
+        row = box.row(align=True)
+        row.operator("semm.sketch_undo", text="Undo sketch")
+        row.operator("semm.export_line_map", text="Export lines")
+        row.operator("semm.import_line_map", text="Import lines")
         box = layout.box()
         unmapped = [c.name for c in s.channels if not c.shape_keys]
         box.label(text=f"Channels: {len(s.channels) - len(unmapped)} mapped, {len(unmapped)} unmapped")

@@ -36,6 +36,12 @@ class SEMMSettings(bpy.types.PropertyGroup):
                                 description="Age of the generated identity when it is encoded")
     identity_code: StringProperty(name="Identity code", options={"HIDDEN"},
                                   description="The encoded identity (base64), saved so files reopen without encoding")
+    identity_lines: StringProperty(name="Identity lines", options={"HIDDEN"},
+                                   description="The sketched line map (packed bits, base64); empty: the source's own")
+    identity_code_previous: StringProperty(options={"HIDDEN"}, description="The identity code before the last edit")
+    identity_lines_previous: StringProperty(options={"HIDDEN"}, description="The line map before the last edit")
+    sketch_object: PointerProperty(name="Sketch", type=bpy.types.Object,
+                                   description="The Grease Pencil object whose strokes edit this face's wrinkle lines")
     image: PointerProperty(name="Detail image", type=bpy.types.Image)
     channels: CollectionProperty(type=SEMMChannel)
     last_error: StringProperty(name="Last error", options={"HIDDEN"})

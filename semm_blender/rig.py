@@ -38,21 +38,48 @@ def model():
 
 # ----------------------------------------------------------------------------- identity
 
-def encode_identity(ob: bpy.types.Object) -> None:
-    """Encode the identity the settings name and store its code on the object (saved in the .blend)."""
+def identity_source(ob: bpy.types.Object) -> tuple[np.ndarray, np.ndarray]:
+    """The identity's neutral displacement map and its wrinkle-line map, as the settings name them."""
     s = ob.semm
     if s.identity_source == "FILE":
         from semm_model.detail_maps import read_map
+        from semm_model.wrinkle_lines import extract_lines
         path = bpy.path.abspath(s.identity_file)
         if not s.identity_file or not Path(path).is_file():
             raise RigError(f"identity map not found: {path or '(none set)'}; choose a 16-bit PNG or EXR file")
-        displacement, lines = read_map(path), None
-    else:
-        from semm_model.data.procedural import render, sample_identity
-        face = sample_identity(np.random.default_rng(s.identity_seed))
-        displacement, lines = render(face, np.zeros(51, np.float32), s.identity_age)
-    code = model().encode(displacement, lines=lines)
+        displacement = read_map(path)
+        return displacement, extract_lines(displacement)
+    from semm_model.data.procedural import render, sample_identity
+    face = sample_identity(np.random.default_rng(s.identity_seed))
+    return render(face, np.zeros(51, np.float32), s.identity_age)
+
+
+def identity_lines(ob: bpy.types.Object) -> np.ndarray:
+    """The identity's current line map: the sketched one if there is one, else the source map's own."""
+    from .sketch_lines import unpack_lines
+    return unpack_lines(ob.semm.identity_lines) if ob.semm.identity_lines else identity_source(ob)[1]
+
+
+def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> None:
+    """Encode the identity the settings name, with `lines` as its line map (default: the source's own, which
+    drops sketch edits), and store the code on the object (saved in the .blend). The code and line map it
+    replaces are kept, so `restore_previous_identity` undoes the change."""
+    from .sketch_lines import pack_lines
+    s = ob.semm
+    displacement, source_lines = identity_source(ob)
+    code = model().encode(displacement, lines=source_lines if lines is None else lines)
+    s.identity_code_previous, s.identity_lines_previous = s.identity_code, s.identity_lines
     s.identity_code = base64.b64encode(code.to_bytes()).decode("ascii")
+    s.identity_lines = "" if lines is None else pack_lines(lines)
+
+
+def restore_previous_identity(ob: bpy.types.Object) -> None:
+    """Swap the identity with the one before the last encode (so a second call redoes the edit)."""
+    s = ob.semm
+    if not s.identity_code_previous:
+        raise RigError(f"{ob.name} has no earlier identity to go back to")
+    s.identity_code, s.identity_code_previous = s.identity_code_previous, s.identity_code
+    s.identity_lines, s.identity_lines_previous = s.identity_lines_previous, s.identity_lines
 
 
 def identity(ob: bpy.types.Object):

@@ -1,0 +1,253 @@
+"""Grease Pencil sketching over bpy: strokes on the face -> points on the surface -> UVs -> the edited
+line map (`sketch_lines`) -> a new identity code (`rig.encode_identity`).
+
+The sketch object holds two layers, "Draw" (adds wrinkle lines) and "Erase" (removes them); it is parented
+to the face so the strokes follow it. The face is looked up as evaluated (shape keys and modifiers applied),
+so a sketch made on a smiling face lands where the user sees it.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from semm_model.detail_maps import MAP_SIZE
+
+from . import rig
+from .rig import RigError
+from .sketch_lines import SurfaceStroke, apply_sketch, barycentric, pixels_per_unit
+
+LAYERS = {"Draw": (0.85, 0.1, 0.05), "Erase": (0.1, 0.75, 0.95)}  # layer name -> tint (and material colour)
+MISS_FRACTION = 0.02  # a point farther from the face than this share of its size missed it
+SURFACE_OFFSET = 0.001  # surface placement: strokes float this far above the skin (scene units)
+
+
+class SketchError(RigError):
+    """A sketch cannot be applied; the message says why and what to do."""
+
+
+def sketch_face(context) -> bpy.types.Object:
+    """The rig a sketch operator works on: the active rig, or the rig the active sketch object belongs to."""
+    ob = context.active_object
+    if ob is not None and ob.type == "GREASEPENCIL" and ob.parent is not None:
+        ob = ob.parent
+    if ob is None or ob.type != "MESH" or not ob.semm.is_rig:
+        raise SketchError("select the rigged face (or its sketch); set up the rig first (semm.setup_rig)")
+    if rig.UV_LAYER not in ob.data.uv_layers:
+        raise SketchError(f"{ob.name} has no '{rig.UV_LAYER}' UV layer, so strokes cannot be placed in the "
+                          "canonical frame; add the layer (the template face has one) and set up the rig again")
+    return ob
+
+
+# ----------------------------------------------------------------------------- the sketch object
+
+def start(face: bpy.types.Object, scene: bpy.types.Scene) -> bpy.types.Object:
+    """The face's sketch object, created (Draw and Erase layers, a material each, parented) if missing."""
+    gp_ob = face.semm.sketch_object
+    if gp_ob is None or gp_ob.type != "GREASEPENCIL" or gp_ob.name not in scene.objects:
+        gp = bpy.data.grease_pencils.new(f"SEMM sketch {face.name}")
+        gp_ob = bpy.data.objects.new(gp.name, gp)
+        for coll in face.users_collection or (scene.collection,):
+            coll.objects.link(gp_ob)
+        gp_ob.parent = face
+        gp_ob.matrix_parent_inverse = face.matrix_world.inverted()
+        face.semm.sketch_object = gp_ob
+    gp = gp_ob.data
+    for name, colour in LAYERS.items():
+        mat = bpy.data.materials.get(f"SEMM {name}")
+        if mat is None or mat.grease_pencil is None:
+            mat = bpy.data.materials.new(f"SEMM {name}")
+            bpy.data.materials.create_gpencil_data(mat)
+            mat.grease_pencil.color = (*colour, 1.0)
+        if mat.name not in gp.materials:
+            gp.materials.append(mat)
+        layer = gp.layers.get(name) or gp.layers.new(name)
+        layer.tint_color, layer.tint_factor = colour, 1.0  # each layer shows in its own colour
+        if not layer.frames:
+            layer.frames.new(scene.frame_start)
+    gp.layers.active = gp.layers["Draw"]
+    ts = scene.tool_settings
+    ts.gpencil_stroke_placement_view3d = "SURFACE"  # strokes land on the skin in Draw mode
+    ts.gpencil_surface_offset = SURFACE_OFFSET
+    return gp_ob
+
+
+def layer_strokes(gp_ob: bpy.types.Object, name: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every stroke of one layer (all its keyframes) as (world points (N, 3), world radii (N,))."""
+    layer = gp_ob.data.layers.get(name)
+    if layer is None:
+        return []
+    to_world = np.array(gp_ob.matrix_world @ layer.matrix_local)
+    scale = float(np.cbrt(abs(np.linalg.det(to_world[:3, :3]))))
+    out = []
+    for frame in layer.frames:
+        d = frame.drawing
+        n = len(d.attributes["position"].data) if "position" in d.attributes else 0
+        if n == 0:
+            continue
+        pos = np.empty(n * 3, np.float32)
+        d.attributes["position"].data.foreach_get("vector", pos)
+        pos = pos.reshape(-1, 3).astype(np.float64) @ to_world[:3, :3].T + to_world[:3, 3]
+        radius = np.full(n, 0.01, np.float32)  # Blender's default when the attribute is absent
+        if "radius" in d.attributes:
+            d.attributes["radius"].data.foreach_get("value", radius)
+        offsets = np.empty(len(d.curve_offsets), np.int32)
+        d.curve_offsets.foreach_get("value", offsets)
+        for a, b in zip(offsets[:-1], offsets[1:]):
+            out.append((pos[a:b], radius[a:b].astype(np.float64) * scale))
+    return out
+
+
+def clear(gp_ob: bpy.types.Object) -> None:
+    """Remove every stroke from the sketch's layers (the layers and their frames stay)."""
+    for name in LAYERS:
+        layer = gp_ob.data.layers.get(name)
+        for frame in layer.frames if layer else ():
+            if len(frame.drawing.strokes):
+                frame.drawing.remove_strokes()
+
+
+# ----------------------------------------------------------------------------- strokes onto the face
+
+class FaceSurface:
+    """The evaluated face as a BVH over its loop triangles, with the `SEMM` UVs of their corners."""
+
+    def __init__(self, face: bpy.types.Object, depsgraph):
+        from mathutils.bvhtree import BVHTree
+
+        evaluated = face.evaluated_get(depsgraph)
+        me = evaluated.to_mesh()
+        try:
+            me.calc_loop_triangles()
+            co = _get(me.vertices, "co", np.float32, 3).astype(np.float64)
+            tv = _get(me.loop_triangles, "vertices", np.int32, 3)
+            tl = _get(me.loop_triangles, "loops", np.int32, 3)
+            uv = _get(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)
+        finally:
+            evaluated.to_mesh_clear()
+        if not len(tv):
+            raise SketchError(f"{face.name} has no faces to sketch on")
+        self.bvh = BVHTree.FromPolygons(co.tolist(), tv.tolist(), all_triangles=True)
+        self.corners, self.corner_uv = co[tv], uv[tl]  # (T, 3, 3), (T, 3, 2)
+        self.to_local = np.array(face.matrix_world.inverted())
+        self.scale = float(np.cbrt(abs(np.linalg.det(np.array(face.matrix_world)[:3, :3])))) or 1.0
+        self.tolerance = MISS_FRACTION * float(np.linalg.norm(co.max(0) - co.min(0)))
+
+    def place(self, points_world: np.ndarray, radii_world: np.ndarray) -> tuple[list[SurfaceStroke], int]:
+        """One stroke -> its runs of points on the face as `SurfaceStroke`s, and how many points missed."""
+        from mathutils import Vector
+
+        local = points_world @ self.to_local[:3, :3].T + self.to_local[:3, 3]
+        found = [self.bvh.find_nearest(Vector(p)) for p in local]
+        hit = np.array([f[0] is not None and f[3] <= self.tolerance for f in found], bool)
+        runs, start = [], None
+        for i, ok in enumerate(np.append(hit, False)):
+            if ok and start is None:
+                start = i
+            elif not ok and start is not None:
+                runs.append(np.arange(start, i))
+                start = None
+        strokes = []
+        for idx in runs:
+            loc = np.array([tuple(found[i][0]) for i in idx])
+            tri = np.array([found[i][2] for i in idx])
+            w = barycentric(loc, *self.corners[tri].transpose(1, 0, 2))
+            uv = np.einsum("nk,nkd->nd", w, self.corner_uv[tri])
+            ppu = pixels_per_unit(self.corners[tri], self.corner_uv[tri])
+            step = np.linalg.norm(np.diff(loc, axis=0), axis=1) * 0.5 * (ppu[1:] + ppu[:-1])
+            strokes.append(SurfaceStroke(uv, radii_world[idx] / self.scale * ppu, step))
+        return strokes, int((~hit).sum())
+
+
+def _get(collection, attr: str, dtype, width: int) -> np.ndarray:
+    out = np.empty(len(collection) * width, dtype)
+    collection.foreach_get(attr, out)
+    return out.reshape(-1, width)
+
+
+# ----------------------------------------------------------------------------- applying
+
+def apply(face: bpy.types.Object, depsgraph, keep_strokes: bool = False) -> list[str]:
+    """Turn the face's sketch into its new identity; returns warnings. Raises SketchError with nothing
+    changed when there is nothing to apply or every stroke missed the face."""
+    gp_ob = face.semm.sketch_object
+    if gp_ob is None:
+        raise SketchError(f"{face.name} has no sketch yet; start one (semm.sketch_start) and draw on it")
+    raw = {name: layer_strokes(gp_ob, name) for name in LAYERS}
+    total = sum(len(p) for strokes in raw.values() for p, _ in strokes)
+    if total == 0:
+        raise SketchError("the sketch is empty: draw on the 'Draw' layer to add wrinkles or on 'Erase' to remove them")
+    surface = FaceSurface(face, depsgraph)
+    placed, missed = {}, 0
+    for name, strokes in raw.items():
+        placed[name] = []
+        for points, radii in strokes:
+            runs, m = surface.place(points, radii)
+            placed[name] += runs
+            missed += m
+    if missed == total:
+        raise SketchError(f"all {total} stroke points lie more than {surface.tolerance * surface.scale:.3g} from "
+                          f"{face.name}'s surface; draw with Placement set to Surface, on the face")
+    before = rig.identity_lines(face)
+    after = apply_sketch(before, placed["Draw"], placed["Erase"])
+    warnings = [f"{missed} of {total} stroke points missed the face and were ignored"] if missed else []
+    if np.array_equal(before, after):
+        warnings.append("the strokes changed no line pixel (erasing where there is no line?)")
+    else:
+        rig.encode_identity(face, lines=after)
+        show_lines(face, before, "before")
+        show_lines(face, after, "after")
+        rig.update(face)
+    if not keep_strokes:
+        clear(gp_ob)
+    return warnings
+
+
+def set_line_map(face: bpy.types.Object, lines: np.ndarray) -> bool:
+    """Make `lines` the identity's line map (the 2-D path); False when it equals the current one."""
+    before = rig.identity_lines(face)
+    if np.array_equal(before, lines):
+        return False
+    rig.encode_identity(face, lines=lines)
+    show_lines(face, before, "before")
+    show_lines(face, lines, "after")
+    rig.update(face)
+    return True
+
+
+def show_lines(face: bpy.types.Object, lines: np.ndarray, which: str) -> bpy.types.Image:
+    """The line map as an image "SEMM lines <which> <face>" (white lines on black), packed into the file."""
+    image = line_image(f"SEMM lines {which} {face.name}")
+    write_line_image(image, lines)
+    return image
+
+
+def line_image(name: str) -> bpy.types.Image:
+    image = bpy.data.images.get(name)
+    if image is not None and tuple(image.size) != (MAP_SIZE, MAP_SIZE):
+        bpy.data.images.remove(image)
+        image = None
+    if image is None:
+        image = bpy.data.images.new(name, MAP_SIZE, MAP_SIZE, alpha=False)
+        image.colorspace_settings.name = "Non-Color"
+    image.use_fake_user = True
+    return image
+
+
+def write_line_image(image: bpy.types.Image, lines: np.ndarray) -> None:
+    rgba = np.ones((MAP_SIZE, MAP_SIZE, 4), np.float32)
+    rgba[..., :3] = np.asarray(lines, np.float32)[::-1, :, None]  # Blender's row 0 is the bottom
+    image.pixels.foreach_set(rgba.ravel())
+    image.update()
+    image.pack()  # generated pixels are only saved with the .blend when packed
+
+
+def read_line_image(image: bpy.types.Image) -> np.ndarray:
+    """An image datablock (painted in the Image Editor, say) as a line map."""
+    from .sketch_lines import lines_from_gray
+    w, h = image.size
+    if w == 0 or h == 0:
+        raise SketchError(f"image {image.name} has no pixels (is its file missing?)")
+    px = np.empty(w * h * image.channels, np.float32)
+    image.pixels.foreach_get(px)
+    return lines_from_gray(px.reshape(h, w, image.channels)[::-1])

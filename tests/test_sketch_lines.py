@@ -1,0 +1,104 @@
+"""Stroke rasterisation with no Blender: UV -> pixels, seam jumps, drawing, erasing, storage, painted images."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from semm_blender.sketch_lines import (SurfaceStroke, apply_sketch, barycentric, draw_lines, erase_lines,
+                                       kept_segments, lines_from_gray, pack_lines, pixels_per_unit,
+                                       unpack_lines, uv_to_pixels)
+
+
+def uv_of(xy):
+    """Pixel (x, y) -> UV, the inverse of uv_to_pixels."""
+    xy = np.asarray(xy, float)
+    return np.stack([(xy[:, 0] + 0.5) / 256, 1 - (xy[:, 1] + 0.5) / 256], axis=1)
+
+
+def stroke(xy, radius=1.0):
+    xy = np.asarray(xy, float)
+    return SurfaceStroke(uv_of(xy), radius, np.linalg.norm(np.diff(xy, axis=0), axis=1))
+
+
+def test_pixel_convention_row_zero_is_the_top_of_the_frame():
+    assert np.allclose(uv_to_pixels([[0.5 / 256, 1 - 0.5 / 256]]), [[0, 0]])
+    assert np.allclose(uv_to_pixels([[1 - 0.5 / 256, 0.5 / 256]]), [[255, 255]])
+
+
+def test_a_drawn_stroke_is_a_thin_connected_line_through_its_points():
+    pts = np.array([[40, 100], [80, 110], [120, 140]], float)
+    lines = draw_lines(np.zeros((256, 256), bool), [stroke(pts)])
+    assert ndimage.label(lines, np.ones((3, 3)))[1] == 1  # one 8-connected line
+    assert 75 <= lines.sum() <= 125  # about its length (93 px): one pixel wide
+    ys, xs = np.nonzero(lines)
+    seg = [(pts[0], pts[1]), (pts[1], pts[2])]
+
+    def dist(p):
+        return min(np.linalg.norm(p - (a + np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1) * (b - a)))
+                   for a, b in seg)
+    assert max(dist(np.array([x, y], float)) for x, y in zip(xs, ys)) <= 1.0
+    assert lines[100, 40] and lines[140, 120]
+
+
+def test_a_segment_that_jumps_across_a_seam_is_dropped():
+    xy = np.array([[10, 50], [20, 50], [230, 50], [240, 50]], float)
+    s = SurfaceStroke(uv_of(xy), 1.0, [10, 2, 10])  # on the surface the middle step is 2 px long
+    assert kept_segments(s).tolist() == [True, False, True]
+    lines = draw_lines(np.zeros((256, 256), bool), [s])
+    assert lines[50, 10:21].all() and lines[50, 230:241].all()
+    assert not lines[50, 25:225].any()
+
+
+def test_erase_clears_line_pixels_within_the_radius_only():
+    lines = np.zeros((256, 256), bool)
+    lines[100, 20:200] = True
+    lines[150, 20:200] = True
+    out = erase_lines(lines, [stroke([[60, 100], [100, 100]], radius=4.0)])
+    assert not out[100, 57:104].any()
+    assert out[100, 20:55].all() and out[100, 106:200].all()
+    assert (out[150] == lines[150]).all()  # 50 px away: untouched
+    # erasing first, then drawing: a line drawn across an erased one stays
+    both = apply_sketch(lines, [stroke([[80, 90], [80, 110]])], [stroke([[60, 100], [100, 100]], radius=4.0)])
+    assert both[100, 80] and not both[100, 70]
+
+
+def test_an_empty_sketch_changes_nothing():
+    rng = np.random.default_rng(0)
+    lines = rng.random((256, 256)) > 0.95
+    assert (apply_sketch(lines, [], []) == lines).all()
+
+
+def test_barycentric_weights_reproduce_points_and_scale_measures_the_uv_stretch():
+    rng = np.random.default_rng(1)
+    a, b, c = rng.normal(size=(3, 50, 3))
+    w = rng.dirichlet([1, 1, 1], 50)
+    p = w[:, :1] * a + w[:, 1:2] * b + w[:, 2:] * c
+    assert np.allclose(barycentric(p, a, b, c), w, atol=1e-9)
+    xyz = np.array([[[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]]], float)  # 10 cm legs
+    uv = np.array([[[0, 0], [0.5, 0], [0, 0.5]]], float)  # half the frame: 128 px
+    assert np.allclose(pixels_per_unit(xyz, uv), 1280.0)
+
+
+def test_line_maps_pack_into_text_and_back():
+    lines = np.random.default_rng(2).random((256, 256)) > 0.9
+    text = pack_lines(lines)
+    assert isinstance(text, str) and len(text) < 12_000
+    assert (unpack_lines(text) == lines).all()
+    with pytest.raises(ValueError, match="256 x 256"):
+        pack_lines(np.zeros((64, 64), bool))
+    with pytest.raises(ValueError, match="bits"):
+        unpack_lines(pack_lines(lines)[:100])
+
+
+def test_a_painted_image_becomes_centrelines_at_any_size_and_in_colour():
+    import cv2
+    img = np.zeros((512, 512, 4), np.uint8)
+    img[..., 3] = 255
+    cv2.line(img, (100, 200), (400, 260), (255, 255, 255, 255), 9)  # a thick brush on a 512 canvas
+    lines = lines_from_gray(img)
+    assert lines.shape == (256, 256)
+    assert lines[115, 125] or lines[114:117, 124:127].any()
+    assert lines.sum() < 200  # thinned: about the stroke's 153 px length, not its area
+    assert not lines_from_gray(np.zeros((256, 256))).any()
+    with pytest.raises(ValueError, match="2-D"):
+        lines_from_gray(np.zeros(10))
