@@ -135,10 +135,11 @@ def setup(ob: bpy.types.Object) -> list[str]:
         raise RigError("select a mesh object (the face) first")
     me = ob.data
     if not me.uv_layers:
-        raise RigError(f"{ob.name} has no UV map; the rig needs a '{UV_LAYER}' UV layer in the canonical frame")
+        raise RigError(f"{ob.name} has no UV map; the rig needs a '{UV_LAYER}' UV layer in the canonical frame: "
+                       "make it from the face's landmarks (semm.make_semm_uv)")
     if UV_LAYER not in me.uv_layers:
         raise RigError(f"{ob.name} has no '{UV_LAYER}' UV layer mapping the face onto the canonical frame; "
-                       "use the template face (semm.add_template_face) or add the layer first")
+                       "make it from the face's landmarks (semm.make_semm_uv) or use the template face")
     warnings = []
     names = [kb.name for kb in me.shape_keys.key_blocks[1:]] if me.shape_keys else []
     if not names:

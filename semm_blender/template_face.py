@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from semm_model.data.landmarks import LANDMARKS_UV
+from semm_model.canonical_frame import (JAW, LANDMARK_TARGETS, ThinPlateSpline, canonical_uv, occluded,
+                                         signed_area, untangle, vertex_normals)
 from semm_model.errors import SEMMError
 from semm_model.vocabulary import CHANNELS
 
@@ -112,46 +113,6 @@ def _tris(quads: np.ndarray) -> np.ndarray:
     return np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
 
 
-def _signed_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    a, b, c = p[tris[:, 0]], p[tris[:, 1]], p[tris[:, 2]]
-    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
-
-
-def occluded(points: np.ndarray, v: np.ndarray, tris: np.ndarray, eps: float = 1e-4) -> np.ndarray:
-    """True where a ray from each point towards +Z (the viewer of a front view) hits one of `tris`."""
-    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
-    lo, hi = np.minimum(np.minimum(a, b), c)[:, :2], np.maximum(np.maximum(a, b), c)[:, :2]
-    cell = 2.0 * float(np.median(hi - lo))
-    org = lo.min(0)
-    i0, i1 = np.floor((lo - org) / cell).astype(np.int64), np.floor((hi - org) / cell).astype(np.int64)
-    nx = int(i1[:, 0].max()) + 2
-    span = i1 - i0 + 1
-    count = span[:, 0] * span[:, 1]
-    tid = np.repeat(np.arange(len(tris)), count)  # (cell, triangle) pairs of a uniform grid over XY
-    k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
-    key = (i0[tid, 1] + k // span[tid, 0]) * nx + i0[tid, 0] + k % span[tid, 0]
-    order = np.argsort(key, kind="stable")
-    key, tid = key[order], tid[order]
-    pc = np.floor((points[:, :2] - org) / cell).astype(np.int64)
-    pkey = np.where((pc >= 0).all(1), pc[:, 1] * nx + pc[:, 0], -1)
-    start, stop = np.searchsorted(key, pkey, "left"), np.searchsorted(key, pkey, "right")
-    n = np.where(pkey >= 0, stop - start, 0)
-    pid = np.repeat(np.arange(len(points)), n)
-    t = tid[np.repeat(start, n) + np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)]
-    A, B, C, Q = a[t], b[t], c[t], points[pid]
-    d = (B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (C[:, 0] - A[:, 0]) * (B[:, 1] - A[:, 1])
-    ok = np.abs(d) > 1e-14
-    d = np.where(ok, d, 1.0)
-    w1 = ((Q[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (C[:, 0] - A[:, 0]) * (Q[:, 1] - A[:, 1])) / d
-    w2 = ((B[:, 0] - A[:, 0]) * (Q[:, 1] - A[:, 1]) - (Q[:, 0] - A[:, 0]) * (B[:, 1] - A[:, 1])) / d
-    w0 = 1.0 - w1 - w2
-    z = w0 * A[:, 2] + w1 * B[:, 2] + w2 * C[:, 2]
-    hit = ok & (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (z > Q[:, 2] + eps)
-    out = np.zeros(len(points), bool)
-    out[pid[hit]] = True
-    return out
-
-
 def _components(tris: np.ndarray, n_vertices: int) -> np.ndarray:
     """Connected-component label per triangle (triangles sharing a vertex are connected)."""
     from collections import defaultdict
@@ -176,14 +137,6 @@ def _components(tris: np.ndarray, n_vertices: int) -> np.ndarray:
     return np.array([labels[root(i)] for i in range(len(tris))])
 
 
-def _vertex_normals(v: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    fn = np.cross(v[tris[:, 1]] - v[tris[:, 0]], v[tris[:, 2]] - v[tris[:, 0]])
-    vn = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(vn, tris[:, k], fn)
-    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
-
-
 def _front_visible(v: np.ndarray, tris: np.ndarray, occluder_tris: np.ndarray) -> np.ndarray:
     """Mask of `tris` a front view sees: facing +Z and covered neither by `tris` nor by the occluders
     (a (k*3, 3) array of triangle corners, e.g. the eyeballs)."""
@@ -204,73 +157,7 @@ def project(v: np.ndarray, centre_z: float, radius: float) -> np.ndarray:
     return np.stack([radius * np.arctan2(v[:, 0], v[:, 2] - centre_z), v[:, 1]], axis=1)
 
 
-class ThinPlateSpline:
-    """2-D thin-plate spline through control points (exact interpolation, affine part included)."""
-
-    def __init__(self, src: np.ndarray, dst: np.ndarray):
-        self.src = np.asarray(src, np.float64)
-        n = len(self.src)
-        a = np.zeros((n + 3, n + 3))
-        a[:n, :n] = self._kernel(self.src, self.src)
-        a[:n, n], a[:n, n + 1:] = 1.0, self.src
-        a[n, :n], a[n + 1:, :n] = 1.0, self.src.T
-        rhs = np.zeros((n + 3, 2))
-        rhs[:n] = dst
-        self.coef = np.linalg.solve(a, rhs)
-
-    @staticmethod
-    def _kernel(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        r2 = ((p[:, None, :] - q[None, :, :]) ** 2).sum(-1)
-        return 0.5 * r2 * np.log(np.where(r2 > 0, r2, 1.0))  # r^2 log r
-
-    def __call__(self, p: np.ndarray) -> np.ndarray:
-        """Warp points `p` (k, 2)."""
-        n = len(self.src)
-        return self._kernel(p, self.src) @ self.coef[:n] + self.coef[n] + p @ self.coef[n + 1:]
-
-
-def untangle(uv: np.ndarray, reference: np.ndarray, tris: np.ndarray, fixed: np.ndarray,
-             iterations: int = 20) -> np.ndarray:
-    """Unfold `tris` whose orientation in `uv` differs from `reference`'s (slivers the warp's curvature
-    flips): mirror the apex opposite the longest edge across that edge (a move of twice its tiny distance to
-    it) until no triangle is folded; vertices in `fixed` (the landmarks) never move."""
-    uv = uv.copy()
-    want = np.sign(_signed_area(reference, tris))
-    free = np.ones(len(uv), bool)
-    free[fixed] = False
-    for _ in range(iterations):
-        bad = np.flatnonzero(np.sign(_signed_area(uv, tris)) != want)
-        if not len(bad):
-            break
-        for t in bad:
-            tri = tris[t]
-            p = uv[tri]
-            edge_len = np.linalg.norm(p[[1, 2, 0]] - p[[2, 0, 1]], axis=1)  # edge opposite each corner
-            for k in np.argsort(-edge_len):
-                if free[tri[k]]:
-                    a, b = p[(k + 1) % 3], p[(k + 2) % 3]
-                    d = (b - a) / max(np.linalg.norm(b - a), 1e-12)
-                    rel = p[k] - a
-                    uv[tri[k]] = a + 2 * (rel @ d) * d - rel
-                    break
-    return uv
-
-
 # ----------------------------------------------------------------------------- landmarks
-
-# Landmark name -> the iBUG-68 points whose mean is its canonical position (LANDMARKS_UV). iBUG's 36-41 and
-# 48 are the subject's right (-X in base.obj), shown at small u. The inner-lip points 60-67 are not used one
-# by one: the canonical mean face has its lips 12 px apart while the template's are closed, so the mouth's
-# midline slit ("stomion") goes to the mean of 62 and 66.
-LANDMARK_TARGETS: dict[str, tuple[int, ...]] = {
-    "8": (8,), "19": (19,), "21": (21,), "22": (22,), "24": (24,),
-    "27": (27,), "28": (28,), "29": (29,), "30": (30,), "33": (33,),
-    "36": (36,), "39": (39,), "42": (42,), "45": (45,),
-    "upper_lid_r": (37, 38), "lower_lid_r": (40, 41), "upper_lid_l": (43, 44), "lower_lid_l": (46, 47),
-    "48": (48,), "51": (51,), "54": (54,), "57": (57,), "stomion": (62, 66),
-    **{str(i): (i,) for i in range(3, 14) if i != 8},
-}
-JAW = tuple(str(i) for i in range(3, 14) if i != 8)
 
 # The base-mesh vertex ids `find_landmarks` gives for base.obj (MakeHuman hm08, from anny 0.6.2), stored so
 # building the template needs no search; tests/test_template_face.py checks them against the finder. The
@@ -285,11 +172,6 @@ LANDMARK_PRESET: dict[str, int] = {
     "3": 893, "4": 3696, "5": 743, "6": 921, "7": 727,  # jaw outline, subject's right
     "9": 7449, "10": 7623, "11": 7463, "12": 10364, "13": 7595,  # jaw outline, subject's left
 }
-
-
-def canonical_uv(name: str) -> np.ndarray:
-    """The (u, v) a landmark maps to in the canonical 256 x 256 frame."""
-    return LANDMARKS_UV[list(LANDMARK_TARGETS[name])].mean(0)
 
 
 def _first_peak(z: np.ndarray, drop: float) -> int:
@@ -423,7 +305,7 @@ def find_landmarks(mesh: ObjMesh, targets: dict[str, np.ndarray]) -> dict[str, i
 
     head_v = np.unique(head)
     all_mid = head_v[np.abs(v[head_v, 0]) < 1e-6]
-    normals = _vertex_normals(v, head)
+    normals = vertex_normals(v, head)
     ll = found["57"]
     chin = all_mid[(v[all_mid, 1] < v[ll, 1]) & (v[all_mid, 2] > v[ll, 2] - 0.3) & ~np.isin(all_mid, mouth)]
     found["8"] = int(chin[np.argmax(normals[chin] @ np.array([0.0, -1.0, 1.0]) / np.sqrt(2))])
@@ -526,7 +408,7 @@ def face_region(face: TemplateFace) -> np.ndarray:
 def folded_triangles(face: TemplateFace) -> np.ndarray:
     """Indices of face-region triangles whose SEMM UV area has the opposite sign to their projection's."""
     tris = face.triangles()
-    flip = np.sign(_signed_area(face.semm_uv, tris)) != np.sign(_signed_area(face.projected, tris))
+    flip = np.sign(signed_area(face.semm_uv, tris)) != np.sign(signed_area(face.projected, tris))
     return np.flatnonzero(face_region(face) & flip)
 
 

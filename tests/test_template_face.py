@@ -101,7 +101,7 @@ def test_semm_uv_covers_the_frame_inside_the_landmarks(face):
     seen[tris[tf._front_visible(face.vertices, tris, face.eyeballs)]] = True
     uv = face.semm_uv[inside & seen]
     assert len(uv) > 1000 and uv.min() >= 0 and uv.max() <= 1  # the visible face within the landmarks
-    area = np.abs(tf._signed_area(face.semm_uv, tris[region])).sum()
+    area = np.abs(tf.signed_area(face.semm_uv, tris[region])).sum()
     assert area > 0.75  # fold-free, so the share of the frame the visible face covers (the rest: the corners
     # below the jaw outline, hidden from the front, the eye openings and triangles crossing the frame's edge)
 
