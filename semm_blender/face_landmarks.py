@@ -89,13 +89,7 @@ def make_semm_uv(ob: bpy.types.Object) -> list[str]:
         own.uv.foreach_get("vector", loop_uv)
         report = [f"FaceScape topology: copied the canonical UVs of '{own.name}'"]
     else:
-        v = _vertices(me)
-        rot, origin, unit = face_frame({k: v[i] for k, i in landmarks.items() if i < len(v)})
-        problems = plausibility_problems({k: (v[i] - origin) @ rot.T / unit for k, i in landmarks.items()
-                                          if k in REQUIRED_LANDMARKS})
-        if problems:
-            raise LandmarkError(f"{ob.name}'s landmarks look wrong: " + "; ".join(problems))
-        fit = fit_canonical_uv(v, tv, landmarks)
+        fit = fit_canonical_uv(_vertices(me), tv, landmarks)
         loops = np.empty(len(me.loops), np.int32)
         me.loops.foreach_get("vertex_index", loops)
         loop_uv = fit.uv[loops].astype(np.float32).ravel()

@@ -98,7 +98,8 @@ class CanonicalFit:
 def fit_canonical_uv(vertices: np.ndarray, tris: np.ndarray, landmarks: dict[str, int],
                      fix_folds: bool = True) -> CanonicalFit:
     """Frontal projection in the face frame, then a thin-plate spline putting every landmark vertex on its
-    canonical position, then `untangle` over the visible face (landmarks never move)."""
+    canonical position, then `untangle` over the visible face (landmarks never move). Raises LandmarkError
+    for missing, degenerate or implausible landmarks (see `face_frame`, `plausibility_problems`)."""
     vertices, tris = np.asarray(vertices, np.float64), np.asarray(tris, np.int64)
     bad = {k: i for k, i in landmarks.items() if not 0 <= int(i) < len(vertices)}
     if bad:
@@ -107,6 +108,9 @@ def fit_canonical_uv(vertices: np.ndarray, tris: np.ndarray, landmarks: dict[str
     targets = np.array([canonical_uv(k) for k in names])
     rot, origin, unit = face_frame({k: vertices[int(i)] for k, i in landmarks.items()})
     local = (vertices - origin) @ rot.T / unit
+    problems = plausibility_problems({k: local[int(landmarks[k])] for k in REQUIRED_LANDMARKS})
+    if problems:
+        raise LandmarkError("the landmarks look wrong: " + "; ".join(problems))
     ids = np.array([int(landmarks[k]) for k in names])
     projected = local[:, :2]
     _, first = np.unique(np.round(projected[ids], 9), axis=0, return_index=True)

@@ -155,3 +155,24 @@ def test_the_facescape_topology_keeps_its_own_canonical_uvs():
     ob.data.uv_layers["UVMap"].uv.foreach_get("vector", own)
     ob.data.uv_layers["SEMM"].uv.foreach_get("vector", semm)
     assert np.array_equal(own, semm)
+
+
+def test_identity_from_a_scan(tmp_path):
+    from semm_blender import rig
+    from test_scan import GROOVES, make_head
+    mesh, landmarks = make_head(subdivisions=6)
+    scan, marks = tmp_path / "head.ply", tmp_path / "head_landmarks.txt"
+    mesh.export(scan)
+    marks.write_text("".join(f"{k} {x} {y} {z}\n" for k, (x, y, z) in landmarks.items()))
+    ob = make_face("Face", keys=())
+    bpy.ops.semm.setup_rig()
+    code = ob.semm.identity_code
+    assert bpy.ops.semm.identity_from_scan(filepath=str(scan), landmarks=str(marks), mm_per_unit=1000) == {"FINISHED"}
+    assert ob.semm.identity_source == "FILE" and ob.semm.identity_file == str(tmp_path / "head_detail.exr")
+    assert ob.semm.identity_code != code
+    source, lines = rig.identity_source(ob)
+    (x0, y0), (x1, _) = GROOVES[0]
+    assert source[int(y0) - 2:int(y0) + 3, int(x0) + 10:int(x1) - 10].min(axis=0).mean() < -0.02
+    with pytest.raises(RuntimeError, match="missing landmarks"):
+        marks.write_text("30 0 0 0.1\n")
+        bpy.ops.semm.identity_from_scan(filepath=str(scan), landmarks=str(marks))

@@ -1,0 +1,151 @@
+"""A detailed head scan -> a displacement map in the canonical frame, ready to encode as an identity.
+
+`python -m semm_model.scan SCAN --landmarks FILE --out MAP.exr|.png [--mm-per-unit X] [--smoothing N]`
+
+Steps: load (OBJ/PLY/GLB through trimesh) -> Taubin smoothing gives the face's broad shape -> each vertex's
+offset from it along the smoothed normal is the detail -> every vertex gets its canonical (u, v) from the
+scan's landmarks (`canonical_frame.fit_canonical_uv`) -> the offsets are rasterised straight into the
+256 x 256 frame (front-most surface wins) -> the official high-pass (`high_pass`) inside the covered region.
+Rasterising in the canonical frame directly needs no intermediate atlas (and so no xatlas) and resamples
+the scan once. Landmarks are `NAME X Y Z` points (snapped to the nearest vertex) or `NAME VERTEX_ID` lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .canonical_frame import LandmarkError, fit_canonical_uv, read_landmark_file
+from .detail_maps import MAP_SIZE, write_map
+from .errors import SEMMError
+from .high_pass import high_pass
+
+MM_PER_MODEL_UNIT = 3.0  # FaceScape's maps: a deep wrinkle of about 0.6 mm is about 0.2 model units
+EYE_CORNERS_MM = 90.0  # an adult's outer eye-corner distance, for scans whose units are unknown
+SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
+
+
+class ScanError(SEMMError):
+    """A scan that cannot become a displacement map; the message says why."""
+
+
+def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
+    """The scan as one triangle mesh (a scene's meshes are joined); raises ScanError when it has no faces."""
+    import trimesh
+    path = Path(path)
+    if not path.is_file():
+        raise ScanError(f"scan not found: {path}")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many kinds for unreadable files
+        raise ScanError(f"cannot read {path} as a mesh ({type(exc).__name__}: {exc}); use OBJ, PLY or GLB") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ScanError(f"{path} has no faces (a point cloud?); the scan must be a triangle mesh")
+    return mesh
+
+
+def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
+    """Landmarks as vertex ids: points snap to the nearest vertex, ids are checked against the mesh."""
+    from scipy.spatial import cKDTree
+    out, tree = {}, None
+    for name, value in landmarks.items():
+        if np.ndim(value) == 0:
+            if not 0 <= int(value) < len(mesh.vertices):
+                raise LandmarkError(f"landmark {name}: vertex {value} is not in the scan ({len(mesh.vertices)})")
+            out[name] = int(value)
+        else:
+            tree = tree or cKDTree(mesh.vertices)
+            out[name] = int(tree.query(np.asarray(value, np.float64))[1])
+    return out
+
+
+def detail_offsets(mesh, iterations: int = SMOOTHING_ITERATIONS) -> np.ndarray:
+    """Per-vertex signed offset (scan units) from the Taubin-smoothed surface along its normal: + outwards."""
+    import trimesh
+    smooth = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
+    trimesh.smoothing.filter_taubin(smooth, lamb=0.5, nu=0.53, iterations=iterations)
+    return ((mesh.vertices - smooth.vertices) * smooth.vertex_normals).sum(axis=1)
+
+
+def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.ndarray,
+              size: int = MAP_SIZE) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate per-vertex `values` over `tris` laid out by `uv` into a (size, size) map, the largest
+    `depth` (nearest the viewer) winning where triangles overlap; returns (map, covered mask)."""
+    xy = np.stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5], axis=1)
+    p = xy[tris]  # (T, 3, 2)
+    lo = np.clip(np.ceil(p.min(1)), 0, size - 1).astype(np.int64)
+    hi = np.clip(np.floor(p.max(1)), 0, size - 1).astype(np.int64)
+    keep = (hi >= lo).all(1) & (p.max(1) >= 0).all(1) & (p.min(1) <= size - 1).all(1)
+    tris, p, lo, hi = tris[keep], p[keep], lo[keep], hi[keep]
+    span = hi - lo + 1
+    count = span[:, 0] * span[:, 1]
+    t = np.repeat(np.arange(len(tris)), count)  # one row per (triangle, candidate pixel)
+    k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    px, py = lo[t, 0] + k % span[t, 0], lo[t, 1] + k // span[t, 0]
+    a, b, c = p[t, 0], p[t, 1], p[t, 2]
+    den = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    ok = np.abs(den) > 1e-12
+    den = np.where(ok, den, 1.0)
+    w1 = ((px - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (py - a[:, 1])) / den
+    w2 = ((b[:, 0] - a[:, 0]) * (py - a[:, 1]) - (px - a[:, 0]) * (b[:, 1] - a[:, 1])) / den
+    w = np.stack([1 - w1 - w2, w1, w2], axis=1)
+    inside = ok & (w >= -1e-9).all(1)
+    t, px, py, w = t[inside], px[inside], py[inside], w[inside]
+    corner = tris[t]
+    value = (w * values[corner]).sum(1)
+    z = (w * depth[corner]).sum(1)
+    pixel = py * size + px
+    order = np.lexsort((-z, pixel))  # per pixel, the nearest first
+    pixel, value = pixel[order], value[order]
+    first = np.ones(len(pixel), bool)
+    first[1:] = pixel[1:] != pixel[:-1]
+    out = np.zeros(size * size, np.float64)
+    covered = np.zeros(size * size, bool)
+    out[pixel[first]], covered[pixel[first]] = value[first], True
+    return out.reshape(size, size), covered.reshape(size, size)
+
+
+def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None,
+                         smoothing: int = SMOOTHING_ITERATIONS) -> np.ndarray:
+    """A scan (path or trimesh) and its landmarks -> float32 (256, 256) displacement in model units."""
+    from scipy import ndimage
+    mesh = load_scan(scan) if isinstance(scan, (str, Path)) else scan
+    ids = landmark_vertices(mesh, landmarks)
+    fit = fit_canonical_uv(mesh.vertices, mesh.faces, ids, fix_folds=False)
+    if mm_per_unit is None:
+        mm_per_unit = EYE_CORNERS_MM / float(np.linalg.norm(mesh.vertices[ids["45"]] - mesh.vertices[ids["36"]]))
+    offsets = detail_offsets(mesh, smoothing) * mm_per_unit / MM_PER_MODEL_UNIT
+    value, covered = rasterise(fit.uv, offsets, fit.local[:, 2], mesh.faces[fit.region])
+    if covered.sum() < 0.2 * MAP_SIZE ** 2:
+        raise ScanError(f"the scan covers only {covered.mean():.0%} of the canonical frame; check the landmarks "
+                        "(is the face found?) and that the scan includes the front of the face")
+    covered = ndimage.binary_erosion(covered, iterations=1) & ndimage.binary_fill_holes(covered)
+    return high_pass(value.astype(np.float32), mask=covered)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m semm_model.scan", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scan", help="OBJ, PLY or GLB head scan")
+    p.add_argument("--landmarks", required=True, help="`NAME X Y Z` or `NAME VERTEX_ID` per line (iBUG numbers)")
+    p.add_argument("--out", required=True, help="displacement map to write (.exr or 16-bit .png)")
+    p.add_argument("--mm-per-unit", type=float, default=None,
+                   help="millimetres per scan unit (default: from the eye-corner distance, about 90 mm)")
+    p.add_argument("--smoothing", type=int, default=SMOOTHING_ITERATIONS, help="Taubin smoothing iterations")
+    args = p.parse_args(argv)
+    try:
+        d = scan_to_displacement(args.scan, read_landmark_file(args.landmarks), args.mm_per_unit, args.smoothing)
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        write_map(args.out, d)
+    except (SEMMError, OSError) as exc:
+        print(f"scan: {exc}", file=sys.stderr)
+        return 1
+    print(f"displacement map written to {args.out} (std {d[d != 0].std():.4f} model units)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,106 @@
+"""Scan to displacement: a test-made head (an ellipsoid with grooves carved at known places in the canonical
+frame) becomes a map whose valleys sit where the grooves were carved; bad scans and landmarks say why."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from semm_model.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv
+from semm_model.detail_maps import read_map
+from semm_model.scan import ScanError, scan_to_displacement
+
+trimesh = pytest.importorskip("trimesh")
+
+SPAN = 0.15  # metres of the head per unit of u and v
+RADII = np.array([0.09, 0.12, 0.10])
+GROOVES = [np.array([[90, 60], [166, 60]], float),  # forehead line, (x, y) map pixels
+           np.array([[70, 150], [70, 200]], float),  # cheek
+           np.array([[150, 150], [185, 185]], float)]  # diagonal on the other cheek
+DEPTH, SIGMA_PX = 0.0008, 1.2  # 0.8 mm deep
+
+
+def on_front(u, v):
+    """The point of the ellipsoid's front (+Z) that sits at canonical (u, v)."""
+    x, y = (np.asarray(u) - 0.5) * SPAN, (np.asarray(v) - 0.5) * SPAN
+    z = RADII[2] * np.sqrt(np.clip(1 - (x / RADII[0]) ** 2 - (y / RADII[1]) ** 2, 0, None))
+    return np.stack([x, y, z], axis=-1)
+
+
+def segment_distance(p, a, b):
+    t = np.clip(((p - a) @ (b - a)) / ((b - a) @ (b - a)), 0, 1)
+    return np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+
+
+def make_head(subdivisions: int = 7):
+    """(mesh, landmarks): the grooved ellipsoid head in metres, facing +Z, and its landmark points."""
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    v = mesh.vertices * RADII
+    normal = v / RADII ** 2
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    pix = np.stack([(v[:, 0] / SPAN + 0.5) * 256 - 0.5, (1 - (v[:, 1] / SPAN + 0.5)) * 256 - 0.5], axis=1)
+    dist = np.min([segment_distance(pix, a, b) for a, b in GROOVES], axis=0)
+    carve = np.where(v[:, 2] > 0, DEPTH * np.exp(-dist ** 2 / (2 * SIGMA_PX ** 2)), 0.0)
+    mesh = trimesh.Trimesh(v - carve[:, None] * normal, mesh.faces, process=False)
+    names = list(REQUIRED_LANDMARKS) + ["21", "22", "27", "33", "51", "57", "3", "13"]
+    landmarks = {k: on_front(*canonical_uv(k)) for k in names}
+    return mesh, landmarks
+
+
+@pytest.fixture(scope="module")
+def head():
+    return make_head()
+
+
+def test_carved_grooves_become_valleys_where_they_were_carved(head):
+    mesh, landmarks = head
+    d = scan_to_displacement(mesh, landmarks, mm_per_unit=1000.0)
+    assert d.shape == (256, 256) and d.dtype == np.float32 and (d != 0).mean() > 0.6
+    flat = np.abs(d[100:130, 100:140]).max()  # between the grooves: smooth skin
+    assert flat < 0.02
+    for a, b in GROOVES:
+        direction = (b - a) / np.linalg.norm(b - a)
+        across = np.array([-direction[1], direction[0]])
+        for t in np.linspace(0.15, 0.85, 8):
+            c = a + t * (b - a)
+            offsets = np.arange(-6, 7)
+            pts = np.round(c + offsets[:, None] * across).astype(int)
+            profile = d[pts[:, 1], pts[:, 0]]
+            assert abs(offsets[np.argmin(profile)]) <= 2, (a, b, t, profile.round(3))  # the valley, within 2 px
+            assert profile.min() < min(-0.03, -2 * flat)  # 0.8 mm carved: smoothing and high-pass keep a share
+
+
+def test_the_command_line_writes_the_map(head, tmp_path):
+    mesh, landmarks = head
+    scan, marks, out = tmp_path / "head.ply", tmp_path / "landmarks.txt", tmp_path / "head.exr"
+    mesh.export(scan)
+    marks.write_text("".join(f"{k} {x:.6f} {y:.6f} {z:.6f}\n" for k, (x, y, z) in landmarks.items()))
+    r = subprocess.run([sys.executable, "-m", "semm_model.scan", str(scan), "--landmarks", str(marks),
+                        "--out", str(out), "--mm-per-unit", "1000"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = read_map(out)
+    a, b = GROOVES[0]
+    assert d[59:62, 100:150].min(axis=0).mean() < -0.03
+    marks.write_text("30 0 0 0.1\n")
+    r = subprocess.run([sys.executable, "-m", "semm_model.scan", str(scan), "--landmarks", str(marks),
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1 and "missing landmarks" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bad_scans_and_landmarks_give_clear_errors(head, tmp_path):
+    mesh, landmarks = head
+    cloud = tmp_path / "cloud.ply"
+    trimesh.PointCloud(mesh.vertices[:1000]).export(cloud)
+    with pytest.raises(ScanError, match="no faces"):
+        scan_to_displacement(cloud, landmarks)
+    with pytest.raises(ScanError, match="not found"):
+        scan_to_displacement(tmp_path / "missing.obj", landmarks)
+    with pytest.raises(LandmarkError, match="missing landmarks: .*chin"):
+        scan_to_displacement(mesh, {k: p for k, p in landmarks.items() if k != "8"})
+    line = {k: np.array([0.01 * i, 0.0, 0.1]) for i, k in enumerate(REQUIRED_LANDMARKS)}
+    with pytest.raises(LandmarkError, match="collinear|coincide"):
+        scan_to_displacement(mesh, line)
+    back = {k: p * [1, 1, -1] for k, p in landmarks.items()}  # the landmarks on the back of the head
+    with pytest.raises((LandmarkError, ScanError), match="look wrong|nose tip|covers only"):
+        scan_to_displacement(mesh, back)
