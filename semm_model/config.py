@@ -56,9 +56,11 @@ CONFIGS: dict[str, ModelConfig] = {
         io_scale=10.0,
     ),
     # Interactive playback (the bundled default): thin high-resolution layers, where the paper's decoder
-    # spends its time, and a lighter texture branch in the encoder.
+    # spends its time, a lighter texture branch in the encoder, and a 16 x 16 structure code (one downsampling
+    # fewer) so that a sketched line keeps its place to a few pixels.
     "realtime": ModelConfig(
-        name="realtime", encoder_global_channels=(256, 256), generator_head_channels=(48, 64), generator_up_channels=(64, 64, 32, 16, 8),
+        name="realtime", encoder_channels=(8, 16, 32, 64, 128), encoder_global_channels=(256, 256),
+        generator_head_channels=(48, 64), generator_up_channels=(64, 32, 16, 8),
         discriminator_channels=(16, 32, 64, 128, 256, 256, 256), num_expression=51, mapping_dim=256,
         io_scale=10.0,
     ),

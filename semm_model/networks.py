@@ -228,7 +228,7 @@ class ToRGB(nn.Module):
 # ----------------------------------------------------------------------------- encoder E
 
 class Encoder(nn.Module):
-    """Image [distance field, displacement] -> structure code (C x 8 x 8) and texture code (64),
+    """Image [distance field, displacement] -> structure code (C x S x S; 8 x 8 x 8 in the paper) and texture code,
     both L2-normalised (structure per position, texture as a whole)."""
 
     def __init__(self, cfg: ModelConfig):
@@ -307,7 +307,7 @@ class Generator(nn.Module):
             self.add_module(f"HeadResnetBlock{i}", ResolutionPreservingResnetBlock(cin, cout, sd))
             cin = cout
         for j, cout in enumerate(cfg.generator_up_channels):
-            self.add_module(f"UpsamplingResBlock{2 ** (4 + j)}", UpsamplingResnetBlock(cin, cout, sd))
+            self.add_module(f"UpsamplingResBlock{cfg.structure_size << (j + 1)}", UpsamplingResnetBlock(cin, cout, sd))
             cin = cout
         self.ToRGB = ToRGB(cin, cfg.image_channels, sd)
         self.io_scale = cfg.io_scale

@@ -49,6 +49,7 @@ class TrainConfig:
     w_edit: float = 1.0  # procedural/real pairs: expression, age and line edits against the true map
     w_feature_match: float = 1.0  # L1 between D's features of the reconstruction and the input
     w_adv: float = 0.05  # 0 turns D off entirely (much faster on a CPU)
+    w_line_focus: float = 4.0  # L1 where a line edit changed the map: makes the model follow edited lines
     w_cycle: float = 0.1  # age cycle on the codes
     r1: float = 1.0
     extracted_lines: float = 0.5  # share of inputs whose lines come from `extract_lines`, as at run time
@@ -84,7 +85,8 @@ class ProceduralPairs:
             rows.append(dict(
                 x=_image(seen, d1), x_true=_image(l1, d1), e1=e1, a1=a1, e2=e2, a2=a2,
                 target_exp=_image(l_exp, d_exp), target_age=_image(l_age, d_age),
-                line_input=_image(l_line, d1), target_line=_image(l_line, d_line)))
+                line_input=_image(l_line, d1), target_line=_image(l_line, d_line),
+                line_change=_changed(d1, d_line)))
         return _stack(rows)
 
 
@@ -115,6 +117,12 @@ class RealPairs:
 
 def _image(lines, displacement) -> np.ndarray:
     return np.stack([distance_field(lines), displacement]).astype(np.float32)
+
+
+def _changed(before: np.ndarray, after: np.ndarray, threshold: float = 0.01) -> np.ndarray:
+    """Where a line edit changed the map (grown by 3 px): the pixels the edit loss looks at closely."""
+    from scipy import ndimage
+    return ndimage.binary_dilation(np.abs(after - before) > threshold, iterations=3)[None].astype(np.float32)
 
 
 def _stack(rows: list[dict]) -> dict[str, torch.Tensor]:
@@ -186,10 +194,15 @@ class Objective(nn.Module):
         if "target_line" in b:
             losses["edit_age"] = image_l1(net.G(s_age, t_age), b["target_age"])
             s_l, t_l = net.E(b["line_input"])
-            losses["edit_line"] = image_l1(net.G(s_l, t_l), b["target_line"])
+            edited = net.G(s_l, t_l)
+            losses["edit_line"] = image_l1(edited, b["target_line"])
+            focus = b["line_change"]
+            gap = (_gaussian(edited[:, 1:], 1.0) - _gaussian(b["target_line"][:, 1:], 1.0)).abs()
+            losses["line_focus"] = (gap * focus).sum() / focus.sum().clamp(min=1.0)
         s_back, t_back = net.TAge(s_age, t_age, age_value(b["a1"]))
         losses["cycle"] = (s_back - s_exp).abs().mean() + (t_back - t).abs().mean()
         total = cfg.w_recon * losses["recon"] + cfg.w_cycle * losses["cycle"]
+        total = total + cfg.w_line_focus * losses.get("line_focus", 0.0)
         total = total + cfg.w_edit * sum(v for k, v in losses.items() if k.startswith("edit"))
         if cfg.w_adv > 0:
             heads = discriminator_heads(b["e2"], b["a2"])
