@@ -5,7 +5,7 @@ Thin glue over `semm_model`; `register()` / `unregister()` are what Blender (or 
 
 from __future__ import annotations
 
-_MODULES = ("properties", "operators", "bake", "capture_import", "template_operator", "face_landmarks",
+_MODULES = ("properties", "operators", "bake", "bake_uv", "capture_import", "template_operator", "face_landmarks",
             "sketch_operators", "panel", "live")
 
 

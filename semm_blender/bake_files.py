@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semm_model.detail_maps import atomic_write, check_map, write_map
+from semm_model.detail_maps import atomic_write, check_map, write_exr_channels, write_map
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
@@ -67,12 +67,7 @@ def _write_rgb(path: Path, rgb: np.ndarray, file_format: str) -> None:
             raise OSError(f"{path}: PNG encoding failed")
         atomic_write(path, data.tobytes())
         return
-    import OpenEXR
-    tmp = path.with_name(f".{path.name}.tmp.exr")
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    with OpenEXR.File(header, {"RGB": np.ascontiguousarray(rgb, np.float32)}) as f:
-        f.write(str(tmp))
-    os.replace(tmp, path)
+    write_exr_channels(path, {"RGB": rgb})
 
 
 def check_writable(directory: str | os.PathLike) -> Path:

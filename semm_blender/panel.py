@@ -1,4 +1,5 @@
-"""The sidebar panel (3D View > N panel > "SEMM"): age, identity, sketching, live switch, channel mapping."""
+"""The sidebar panel (3D View > N panel > "SEMM"): landmarks, age, identity, sketching, baking, live switch,
+channel mapping."""
 
 from __future__ import annotations
 
@@ -18,6 +19,14 @@ class SEMM_PT_rig(bpy.types.Panel):
             return
         s = ob.semm
         if not s.is_rig:
+            box = layout.box()
+            box.label(text="Any face: landmarks to the SEMM UV layer", icon="UV")
+            row = box.row(align=True)
+            row.operator("semm.assign_landmark")
+            row.operator("semm.import_landmarks", text="Import")
+            row = box.row(align=True)
+            row.operator("semm.make_semm_uv")
+            row.operator("semm.clear_landmarks", text="", icon="X")
             layout.operator("semm.setup_rig")
             return
         if s.last_error:
@@ -35,6 +44,7 @@ class SEMM_PT_rig(bpy.types.Panel):
             box.prop(s, "identity_seed")
             box.prop(s, "identity_age")
         box.operator("semm.update", text="Re-encode identity (drops sketch edits)").reencode = True
+        box.operator("semm.identity_from_scan", icon="MESH_MONKEY")
         box = layout.box()
         box.label(text="Sketch wrinkles", icon="GREASEPENCIL")
         row = box.row(align=True)
@@ -45,6 +55,11 @@ class SEMM_PT_rig(bpy.types.Panel):
         row.operator("semm.sketch_undo", text="Undo sketch")
         row.operator("semm.export_line_map", text="Export lines")
         row.operator("semm.import_line_map", text="Import lines")
+        box = layout.box()
+        box.label(text="Bake", icon="RENDER_ANIMATION")
+        row = box.row(align=True)
+        row.operator("semm.bake", text="Image sequence")
+        row.operator("semm.bake_to_uv", text="Into own UVs")
         box = layout.box()
         unmapped = [c.name for c in s.channels if not c.shape_keys]
         box.label(text=f"Channels: {len(s.channels) - len(unmapped)} mapped, {len(unmapped)} unmapped")

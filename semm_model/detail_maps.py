@@ -116,15 +116,20 @@ def read_exr(path: str | os.PathLike) -> np.ndarray:
 
 def write_exr(path: str | os.PathLike, displacement, channel: str = "Y") -> None:
     """Write model units to a float32 single-channel EXR (ZIP compressed); atomic."""
+    write_exr_channels(path, {channel: check_map(displacement)})
+
+
+def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray]) -> None:
+    """Write float32 image channels of any size (`"RGB"` may be H x W x 3) to a ZIP-compressed EXR; atomic."""
     import OpenEXR
 
-    d = np.ascontiguousarray(check_map(displacement))
     path = Path(path)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    data = {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()}
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".exr")
     os.close(fd)
     try:
-        with OpenEXR.File(header, {channel: d}) as f:
+        with OpenEXR.File(header, data) as f:
             f.write(tmp)
         os.replace(tmp, path)
     except BaseException:

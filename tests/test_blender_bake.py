@@ -128,3 +128,37 @@ def test_command_line_failure_is_one_line_and_nonzero(tmp_path):
     errors = [line for line in r.stderr.splitlines() if line.startswith("semm")]
     assert errors == [f"semm bake: error: no such .blend file: {tmp_path / 'missing.blend'}"]
     assert "Traceback" not in r.stderr
+
+
+def add_transposed_uv(ob, name="Own"):
+    """A second UV map, the SEMM layout mirrored across its diagonal, standing in for the mesh's own UVs."""
+    me = ob.data
+    uv = np.empty(len(me.loops) * 2, np.float32)
+    me.uv_layers["SEMM"].uv.foreach_get("vector", uv)
+    me.uv_layers.new(name=name).uv.foreach_set("vector", uv.reshape(-1, 2)[:, ::-1].ravel())
+    me.uv_layers.active = me.uv_layers["SEMM"]
+
+
+def test_bake_to_the_meshs_own_uv_layout(animated_face, tmp_path):
+    from semm_blender.bake_uv import uv_bake_path
+    ob = animated_face
+    add_transposed_uv(ob)
+    nt = ob.data.materials[0].node_tree
+    out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+    surface = out.inputs["Surface"].links[0].from_node.name
+    assert bpy.ops.semm.bake_to_uv(uv_map="Own", directory=str(tmp_path), size=256, margin=2,
+                                   frame_start=1, frame_end=6) == {"FINISHED"}
+    for frame in (1, 6):
+        import OpenEXR
+        with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", frame))) as f:
+            baked = f.channels()["Y"].pixels
+        want = expected(ob, frame)[::-1, ::-1].T  # the transposed layout: (u, v) -> (v, u)
+        inner = (slice(8, -8), slice(8, -8))
+        corr = np.corrcoef(baked[inner].ravel(), want[inner].ravel())[0, 1]
+        assert corr > 0.9  # not 1: the detail node's cubic filter smooths the small model's pixel noise
+        assert np.corrcoef(baked[inner].ravel(), want.T[inner].ravel())[0, 1] < 0.5  # and not the SEMM layout
+        assert np.abs(baked[inner] - want[inner]).mean() < 0.5 * np.abs(want[inner]).mean()
+    assert out.inputs["Surface"].links[0].from_node.name == surface  # the material is as it was
+    assert ob.data.uv_layers.active.name == "SEMM" and not any("UV bake" in n.name for n in nt.nodes)
+    with pytest.raises(RuntimeError, match="no UV map 'Missing'"):
+        bpy.ops.semm.bake_to_uv(uv_map="Missing", directory=str(tmp_path))

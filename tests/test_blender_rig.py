@@ -138,3 +138,13 @@ def test_identity_from_a_map_file_and_re_encoding(tmp_path):
     ob.semm.identity_source = "GENERATED"
     assert bpy.ops.semm.update(reencode=True) == {"FINISHED"}
     assert ob.semm.identity_code != from_file
+
+
+def test_every_panel_button_names_a_registered_operator():
+    import re
+    from pathlib import Path
+    source = (Path(__file__).resolve().parents[1] / "semm_blender" / "panel.py").read_text()
+    ids = re.findall(r'operator\("([a-z_]+)\.([a-z_]+)"', source)
+    assert len(ids) >= 15
+    for module, name in ids:
+        assert getattr(getattr(bpy.ops, module), name).get_rna_type() is not None, f"{module}.{name}"

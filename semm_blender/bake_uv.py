@@ -1,0 +1,160 @@
+"""`semm.bake_to_uv`: the detail map (live or a baked sequence) moved into the mesh's own UV layout with
+Blender's bake, for game engines and tools that know nothing of the canonical frame.
+
+Cycles bakes an Emission shader that shows the detail image through the `SEMM` UVs into a float image laid
+out on the chosen UV map; values stay in model units (negative ones included). The material is restored.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from semm_model.detail_maps import write_exr_channels
+
+from . import rig
+from .bake_files import check_writable
+
+EMISSION, TARGET = rig.MATERIAL_NODE_PREFIX + "UV bake emission", rig.MATERIAL_NODE_PREFIX + "UV bake target"
+
+
+def uv_bake_path(directory, ob_name: str, uv_map: str, frame: int) -> Path:
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{ob_name}_{uv_map}")
+    return Path(directory) / f"{safe}_{frame:04d}.exr"
+
+
+def bake_to_uv(ob: bpy.types.Object, uv_map: str, directory: str, frames: list[int], size: int = 1024,
+               margin: int = 8, progress=None) -> list[Path]:
+    """Bake each of `frames` into `uv_map`'s layout at `size` x `size`; returns the EXR paths (one channel Y)."""
+    if not ob.semm.is_rig:
+        raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
+    me = ob.data
+    if uv_map not in me.uv_layers or uv_map == rig.UV_LAYER:
+        own = [layer.name for layer in me.uv_layers if layer.name != rig.UV_LAYER]
+        raise rig.RigError(f"{ob.name} has no UV map {uv_map!r} to bake into; its own maps: {own or 'none'}")
+    mats = [m for m in {m for m in me.materials if m is not None}
+            if m.node_tree and m.node_tree.nodes.get(rig.MATERIAL_NODE_PREFIX + "Detail")]
+    if not mats:
+        raise rig.RigError(f"{ob.name}'s materials have no SEMM detail node; run semm.setup_rig again")
+    directory = check_writable(bpy.path.abspath(directory))
+    scene = bpy.context.scene
+    target = bpy.data.images.new(f"SEMM {uv_map} bake", size, size, alpha=False, float_buffer=True)
+    target.colorspace_settings.name = "Non-Color"
+    saved = _prepare(scene, ob, uv_map, mats, target)
+    written, current = [], scene.frame_current
+    try:
+        for i, frame in enumerate(frames):
+            scene.frame_set(frame)  # the live handler (or the sequence) shows this frame's map
+            bpy.ops.object.bake(type="EMIT", margin=margin, use_clear=True, target="IMAGE_TEXTURES")
+            px = np.empty(size * size * 4, np.float32)
+            target.pixels.foreach_get(px)
+            path = uv_bake_path(directory, ob.name, uv_map, frame)
+            write_exr_channels(path, {"Y": px.reshape(size, size, 4)[::-1, :, 0]})
+            written.append(path)
+            if progress:
+                progress(i + 1, len(frames))
+    finally:
+        scene.frame_set(current)
+        _restore(scene, ob, mats, saved)
+        bpy.data.images.remove(target)
+    return written
+
+
+def _prepare(scene, ob, uv_map: str, mats, target) -> dict:
+    """Emission from the detail node to the output, a bake target node, `uv_map` active; what to restore."""
+    me = ob.data
+    saved = {"engine": scene.render.engine, "samples": scene.cycles.samples, "device": scene.cycles.device,
+             "uv": me.uv_layers.active.name, "selected": [o for o in bpy.context.selected_objects],
+             "active": bpy.context.view_layer.objects.active, "surface": {}}
+    scene.render.engine, scene.cycles.samples, scene.cycles.device = "CYCLES", 1, "CPU"
+    for mat in mats:
+        nt = mat.node_tree
+        out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+        link = out.inputs["Surface"].links[0] if out.inputs["Surface"].is_linked else None
+        saved["surface"][mat.name] = (link.from_node.name, link.from_socket.identifier) if link else None
+        emission = nt.nodes.new("ShaderNodeEmission")
+        emission.name = EMISSION
+        nt.links.new(nt.nodes[rig.MATERIAL_NODE_PREFIX + "Detail"].outputs["Color"], emission.inputs["Color"])
+        nt.links.new(emission.outputs["Emission"], out.inputs["Surface"])
+        node = nt.nodes.new("ShaderNodeTexImage")
+        node.name, node.image = TARGET, target
+        nt.nodes.active = node
+    me.uv_layers.active = me.uv_layers[uv_map]  # Cycles bakes into the active UV map
+    for other in saved["selected"]:
+        other.select_set(False)
+    ob.select_set(True)
+    bpy.context.view_layer.objects.active = ob
+    return saved
+
+
+def _restore(scene, ob, mats, saved: dict) -> None:
+    for mat in mats:
+        nt = mat.node_tree
+        for name in (EMISSION, TARGET):
+            if name in nt.nodes:
+                nt.nodes.remove(nt.nodes[name])
+        source = saved["surface"][mat.name]
+        if source:
+            out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+            node = nt.nodes[source[0]]
+            socket = next(s for s in node.outputs if s.identifier == source[1])
+            nt.links.new(socket, out.inputs["Surface"])
+    ob.data.uv_layers.active = ob.data.uv_layers[saved["uv"]]
+    scene.render.engine, scene.cycles.samples, scene.cycles.device = (saved["engine"], saved["samples"],
+                                                                      saved["device"])
+    ob.select_set(False)
+    for other in saved["selected"]:
+        other.select_set(True)
+    bpy.context.view_layer.objects.active = saved["active"]
+
+
+class SEMM_OT_bake_to_uv(bpy.types.Operator):
+    """Bake the wrinkle map into one of the mesh's own UV layouts (EXR per frame), for game engines"""
+
+    bl_idname = "semm.bake_to_uv"
+    bl_label = "Bake to Own UV"
+    bl_options = {"REGISTER"}
+
+    uv_map: bpy.props.StringProperty(name="UV map", default="UVMap")
+    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_uv_bake/")
+    size: bpy.props.IntProperty(name="Size", default=1024, min=16, max=16384)
+    margin: bpy.props.IntProperty(name="Margin", default=8, min=0, max=64, description="Pixels of padding")
+    frame_start: bpy.props.IntProperty(name="Start", default=0, description="0 with End 0: the current frame")
+    frame_end: bpy.props.IntProperty(name="End", default=0)
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.active_object
+        return ob is not None and ob.type == "MESH" and ob.semm.is_rig
+
+    def execute(self, context):
+        ob, wm = context.active_object, context.window_manager
+        if self.frame_start == 0 and self.frame_end == 0:
+            frames = [context.scene.frame_current]
+        elif self.frame_end < self.frame_start:
+            self.report({"ERROR"}, f"End {self.frame_end} is before Start {self.frame_start}")
+            return {"CANCELLED"}
+        else:
+            frames = list(range(self.frame_start, self.frame_end + 1))
+        wm.progress_begin(0, 100)
+        try:
+            paths = bake_to_uv(ob, self.uv_map, self.directory, frames, self.size, self.margin,
+                               progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))))
+        except (rig.RigError, OSError, RuntimeError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        finally:
+            wm.progress_end()
+        self.report({"INFO"}, f"baked {len(paths)} frame(s) into {self.uv_map}: {paths[0].parent}")
+        return {"FINISHED"}
+
+
+def register() -> None:
+    bpy.utils.register_class(SEMM_OT_bake_to_uv)
+
+
+def unregister() -> None:
+    bpy.utils.unregister_class(SEMM_OT_bake_to_uv)
