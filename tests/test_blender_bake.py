@@ -162,3 +162,26 @@ def test_bake_to_the_meshs_own_uv_layout(animated_face, tmp_path):
     assert ob.data.uv_layers.active.name == "SEMM" and not any("UV bake" in n.name for n in nt.nodes)
     with pytest.raises(RuntimeError, match="no UV map 'Missing'"):
         bpy.ops.semm.bake_to_uv(uv_map="Missing", directory=str(tmp_path))
+
+
+def test_bake_to_uv_reads_a_baked_sequence_frame_by_frame(animated_face, tmp_path):
+    import OpenEXR
+
+    from semm_blender.bake_uv import uv_bake_path
+    ob = animated_face
+    add_transposed_uv(ob)
+    bpy.ops.semm.bake(directory=str(tmp_path / "seq"), frame_start=1, frame_end=6)
+    assert not ob.semm.live  # the material now reads the sequence, with no model
+    rig._model, model = None, rig._model
+    try:
+        bpy.ops.semm.bake_to_uv(uv_map="Own", directory=str(tmp_path / "uv"), size=128, frame_start=1, frame_end=6)
+        assert rig._model is None  # no model was needed (nor loaded)
+    finally:
+        rig._model = model
+    maps = []
+    for frame in (1, 6):
+        with OpenEXR.File(str(uv_bake_path(tmp_path / "uv", ob.name, "Own", frame))) as f:
+            maps.append(f.channels()["Y"].pixels)
+        want = read_exr(frame_path(tmp_path / "seq", frame, "OPEN_EXR"))[::-1, ::-1].T[::2, ::2]
+        assert np.corrcoef(maps[-1][4:-4, 4:-4].ravel(), want[4:-4, 4:-4].ravel())[0, 1] > 0.8
+    assert not np.allclose(maps[0], maps[1])
