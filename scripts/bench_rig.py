@@ -4,6 +4,8 @@
 
 Target on the 2-core dev machine: <= 20 ms per frame with the default model. Each timed frame has a new
 expression (a keyed ramp), so every frame misses the cache; a second pass over the same frames times hits.
+It also times `semm.sketch_apply` with one 40-point Draw stroke (surface lookup, rasterising, re-encoding,
+the new frame), which has no target but should feel immediate.
 """
 
 from __future__ import annotations
@@ -19,6 +21,25 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_bench_"))
+
+
+def timed_sketches(bpy, ob, repeats: int) -> list[float]:
+    """Milliseconds per `semm.sketch_apply` of one 40-point stroke across the grid (a new place each time)."""
+    import numpy as np
+    from mathutils import Vector
+    bpy.ops.semm.sketch_start()
+    gp_ob = ob.semm.sketch_object
+    times = []
+    for i in range(repeats):
+        drawing = gp_ob.data.layers["Draw"].frames[0].drawing
+        drawing.add_strokes([40])
+        y = -0.05 + 0.015 * i
+        for k, p in enumerate(drawing.strokes[0].points):
+            p.position = Vector((-0.06 + 0.003 * k, y + 0.01 * np.sin(k / 6), 0.001))
+        t0 = time.perf_counter()
+        bpy.ops.semm.sketch_apply()
+        times.append((time.perf_counter() - t0) * 1000)
+    return times
 
 
 def main(argv=None) -> int:
@@ -59,11 +80,14 @@ def main(argv=None) -> int:
 
     misses = timed_pass()
     hits = timed_pass()
+    sketch = timed_sketches(bpy, ob, repeats=7)
     result = {"model": rig._model.config.name, "frames": args.frames,
               "miss_ms_median": statistics.median(misses), "hit_ms_median": statistics.median(hits),
-              "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits}
+              "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits,
+              "sketch_apply_ms_median": statistics.median(sketch)}
     print(f"live rig ({result['model']} model): cache miss {result['miss_ms_median']:.1f} ms, "
-          f"hit {result['hit_ms_median']:.2f} ms per frame (median of {args.frames})")
+          f"hit {result['hit_ms_median']:.2f} ms per frame (median of {args.frames}); "
+          f"sketch apply {result['sketch_apply_ms_median']:.0f} ms (median of {len(sketch)})")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return 0
