@@ -19,6 +19,7 @@ from .frame_cache import MapCache, cache_key
 
 UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
+EDGE_FADE = 12 / 256  # the detail fades out over the canonical frame's outer 12 pixels
 _model = None
 CACHE = MapCache()
 
@@ -189,17 +190,51 @@ def _material(ob, image, strength: float) -> None:
         tex = _node(nt, "ShaderNodeTexImage", "Detail", (-700, -300))
         tex.image, tex.interpolation, tex.extension = image, "Cubic", "CLIP"  # no detail off the frame
         nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+        height = _edge_fade(nt, uv, tex)
         disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
         disp.inputs["Midlevel"].default_value = 0.0
         disp.inputs["Scale"].default_value = strength
-        nt.links.new(tex.outputs["Color"], disp.inputs["Height"])
+        nt.links.new(height, disp.inputs["Height"])
         nt.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
         if bsdf is not None:
             bump = _node(nt, "ShaderNodeBump", "Bump", (-300, -150))
             bump.inputs["Distance"].default_value = strength
-            nt.links.new(tex.outputs["Color"], bump.inputs["Height"])
+            nt.links.new(height, bump.inputs["Height"])
             nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
         mat.displacement_method = "BOTH"
+
+
+def _edge_fade(nt, uv, tex):
+    """The detail times a ramp from 0 at the canonical frame's border to 1 at EDGE_FADE inside it, so the
+    detail ends softly where a head reaches past the frame (the upper forehead) instead of in a hard line."""
+    xyz = _node(nt, "ShaderNodeSeparateXYZ", "Frame position", (-900, -550))
+    nt.links.new(uv.outputs["UV"], xyz.inputs["Vector"])
+    nearest = None
+    for axis in ("X", "Y"):
+        far = _node(nt, "ShaderNodeMath", f"{axis} from far edge", (-700, -550))
+        far.operation, far.inputs[0].default_value = "SUBTRACT", 1.0
+        nt.links.new(xyz.outputs[axis], far.inputs[1])
+        low = _node(nt, "ShaderNodeMath", f"{axis} from edge", (-550, -550))
+        low.operation = "MINIMUM"
+        nt.links.new(xyz.outputs[axis], low.inputs[0])
+        nt.links.new(far.outputs[0], low.inputs[1])
+        if nearest is None:
+            nearest = low
+        else:
+            both = _node(nt, "ShaderNodeMath", "From frame edge", (-400, -550))
+            both.operation = "MINIMUM"
+            nt.links.new(nearest.outputs[0], both.inputs[0])
+            nt.links.new(low.outputs[0], both.inputs[1])
+            nearest = both
+    ramp = _node(nt, "ShaderNodeMapRange", "Edge fade", (-250, -600))
+    ramp.interpolation_type = "SMOOTHSTEP"
+    ramp.inputs["From Min"].default_value, ramp.inputs["From Max"].default_value = 0.0, EDGE_FADE
+    nt.links.new(nearest.outputs[0], ramp.inputs["Value"])
+    faded = _node(nt, "ShaderNodeMath", "Faded detail", (-450, -300))
+    faded.operation = "MULTIPLY"
+    nt.links.new(tex.outputs["Color"], faded.inputs[0])
+    nt.links.new(ramp.outputs["Result"], faded.inputs[1])
+    return faded.outputs[0]
 
 
 def _node(nt, kind: str, label: str, location):
