@@ -75,3 +75,30 @@ def test_age_raises_wrinkle_energy(model, codes):
     young = np.mean([energy(model.decode(model.edit(c, age=20)), face) for c in codes])
     old = np.mean([energy(model.decode(model.edit(c, age=70)), face) for c in codes])
     assert old > young * 1.05
+
+
+SKETCH_NOT_YET = pytest.mark.xfail(strict=True, reason=(
+    "the bundled default ignores edited line maps (its 8 x 8 structure code and 2,225 steps); retrain "
+    "(issue 3), then drop this mark"))
+
+
+@SKETCH_NOT_YET
+def test_an_added_line_becomes_a_valley_along_it(model):
+    """What a sketch relies on: encode(the same map, lines + a new cheek line) makes a valley along the line."""
+    import cv2
+    from scipy import ndimage
+
+    from semm_model.wrinkle_lines import extract_lines, line_scores
+    drops, f1s = [], []
+    for seed in range(4):
+        d, lines = render(sample_identity(np.random.default_rng(200 + seed)), np.zeros(51, np.float32), 35.0)
+        canvas = np.zeros((256, 256), np.uint8)
+        r, c = int(LANDMARKS_RC[31, 0]) - 10, int(LANDMARKS_RC[48, 1]) - 47
+        cv2.polylines(canvas, [np.array([[c, r], [c + 18, r + 12], [c + 35, r + 25]], np.int32)[:, None]], False, 1)
+        stroke = (canvas > 0) & ~ndimage.binary_dilation(lines, iterations=2)
+        before = model.decode(model.encode(d, lines=lines))
+        after = model.decode(model.encode(d, lines=lines | stroke))
+        band = ndimage.binary_dilation(stroke, iterations=8)
+        drops.append((before[stroke].mean() - after[stroke].mean()) / before[band].std())
+        f1s.append(line_scores(extract_lines(after, roi=after != 0) & band, stroke, 3)["f1"])
+    assert np.mean(drops) > 0.5 and np.mean(f1s) >= 0.6, (drops, f1s)
