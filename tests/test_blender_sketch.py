@@ -203,3 +203,17 @@ def test_a_sketch_on_a_deformed_expression_lands_on_the_skin_it_was_drawn_on_and
     rig.update(face)
     plain_closed = pixels(face)
     assert not np.allclose(sketched_closed, sketched_open) and not np.allclose(sketched_closed, plain_closed)
+
+
+def test_strokes_on_a_moved_rotated_and_scaled_face_land_on_the_same_pixels():
+    from mathutils import Matrix
+    face = rigged_face()
+    lines0 = rig.identity_lines(face)
+    bpy.ops.semm.sketch_start()  # made before the move: the sketch follows its parent
+    face.matrix_world = Matrix.Translation((1.0, -2.0, 0.5)) @ Matrix.Rotation(0.7, 4, "Z") @ Matrix.Scale(3.0, 4)
+    bpy.context.view_layer.update()
+    pts = [face.matrix_world @ Vector(grid_point(x, 80, z=0.0003)) for x in range(70, 130, 3)]
+    add_stroke(face.semm.sketch_object, "Draw", [tuple(p) for p in pts], radius=0.003)
+    assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
+    ys, xs = np.nonzero(rig.identity_lines(face) & ~lines0)
+    assert len(xs) >= 50 and np.abs(ys - 80).max() <= 1 and xs.min() >= 69 and xs.max() <= 128
