@@ -68,7 +68,10 @@ def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> No
     from .sketch_lines import pack_lines
     s = ob.semm
     displacement, source_lines = identity_source(ob)
-    code = model().encode(displacement, lines=source_lines if lines is None else lines)
+    if lines is None:
+        code = model().encode(displacement, lines=source_lines)
+    else:  # a sketch: the region around the changed lines is left to the line map (semm_model.line_edit)
+        code = model().encode_line_edit(displacement, source_lines, lines)
     s.identity_code_previous, s.identity_lines_previous = s.identity_code, s.identity_lines
     s.identity_code = base64.b64encode(code.to_bytes()).decode("ascii")
     s.identity_lines = "" if lines is None else pack_lines(lines)

@@ -170,7 +170,7 @@ def structure_scores(model, displacement: np.ndarray, lines: np.ndarray) -> tupl
 
     face = displacement != 0
     edited, added, removed = edit_line_map(lines, face)
-    field, out = model.generate(model.encode(displacement, lines=edited))
+    field, out = model.generate(model.encode_line_edit(displacement, lines, edited))
     half_pixel = 0.5 / 256 / TRUNCATION / 10  # half a pixel in distance-field units: lines within it count
     from_field = (field <= LINE_VALUE + half_pixel) & face
     from_map = extract_lines(out, roi=face)

@@ -171,6 +171,12 @@ class DetailModel:
         structure, texture = self.net.E(x)
         return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy())
 
+    def encode_line_edit(self, displacement, lines_before, lines_after) -> DetailCode:
+        """Encode a line-map edit: `displacement` with its own lines `lines_before`, to carry `lines_after`
+        instead (drawn lines become valleys, erased ones flatten; see `semm_model.line_edit`)."""
+        from .line_edit import smooth_edited
+        return self.encode(smooth_edited(displacement, lines_before, lines_after), lines=lines_after)
+
     @torch.inference_mode()
     def edit(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> DetailCode:
         """Move a code to an expression (the 51-vector in FaceScape order, or a dict of channel names)

@@ -53,6 +53,7 @@ class TrainConfig:
     w_cycle: float = 0.1  # age cycle on the codes
     r1: float = 1.0
     extracted_lines: float = 0.5  # share of inputs whose lines come from `extract_lines`, as at run time
+    smoothed_line_edits: float = 0.5  # share of line edits encoded as `encode_line_edit` does (line_edit.py)
     save_every: int = 250
     time_limit_min: float = 0.0  # stop (and save) after this many minutes; 0 = no limit
     threads: int = 0  # CPU threads for torch; 0 = torch's default (all cores)
@@ -68,6 +69,7 @@ class ProceduralPairs:
         self.p, self.cfg = procedural, cfg
 
     def batch(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+        from .line_edit import smooth_edited
         from .wrinkle_lines import extract_lines
         p, rows = self.p, []
         for _ in range(self.cfg.batch):
@@ -82,10 +84,11 @@ class ProceduralPairs:
             edited = p.with_line_edit(face, rng)
             d_line, l_line = p.render(edited, e1, a1)
             seen = extract_lines(d1) if rng.random() < self.cfg.extracted_lines else l1
+            line_d = smooth_edited(d1, l1, l_line) if rng.random() < self.cfg.smoothed_line_edits else d1
             rows.append(dict(
                 x=_image(seen, d1), x_true=_image(l1, d1), e1=e1, a1=a1, e2=e2, a2=a2,
                 target_exp=_image(l_exp, d_exp), target_age=_image(l_age, d_age),
-                line_input=_image(l_line, d1), target_line=_image(l_line, d_line),
+                line_input=_image(l_line, line_d), target_line=_image(l_line, d_line),
                 line_change=_changed(d1, d_line)))
         return _stack(rows)
 

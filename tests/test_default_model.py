@@ -97,7 +97,7 @@ def test_an_added_line_becomes_a_valley_along_it(model):
         cv2.polylines(canvas, [np.array([[c, r], [c + 18, r + 12], [c + 35, r + 25]], np.int32)[:, None]], False, 1)
         stroke = (canvas > 0) & ~ndimage.binary_dilation(lines, iterations=2)
         before = model.decode(model.encode(d, lines=lines))
-        after = model.decode(model.encode(d, lines=lines | stroke))
+        after = model.decode(model.encode_line_edit(d, lines, lines | stroke))
         band = ndimage.binary_dilation(stroke, iterations=8)
         drops.append((before[stroke].mean() - after[stroke].mean()) / before[band].std())
         f1s.append(line_scores(extract_lines(after, roi=after != 0) & band, stroke, 3)["f1"])

@@ -1,0 +1,37 @@
+"""The input a line-map edit is encoded with: the displacement, smoothed where the lines changed.
+
+An edited line map says where wrinkles should be, while the displacement map still shows where they were.
+Around the line pixels that were drawn or erased the displacement is blended into a blur of itself, so only
+the line map says what belongs there, and the model (trained on such inputs, see `train.py`) fills the
+region in from it: a drawn line becomes a valley, an erased one flattens.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .detail_maps import check_line_map, check_map
+
+EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
+EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, narrower than the face's folds
+
+
+def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.ndarray:
+    """Soft mask (float32 0..1, 256 x 256): 1 within `radius` px of a line pixel that differs, 0 beyond 2x."""
+    from scipy import ndimage
+    changed = check_line_map(lines_before, "lines before") ^ check_line_map(lines_after, "lines after")
+    if not changed.any():
+        return np.zeros(changed.shape, np.float32)
+    dist = ndimage.distance_transform_edt(~changed)
+    return np.clip(2.0 - dist / radius, 0.0, 1.0).astype(np.float32)
+
+
+def smooth_edited(displacement, lines_before, lines_after) -> np.ndarray:
+    """`displacement` with the region around the changed lines replaced by its blur (see module doc)."""
+    import cv2
+    d = check_map(displacement)
+    w = edit_region(lines_before, lines_after)
+    if not w.any():
+        return d.copy()
+    blurred = cv2.GaussianBlur(d, (0, 0), EDIT_SIGMA, borderType=cv2.BORDER_REFLECT)
+    return (d * (1.0 - w) + blurred * w).astype(np.float32)
