@@ -159,6 +159,53 @@ class FaceSurface:
         return strokes, int((~hit).sum())
 
 
+def points_on_face(face: bpy.types.Object, depsgraph, xy: np.ndarray, offset: float = SURFACE_OFFSET) -> np.ndarray:
+    """World points on the evaluated face at canonical map pixels `xy` ((x, y), row 0 at the top), lifted
+    `offset` along the surface normal: what Blender's surface placement makes of a stroke drawn there. For
+    scripted sketches; raises SketchError for a pixel no part of the face maps to."""
+    evaluated = face.evaluated_get(depsgraph)
+    me = evaluated.to_mesh()
+    try:
+        me.calc_loop_triangles()
+        co = _get(me.vertices, "co", np.float32, 3).astype(np.float64)
+        tv, tl = _get(me.loop_triangles, "vertices", np.int32, 3), _get(me.loop_triangles, "loops", np.int32, 3)
+        uv = _get(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)[tl]
+    finally:
+        evaluated.to_mesh_clear()
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    inside = ((uv >= 0) & (uv <= 1)).all((1, 2))
+    front = np.sign(np.sum(np.sign(area[inside]))) or 1.0  # the face's winding; its far side comes mirrored
+    corners = [np.c_[uv[:, k], np.zeros(len(uv))] for k in range(3)]
+    world = np.array(face.matrix_world)
+    out = []
+    for x, y in np.asarray(xy, np.float64).reshape(-1, 2):
+        q = np.array([(x + 0.5) / 256, 1 - (y + 0.5) / 256, 0.0])
+        w = barycentric(np.repeat(q[None], len(uv), 0), *corners)
+        hits = np.flatnonzero((w >= -1e-9).all(1) & (np.sign(area) == front))
+        if not len(hits):
+            raise SketchError(f"no part of {face.name} maps to pixel ({x:.0f}, {y:.0f}) of the canonical frame")
+        t = hits[0]
+        a, b, c = co[tv[t]]
+        n = np.cross(b - a, c - a)
+        p = w[t] @ co[tv[t]] + offset * n / max(np.linalg.norm(n), 1e-12)
+        out.append(world[:3, :3] @ p + world[:3, 3])
+    return np.array(out)
+
+
+def add_stroke(gp_ob: bpy.types.Object, layer: str, world_points: np.ndarray, radius: float = 0.002) -> None:
+    """Append one stroke (world points) to a layer of the sketch, as drawing it would."""
+    lay = gp_ob.data.layers[layer]
+    drawing = (lay.current_frame() or lay.frames[0]).drawing
+    to_layer = np.array((gp_ob.matrix_world @ lay.matrix_local).inverted())
+    local = np.asarray(world_points, np.float64) @ to_layer[:3, :3].T + to_layer[:3, 3]
+    drawing.add_strokes([len(local)])
+    stroke = drawing.strokes[len(drawing.strokes) - 1]
+    for point, co in zip(stroke.points, local):
+        point.position = tuple(co)
+        point.radius = radius
+
+
 def _get(collection, attr: str, dtype, width: int) -> np.ndarray:
     out = np.empty(len(collection) * width, dtype)
     collection.foreach_get(attr, out)

@@ -30,18 +30,6 @@ def pixels(ob):
     return a.reshape(256, 256, 4)[::-1, :, 0].copy()
 
 
-def add_stroke(gp_ob, layer, world_points, radius=0.002):
-    """A stroke on one layer of the sketch, given in world space (as Blender's surface placement makes)."""
-    layer = gp_ob.data.layers[layer]
-    drawing = layer.frames[0].drawing
-    to_layer = (gp_ob.matrix_world @ layer.matrix_local).inverted()
-    drawing.add_strokes([len(world_points)])
-    s = drawing.strokes[len(drawing.strokes) - 1]
-    for p, co in zip(s.points, world_points):
-        p.position = to_layer @ Vector(co)
-        p.radius = radius
-
-
 def grid_point(px, py, z=0.001):
     """World point over the test grid (0.2 m, UV = the whole frame) at map pixel (x, y)."""
     u, v = (px + 0.5) / 256, 1 - (py + 0.5) / 256
@@ -73,7 +61,7 @@ def test_a_drawn_stroke_lands_on_its_pixels_and_changes_the_identity_and_undo_re
     bpy.ops.semm.sketch_start()
     code0, map0, lines0 = face.semm.identity_code, pixels(face), rig.identity_lines(face)
     pts = [grid_point(x, 150 + 0.3 * (x - 60)) for x in np.linspace(60, 120, 25)]
-    add_stroke(face.semm.sketch_object, "Draw", pts)
+    sketch.add_stroke(face.semm.sketch_object, "Draw", pts)
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
     lines1 = unpack_lines(face.semm.identity_lines)
     added = lines1 & ~lines0
@@ -99,7 +87,7 @@ def test_erase_removes_the_lines_under_the_stroke_and_strokes_can_be_kept():
     ys, xs = np.nonzero(lines0[40:200, 40:200])
     y, x = ys[len(ys) // 2] + 40, xs[len(xs) // 2] + 40  # a line pixel in the middle of the face
     bpy.ops.semm.sketch_start()
-    add_stroke(face.semm.sketch_object, "Erase", [grid_point(x - 6, y), grid_point(x + 6, y)],
+    sketch.add_stroke(face.semm.sketch_object, "Erase", [grid_point(x - 6, y), grid_point(x + 6, y)],
                radius=6 * 0.2 / 256)  # 6 px
     assert bpy.ops.semm.sketch_apply(keep_strokes=True) == {"FINISHED"}
     lines1 = rig.identity_lines(face)
@@ -117,7 +105,7 @@ def test_an_empty_sketch_or_strokes_off_the_face_change_nothing_and_say_why(caps
     code = face.semm.identity_code
     with pytest.raises(RuntimeError, match="sketch is empty"):
         bpy.ops.semm.sketch_apply()
-    add_stroke(face.semm.sketch_object, "Draw", [(0.0, 0.0, 0.5), (0.05, 0.0, 0.5)])  # 0.5 m above the grid
+    sketch.add_stroke(face.semm.sketch_object, "Draw", [(0.0, 0.0, 0.5), (0.05, 0.0, 0.5)])  # 0.5 m above the grid
     with pytest.raises(RuntimeError, match="more than .* from Face's surface"):
         bpy.ops.semm.sketch_apply()
     assert face.semm.identity_code == code and not face.semm.identity_lines
@@ -162,7 +150,7 @@ def test_export_paint_and_import_a_line_map(tmp_path):
 def test_a_sketch_survives_saving_and_reopening(tmp_path):
     face = rigged_face()
     bpy.ops.semm.sketch_start()
-    add_stroke(face.semm.sketch_object, "Draw", [grid_point(x, 120) for x in range(50, 110, 4)])
+    sketch.add_stroke(face.semm.sketch_object, "Draw", [grid_point(x, 120) for x in range(50, 110, 4)])
     bpy.ops.semm.sketch_apply()
     kb = face.data.shape_keys.key_blocks["mouthSmile_L"]
     kb.value = 0.8
@@ -190,7 +178,7 @@ def test_a_sketch_on_a_deformed_expression_lands_on_the_skin_it_was_drawn_on_and
     bpy.ops.semm.sketch_start()
     lines0 = rig.identity_lines(face)
     pts = [np.add(grid_point(x, 100), (0, -0.03, 0)) for x in range(60, 140, 4)]  # drawn where the skin is now
-    add_stroke(face.semm.sketch_object, "Draw", pts)
+    sketch.add_stroke(face.semm.sketch_object, "Draw", pts)
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
     added = rig.identity_lines(face) & ~lines0
     ys, xs = np.nonzero(added)
@@ -213,7 +201,17 @@ def test_strokes_on_a_moved_rotated_and_scaled_face_land_on_the_same_pixels():
     face.matrix_world = Matrix.Translation((1.0, -2.0, 0.5)) @ Matrix.Rotation(0.7, 4, "Z") @ Matrix.Scale(3.0, 4)
     bpy.context.view_layer.update()
     pts = [face.matrix_world @ Vector(grid_point(x, 80, z=0.0003)) for x in range(70, 130, 3)]
-    add_stroke(face.semm.sketch_object, "Draw", [tuple(p) for p in pts], radius=0.003)
+    sketch.add_stroke(face.semm.sketch_object, "Draw", [tuple(p) for p in pts], radius=0.003)
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
     ys, xs = np.nonzero(rig.identity_lines(face) & ~lines0)
     assert len(xs) >= 50 and np.abs(ys - 80).max() <= 1 and xs.min() >= 69 and xs.max() <= 128
+
+
+def test_scripted_strokes_find_the_surface_point_of_a_map_pixel():
+    face = rigged_face()
+    dg = bpy.context.evaluated_depsgraph_get()
+    pts = sketch.points_on_face(face, dg, [(10, 20), (128, 128), (250, 3)], offset=0.0)
+    assert np.allclose(pts, [grid_point(10, 20, 0), grid_point(128, 128, 0), grid_point(250, 3, 0)], atol=1e-6)
+    face.data.uv_layers["SEMM"].uv.foreach_set("vector", np.full(len(face.data.loops) * 2, 0.1, np.float32))
+    with pytest.raises(sketch.SketchError, match="no part of Face maps to pixel"):
+        sketch.points_on_face(face, dg, [(200, 200)])

@@ -66,47 +66,11 @@ def test_age_ramp_on_the_template_face_raises_wrinkle_energy(template):
     assert energy(detail(ob), face) > 1.05 * young
 
 
-def surface_points(ob, xy, offset=0.001):
-    """World points on the front of the evaluated face at canonical map pixels `xy` ((x, y), row 0 at the top),
-    lifted `offset` along the normal, as Blender's surface placement puts a drawn stroke."""
-    from semm_blender.sketch_lines import barycentric
-    dg = bpy.context.evaluated_depsgraph_get()
-    ev = ob.evaluated_get(dg)
-    me = ev.to_mesh()
-    me.calc_loop_triangles()
-
-    def get(coll, attr, dtype, width):
-        a = np.empty(len(coll) * width, dtype)
-        coll.foreach_get(attr, a)
-        return a.reshape(-1, width)
-    co, tv = get(me.vertices, "co", np.float32, 3), get(me.loop_triangles, "vertices", np.int32, 3)
-    tl, uv = get(me.loop_triangles, "loops", np.int32, 3), get(me.uv_layers["SEMM"].uv, "vector", np.float32, 2)
-    ev.to_mesh_clear()
-    corners = [np.c_[uv[tl[:, k]], np.zeros(len(tl))] for k in range(3)]
-    world = np.array(ob.matrix_world)
-    out = []
-    for x, y in xy:
-        q = np.array([(x + 0.5) / 256, 1 - (y + 0.5) / 256, 0.0])
-        w = barycentric(np.repeat(q[None], len(tl), 0), *corners)
-        inside = np.flatnonzero((w >= -1e-9).all(1))
-        t = inside[np.argmin(co[tv[inside]].mean(1)[:, 1])]  # the face looks down -y: the frontmost triangle
-        a, b, c = co[tv[t]]
-        n = np.cross(b - a, c - a)
-        p = w[t] @ co[tv[t]] + offset * n / np.linalg.norm(n)
-        out.append(world[:3, :3] @ p + world[:3, 3])
-    return out
-
-
-def draw(ob, layer, points):
-    from mathutils import Vector
-    gp_ob = ob.semm.sketch_object
-    lay = gp_ob.data.layers[layer]
-    drawing = lay.frames[0].drawing
-    drawing.add_strokes([len(points)])
-    to_layer = (gp_ob.matrix_world @ lay.matrix_local).inverted()
-    for p, co in zip(drawing.strokes[len(drawing.strokes) - 1].points, points):
-        p.position = to_layer @ Vector(co)
-        p.radius = 0.003
+def draw(ob, layer, xy):
+    """A stroke through canonical map pixels `xy`, placed on the face's surface as Blender's drawing does."""
+    from semm_blender.sketch import add_stroke, points_on_face
+    add_stroke(ob.semm.sketch_object, layer, points_on_face(ob, bpy.context.evaluated_depsgraph_get(), xy),
+               radius=0.003)
 
 
 def cheek_stroke():
@@ -128,7 +92,7 @@ def test_a_sketched_cheek_line_becomes_a_valley_that_animates(template):
     ob = template
     before, lines0 = rig.current_map(ob).copy(), rig.identity_lines(ob)
     bpy.ops.semm.sketch_start()
-    draw(ob, "Draw", surface_points(ob, cheek_stroke()))
+    draw(ob, "Draw", cheek_stroke())
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
     stroke = rig.identity_lines(ob) & ~lines0
     assert stroke.sum() >= 35 and ndimage.distance_transform_edt(~lines0)[stroke].min() > 5  # a new place
@@ -156,7 +120,7 @@ def test_erasing_a_forehead_line_flattens_it(template):
     order = np.argsort(xs)
     before = rig.current_map(ob).copy()
     bpy.ops.semm.sketch_start()
-    draw(ob, "Erase", surface_points(ob, list(zip(xs[order][::3], ys[order][::3]))))
+    draw(ob, "Erase", list(zip(xs[order][::3], ys[order][::3])))
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
     assert not (rig.identity_lines(ob) & biggest).any()
     after = rig.current_map(ob)
