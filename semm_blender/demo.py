@@ -1,8 +1,9 @@
 """The main job: `python -m semm_blender demo --out DIR`.
 
-Template face, a 48-frame animation (smile, brow raise, frown, squint; age 25 -> 70), all frames baked, a
-few frames rendered with Cycles on the CPU with and without wrinkles, a contact sheet, and a .blend that
-reopens and plays (it reads the baked frames, so it needs no model).
+Template face, a few sketched wrinkles (Grease Pencil, applied as a user would), a 48-frame animation
+(smile, brow raise, frown, squint; age 25 -> 70), all frames baked, a few frames rendered with Cycles on the
+CPU with and without wrinkles, a contact sheet, and a .blend that reopens and plays (it reads the baked
+frames, so it needs no model).
 """
 
 from __future__ import annotations
@@ -22,6 +23,14 @@ ACTS = [
     (37, 48, "squint", {"eyeSquintLeft": 1.0, "eyeSquintRight": 1.0, "cheekSquintLeft": 0.8, "cheekSquintRight": 0.8}),
 ]
 AGES = (25.0, 70.0)
+# Wrinkles sketched before animating, as canonical-frame polylines ((x, y) pixels, row 0 at the top): crow's
+# feet fanning out from the subject's right eye, and a line down the left cheek. They animate with the rest.
+SKETCH = [
+    ("Draw", [(66, 76), (58, 73), (50, 71)]),
+    ("Draw", [(66, 80), (57, 80), (48, 81)]),
+    ("Draw", [(66, 84), (58, 88), (51, 92)]),
+    ("Draw", [(178, 128), (183, 142), (187, 156), (189, 170)]),
+]
 
 
 def act_at(frame: int) -> str:
@@ -103,6 +112,8 @@ def run(out: Path, size: int = 320, samples: int = 16) -> dict:
     ob.semm.identity_age = AGES[0]
     ob.semm.identity_seed = 3
     bpy.ops.semm.setup_rig()
+    if SKETCH:
+        sketch_wrinkles(ob)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, FRAMES
     animate(ob)
@@ -125,6 +136,23 @@ def run(out: Path, size: int = 320, samples: int = 16) -> dict:
               "seconds": round(time.perf_counter() - t0, 1)}
     (out / "demo.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def sketch_wrinkles(ob) -> None:
+    """Draw `SKETCH` on the face's Grease Pencil sketch and apply it, as a user would (strokes on the skin)."""
+    import bpy
+    import numpy as np
+
+    from .sketch import add_stroke, points_on_face
+    bpy.ops.semm.sketch_start()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    for layer, corners in SKETCH:
+        corners = np.asarray(corners, float)
+        t = np.linspace(0, len(corners) - 1, 8 * len(corners))
+        xy = np.stack([np.interp(t, np.arange(len(corners)), corners[:, k]) for k in (0, 1)], axis=1)
+        add_stroke(ob.semm.sketch_object, layer, points_on_face(ob, depsgraph, xy))
+    bpy.ops.semm.sketch_apply()
+    bpy.context.view_layer.objects.active = ob
 
 
 def set_strength(ob, strength: float) -> None:

@@ -177,6 +177,9 @@ def points_on_face(face: bpy.types.Object, depsgraph, xy: np.ndarray, offset: fl
     inside = ((uv >= 0) & (uv <= 1)).all((1, 2))
     front = np.sign(np.sum(np.sign(area[inside]))) or 1.0  # the face's winding; its far side comes mirrored
     corners = [np.c_[uv[:, k], np.zeros(len(uv))] for k in range(3)]
+    normals = np.cross(co[tv[:, 1]] - co[tv[:, 0]], co[tv[:, 2]] - co[tv[:, 0]])
+    forward = normals[inside & (np.sign(area) == front)].sum(0)  # where the face looks: the viewer's side
+    height = co[tv].mean(1) @ forward  # of overlapping candidates (lips, lids, nostrils) the outermost wins
     world = np.array(face.matrix_world)
     out = []
     for x, y in np.asarray(xy, np.float64).reshape(-1, 2):
@@ -185,7 +188,7 @@ def points_on_face(face: bpy.types.Object, depsgraph, xy: np.ndarray, offset: fl
         hits = np.flatnonzero((w >= -1e-9).all(1) & (np.sign(area) == front))
         if not len(hits):
             raise SketchError(f"no part of {face.name} maps to pixel ({x:.0f}, {y:.0f}) of the canonical frame")
-        t = hits[0]
+        t = hits[np.argmax(height[hits])]
         a, b, c = co[tv[t]]
         n = np.cross(b - a, c - a)
         p = w[t] @ co[tv[t]] + offset * n / max(np.linalg.norm(n), 1e-12)

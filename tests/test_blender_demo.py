@@ -31,6 +31,8 @@ def test_demo_bakes_renders_and_saves_a_file_that_plays(tmp_path):
     assert len(report["renders"]) == 2 * len(demo.RENDER_FRAMES)
     assert all(os.path.getsize(p) > 0 for p in report["renders"])
     assert (tmp_path / "contact_sheet.png").stat().st_size > 5_000
+    face = bpy.data.objects["SEMM Template Face"]
+    assert face.semm.identity_lines and face.semm.identity_code_previous  # the sketch was applied
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "demo.blend"))
     ob = bpy.data.objects["SEMM Template Face"]

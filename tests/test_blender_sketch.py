@@ -215,3 +215,28 @@ def test_scripted_strokes_find_the_surface_point_of_a_map_pixel():
     face.data.uv_layers["SEMM"].uv.foreach_set("vector", np.full(len(face.data.loops) * 2, 0.1, np.float32))
     with pytest.raises(sketch.SketchError, match="no part of Face maps to pixel"):
         sketch.points_on_face(face, dg, [(200, 200)])
+
+
+def test_scripted_strokes_on_the_template_face_land_on_their_pixels():
+    from scipy import ndimage
+
+    from semm_blender.template_face import TemplateAssetsMissing, require_assets
+    try:
+        require_assets()
+    except TemplateAssetsMissing as exc:
+        pytest.skip(str(exc))
+    bpy.ops.semm.add_template_face()
+    face = bpy.context.active_object
+    bpy.ops.semm.setup_rig()
+    lines0 = rig.identity_lines(face)
+    bpy.ops.semm.sketch_start()
+    dg = bpy.context.evaluated_depsgraph_get()
+    wanted = np.zeros((256, 256), bool)
+    for a, b in (((178, 128), (189, 170)), ((66, 80), (48, 81)), ((100, 200), (156, 200)), ((90, 40), (166, 40))):
+        xy = np.linspace(a, b, 30)  # a cheek, beside an eye, under the lips, across the forehead
+        sketch.add_stroke(face.semm.sketch_object, "Draw", sketch.points_on_face(face, dg, xy))
+        wanted[np.round(xy[:, 1]).astype(int), np.round(xy[:, 0]).astype(int)] = True
+    bpy.ops.semm.sketch_apply()
+    added = rig.identity_lines(face) & ~lines0
+    assert added.sum() > 150
+    assert ndimage.distance_transform_edt(~wanted)[added].max() <= 1.5  # nothing lands anywhere else
