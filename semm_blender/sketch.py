@@ -35,7 +35,7 @@ def sketch_face(context) -> bpy.types.Object:
         raise SketchError("select the rigged face (or its sketch); set up the rig first (semm.setup_rig)")
     if rig.UV_LAYER not in ob.data.uv_layers:
         raise SketchError(f"{ob.name} has no '{rig.UV_LAYER}' UV layer, so strokes cannot be placed in the "
-                          "canonical frame; add the layer (the template face has one) and set up the rig again")
+                          "canonical frame; make it (semm.make_semm_uv) and set up the rig again")
     return ob
 
 
@@ -115,20 +115,11 @@ class FaceSurface:
     def __init__(self, face: bpy.types.Object, depsgraph):
         from mathutils.bvhtree import BVHTree
 
-        evaluated = face.evaluated_get(depsgraph)
-        me = evaluated.to_mesh()
-        try:
-            me.calc_loop_triangles()
-            co = _get(me.vertices, "co", np.float32, 3).astype(np.float64)
-            tv = _get(me.loop_triangles, "vertices", np.int32, 3)
-            tl = _get(me.loop_triangles, "loops", np.int32, 3)
-            uv = _get(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)
-        finally:
-            evaluated.to_mesh_clear()
+        co, tv, corner_uv = evaluated_triangles(face, depsgraph)
         if not len(tv):
             raise SketchError(f"{face.name} has no faces to sketch on")
         self.bvh = BVHTree.FromPolygons(co.tolist(), tv.tolist(), all_triangles=True)
-        self.corners, self.corner_uv = co[tv], uv[tl]  # (T, 3, 3), (T, 3, 2)
+        self.corners, self.corner_uv = co[tv], corner_uv  # (T, 3, 3), (T, 3, 2)
         self.to_local = np.array(face.matrix_world.inverted())
         self.scale = float(np.cbrt(abs(np.linalg.det(np.array(face.matrix_world)[:3, :3])))) or 1.0
         self.tolerance = MISS_FRACTION * float(np.linalg.norm(co.max(0) - co.min(0)))
@@ -163,15 +154,7 @@ def points_on_face(face: bpy.types.Object, depsgraph, xy: np.ndarray, offset: fl
     """World points on the evaluated face at canonical map pixels `xy` ((x, y), row 0 at the top), lifted
     `offset` along the surface normal: what Blender's surface placement makes of a stroke drawn there. For
     scripted sketches; raises SketchError for a pixel no part of the face maps to."""
-    evaluated = face.evaluated_get(depsgraph)
-    me = evaluated.to_mesh()
-    try:
-        me.calc_loop_triangles()
-        co = _get(me.vertices, "co", np.float32, 3).astype(np.float64)
-        tv, tl = _get(me.loop_triangles, "vertices", np.int32, 3), _get(me.loop_triangles, "loops", np.int32, 3)
-        uv = _get(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)[tl]
-    finally:
-        evaluated.to_mesh_clear()
+    co, tv, uv = evaluated_triangles(face, depsgraph)
     e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
     area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
     inside = ((uv >= 0) & (uv <= 1)).all((1, 2))
@@ -207,6 +190,21 @@ def add_stroke(gp_ob: bpy.types.Object, layer: str, world_points: np.ndarray, ra
     for point, co in zip(stroke.points, local):
         point.position = tuple(co)
         point.radius = radius
+
+
+def evaluated_triangles(face: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The evaluated face (shape keys and modifiers applied) as vertices (V, 3), loop triangles' vertex ids
+    (T, 3) and their corners' `SEMM` UVs (T, 3, 2), in the object's local space."""
+    evaluated = face.evaluated_get(depsgraph)
+    me = evaluated.to_mesh()
+    try:
+        me.calc_loop_triangles()
+        co = _get(me.vertices, "co", np.float32, 3).astype(np.float64)
+        tv, tl = _get(me.loop_triangles, "vertices", np.int32, 3), _get(me.loop_triangles, "loops", np.int32, 3)
+        uv = _get(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)
+    finally:
+        evaluated.to_mesh_clear()
+    return co, tv, uv[tl]
 
 
 def _get(collection, attr: str, dtype, width: int) -> np.ndarray:
