@@ -54,8 +54,8 @@ def test_default_loads_with_no_arguments_and_is_small(model):
 
 
 NOT_YET = pytest.mark.xfail(strict=True, reason=(
-    "the bundled default (2,225 CPU steps of procedural training) does not yet localise brow-raise detail: "
-    "forehead and chin energy both rise ~5 %; retrain longer (issue 3), then drop this mark"))
+    "the bundled default (2,244 CPU steps of procedural training) localises brow-raise detail only weakly: "
+    "forehead energy +5 %, chin -5 % (the test asks +15 %); retrain longer (issue 3), then drop this mark"))
 
 
 @NOT_YET
@@ -78,8 +78,8 @@ def test_age_raises_wrinkle_energy(model, codes):
 
 
 SKETCH_NOT_YET = pytest.mark.xfail(strict=True, reason=(
-    "the bundled default ignores edited line maps (its 8 x 8 structure code and 2,225 steps); retrain "
-    "(issue 3), then drop this mark"))
+    "the bundled default (2,244 CPU steps) flattens erased lines but does not yet draw added ones: the map "
+    "under a new line changes by less than 0.1 of its spread; retrain longer (issue 3), then drop this mark"))
 
 
 @SKETCH_NOT_YET

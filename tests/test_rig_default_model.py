@@ -1,6 +1,7 @@
 """The rig on the template face with the bundled default model: keyframing browInnerUp 0 -> 1 should raise
 detail energy on the forehead and leave the chin nearly unchanged (not yet: see NOT_YET); an age ramp raises
-wrinkle energy; a sketched cheek line becomes a valley that animates, and erasing a forehead line flattens it."""
+wrinkle energy; erasing a forehead line flattens it, and a sketched cheek line becomes a valley that animates
+(not yet: SKETCH_NOT_YET)."""
 
 import numpy as np
 import pytest
@@ -80,8 +81,8 @@ def cheek_stroke():
 
 
 SKETCH_NOT_YET = pytest.mark.xfail(strict=True, reason=(
-    "the bundled default ignores edited line maps (its 8 x 8 structure code and 2,225 steps): a sketched line "
-    "changes the map under it by less than 0.005; retrain (issue 3), then drop this mark"))
+    "the bundled default (2,244 CPU steps) flattens erased lines but does not yet draw added ones: the map "
+    "under a sketched line changes by less than 0.1 of its spread; retrain longer (issue 3), then drop this mark"))
 
 
 @SKETCH_NOT_YET
@@ -109,7 +110,6 @@ def test_a_sketched_cheek_line_becomes_a_valley_that_animates(template):
     assert smiling[stroke].mean() < plain_smile[stroke].mean() - 0.5 * before[band].std()
 
 
-@SKETCH_NOT_YET
 def test_erasing_a_forehead_line_flattens_it(template):
     from scipy import ndimage
     ob = template
