@@ -51,11 +51,11 @@ def preset(ob: bpy.types.Object) -> tuple[str, dict[str, int] | None] | None:
     if n == FACESCAPE_VERTICES and me.uv_layers and any(layer.name != UV_LAYER for layer in me.uv_layers):
         return "facescape", None
     from . import template_face
+    if n != template_face.VERTEX_COUNT:
+        return None
     try:
         face = template_face.template()
     except template_face.TemplateAssetsMissing:
-        return None
-    if n != len(face.vertices):
         return None
     v = _vertices(me)
     rot, origin, unit = face_frame({k: v[i] for k, i in face.landmarks.items()})

@@ -30,6 +30,7 @@ CREDITS = ("Template head: MakeHuman hm08 base mesh (MPFB2; CC0 1.0, Data Collec
 ARKIT_NAMES: tuple[str, ...] = tuple(sorted([c.arkit for c in CHANNELS] + ["tongueOut"]))  # the 52 targets
 METRES_PER_UNIT = 0.1  # base.obj is in decimetres (the body is 16.9 units tall, the head 2.3)
 NECK_BELOW_CHIN = 0.35  # the head is cut by a horizontal plane this far (3.5 cm) below the chin landmark
+VERTEX_COUNT = 4286  # of the head that cut leaves: how `face_landmarks.preset` recognises the template
 
 
 # ----------------------------------------------------------------------------- assets

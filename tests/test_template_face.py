@@ -48,7 +48,7 @@ def test_base_mesh_units_and_axes(mesh):
 
 def test_head_cut_keeps_the_head_only(face, mesh):
     n = len(face.vertices)
-    assert 3500 < n < 6000
+    assert n == tf.VERTEX_COUNT
     assert set(face.base_ids) <= set(mesh.group_vertices("body"))  # no eyes, teeth, tongue, joints, lashes
     co = face.blender_coords()
     chin_to_top = co[:, 2].max() - co[face.landmarks["8"], 2]
