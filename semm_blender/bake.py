@@ -93,8 +93,7 @@ class SEMM_OT_bake(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        return ob is not None and ob.type == "MESH" and ob.semm.is_rig
+        return rig.is_rig(context.active_object)
 
     def execute(self, context):
         wm = context.window_manager

@@ -127,8 +127,7 @@ class SEMM_OT_bake_to_uv(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        return ob is not None and ob.type == "MESH" and ob.semm.is_rig
+        return rig.is_rig(context.active_object)
 
     def execute(self, context):
         ob, wm = context.active_object, context.window_manager

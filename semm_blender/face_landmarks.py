@@ -15,28 +15,22 @@ import numpy as np
 
 from semm_model.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame,
                                         fit_canonical_uv, plausibility_problems, read_landmark_file)
-from semm_model.errors import SEMMError
 
-from .rig import UV_LAYER
+from .operators import ReportingOperator
+from .rig import UV_LAYER, read_array
 
 PROPERTY = "semm_landmarks"
 FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology: its own UVs are the canonical frame
 
 
 def _vertices(me: bpy.types.Mesh) -> np.ndarray:
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    return co.reshape(-1, 3).astype(np.float64)
+    return read_array(me.vertices, "co", np.float32, 3).astype(np.float64)
 
 
 def _triangles(me: bpy.types.Mesh) -> tuple[np.ndarray, np.ndarray]:
     """Loop triangles as vertex ids and loop ids (T, 3) each."""
     me.calc_loop_triangles()
-    tv = np.empty(len(me.loop_triangles) * 3, np.int32)
-    tl = np.empty_like(tv)
-    me.loop_triangles.foreach_get("vertices", tv)
-    me.loop_triangles.foreach_get("loops", tl)
-    return tv.reshape(-1, 3), tl.reshape(-1, 3)
+    return read_array(me.loop_triangles, "vertices", np.int32, 3), read_array(me.loop_triangles, "loops", np.int32, 3)
 
 
 def assigned(ob: bpy.types.Object) -> dict[str, int]:
@@ -85,13 +79,11 @@ def make_semm_uv(ob: bpy.types.Object) -> list[str]:
     active = me.uv_layers.active.name if me.uv_layers.active else None
     if kind == "facescape":
         own = next(layer for layer in me.uv_layers if layer.name != UV_LAYER)
-        loop_uv = np.empty(len(me.loops) * 2, np.float32)
-        own.uv.foreach_get("vector", loop_uv)
+        loop_uv = read_array(own.uv, "vector", np.float32, 2).ravel()
         report = [f"FaceScape topology: copied the canonical UVs of '{own.name}'"]
     else:
         fit = fit_canonical_uv(_vertices(me), tv, landmarks)
-        loops = np.empty(len(me.loops), np.int32)
-        me.loops.foreach_get("vertex_index", loops)
+        loops = read_array(me.loops, "vertex_index", np.int32, 1)[:, 0]
         loop_uv = fit.uv[loops].astype(np.float32).ravel()
         worst = max(fit.landmark_errors_px.values())
         report = [f"{kind} landmarks ({len(landmarks)}): the farthest is {worst:.2f} px from its canonical place"]
@@ -129,18 +121,7 @@ def assign(ob: bpy.types.Object, name: str, vertex: int) -> None:
 
 # ----------------------------------------------------------------------------- operators
 
-class _LandmarkOperator:
-    bl_options = {"REGISTER", "UNDO"}
-
-    def execute(self, context):
-        try:
-            return self.run(context, context.active_object)
-        except SEMMError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-
-
-class SEMM_OT_assign_landmark(_LandmarkOperator, bpy.types.Operator):
+class SEMM_OT_assign_landmark(ReportingOperator, bpy.types.Operator):
     """Make the selected vertex a landmark (an iBUG-68 number: eye corners, nose tip, mouth corners, ...)"""
 
     bl_idname = "semm.assign_landmark"
@@ -159,7 +140,7 @@ class SEMM_OT_assign_landmark(_LandmarkOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SEMM_OT_import_landmarks(_LandmarkOperator, bpy.types.Operator):
+class SEMM_OT_import_landmarks(ReportingOperator, bpy.types.Operator):
     """Read landmarks from a text file (`NAME VERTEX_ID` lines, or 68 vertex ids in iBUG order)"""
 
     bl_idname = "semm.import_landmarks"
@@ -191,7 +172,7 @@ class SEMM_OT_import_landmarks(_LandmarkOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SEMM_OT_clear_landmarks(_LandmarkOperator, bpy.types.Operator):
+class SEMM_OT_clear_landmarks(ReportingOperator, bpy.types.Operator):
     """Forget the landmarks assigned to the active mesh (presets still apply)"""
 
     bl_idname = "semm.clear_landmarks"
@@ -203,7 +184,7 @@ class SEMM_OT_clear_landmarks(_LandmarkOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class SEMM_OT_make_semm_uv(_LandmarkOperator, bpy.types.Operator):
+class SEMM_OT_make_semm_uv(ReportingOperator, bpy.types.Operator):
     """Map the face onto the canonical frame: the SEMM UV layer from its landmarks or a preset topology"""
 
     bl_idname = "semm.make_semm_uv"
@@ -227,11 +208,4 @@ class SEMM_OT_make_semm_uv(_LandmarkOperator, bpy.types.Operator):
 CLASSES = (SEMM_OT_assign_landmark, SEMM_OT_import_landmarks, SEMM_OT_clear_landmarks, SEMM_OT_make_semm_uv)
 
 
-def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -13,7 +13,7 @@ from . import rig
 
 
 def rigs(scene: bpy.types.Scene):
-    return [ob for ob in scene.objects if ob.type == "MESH" and ob.semm.is_rig]
+    return [ob for ob in scene.objects if rig.is_rig(ob)]
 
 
 @persistent

@@ -9,6 +9,23 @@ from semm_model.errors import SEMMError
 from . import rig
 
 
+class ReportingOperator:
+    """Mixin for operators whose work is `run(context, target)`: a library error becomes an error report and
+    CANCELLED. `target` is the active object unless a subclass says otherwise."""
+
+    bl_options = {"REGISTER", "UNDO"}
+
+    def target(self, context):
+        return context.active_object
+
+    def execute(self, context):
+        try:
+            return self.run(context, self.target(context))
+        except SEMMError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+
+
 class SEMM_OT_setup_rig(bpy.types.Operator):
     """Make the active mesh a wrinkle rig: detail image, material, channel mapping and identity"""
 
@@ -39,8 +56,7 @@ class SEMM_OT_update(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        return ob is not None and ob.type == "MESH" and ob.semm.is_rig
+        return rig.is_rig(context.active_object)
 
     def execute(self, context):
         ob = context.active_object
@@ -71,8 +87,7 @@ class SEMM_OT_identity_from_scan(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        return ob is not None and ob.type == "MESH" and ob.semm.is_rig
+        return rig.is_rig(context.active_object)
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -104,11 +119,4 @@ class SEMM_OT_identity_from_scan(bpy.types.Operator):
 CLASSES = (SEMM_OT_setup_rig, SEMM_OT_update, SEMM_OT_identity_from_scan)
 
 
-def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

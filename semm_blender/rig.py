@@ -28,6 +28,18 @@ class RigError(SEMMError):
     """Something about the scene stops the rig; the message says what to do."""
 
 
+def is_rig(ob) -> bool:
+    """Whether `ob` is a mesh set up as a wrinkle rig (what the rig operators' polls and the handler ask)."""
+    return ob is not None and ob.type == "MESH" and ob.semm.is_rig
+
+
+def read_array(collection, attr: str, dtype, width: int) -> np.ndarray:
+    """`collection.foreach_get(attr)` as a (len, width) array."""
+    out = np.empty(len(collection) * width, dtype)
+    collection.foreach_get(attr, out)
+    return out.reshape(-1, width)
+
+
 def model():
     """The detail model, loaded once per session (the bundled default)."""
     global _model
@@ -158,21 +170,22 @@ def setup(ob: bpy.types.Object) -> list[str]:
     if names and matched == 0:
         warnings.append("no shape key name matched an expression channel; map them by hand in the panel")
     encode_identity(ob)
-    s.image = _detail_image(ob)
+    s.image = map_image(f"SEMM detail {ob.name}", float_buffer=True)
     _material(ob, s.image, s.strength)
     s.is_rig = True
     update(ob)
     return warnings
 
 
-def _detail_image(ob) -> bpy.types.Image:
-    name = f"SEMM detail {ob.name}"
+def map_image(name: str, float_buffer: bool) -> bpy.types.Image:
+    """The 256 x 256 Non-Color image `name` (detail or line map), recreated if its size or depth is wrong;
+    kept with a fake user so it saves with the file."""
     image = bpy.data.images.get(name)
-    if image is not None and (tuple(image.size) != (MAP_SIZE, MAP_SIZE) or not image.is_float):
+    if image is not None and (tuple(image.size) != (MAP_SIZE, MAP_SIZE) or image.is_float != float_buffer):
         bpy.data.images.remove(image)
         image = None
     if image is None:
-        image = bpy.data.images.new(name, MAP_SIZE, MAP_SIZE, alpha=True, float_buffer=True)
+        image = bpy.data.images.new(name, MAP_SIZE, MAP_SIZE, alpha=True, float_buffer=float_buffer)
     image.colorspace_settings.name = "Non-Color"
     image.use_fake_user = True
     return image

@@ -14,7 +14,7 @@ import numpy as np
 from semm_model.detail_maps import MAP_SIZE
 
 from . import rig
-from .rig import RigError
+from .rig import RigError, read_array
 from .sketch_lines import SurfaceStroke, apply_sketch, barycentric, pixels_per_unit
 
 LAYERS = {"Draw": (0.85, 0.1, 0.05), "Erase": (0.1, 0.75, 0.95)}  # layer name -> tint (and material colour)
@@ -31,7 +31,7 @@ def sketch_face(context) -> bpy.types.Object:
     ob = context.active_object
     if ob is not None and ob.type == "GREASEPENCIL" and ob.parent is not None:
         ob = ob.parent
-    if ob is None or ob.type != "MESH" or not ob.semm.is_rig:
+    if not rig.is_rig(ob):
         raise SketchError("select the rigged face (or its sketch); set up the rig first (semm.setup_rig)")
     if rig.UV_LAYER not in ob.data.uv_layers:
         raise SketchError(f"{ob.name} has no '{rig.UV_LAYER}' UV layer, so strokes cannot be placed in the "
@@ -199,18 +199,13 @@ def evaluated_triangles(face: bpy.types.Object, depsgraph) -> tuple[np.ndarray, 
     me = evaluated.to_mesh()
     try:
         me.calc_loop_triangles()
-        co = _get(me.vertices, "co", np.float32, 3).astype(np.float64)
-        tv, tl = _get(me.loop_triangles, "vertices", np.int32, 3), _get(me.loop_triangles, "loops", np.int32, 3)
-        uv = _get(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)
+        co = read_array(me.vertices, "co", np.float32, 3).astype(np.float64)
+        tv = read_array(me.loop_triangles, "vertices", np.int32, 3)
+        tl = read_array(me.loop_triangles, "loops", np.int32, 3)
+        uv = read_array(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)
     finally:
         evaluated.to_mesh_clear()
     return co, tv, uv[tl]
-
-
-def _get(collection, attr: str, dtype, width: int) -> np.ndarray:
-    out = np.empty(len(collection) * width, dtype)
-    collection.foreach_get(attr, out)
-    return out.reshape(-1, width)
 
 
 # ----------------------------------------------------------------------------- applying
@@ -237,23 +232,18 @@ def apply(face: bpy.types.Object, depsgraph, keep_strokes: bool = False) -> list
         raise SketchError(f"all {total} stroke points lie more than {surface.tolerance * surface.scale:.3g} from "
                           f"{face.name}'s surface; draw with Placement set to Surface, on the face")
     before = rig.identity_lines(face)
-    after = apply_sketch(before, placed["Draw"], placed["Erase"])
     warnings = [f"{missed} of {total} stroke points missed the face and were ignored"] if missed else []
-    if np.array_equal(before, after):
+    if not set_line_map(face, apply_sketch(before, placed["Draw"], placed["Erase"]), before):
         warnings.append("the strokes changed no line pixel (erasing where there is no line?)")
-    else:
-        rig.encode_identity(face, lines=after)
-        show_lines(face, before, "before")
-        show_lines(face, after, "after")
-        rig.update(face)
     if not keep_strokes:
         clear(gp_ob)
     return warnings
 
 
-def set_line_map(face: bpy.types.Object, lines: np.ndarray) -> bool:
-    """Make `lines` the identity's line map (the 2-D path); False when it equals the current one."""
-    before = rig.identity_lines(face)
+def set_line_map(face: bpy.types.Object, lines: np.ndarray, before: np.ndarray | None = None) -> bool:
+    """Make `lines` the identity's line map (a sketch, or the 2-D path) and show both; False when it equals
+    the current one (`before`, if the caller has it), and nothing changes."""
+    before = rig.identity_lines(face) if before is None else before
     if np.array_equal(before, lines):
         return False
     rig.encode_identity(face, lines=lines)
@@ -265,20 +255,8 @@ def set_line_map(face: bpy.types.Object, lines: np.ndarray) -> bool:
 
 def show_lines(face: bpy.types.Object, lines: np.ndarray, which: str) -> bpy.types.Image:
     """The line map as an image "SEMM lines <which> <face>" (white lines on black), packed into the file."""
-    image = line_image(f"SEMM lines {which} {face.name}")
+    image = rig.map_image(f"SEMM lines {which} {face.name}", float_buffer=False)
     write_line_image(image, lines)
-    return image
-
-
-def line_image(name: str) -> bpy.types.Image:
-    image = bpy.data.images.get(name)
-    if image is not None and tuple(image.size) != (MAP_SIZE, MAP_SIZE):
-        bpy.data.images.remove(image)
-        image = None
-    if image is None:
-        image = bpy.data.images.new(name, MAP_SIZE, MAP_SIZE, alpha=False)
-        image.colorspace_settings.name = "Non-Color"
-    image.use_fake_user = True
     return image
 
 

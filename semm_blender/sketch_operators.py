@@ -8,21 +8,14 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model.errors import SEMMError
-
 from . import sketch
+from .operators import ReportingOperator
 from .rig import RigError, identity_lines
 
 
-class _SketchOperator:
-    bl_options = {"REGISTER", "UNDO"}
-
-    def execute(self, context):
-        try:
-            return self.run(context, sketch.sketch_face(context))
-        except SEMMError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+class _SketchOperator(ReportingOperator):
+    def target(self, context):
+        return sketch.sketch_face(context)
 
 
 class SEMM_OT_sketch_start(_SketchOperator, bpy.types.Operator):
@@ -155,11 +148,4 @@ CLASSES = (SEMM_OT_sketch_start, SEMM_OT_sketch_apply, SEMM_OT_sketch_clear, SEM
            SEMM_OT_export_line_map, SEMM_OT_import_line_map)
 
 
-def register() -> None:
-    for cls in CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister() -> None:
-    for cls in reversed(CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -44,6 +44,14 @@ def blender():
     semm_blender.unregister()
 
 
+def detail_pixels(ob):
+    """The rig's detail image as (256, 256) model units, row 0 at the top of the canonical frame."""
+    import numpy as np
+    a = np.empty(256 * 256 * 4, np.float32)
+    ob.semm.image.pixels.foreach_get(a)
+    return a.reshape(256, 256, 4)[::-1, :, 0].copy()
+
+
 def make_face(name="Face", uv="SEMM", keys=("browInnerUp", "mouthSmile_L", "mouthSmile_R", "jawOpen")):
     """A 0.2 m grid whose UVs stand in for a SEMM layer, with a Basis and the given shape keys at 0."""
     import bpy

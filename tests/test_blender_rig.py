@@ -4,7 +4,7 @@ and clear errors. Uses a small seeded model; `test_rig_default_model.py` checks 
 import numpy as np
 import pytest
 
-from conftest import make_face
+from conftest import detail_pixels as pixels, make_face
 
 bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
@@ -19,12 +19,6 @@ def addon(blender):
 def empty_scene():
     bpy.ops.wm.read_homefile(use_empty=True)
     rig.CACHE.clear()
-
-
-def pixels(ob):
-    a = np.empty(256 * 256 * 4, np.float32)
-    ob.semm.image.pixels.foreach_get(a)
-    return a.reshape(256, 256, 4)[::-1, :, 0]
 
 
 def test_setup_builds_image_material_and_mapping():

@@ -5,7 +5,7 @@ model makes of a sketch is checked in `test_rig_default_model.py`."""
 import numpy as np
 import pytest
 
-from conftest import make_face
+from conftest import detail_pixels as pixels, make_face
 
 bpy = pytest.importorskip("bpy")
 from mathutils import Vector  # noqa: E402
@@ -22,12 +22,6 @@ def addon(blender):
 def empty_scene():
     bpy.ops.wm.read_homefile(use_empty=True)
     rig.CACHE.clear()
-
-
-def pixels(ob):
-    a = np.empty(256 * 256 * 4, np.float32)
-    ob.semm.image.pixels.foreach_get(a)
-    return a.reshape(256, 256, 4)[::-1, :, 0].copy()
 
 
 def grid_point(px, py, z=0.001):

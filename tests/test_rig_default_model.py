@@ -6,6 +6,8 @@ wrinkle energy; erasing a forehead line flattens it, and a sketched cheek line b
 import numpy as np
 import pytest
 
+from conftest import detail_pixels as detail
+
 bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
 from semm_blender.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
@@ -22,12 +24,6 @@ def addon(blender):
         pytest.skip(str(exc))
     rig._model = None  # the bundled default
     yield
-
-
-def detail(ob):
-    a = np.empty(256 * 256 * 4, np.float32)
-    ob.semm.image.pixels.foreach_get(a)
-    return a.reshape(256, 256, 4)[::-1, :, 0].copy()
 
 
 @pytest.fixture
