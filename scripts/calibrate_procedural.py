@@ -1,19 +1,28 @@
-"""Compare procedural detail maps with the FaceScape sample and suggest the scalars procedural.py stores.
+"""Fit the procedural teacher to the FaceScape sample and measure how real it looks.
 
-Measures, for real (8 subjects x 20 key expressions) and procedural maps (as many identities, same key
-expressions, ages like the sample's): value statistics and histogram over the face, radial power spectrum
-(slope fitted on 8..90 cycles per map), line density per face region (regions from the canonical
-landmarks; real masks are skeletonised to 1 px first, and `extract_lines` density is shown for both), and
-how much each key expression changes each region relative to neutral (mean |d_expr - d_neutral|).
-Writes DIR/comparison.png and DIR/calibration.json and prints the tables; also times `render`.
-Only scalar statistics of the real maps are used; nothing of them is stored.
+    python scripts/calibrate_procedural.py [--fit] [--out out/calibration] [--data DIR] [--lpips-weights F]
 
-    python scripts/calibrate_procedural.py [--out out/calibration] [--data ../shared/data/facescape_sample]
+Measures (the teacher issue's definitions), on the 8 real subjects against FIT_IDENTITIES procedural
+identities with fixed seeds at age 30:
+
+- nearest-neighbour LPIPS: for each real neutral, the smallest LPIPS to a procedural neutral; beside it
+  the smallest LPIPS to another real neutral;
+- teacher change correlation: per subject and key expression, `evaluate.change_correlation` of the
+  teacher's mean change over the identities (p - p0) against the real change; beside it the mean real
+  change of the other subjects (leave one out).
+
+`--fit` first refits the anatomy library (`procedural.anatomy_curves()`): least squares, per curve, of its
+rest depth against the real mean neutral and of its depth change per key expression against the real mean
+signed, smoothed change, given what the rest of the teacher contributes on average; the numbers go to
+`semm_model/data/procedural_fit.py`, one per curve and key expression. No real pixels are stored.
+Writes DIR/realism.json and DIR/realism.png (real mean change | teacher mean change per key expression;
+real neutrals | their nearest procedural neutrals) and times `render`.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import time
@@ -25,232 +34,241 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from semm_model.data import procedural as P  # noqa: E402
-from semm_model.data.landmarks import LANDMARKS_RC as LM  # noqa: E402
-from semm_model.detail_maps import read_line_map, read_png16  # noqa: E402
+from semm_model.data.facescape import FaceScapeFolder  # noqa: E402
+from semm_model.evaluate import CHANGE_SIGMA, change_correlation, smoothed_change  # noqa: E402
 from semm_model.vocabulary import KEY_EXPRESSIONS  # noqa: E402
-from semm_model.wrinkle_lines import extract_lines  # noqa: E402
 
-DEFAULT_DATA = REPO.parent / "shared" / "data" / "facescape_sample"
-SHOW = ("1_neutral", "2_smile", "19_brow_raiser", "4_anger", "12_lip_puckerer", "11_chin_raiser")
+SHARED = REPO.parent / "shared" / "data"
+NEUTRAL = "1_neutral"
+FIT_FILE = REPO / "semm_model" / "data" / "procedural_fit.py"
+FIT_IDENTITIES = 24
+FIT_AGE = 30.0
+RIDGE = 1e-3
 
 
-def regions() -> dict[str, np.ndarray]:
-    """Face regions as bool (256, 256) masks, boxes placed from the canonical landmarks."""
-    def box(r0, r1, c0, c1):
-        m = np.zeros((256, 256), bool)
-        m[int(max(r0, 0)):int(min(r1, 256)), int(max(c0, 0)):int(min(c1, 256))] = True
-        return m
+def fixed_identities(n: int = FIT_IDENTITIES) -> list:
+    """The teacher's measured population: identities with seeds 1000, 1001, ..."""
+    return [P.sample_identity(np.random.default_rng(1000 + i)) for i in range(n)]
 
-    brow_top = LM[17:27, 0].min()
-    eye_r, eye_l = LM[36:42], LM[42:48]
-    mouth = LM[48:60]
-    out = {
-        "forehead": box(0, brow_top - 4, LM[17, 1], LM[26, 1]),
-        "glabella": box(brow_top, LM[27, 0] + 2, LM[21, 1] - 6, LM[22, 1] + 6),
-        "eyes": box(eye_r[:, 0].min() - 12, eye_r[:, 0].max() + 12, eye_r[:, 1].min() - 25, eye_r[:, 1].max() + 2)
-        | box(eye_l[:, 0].min() - 12, eye_l[:, 0].max() + 12, eye_l[:, 1].min() - 2, eye_l[:, 1].max() + 25),
-        "cheeks": box(LM[41, 0] + 14, LM[48, 0] - 20, LM[36, 1] - 35, LM[31, 1] - 22)
-        | box(LM[46, 0] + 14, LM[54, 0] - 20, LM[35, 1] + 22, LM[45, 1] + 35),
-        "nasolabial": box(LM[31, 0] - 8, LM[48, 0] + 18, LM[48, 1] - 20, LM[31, 1] - 2)
-        | box(LM[35, 0] - 8, LM[54, 0] + 18, LM[35, 1] + 2, LM[54, 1] + 20),
-        "mouth": box(mouth[:, 0].min() - 8, mouth[:, 0].max() + 6, mouth[:, 1].min() - 4, mouth[:, 1].max() + 4),
-        "chin": box(mouth[:, 0].max() + 6, LM[8, 0], LM[7, 1] - 5, LM[9, 1] + 5),
-    }
-    out["nasolabial"] &= ~out["mouth"]
-    out["cheeks"] &= ~out["nasolabial"]
+
+def smooth(x: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.GaussianBlur(x.astype(np.float32), (0, 0), CHANGE_SIGMA)
+
+
+def load_real(data: Path) -> dict:
+    folder = FaceScapeFolder(data)
+    return {(s, e): folder.displacement(s, e) for s in folder.subjects for e in KEY_EXPRESSIONS
+            if e in folder.expressions(s)}
+
+
+# ---------------------------------------------------------------------------------------------- fitting
+
+def _ridge(basis: np.ndarray, target: np.ndarray, ridge: float = RIDGE) -> np.ndarray:
+    """Least-squares weights of `basis` (n, pixels) for `target` (pixels,), with a small relative ridge."""
+    gram = basis.astype(np.float64) @ basis.T
+    return np.linalg.solve(gram + ridge * np.trace(gram) / len(gram) * np.eye(len(gram)), basis @ target)
+
+
+def anatomy_bases() -> np.ndarray:
+    """Every anatomy curve at unit depth, through the teacher's high-pass: (n, 256, 256) float32."""
+    import cv2
+
+    mask = P.face_mask()
+    norm = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), P.HIGH_PASS_SIGMA) + 1e-6
+    out = np.zeros((len(P.anatomy_curves()), 256, 256), np.float32)
+    for i, (r0, c0, patch, _, _) in enumerate(P._anatomy_templates()):
+        if patch.size:
+            out[i, r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] = patch
+        x = out[i] * mask
+        out[i] = np.where(mask, x - cv2.GaussianBlur(x, (0, 0), P.HIGH_PASS_SIGMA) / norm, 0)
     return out
 
 
-def radial_spectrum(d: np.ndarray) -> np.ndarray:
-    """Radially averaged power (integer k = 1..127 cycles per map) of a map (zero outside the face)."""
-    f = np.abs(np.fft.fftshift(np.fft.fft2(d))) ** 2 / d.size
-    y, x = np.indices(d.shape) - 128
-    k = np.round(np.hypot(y, x)).astype(int)
-    return (np.bincount(k.ravel(), f.ravel(), 182) / np.maximum(np.bincount(k.ravel(), None, 182), 1))[1:128]
+def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
+    """Rest depths and key-expression responses of the anatomy library, fitted so the teacher's mean
+    neutral and mean smoothed change per key expression match the real sample's, given what the rest of
+    the teacher (wrinkle families, texture) already contributes on average."""
+    subjects = sorted({s for s, _ in real}) if subjects is None else subjects
+    names = list(KEY_EXPRESSIONS)
+    people = fixed_identities()
+    rest_of_teacher = np.mean([[P.render(p, KEY_EXPRESSIONS[e], FIT_AGE, anatomy=False)[0] for e in names]
+                               for p in people], 0)
+    bases = anatomy_bases()
+    smooth_bases = np.stack([smooth(b) for b in bases])
+    neutrals = np.stack([real[(s, NEUTRAL)] for s in subjects])
+    face = (neutrals != 0).all(0) & P.face_mask()
+    rest = _ridge(bases[:, face], (neutrals.mean(0) - rest_of_teacher[0])[face])
+    response = []
+    for k, e in enumerate(names[1:], 1):
+        real_change = np.mean([smoothed_change(real[(s, e)], real[(s, NEUTRAL)],
+                                               (real[(s, e)] != 0) & (real[(s, NEUTRAL)] != 0)) for s in subjects], 0)
+        own = smooth(rest_of_teacher[k] - rest_of_teacher[0])
+        response.append(_ridge(smooth_bases[:, face], (real_change - own)[face]))
+    return {"names": [n for n, *_ in P.anatomy_curves()], "expressions": names[1:], "rest": rest,
+            "response": np.stack(response, 1), "rest_of_teacher": rest_of_teacher, "bases": bases}
 
 
-def slope(spec: np.ndarray, lo: int = 8, hi: int = 90) -> float:
-    k = np.arange(1, 128)
-    sel = (k >= lo) & (k <= hi)
-    return float(-np.polyfit(np.log(k[sel]), np.log(spec[sel]), 1)[0])
+def held_out_change_correlation(real: dict) -> dict:
+    """The teacher change correlation when each subject is left out of the fit and scored on its own: what
+    the fit knows about people it never saw (its in-sample figure can flatter). The teacher's mean change is
+    linear in the fitted responses (mean family gain = ANATOMY_SHARPNESS), so no re-rendering is needed."""
+    subjects = sorted({s for s, _ in real})
+    names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
+    scores = {e: [] for e in names}
+    for s in subjects:
+        fit = fit_anatomy(real, [t for t in subjects if t != s])
+        own = fit["rest_of_teacher"]
+        for k, e in enumerate(names):
+            change = own[k + 1] - own[0] + P.ANATOMY_SHARPNESS * np.tensordot(fit["response"][:, k], fit["bases"], 1)
+            n = real[(s, NEUTRAL)]
+            scores[e].append(change_correlation(change, np.zeros_like(n), real[(s, e)], n))
+    return {"held_out_change_correlation": float(np.mean([v for vs in scores.values() for v in vs])),
+            "held_out_per_expression": {e: float(np.mean(v)) for e, v in scores.items()}}
 
 
-def stats(maps: dict, lines: dict, regs: dict) -> dict:
-    """maps/lines: {(subject, expression): array}; returns the summary statistics."""
-    from skimage.morphology import skeletonize
+def write_fit(path: Path, fit: dict) -> None:
+    """procedural_fit.py: the fitted numbers as Python literals (one number per curve and key expression)."""
+    def row(values, digits=4):
+        return "(" + ", ".join(f"{v:.{digits}f}" for v in values) + ",)"
 
-    keys = sorted(maps)
-    neutral_std = [maps[k][maps[k] != 0].std() for k in keys if k[1] == "1_neutral"]
-    allv = np.concatenate([maps[k][maps[k] != 0] for k in keys])
-    specs = np.mean([radial_spectrum(maps[k]) for k in keys if k[1] == "1_neutral"], 0)
-    dens, ext = {r: [] for r in regs}, {r: [] for r in regs}
-    for k in keys:
-        sk = skeletonize(lines[k])
-        ex = extract_lines(maps[k])
-        for r, m in regs.items():
-            dens[r].append(sk[m].mean())
-            ext[r].append(ex[m].mean())
-    change = {}
-    for expr in KEY_EXPRESSIONS:
-        if expr == "1_neutral":
-            continue
-        per = {r: [] for r in regs}
-        for s in sorted({k[0] for k in keys}):
-            if (s, expr) in maps:
-                diff = np.abs(maps[(s, expr)] - maps[(s, "1_neutral")])
-                for r, m in regs.items():
-                    per[r].append(diff[m].mean())
-        change[expr] = {r: float(np.mean(v)) for r, v in per.items()}
-    hist, edges = np.histogram(allv, bins=80, range=(-0.4, 0.4), density=True)
-    return {
-        "neutral_std_median": float(np.median(neutral_std)), "neutral_std_range": [float(min(neutral_std)), float(max(neutral_std))],
-        "quantiles_1_10_50_90_99": [float(q) for q in np.quantile(allv, [0.01, 0.1, 0.5, 0.9, 0.99])],
-        "kurtosis": float(((allv - allv.mean()) ** 4).mean() / allv.var() ** 2),
-        "face_fraction": float(np.mean([(maps[k] != 0).mean() for k in keys])),
-        "spectrum_slope": slope(specs), "spectrum": specs.tolist(),
-        "line_density": {r: float(np.mean(v)) for r, v in dens.items()},
-        "extracted_density": {r: float(np.mean(v)) for r, v in ext.items()},
-        "change": change, "hist": hist.tolist(), "hist_edges": edges.tolist(),
+    lines = ['"""Numbers fitted by `scripts/calibrate_procedural.py --fit` to the FaceScape sample (8 subjects x',
+             '20 key expressions): per curve of `procedural.anatomy_curves()`, its signed depth at rest and its',
+             'depth change under each key expression, in model units. Generated; do not edit by hand."""',
+             "", "# fmt: off",
+             "ANATOMY_CURVES = (\n" + "".join(f"    {n!r},\n" for n in fit["names"]) + ")",
+             "RESPONSE_EXPRESSIONS = (\n" + "".join(f"    {n!r},\n" for n in fit["expressions"]) + ")",
+             "ANATOMY_REST = " + row(fit["rest"]),
+             "ANATOMY_RESPONSE = (\n" + "".join(f"    {row(r)},\n" for r in fit["response"]) + ")",
+             "# fmt: on", ""]
+    path.write_text("\n".join(lines))
+
+
+# ---------------------------------------------------------------------------------------------- measuring
+
+def teacher_realism(real: dict, lpips) -> tuple[dict, dict]:
+    """The issue's figures (JSON-ready) and the maps the picture needs."""
+    subjects = sorted({s for s, _ in real})
+    names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
+    people = fixed_identities()
+    teacher = np.stack([[P.render(p, KEY_EXPRESSIONS[e], FIT_AGE)[0] for e in KEY_EXPRESSIONS] for p in people])
+    mean_change = (teacher[:, 1:] - teacher[:, :1]).mean(0)
+    neutrals = np.stack([real[(s, NEUTRAL)] for s in subjects])
+    to_teacher = lpips.distance(np.repeat(neutrals, len(people), 0), np.tile(teacher[:, 0], (len(subjects), 1, 1)))
+    to_teacher = np.asarray(to_teacher).reshape(len(subjects), len(people))
+    to_real = np.asarray(lpips.distance(np.repeat(neutrals, len(subjects), 0), np.tile(neutrals, (len(subjects), 1, 1))))
+    to_real = to_real.reshape(len(subjects), len(subjects)) + np.diag(np.full(len(subjects), np.inf))
+    corr = {e: {} for e in names}
+    ref = {e: {} for e in names}
+    for s in subjects:
+        n = real[(s, NEUTRAL)]
+        for k, e in enumerate(names):
+            if (s, e) not in real:
+                continue
+            y = real[(s, e)]
+            corr[e][s] = change_correlation(mean_change[k], np.zeros_like(n), y, n)
+            others = [(real[(t, e)] - real[(t, NEUTRAL)]) * ((real[(t, e)] != 0) & (real[(t, NEUTRAL)] != 0))
+                      for t in subjects if t != s and (t, e) in real]
+            ref[e][s] = change_correlation(np.mean(others, 0), np.zeros_like(n), y, n)
+    per_expression = {e: {"teacher": float(np.mean(list(corr[e].values()))),
+                          "others_mean": float(np.mean(list(ref[e].values())))} for e in names}
+    figures = {
+        "nearest_lpips": float(to_teacher.min(1).mean()),
+        "nearest_lpips_per_subject": dict(zip(subjects, to_teacher.min(1).round(4).tolist())),
+        "nearest_real_lpips": float(to_real.min(1).mean()),
+        "teacher_change_correlation": float(np.mean([v for e in names for v in corr[e].values()])),
+        "others_mean_change_correlation": float(np.mean([v for e in names for v in ref[e].values()])),
+        "per_expression": per_expression,
+        "identities": len(people), "age": FIT_AGE,
     }
+    real_mean = {e: np.mean([smoothed_change(real[(s, e)], real[(s, NEUTRAL)],
+                                             (real[(s, e)] != 0) & (real[(s, NEUTRAL)] != 0)) for s in subjects], 0)
+                 for e in names}
+    pictures = {"real_mean_change": real_mean, "teacher_mean_change": dict(zip(names, map(smooth, mean_change))),
+                "neutrals": neutrals, "nearest": teacher[to_teacher.argmin(1), 0], "teacher_old": None}
+    return figures, pictures
 
 
-def _gray(d: np.ndarray) -> np.ndarray:
-    return np.clip(d * 3 * 127 + 128, 0, 255).astype(np.uint8)
-
-
-def _plot(curves: list[tuple[np.ndarray, np.ndarray, tuple]], title: str, logx=False, logy=False, w=512, h=256):
+def picture(path: Path, pictures: dict, old_age_map: np.ndarray) -> None:
+    """Per key expression real | teacher mean change (grey = 0, +-0.04 full scale), then real neutrals over
+    their nearest procedural neutrals, and one procedural face at 70."""
     import cv2
 
-    img = np.full((h, w, 3), 255, np.uint8)
-    xs = [np.log10(x) if logx else x for x, _, _ in curves]
-    ys = [np.log10(np.maximum(y, 1e-12)) if logy else y for _, y, _ in curves]
-    x0, x1 = min(x.min() for x in xs), max(x.max() for x in xs)
-    y0, y1 = min(y.min() for y in ys), max(y.max() for y in ys)
-    for x, y, (_, _, color) in zip(xs, ys, curves):
-        px = 30 + (x - x0) / (x1 - x0 + 1e-12) * (w - 40)
-        py = h - 20 - (y - y0) / (y1 - y0 + 1e-12) * (h - 45)
-        cv2.polylines(img, [np.stack([px, py], 1).astype(np.int32)], False, color, 2, cv2.LINE_AA)
-    cv2.putText(img, title, (10, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "real", (w - 120, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (200, 60, 0), 1)
-    cv2.putText(img, "procedural", (w - 80, 36), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 220), 1)
-    return img
+    def tile(x, scale, label):
+        img = cv2.cvtColor(np.clip(128 + x * 127 / scale, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        cv2.putText(img, label, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (0, 0, 255), 1, cv2.LINE_AA)
+        return img
+
+    pairs = [np.hstack([tile(pictures["real_mean_change"][e], 0.04, "real " + e),
+                        tile(pictures["teacher_mean_change"][e], 0.04, "teacher")]) for e in pictures["real_mean_change"]]
+    pairs.append(np.hstack([tile(old_age_map, 0.25, "teacher age 70"), tile(np.zeros((256, 256)), 1, "")]))
+    rows = [np.hstack(pairs[i:i + 4] + [np.zeros_like(pairs[0])] * (4 - len(pairs[i:i + 4])))
+            for i in range(0, len(pairs), 4)]
+    nn = np.vstack([np.hstack([tile(x, 0.25, "real neutral") for x in pictures["neutrals"]]),
+                    np.hstack([tile(x, 0.25, "nearest procedural") for x in pictures["nearest"]])])
+    width = max(rows[0].shape[1], nn.shape[1])
+    pad = lambda im: np.pad(im, ((0, 0), (0, width - im.shape[1]), (0, 0)))  # noqa: E731
+    cv2.imwrite(str(path), np.vstack([pad(r) for r in rows] + [pad(nn)]))
+
+
+def render_timing(n: int = 100) -> dict:
+    rng = np.random.default_rng(5)
+    people = fixed_identities(4)
+    for p in people:
+        P.render(p, np.zeros(51, np.float32), 30)
+    times = []
+    for k in range(n):
+        s = time.perf_counter()
+        P.render(people[k % 4], P.random_expression(rng), 16 + (k % 60))
+        times.append(time.perf_counter() - s)
+    return {"render_ms_median": 1000 * float(np.median(times)), "render_ms_p95": 1000 * float(np.quantile(times, 0.95))}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="out/calibration")
-    ap.add_argument("--data", default=str(DEFAULT_DATA))
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fit", action="store_true", help="refit the anatomy library into procedural_fit.py first")
+    ap.add_argument("--held-out", action="store_true",
+                    help="also score fits that left each subject out (8 fits, about 2 minutes)")
+    ap.add_argument("--out", type=Path, default=Path("out/calibration"))
+    ap.add_argument("--data", type=Path, default=SHARED / "facescape_sample")
+    ap.add_argument("--lpips-weights", type=Path, default=SHARED / "lpips" / "lpips_alex_v0.1.npz")
     args = ap.parse_args(argv)
-    data = Path(args.data)
-    if not (data / "subjects.tsv").exists():
-        print(f"skipped: the FaceScape sample is not at {data} (it lives in the team's shared data, not in "
-              "the repository); pass --data DIR")
+    if not (args.data / "subjects.tsv").exists() or not args.lpips_weights.exists():
+        print(f"skipped: the FaceScape sample ({args.data}) or the LPIPS weights ({args.lpips_weights}) are "
+              "missing (they live in the team's shared data, not in the repository); pass --data / --lpips-weights")
         return 0
-    import cv2
+    import torch
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    subjects = [line.split("\t") for line in (data / "subjects.tsv").read_text().splitlines()[1:] if line.strip()]
-    real_maps, real_lines = {}, {}
-    for sid, _, _ in subjects:
-        for expr in KEY_EXPRESSIONS:
-            p = data / sid / "dpmap" / f"{expr}.png"
-            if p.exists():
-                real_maps[(sid, expr)] = read_png16(p)
-                real_lines[(sid, expr)] = read_line_map(data / sid / "mask_simp_v6" / f"{expr}.png")
-    rng = np.random.default_rng(args.seed)
-    proc_maps, proc_lines = {}, {}
-    people = []
-    for sid, _, age in subjects:
-        ident = P.sample_identity(rng)
-        people.append((ident, float(age)))
-        for expr, e in KEY_EXPRESSIONS.items():
-            proc_maps[(sid, expr)], proc_lines[(sid, expr)] = P.render(ident, e, float(age))
-    regs = regions()
-    real, proc = stats(real_maps, real_lines, regs), stats(proc_maps, proc_lines, regs)
+    from semm_model.lpips import LPIPS
 
-    # timing (after warm-up; the first render of an identity builds its cached geometry)
-    t0 = time.perf_counter()
-    t_sample = []
-    for _ in range(10):
-        s = time.perf_counter()
-        ident = P.sample_identity(rng)
-        t_sample.append(time.perf_counter() - s)
-        s = time.perf_counter()
-        P.render(ident, P.random_expression(rng), 40)
-        t_sample[-1] += time.perf_counter() - s
-    times = []
-    for k in range(100):
-        ident, age = people[k % len(people)]
-        s = time.perf_counter()
-        P.render(ident, P.random_expression(rng), 16 + (k % 64))
-        times.append(time.perf_counter() - s)
-    timing = {"render_ms_median": 1000 * float(np.median(times)), "render_ms_p95": 1000 * float(np.quantile(times, 0.95)),
-              "new_identity_first_render_ms": 1000 * float(np.median(t_sample))}
-    del t0
-
-    # suggested scalars
-    excess = {}
-    for r in regs:
-        rr = np.mean([real["change"][e][r] for e in real["change"]])
-        pp = np.mean([proc["change"][e][r] for e in proc["change"]])
-        excess[r] = (rr, pp)
-    suggest = {
-        "amplitude_scale": real["neutral_std_median"] / proc["neutral_std_median"],
-        "spectral_slope_delta": real["spectrum_slope"] - proc["spectrum_slope"],
-        "line_density_ratio": {r: real["line_density"][r] / max(proc["line_density"][r], 1e-6) for r in regs},
-        "expression_change_ratio": {r: excess[r][0] / max(excess[r][1], 1e-6) for r in regs},
-    }
-    result = {"real": real, "procedural": proc, "timing": timing, "suggest": suggest}
-    (out / "calibration.json").write_text(json.dumps(result, indent=1))
-
-    # table
-    print(f"{'statistic':34s} {'real':>10s} {'procedural':>10s}")
-    row = lambda name, a, b: print(f"{name:34s} {a:10.4f} {b:10.4f}")  # noqa: E731
-    row("neutral std over face (median)", real["neutral_std_median"], proc["neutral_std_median"])
-    for i, q in enumerate((1, 10, 50, 90, 99)):
-        row(f"quantile {q}%", real["quantiles_1_10_50_90_99"][i], proc["quantiles_1_10_50_90_99"][i])
-    row("kurtosis", real["kurtosis"], proc["kurtosis"])
-    row("face fraction", real["face_fraction"], proc["face_fraction"])
-    row("spectrum slope (k 8..90)", real["spectrum_slope"], proc["spectrum_slope"])
-    for r in regs:
-        row(f"line density {r}", real["line_density"][r], proc["line_density"][r])
-    for r in regs:
-        row(f"extract_lines density {r}", real["extracted_density"][r], proc["extracted_density"][r])
-    print("\nmean |d_expr - d_neutral| per region (real / procedural)")
-    print(f"{'expression':18s}" + "".join(f"{r:>16s}" for r in regs))
-    for e in real["change"]:
-        print(f"{e:18s}" + "".join(f"{real['change'][e][r]:7.3f}/{proc['change'][e][r]:<7.3f} " for r in regs))
-    print(f"\nrender: median {timing['render_ms_median']:.2f} ms, p95 {timing['render_ms_p95']:.2f} ms per map; "
-          f"new identity + first render {timing['new_identity_first_render_ms']:.1f} ms")
-    print("suggested:", json.dumps({k: (round(v, 3) if isinstance(v, float) else {a: round(b, 2) for a, b in v.items()})
-                                    for k, v in suggest.items()}))
-
-    # picture: rows = shown expressions; columns = 3 real subjects | 3 procedural people; then plots
-    sids = [s for s, _, _ in subjects][:3]
-    tiles = []
-    for expr in SHOW:
-        tiles.append(np.hstack([_gray(real_maps[(s, expr)]) for s in sids]
-                               + [np.full((256, 8), 255, np.uint8)] + [_gray(proc_maps[(s, expr)]) for s in sids]))
-    grid = cv2.cvtColor(np.vstack(tiles), cv2.COLOR_GRAY2BGR)
-    for i, expr in enumerate(SHOW):
-        cv2.putText(grid, expr, (4, 256 * i + 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 200, 255), 1)
-    cv2.putText(grid, "real (FaceScape)", (300, 250), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 200, 255), 1)
-    cv2.putText(grid, "procedural", (1080, 250), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 200, 255), 1)
-    lines_row = np.hstack([(real_lines[(s, "2_smile")] * 255).astype(np.uint8) for s in sids]
-                          + [np.full((256, 8), 128, np.uint8)]
-                          + [(proc_lines[(s, "2_smile")] * 255).astype(np.uint8) for s in sids])
-    edges = np.array(real["hist_edges"])
-    centres = 0.5 * (edges[1:] + edges[:-1])
-    k = np.arange(1, 128)
-    red, blue = (0, 0, 220), (200, 60, 0)
-    plots = np.hstack([
-        _plot([(centres, np.array(real["hist"]), blue), (centres, np.array(proc["hist"]), red)], "value histogram (log)", logy=True, w=772),
-        _plot([(k, np.array(real["spectrum"]), blue), (k, np.array(proc["spectrum"]), red)], "radial power spectrum (log-log)", True, True, w=772)])
-    picture = np.vstack([grid, cv2.cvtColor(lines_row, cv2.COLOR_GRAY2BGR), plots])
-    cv2.imwrite(str(out / "comparison.png"), picture)
-    print(f"wrote {out / 'comparison.png'} and {out / 'calibration.json'}")
+    torch.set_num_threads(1)
+    real = load_real(args.data)
+    if args.fit:
+        start = time.perf_counter()
+        write_fit(FIT_FILE, fit_anatomy(real))
+        P.anatomy_response.cache_clear()
+        importlib.reload(importlib.import_module("semm_model.data.procedural_fit"))
+        print(f"fitted {len(P.anatomy_curves())} anatomy curves in {time.perf_counter() - start:.1f} s -> {FIT_FILE}")
+    figures, pictures = teacher_realism(real, LPIPS.from_npz(args.lpips_weights))
+    figures["timing"] = render_timing()
+    if args.held_out:
+        figures.update(held_out_change_correlation(real))
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "realism.json").write_text(json.dumps(figures, indent=1) + "\n")
+    old = P.render(fixed_identities(1)[0], np.zeros(51, np.float32), 70)[0]
+    picture(args.out / "realism.png", pictures, old)
+    print(f"{'figure':44s} {'teacher':>8s} {'reference':>9s}")
+    print(f"{'nearest-neighbour LPIPS (real neutral)':44s} {figures['nearest_lpips']:8.3f} {figures['nearest_real_lpips']:9.3f}")
+    print(f"{'change correlation (mean over 19 x subjects)':44s} {figures['teacher_change_correlation']:8.3f} "
+          f"{figures['others_mean_change_correlation']:9.3f}")
+    held = figures.get("held_out_per_expression", {})
+    if held:
+        print(f"{'  the same, each subject left out of the fit':44s} {figures['held_out_change_correlation']:8.3f}")
+    for e, r in figures["per_expression"].items():
+        print(f"  {e:42s} {r['teacher']:8.3f} {r['others_mean']:9.3f}" + (f" {held[e]:9.3f}" if held else ""))
+    print(f"render: median {figures['timing']['render_ms_median']:.2f} ms, p95 {figures['timing']['render_ms_p95']:.2f} ms")
+    print(f"wrote {args.out / 'realism.json'} and {args.out / 'realism.png'}")
     return 0
 
 

@@ -9,9 +9,9 @@ Per subject and overall:
 - expression editing (expression only, T_age is not applied): from `1_neutral` to each other key expression,
   and all-to-all (every expression to every other, 20 x 19 per subject; `--quick` skips it), against the
   real map; the static-copy baseline (the input map as the prediction) beside every figure; the change
-  correlation: Pearson correlation of (prediction - input) with (target - input), averaged over pairs,
-  beside what a flat (all-zero) prediction scores: about 0.58 on the FaceScape sample, because the scan
-  noise of the input differs from the target's, so "forgetting" the input already correlates;
+  correlation (`change_correlation`: signed, smoothed changes, the model's change measured from its own map
+  at the input's expression, so forgetting the input earns nothing), overall and per expression, beside
+  the leave-one-out reference: the mean real change of the other subjects scored the same way;
 - age: encode neutral, edit to 20, 30, ..., 70 years; the wrinkle energy (mean squared high-pass
   displacement) must rise at every step (`age_monotonic`);
 - structure: the neutral line map with one synthetic cheek stroke added and one line component removed;
@@ -48,11 +48,12 @@ NEUTRAL = "1_neutral"
 AGES = (20, 30, 40, 50, 60, 70)
 GRID_EXPRESSIONS = ("2_smile", "4_anger", "19_brow_raiser")
 LINE_TOLERANCE = 2.0
+CHANGE_SIGMA = 3.0  # px, the smoothing of the change correlation
 SUMMARY_KEYS = (
     "recon_lpips", "recon_l1",
     "edit_lpips_from_neutral", "edit_l1_from_neutral", "static_lpips_from_neutral", "static_l1_from_neutral",
     "edit_lpips_all", "edit_l1_all", "static_lpips_all", "static_l1_all",
-    "change_correlation", "flat_change_correlation", "change_correlation_all", "flat_change_correlation_all",
+    "change_correlation", "reference_change_correlation", "change_correlation_all",
     "age_monotonic", "line_f1", "line_f1_distance_field", "line_f1_static", "added_line_recall",
     "removed_line_residual",
 )
@@ -66,14 +67,28 @@ def l1(prediction: np.ndarray, target: np.ndarray) -> float:
     return float(np.abs(prediction - target)[face].mean()) if face.any() else float("nan")
 
 
-def change_correlation(prediction: np.ndarray, source: np.ndarray, target: np.ndarray) -> float:
-    """Pearson correlation of (prediction - source) with (target - source) where both maps are non-zero;
-    NaN when either change is constant there (e.g. the static copy)."""
-    face = (target != 0) & (source != 0)
-    a, b = (prediction - source)[face].astype(np.float64), (target - source)[face].astype(np.float64)
+def smoothed_change(after: np.ndarray, before: np.ndarray, face: np.ndarray, sigma: float = CHANGE_SIGMA) -> np.ndarray:
+    """gauss(sigma px) of (after - before) * face: a change as position-aware signal, scan noise smoothed."""
+    import cv2
+
+    return cv2.GaussianBlur(((after - before) * face).astype(np.float32), (0, 0), sigma)
+
+
+def pearson(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> float:
+    """Pearson r of `a` and `b` over `where`; 0 when either is constant there (no change scores 0)."""
+    a, b = a[where].astype(np.float64), b[where].astype(np.float64)
     a, b = a - a.mean(), b - b.mean()
     denom = np.sqrt((a * a).sum() * (b * b).sum())
-    return float((a * b).sum() / denom) if denom > 0 else float("nan")
+    return float((a * b).sum() / denom) if denom > 1e-20 else 0.0
+
+
+def change_correlation(prediction: np.ndarray, prediction_neutral: np.ndarray, target: np.ndarray,
+                       neutral: np.ndarray) -> float:
+    """The change correlation: Pearson r over face = (neutral != 0) & (target != 0) of the smoothed real
+    change (target - neutral) and the smoothed predicted change (prediction - prediction_neutral, both from
+    one code). Using the model's own neutral means forgetting the input earns nothing."""
+    face = (neutral != 0) & (target != 0)
+    return pearson(smoothed_change(target, neutral, face), smoothed_change(prediction, prediction_neutral, face), face)
 
 
 def wrinkle_energy(displacement: np.ndarray, face: np.ndarray) -> float:
@@ -211,9 +226,10 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
 
     n = names.index(NEUTRAL) if NEUTRAL in names else None
     sources = range(len(names)) if all_to_all else ([] if n is None else [n])
-    rows, previews, flat = [], {}, np.zeros_like(maps[0])
+    rows, previews = [], {}
     for i in sources:
         js = [j for j in range(len(names)) if j != i]
+        own = model.decode(model.edit(codes[i], expression=key_expression(names[i])))  # p0: same code, own expression
         preds = np.stack([model.decode(model.edit(codes[i], expression=key_expression(names[j]))) for j in js])
         edit = _pairs_lpips(lpips, lpips.embed(preds), target_feats, js)
         static = _pairs_lpips(lpips, [f[[i] * len(js)] for f in target_feats], target_feats, js)
@@ -221,8 +237,7 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
             rows.append({"source": names[i], "target": names[j], "edit_lpips": float(edit[k]),
                          "static_lpips": float(static[k]), "edit_l1": l1(preds[k], maps[j]),
                          "static_l1": l1(maps[i], maps[j]),
-                         "change_correlation": change_correlation(preds[k], maps[i], maps[j]),
-                         "flat_change_correlation": change_correlation(flat, maps[i], maps[j])})
+                         "change_correlation": change_correlation(preds[k], own, maps[j], maps[i])})
             if i == n and names[j] in GRID_EXPRESSIONS:
                 previews[names[j]] = (preds[k], maps[j])
         if progress is not None:
@@ -231,8 +246,8 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
     def summary(selected: list[dict], suffix: str) -> None:
         for key in ("edit_lpips", "edit_l1", "static_lpips", "static_l1"):
             res[f"{key}_{suffix}"] = _mean(r[key] for r in selected)
-        for key in ("change_correlation", "flat_change_correlation"):
-            res[key + ("" if suffix == "from_neutral" else "_all")] = _mean(r[key] for r in selected)
+        res["change_correlation" + ("" if suffix == "from_neutral" else "_all")] = _mean(
+            r["change_correlation"] for r in selected)
 
     from_neutral = [r for r in rows if r["source"] == NEUTRAL]
     summary(from_neutral, "from_neutral")
@@ -259,6 +274,26 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
     return res, tiles
 
 
+def reference_change_correlation(data: FaceScapeFolder, ids: list[str]) -> dict[str, dict[str, float]]:
+    """Per subject and key expression: the change correlation of the mean real change of the *other*
+    subjects (what knowing only "where this expression changes faces" scores); needs two subjects or more."""
+    changes = {}
+    for s in ids:
+        if NEUTRAL not in data.expressions(s):
+            continue
+        n = data.displacement(s, NEUTRAL)
+        for e in data.expressions(s):
+            if e != NEUTRAL:
+                y = data.displacement(s, e)
+                changes[(s, e)] = (y, n, (y - n) * ((y != 0) & (n != 0)))
+    out: dict[str, dict[str, float]] = {s: {} for s in ids}
+    for (s, e), (y, n, _) in changes.items():
+        others = [c for (t, f), (_, _, c) in changes.items() if f == e and t != s]
+        if others:
+            out[s][e] = change_correlation(np.mean(others, 0), np.zeros_like(n), y, n)
+    return out
+
+
 def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, all_to_all: bool = True,
              show_progress: bool = True) -> tuple[dict, list[list[tuple[str, np.ndarray]]]]:
     """Every figure per subject and overall (JSON-ready), and the picture grid's rows."""
@@ -273,6 +308,11 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
             bar.set_postfix_str(f"subject {s}")
             per_subject[s], tiles = evaluate_subject(model, lpips, data, s, all_to_all, bar)
             grid.append(tiles)
+    reference = reference_change_correlation(data, ids)
+    for s in ids:
+        per_subject[s]["reference_change_correlation"] = _mean(reference[s].values())
+        for name, r in reference[s].items():
+            per_subject[s]["per_expression_from_neutral"].setdefault(name, {})["reference_change_correlation"] = r
     overall: dict = {}
     for key in SUMMARY_KEYS:
         values = [r.get(key) for r in per_subject.values()]
@@ -284,9 +324,11 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
             "l1": "mean |prediction - target| in model units over pixels where the real target map != 0",
             "editing": "expression only (T_exp); age unchanged (T_age not applied)",
             "static": "the input map itself as the prediction",
-            "change_correlation": "Pearson r of (prediction - input) with (target - input) over the face; "
-                                  "flat_change_correlation is what a flat (all-zero) prediction scores, the "
-                                  "floor an uninformative model reaches (scan noise differs between captures)",
+            "change_correlation": f"Pearson r over the face of gauss({CHANGE_SIGMA:g} px) of the real change "
+                                  "(target - input) and of the model's change (its map for the target "
+                                  "expression minus its map at the input's expression, one code); "
+                                  "reference_change_correlation scores the mean real change of the other "
+                                  "subjects as the prediction (leave one out)",
             "age_monotonic": f"fraction of subjects whose wrinkle energy rises at every step of ages {list(AGES)}",
             "line_f1": f"F1 at {LINE_TOLERANCE:g} px of lines extracted from the output displacement against "
                        "the edited line map (one cheek stroke added, one component removed)",
@@ -302,7 +344,7 @@ _COLUMNS = (
     ("recon LPIPS", "recon_lpips"), ("recon L1", "recon_l1"),
     ("edit LPIPS (neutral)", "edit_lpips_from_neutral"), ("static LPIPS (neutral)", "static_lpips_from_neutral"),
     ("edit L1 (neutral)", "edit_l1_from_neutral"), ("static L1 (neutral)", "static_l1_from_neutral"),
-    ("change corr", "change_correlation"), ("change corr (flat)", "flat_change_correlation"),
+    ("change corr", "change_correlation"), ("change corr (others' mean)", "reference_change_correlation"),
     ("edit LPIPS (all)", "edit_lpips_all"), ("static LPIPS (all)", "static_lpips_all"),
     ("age monotonic", "age_monotonic"), ("line F1", "line_f1"), ("line F1 (DF)", "line_f1_distance_field"),
     ("line F1 (static)", "line_f1_static"),

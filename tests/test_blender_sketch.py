@@ -86,7 +86,7 @@ def test_erase_removes_the_lines_under_the_stroke_and_strokes_can_be_kept():
     assert bpy.ops.semm.sketch_apply(keep_strokes=True) == {"FINISHED"}
     lines1 = rig.identity_lines(face)
     yy, xx = np.mgrid[0:256, 0:256]
-    near = (np.abs(yy - y) <= 5) & (np.abs(xx - x) <= 11)
+    near = np.hypot(yy - y, np.clip(np.abs(xx - x) - 6, 0, None)) <= 5  # within 5 px of the 6 px wide stroke
     assert lines0[near].any() and not lines1[near].any()
     assert (lines1[~near & ((np.abs(yy - y) > 8) | (np.abs(xx - x) > 14))] ==
             lines0[~near & ((np.abs(yy - y) > 8) | (np.abs(xx - x) > 14))]).all()

@@ -119,8 +119,8 @@ def test_metric_helpers():
     assert evaluate.l1(d, d) == 0
     assert evaluate.l1(d + 0.5 * (d != 0), d) == pytest.approx(0.5)  # face region only
     target = d + 0.05 * (d != 0) * np.sin(np.arange(256) / 5)[None]
-    assert evaluate.change_correlation(target, d, target) == pytest.approx(1.0)
-    assert np.isnan(evaluate.change_correlation(d, d, target))  # the static copy has no change
+    assert evaluate.change_correlation(target, d, target, d) == pytest.approx(1.0)
+    assert evaluate.change_correlation(d, d, target, d) == 0.0  # the static copy has no change
     edited, added, removed = evaluate.edit_line_map(lines > 0, d != 0)
     assert added.any() and removed.any()
     assert not (added & (lines > 0)).any() and not (edited & removed).any()

@@ -5,17 +5,22 @@ Why: FaceScape maps cannot be redistributed, so the bundled model trains on maps
 outward, 0 outside the face) plus the exact 1-px centrelines of the wrinkles visible in it, so the line
 channel of every training pair is known without running an extractor.
 
-How: an `Identity` holds every per-person choice as plain data: a face outline, skin texture parameters and
-a list of `Element`s (wrinkle lines, anatomical creases, blobs) placed from the canonical iBUG landmarks.
-Each element has a response: a rest depth that grows with age, and a dynamic depth that grows smoothly with
-a *drive* (a weighted sum of the 51 channels that cause that wrinkle family; left/right channels drive
-their own side). Geometry (a unit template patch per element, the texture fields, the face mask) is
-computed once and cached, so `render` is a weighted sum of small patches, one masked high-pass (the same
-Gaussian sigma 10 as the real data's preprocessing) and a threshold on the centrelines.
+How: every face shares an *anatomy library*: eyes, brows, nose, lips, folds and forehead lines as curves
+placed from the canonical iBUG landmarks, each copied at a few offsets and widths, whose rest depths and
+depth changes under the key expressions are fitted to the real sample (`procedural_fit.py`, written by
+`scripts/calibrate_procedural.py --fit`: the teacher's mean neutral and its mean signed, smoothed change
+per key expression match the real ones); channel responses follow from the key-expression table, split
+by side for paired muscles. On top, an `Identity` holds every per-person choice as plain data: per-family
+anatomy gains, skin texture (strength fitted per region and by distance from the scan's edge) and a list
+of `Element`s (wrinkle lines, creases, blobs) whose depth grows with age and with a *drive* (a weighted
+sum of the channels that cause that wrinkle family, `DRIVES`: the one place that says which channel drives
+which family). Geometry (unit template patches, texture fields, the face mask) is computed once and
+cached, so `render` is a weighted sum of small patches, one masked high-pass (the same Gaussian sigma 10
+as the real data's preprocessing) and a threshold on the centrelines.
 
 Sides: iBUG's subject-right eye (36-41) lies at small u, so subject-left ("...Left" / "_L" channels) is the
 image's right half (col > 128). Constants marked "fitted" come from scripts/calibrate_procedural.py run on
-the 8-subject FaceScape sample (scalar statistics only; no real pixels are stored here).
+the 8-subject FaceScape sample (numbers only; no real pixels are stored here).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..vocabulary import KEY_EXPRESSIONS, N_CHANNELS, channel_index
+from ..vocabulary import CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
 from .landmarks import LANDMARKS_RC
 
 SIZE = 256
@@ -39,16 +44,24 @@ FACE_EDGE_ROWS = (0, 16, 32, 48, 64, 80, 96, 112, 128, 144, 160, 176, 192, 208, 
 FACE_EDGE_LEFT = (66, 49, 34, 20, 9, 6, 5, 3, 5, 7, 6, 7, 12, 22, 26, 36, 38)
 FACE_EDGE_RIGHT = (190, 206, 219, 228, 240, 241, 242, 242, 241, 239, 238, 235, 230, 227, 218, 210, 209)
 # Real neutral maps: std of d over the face 0.049..0.108 (median ~0.057); target band for the identities.
-SKIN_NOISE_AMP = (0.020, 0.045)  # std of the fine skin noise before high-pass (per identity range)
+SKIN_NOISE_AMP = (0.6, 1.4)  # per-identity scale of the fitted texture strength (TEXTURE_*_STD)
 SKIN_SLOPE = (0.8, 1.5)  # power-spectrum slope of the fine noise (P ~ k^-slope); real maps: 1.44 on k 8..90
 SKIN_ROLLOFF = 110.0
 SKIN_KMIN = 10.0  # real high-passed maps carry little power below ~10 cycles/map  # Gaussian roll-off (cycles/map) standing in for the real bilateral denoising
 PORE_DENSITY = (0.08, 0.18)  # pores per face pixel
-PORE_DEPTH = (0.03, 0.08)
+PORE_DEPTH = (0.01, 0.025)
 WRINKLE_DEPTH = 0.22  # typical valley depth of a fully expressed dynamic wrinkle, model units
 FEATURE_DEPTH = 0.40  # eye outline, mouth slit, alar crease
 VISIBLE_DEPTH = 0.035  # a centreline pixel counts as a visible line when its valley is at least this deep
-RIM_AMP = (0.0, 0.15)  # scan-edge rim at the face boundary (real maps show a bright edge)
+RIM_AMP = (0.0, 0.0)  # no scan-edge rim: real maps are flat over the outer 6 px (std 0.004)
+# Skin texture strength: std of the fine texture (what a 1.5 px high-pass keeps), medians over the real
+# neutrals. By distance inside the face edge (px): the scan's outer rim is smooth, a band 6-24 px inside it
+# (sideburns, hairline, jaw) is rough; inside that, by region.
+TEXTURE_EDGE_PX = (0.0, 3.0, 6.0, 14.0, 24.0, 34.0)
+TEXTURE_EDGE_STD = (0.004, 0.02, 0.052, 0.056, 0.045, 0.0)
+TEXTURE_REGION_STD = {"forehead": 0.038, "cheeks": 0.019, "nose": 0.022, "chin": 0.030, "other": 0.025}
+TEXTURE_GAIN = 0.6  # the real texture's strength reads as noise in LPIPS when drawn as random noise: 0.6 x
+TEXTURE_KURTOSIS = 0.35  # g * (1 + k g^2): real fine texture is heavy-tailed (kurtosis 4-7)
 
 AGE_MIN, AGE_MAX = 16.0, 80.0
 
@@ -179,6 +192,7 @@ class Identity:
     rim: float
     edge_jitter: tuple[float, ...]
     asymmetry: float
+    anatomy_gains: dict[str, float] = field(default_factory=dict)
     _cache: dict = field(default_factory=dict, repr=False)
 
 
@@ -274,6 +288,141 @@ def _template(e: Element) -> tuple:
     return e._template
 
 
+# ---- anatomy: landmark-anchored curves whose depths and expression responses are fitted -------------------
+# The eyes, brows, nose, lips and the main folds of every face are a fixed library of curves: each base curve
+# (from the canonical landmarks) is copied at ANATOMY_OFFSETS px along its normal and at ANATOMY_WIDTHS valley
+# widths. `procedural_fit.py` holds, per copy, its signed depth at rest and its depth change under each key
+# expression, fitted by least squares so the teacher's mean neutral and its mean change per key expression
+# match the real sample's (signed, smoothed); channel responses follow from the key-expression table.
+
+ANATOMY_OFFSETS = (-6.0, -3.0, 0.0, 3.0, 6.0)
+ANATOMY_WIDTHS = (1.2, 2.5)
+ANATOMY_LINE_DEPTH = 0.08
+ANATOMY_GAIN_SIGMA = 0.25  # per person and family, lognormal spread of the anatomy's depths
+ANATOMY_SHARPNESS = 2.0  # a person's features are deeper than the sample mean, which misalignment blurs (LPIPS)  # a centreline pixel of the anatomy layer this deep (or more) counts as a line
+
+
+def _polyline(points, n: int = 40) -> np.ndarray:
+    """`n` points evenly spaced along a polyline through `points`, lightly smoothed."""
+    pts = np.asarray(points, np.float64)
+    s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    t = np.linspace(0, s[-1], n)
+    out = np.stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])], 1)
+    k = np.array([1, 2, 3, 2, 1], np.float64) / 9
+    for d in range(2):
+        for _ in range(2):
+            out[:, d] = np.convolve(np.pad(out[:, d], 2, mode="edge"), k, "valid")
+    return out
+
+
+def _offset(pts: np.ndarray, distance: float) -> np.ndarray:
+    """The polyline moved `distance` px along its normal (positive: towards larger rows on average)."""
+    tang = np.gradient(pts, axis=0)
+    tang /= np.linalg.norm(tang, axis=1, keepdims=True) + 1e-9
+    nrm = np.stack([tang[:, 1], -tang[:, 0]], 1)
+    return pts + distance * (nrm if nrm[:, 0].mean() >= 0 else -nrm)
+
+
+def _ellipse(center, radii, n: int = 40) -> np.ndarray:
+    t = np.linspace(0, 2 * np.pi, n)
+    return np.stack([center[0] + radii[0] * np.sin(t), center[1] + radii[1] * np.cos(t)], 1)
+
+
+def _anatomy_paths() -> dict[str, tuple[str, np.ndarray, bool]]:
+    """Base curves: name -> (family, points, copied at every offset)."""
+    L = lambda *idx: np.array([LANDMARKS_RC[i] for i in idx], np.float64)  # noqa: E731
+    p: dict[str, tuple[str, np.ndarray, bool]] = {}
+    for s, brow, up, lo in (("R", (17, 18, 19, 20, 21), (36, 37, 38, 39), (36, 41, 40, 39)),
+                            ("L", (22, 23, 24, 25, 26), (42, 43, 44, 45), (42, 47, 46, 45))):
+        p["brow_" + s] = ("brow", _polyline(L(*brow)), True)
+        p["lid_upper_" + s] = ("eye_" + s, _polyline(L(*up)), True)
+        p["lid_lower_" + s] = ("eye_" + s, _polyline(L(*lo)), True)
+        nostril = 0.5 * (_L(31) + _L(32)) if s == "R" else 0.5 * (_L(34) + _L(35))
+        p["nostril_" + s] = ("nose", _ellipse(nostril + [-3, 0], (4.0, 5.0)), True)
+    bridge = L(27, 28, 29, 30)
+    p["nose_side_R"] = ("nose", _polyline(bridge + [0, -7]), True)
+    p["nose_side_L"] = ("nose", _polyline(bridge + [0, 7]), True)
+    p["nose_midline"] = ("nose", _polyline(bridge), True)
+    p["nose_tip"] = ("nose", _ellipse(_L(30) + [-1, 0], (6.0, 8.0)), False)
+    p["nostril_sill"] = ("nose", _polyline(L(31, 32, 33, 34, 35)), True)
+    ala = _bezier(_L(31) + [-14, 3], _L(31) + [-6, -10], _L(31) + [6, 2], 30)
+    p["ala_R"], p["ala_L"] = ("nose", ala, True), ("nose", _mirror(ala), True)
+    p["lip_upper"] = ("lip", _polyline(L(48, 49, 50, 51, 52, 53, 54)), True)
+    p["lip_lower"] = ("lip", _polyline(L(48, 59, 58, 57, 56, 55, 54)), True)
+    p["slit_upper"] = ("mouth", _polyline(L(48, 61, 62, 63, 54)), True)
+    p["slit_lower"] = ("mouth", _polyline(L(48, 67, 66, 65, 54)), True)
+    p["philtrum"] = ("lip", _polyline(L(33, 51), 16), True)
+    top, end = _L(31) + [-5, -7], _L(48) + [14, -9]
+    fold = _bezier(top, 0.5 * (top + end) + [0, -8], end, 30)
+    p["nasolabial_R"], p["nasolabial_L"] = ("nasolabial", fold, True), ("nasolabial", _mirror(fold), True)
+    y = _L(57)[0] + 13
+    p["mentolabial"] = ("chin", _bezier((y + 3, MID_COL - 20), (y - 3, MID_COL), (y + 3, MID_COL + 20), 30), True)
+    jowl = _arc(_L(48) + [4, -1], -100, 0, 24, 0, 20)
+    p["marionette_R"], p["marionette_L"] = ("chin", jowl, True), ("chin", _mirror(jowl), True)
+    for k, r in enumerate(range(8, 46, 4)):
+        p[f"forehead_{k}"] = ("forehead", _polyline([[r + 4, 50], [r, MID_COL], [r + 4, 205]]), False)
+    for k, dx in enumerate((4, 8, 12)):
+        line = _polyline([[48, MID_COL - dx], [78, MID_COL - dx + 2]], 20)
+        p[f"glabella_R{k}"], p[f"glabella_L{k}"] = ("glabella", line, False), ("glabella", _mirror(line), False)
+    for k, angle in enumerate((150, 180, 210)):
+        ray = _arc(_L(36) + [0, -3], angle, 5, 18, 0, 16)
+        p[f"crow_R{k}"], p[f"crow_L{k}"] = ("crow", ray, False), ("crow", _mirror(ray), False)
+    return p
+
+
+@functools.lru_cache(maxsize=1)
+def anatomy_curves() -> tuple[tuple[str, str, np.ndarray, float], ...]:
+    """The anatomy library: (name, family, points, width) per curve, in the order procedural_fit.py uses."""
+    out = []
+    for name, (family, pts, offsets) in _anatomy_paths().items():
+        for o in (ANATOMY_OFFSETS if offsets else (0.0,)):
+            for w in ANATOMY_WIDTHS:
+                out.append((f"{name}{o:+g}/{w:g}", family, _offset(pts, o) if o else pts, w))
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=1)
+def _anatomy_copies() -> tuple[tuple[int, ...], ...]:
+    """Per base curve, the indices of its narrowest copies (one per offset) in `anatomy_curves()`."""
+    groups: dict[str, list[int]] = {}
+    for i, (name, _, _, w) in enumerate(anatomy_curves()):
+        if w == ANATOMY_WIDTHS[0]:
+            groups.setdefault(name.split("+")[0].split("-")[0], []).append(i)
+    return tuple(tuple(v) for v in groups.values())
+
+
+@functools.lru_cache(maxsize=1)
+def _anatomy_templates() -> tuple:
+    """Per anatomy curve: its unit-depth template (r0, c0, patch, centreline pixels, taper), built once."""
+    return tuple(_build_template(Element("feature", fam, "none", pts, width=w, depth=1.0, shoulder=0.0,
+                                         taper_power=0.3)) for _, fam, pts, w in anatomy_curves())
+
+
+@functools.lru_cache(maxsize=1)
+def anatomy_response() -> tuple[np.ndarray, np.ndarray]:
+    """(rest depth per curve, depth change per curve and channel (n, 51)) from the fitted key-expression
+    responses: the minimum-norm channel weights that reproduce each key expression's fitted change."""
+    from . import procedural_fit as fit
+
+    names = [n for n, *_ in anatomy_curves()]
+    if list(fit.ANATOMY_CURVES) != names:
+        raise RuntimeError("procedural_fit.py does not match the anatomy library; rerun "
+                           "scripts/calibrate_procedural.py --fit")
+    keys = np.stack([KEY_EXPRESSIONS[k] for k in fit.RESPONSE_EXPRESSIONS]).astype(np.float64)  # (19, 51)
+    response = np.asarray(fit.ANATOMY_RESPONSE, np.float64)  # (n, 19)
+    per_channel = response @ np.linalg.solve(keys @ keys.T + 1e-3 * np.eye(len(keys)), keys)
+    # The key expressions move both sides of a paired muscle together: a pair's summed response goes to
+    # each side's curves (subject-left = image right; curves on the midline share), so a one-sided smile
+    # changes one side and a symmetric one reproduces the fit exactly.
+    left = np.array([np.mean(np.clip(0.5 + (pts[:, 1] - MID_COL) / 8.0, 0, 1)) for _, _, pts, _ in anatomy_curves()])
+    for ch in CHANNELS:
+        if ch.facescape.endswith("_L"):
+            other = channel_index(ch.arkit[:-4] + "Right")
+            both = per_channel[:, ch.index] + per_channel[:, other]
+            per_channel[:, ch.index], per_channel[:, other] = both * left, both * (1 - left)
+    return np.asarray(fit.ANATOMY_REST, np.float32), per_channel.astype(np.float32)
+
+
 # ---- face outline, regions, texture --------------------------------------------------------------------------
 
 def face_mask(edge_jitter: tuple[float, ...] = ()) -> np.ndarray:
@@ -321,7 +470,16 @@ def _region_fields() -> dict[str, np.ndarray]:
     pores = (0.7 + 0.5 * _soft_region((125, 128), (30, 18)) + 0.3 * _soft_region((130, 70), (30, 30))
              + 0.3 * _soft_region((130, 186), (30, 30)) - 0.5 * _soft_region(_L(37) * 0.5 + _L(40) * 0.5, (6, 16))
              - 0.5 * _soft_region(_L(44) * 0.5 + _L(46) * 0.5, (6, 16)))
-    return {"brows": np.clip(brows, 0, 1), "beard": np.clip(beard, 0, 1), "pores": np.clip(pores, 0.2, 1.6)}
+    rr, cc = np.mgrid[0:SIZE, 0:SIZE].astype(np.float64) + 0.5
+    weights = {"forehead": _soft_region((24, MID_COL), (22, 60)),
+               "cheeks": _soft_region((135, 62), (28, 26)) + _soft_region((135, 194), (28, 26)),
+               "nose": _soft_region((95, MID_COL), (28, 12)), "chin": _soft_region((222, MID_COL), (20, 40))}
+    total = sum(weights.values())
+    texture = sum(TEXTURE_REGION_STD[k] * w for k, w in weights.items()) + TEXTURE_REGION_STD["other"] * np.clip(1 - total, 0, 1)
+    texture = texture / np.maximum(total + np.clip(1 - total, 0, 1), 1e-6)
+    del rr, cc
+    return {"brows": np.clip(brows, 0, 1), "beard": np.clip(beard, 0, 1), "pores": np.clip(pores, 0.2, 1.6),
+            "texture": texture.astype(np.float32)}
 
 
 def _textures(ident: Identity) -> dict[str, np.ndarray]:
@@ -338,23 +496,28 @@ def _textures(ident: Identity) -> dict[str, np.ndarray]:
     mf = mask.astype(np.float32)
     regions = _region_fields()
     fine = _spectral_noise(rng, ident.noise_slope, kmin=SKIN_KMIN)
-    coarse = _spectral_noise(rng, ident.noise_slope + 0.6, kmin=0.6 * SKIN_KMIN)
+    fine = fine * (1 + TEXTURE_KURTOSIS * fine * fine)
+    fine /= (fine - cv2.GaussianBlur(fine, (0, 0), 1.5)).std() + 1e-9
+    inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    edge = np.interp(inside, TEXTURE_EDGE_PX, TEXTURE_EDGE_STD)
+    strength = np.where(inside < TEXTURE_EDGE_PX[2], edge, np.maximum(edge, regions["texture"]))
     n = int(ident.pore_density * mask.sum())
     pr, pc = rng.integers(0, SIZE, n), rng.integers(0, SIZE, n)
     depths = rng.uniform(0.4, 1.0, n) * ident.pore_depth
     imp = np.zeros((SIZE, SIZE), np.float32)
     np.add.at(imp, (pr, pc), -depths.astype(np.float32))
     pores = {}
-    for key, s in (("young", ident.pore_size), ("old", ident.pore_size * 1.35)):
+    for key, s in (("young", ident.pore_size), ("old", ident.pore_size * 1.2)):
         pores[key] = cv2.GaussianBlur(imp, (0, 0), s) * (2 * np.pi * s * s)
     hair = _spectral_noise(rng, 0.6, kmin=20.0)
     c["mask"] = mask
+    fam = [f for _, f, _, _ in anatomy_curves()]
+    c["anatomy_gain"] = np.array([ident.anatomy_gains.get(f, 1.0) for f in fam], np.float32)
     c["norm"] = cv2.GaussianBlur(mf, (0, 0), HIGH_PASS_SIGMA) + 1e-6
-    c["young"] = (ident.noise_amp * fine + pores["young"] * regions["pores"]).astype(np.float32)
-    c["old"] = (ident.noise_amp * (0.8 * fine + 0.6 * coarse) * 1.15 + 1.2 * pores["old"] * regions["pores"]
-                ).astype(np.float32)
+    texture = ident.noise_amp * TEXTURE_GAIN * strength * fine
+    c["young"] = (texture + pores["young"] * regions["pores"]).astype(np.float32)
+    c["old"] = (1.15 * texture + 1.2 * pores["old"] * regions["pores"]).astype(np.float32)  # no blotches: finer, deeper
     c["hair"] = (hair * (ident.brow_hair * regions["brows"] + ident.beard * regions["beard"])).astype(np.float32)
-    inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
     c["rim"] = (ident.rim * np.exp(-0.5 * ((inside - 2.0) / 1.5) ** 2) * mask).astype(np.float32)
     return c
 
@@ -463,18 +626,14 @@ def _nasolabial(rng, out: list, asym: float) -> None:
         ctrl = 0.5 * (top + end) + [0, -rng.uniform(4, 10)]
         p = _wobble(_bezier(top, ctrl, end, 30), rng, 0.5)
         out.append(Element("dynamic", "nasolabial", "nasolabial_" + side, _side_points(p, side, rng, asym),
-                           width=rng.uniform(1.8, 2.8), depth=WRINKLE_DEPTH * rng.uniform(1.0, 1.5),
-                           rest0=rng.uniform(0.35, 0.6), rest_max=0.6, onset=16, threshold=0.0,
+                           width=rng.uniform(1.6, 2.4), depth=WRINKLE_DEPTH * rng.uniform(0.5, 0.9),
+                           rest0=rng.uniform(0.2, 0.4), rest_max=0.6, onset=16, threshold=0.0,
                            taper_power=0.4, shoulder=0.4))
         if rng.uniform() < 0.6:  # a second, lateral smile line
             q = p[6:] + [rng.uniform(1, 4), -rng.uniform(4, 8)]
             out.append(Element("dynamic", "nasolabial", "nasolabial_" + side, _side_points(q, side, rng, asym),
                                width=rng.uniform(1.2, 2.0), depth=WRINKLE_DEPTH * rng.uniform(0.5, 0.9),
                                rest_max=0.4, onset=rng.uniform(30, 55), threshold=rng.uniform(0.15, 0.45)))
-        # cheek bunching lateral to the fold (positive, broad)
-        c = 0.5 * (top + end) + [0, -14]
-        out.append(Element("blob", "nasolabial", "nasolabial_" + side, _side_points(c[None], side, rng, asym),
-                           depth=WRINKLE_DEPTH * 0.5, sign=1.0, radius=(9.0, 6.0, 35.0 if side == "R" else -35.0)))
 
 
 def _bunny(rng, out: list, asym: float) -> None:
@@ -533,48 +692,15 @@ def _marionette(rng, out: list, asym: float) -> None:
                            rest_max=0.2, onset=45, threshold=rng.uniform(0, 0.3)))
 
 
-def _features(rng, out: list, asym: float) -> None:
-    """Anatomy that the real high-passed maps show at every expression: eyes, nose, lips."""
-    j = lambda: rng.normal(0, 0.6, 2)  # noqa: E731
-    for side, idx in (("R", (36, 37, 38, 39, 40, 41)), ("L", (45, 44, 43, 42, 47, 46))):
-        ring = np.array([_L(i) for i in idx])
-        upper, lower = ring[[0, 1, 2, 3]], np.vstack([ring[[3, 4, 5, 0]]])
-        up = _bezier(upper[0] + j(), 0.5 * (upper[1] + upper[2]) + [-3, 0], upper[3] + j())
-        lo = _bezier(lower[0], 0.5 * (lower[1] + lower[2]) + [2.5, 0], lower[3])
-        g = "eyelid_" + side
-        out.append(Element("feature", "eye", "none", up, width=1.3, depth=FEATURE_DEPTH, taper_power=0.25))
-        out.append(Element("feature", "eye", "none", lo, width=1.2, depth=FEATURE_DEPTH * 0.7, taper_power=0.25))
-        crease = up + [-rng.uniform(5, 8), 0]
-        out.append(Element("feature", "eye", g, crease, width=1.3, depth=FEATURE_DEPTH * rng.uniform(0.4, 0.7),
-                           dyn=0.6, taper_power=0.5))
-        ctr = ring.mean(0)
-        out.append(Element("blob", "eye", "none", (ctr + [0.5, 0])[None], depth=FEATURE_DEPTH * 0.7, sign=1.0,
-                           radius=(5.5, 15.0, 0.0)))
-        # closed lids crinkle: short lines on the upper lid
+def _eyelid_crinkles(rng, out: list, asym: float) -> None:
+    """Short lines on the upper lids that show when the eyes close (the lids themselves are anatomy)."""
+    for side, idx in (("R", (36, 37, 38, 39)), ("L", (45, 44, 43, 42))):
+        upper = np.array([_L(i) for i in idx])
+        up = _bezier(upper[0], 0.5 * (upper[1] + upper[2]) + [-3, 0], upper[3])
         for k in range(3):
             p = _bezier(up[4] + [-2.0 - 1.5 * k, 0], up[12] + [-3.5 - 1.5 * k, 0], up[20] + [-2.0 - 1.5 * k, 0], 10)
-            out.append(Element("dynamic", "eyelid", g, p, width=0.9, depth=WRINKLE_DEPTH * 0.5,
-                               threshold=0.3 + 0.15 * k))
-    for side in "RL":  # alar crease and nostril
-        a = _L(31)
-        p = _bezier(a + [-14, 3], a + [-6, -10], a + [6, 2], 20)
-        out.append(Element("feature", "nose", "nasolabial_" + side, _side_points(p, side, rng, asym), width=1.6,
-                           depth=FEATURE_DEPTH * rng.uniform(0.9, 1.2), dyn=0.3, taper_power=0.3))
-        out.append(Element("blob", "nose", "none", _side_points((a + [2, 6])[None], side, rng, asym),
-                           depth=FEATURE_DEPTH * 1.2, radius=(2.5, 4.0, 20.0 if side == "R" else -20.0)))
-        out.append(Element("blob", "nose", "none", _side_points((a + [-5, 1])[None], side, rng, asym),
-                           depth=FEATURE_DEPTH * 0.6, sign=1.0, radius=(5.0, 4.0, 0.0)))
-    mouth = np.array([_L(i) for i in (48, 60, 61, 62, 63, 64, 54)])
-    out.append(Element("feature", "lip", "none", mouth, width=1.5, depth=FEATURE_DEPTH * 1.2, taper_power=0.15))
-    upper = np.array([_L(i) for i in (48, 49, 50, 51, 52, 53, 54)]) + [-1.5, 0]
-    lower = np.array([_L(i) for i in (54, 55, 56, 57, 58, 59, 48)]) + [1.5, 0]
-    for p in (upper, lower):
-        out.append(Element("feature", "lip", "lip", p, width=1.3, depth=FEATURE_DEPTH * rng.uniform(0.4, 0.7),
-                           dyn=0.3, taper_power=0.3))
-    out.append(Element("blob", "lip", "none", np.array([[_L(51)[0] + 4, MID_COL]]), depth=FEATURE_DEPTH * 0.5,
-                       sign=1.0, radius=(2.5, 20.0, 0.0)))
-    out.append(Element("blob", "lip", "none", np.array([[_L(57)[0] - 5, MID_COL]]), depth=FEATURE_DEPTH * 0.5,
-                       sign=1.0, radius=(3.0, 19.0, 0.0)))
+            out.append(Element("dynamic", "eyelid", "eyelid_" + side, p + rng.normal(0, 0.5, 2), width=0.9,
+                               depth=WRINKLE_DEPTH * 0.5, threshold=0.3 + 0.15 * k))
 
 
 _FINE_AREAS = (  # (centre row, centre col, half-height, half-width, direction deg, spread deg) for fine lines;
@@ -604,7 +730,7 @@ def sample_identity(rng: np.random.Generator) -> Identity:
     g = np.random.default_rng(seed)
     asym = g.uniform(0.3, 1.5)
     els: list[Element] = []
-    _features(g, els, asym)
+    _eyelid_crinkles(g, els, asym)
     _forehead(g, els)
     _glabella(g, els, asym)
     _crows_feet(g, els, asym)
@@ -617,14 +743,17 @@ def sample_identity(rng: np.random.Generator) -> Identity:
     els += [_fine_line(g) for _ in range(int(g.integers(40, 100)))]
     families = {e.family for e in els}
     gains = {f: float(g.lognormal(0, 0.3)) for f in sorted(families)}
-    gains["eye"] = gains["nose"] = gains["lip"] = float(g.uniform(0.8, 1.2))
+    sigma = ANATOMY_GAIN_SIGMA
+    anatomy_gains = {f: float(ANATOMY_SHARPNESS * g.lognormal(-0.5 * sigma * sigma, sigma))
+                     for f in sorted({f for _, f, _, _ in anatomy_curves()})}
     return Identity(
         seed=seed, elements=tuple(els), gains=gains, texture_seed=int(g.integers(2**63)),
         noise_amp=float(g.uniform(*SKIN_NOISE_AMP)), noise_slope=float(g.uniform(*SKIN_SLOPE)),
         pore_density=float(g.uniform(*PORE_DENSITY)), pore_depth=float(g.uniform(*PORE_DEPTH)),
         pore_size=float(g.uniform(0.7, 1.1)), brow_hair=float(g.uniform(0.05, 0.12)),
         beard=float(g.uniform(0.02, 0.06)) if g.uniform() < 0.35 else 0.0, rim=float(g.uniform(*RIM_AMP)),
-        edge_jitter=tuple(float(x) for x in g.normal(0, 2.5, 12)), asymmetry=float(asym))
+        edge_jitter=tuple(float(x) for x in g.normal(0, 2.5, 12)), asymmetry=float(asym),
+        anatomy_gains=anatomy_gains)
 
 
 # ---- rendering -----------------------------------------------------------------------------------------------
@@ -647,14 +776,24 @@ def amplitudes(identity: Identity, expression: np.ndarray, age: float) -> np.nda
     return (c["depth"] * (rest + dyn) * aging * stretch).astype(np.float32)
 
 
-def render(identity: Identity, expression: np.ndarray, age: float) -> tuple[np.ndarray, np.ndarray]:
+def anatomy_amplitudes(identity: Identity, expression: np.ndarray) -> np.ndarray:
+    """Signed depth (model units) of every anatomy curve of `identity` under `expression`."""
+    rest, per_channel = anatomy_response()
+    e = np.clip(np.asarray(expression, np.float32).reshape(N_CHANNELS), 0.0, 1.0)
+    return ((rest + per_channel @ e) * _textures(identity)["anatomy_gain"]).astype(np.float32)
+
+
+def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool = True
+           ) -> tuple[np.ndarray, np.ndarray]:
     """Render (displacement float32 (256, 256) model units, lines bool (256, 256)) for one expression and age.
 
     The displacement is high-passed (Gaussian sigma 10 inside the face) and exactly 0 outside the face
     mask; `lines` holds the 1-px centrelines of the wrinkles and creases whose valley is at least
-    VISIBLE_DEPTH deep. Deterministic: equal inputs give equal outputs.
+    VISIBLE_DEPTH deep. Deterministic: equal inputs give equal outputs. `anatomy=False` leaves the fitted
+    anatomy library out (the calibration fits it to what the rest of the face leaves over).
     """
     import cv2
+    from skimage.morphology import skeletonize
 
     c = _textures(identity)
     a = float(np.clip(age, AGE_MIN, AGE_MAX))
@@ -670,6 +809,19 @@ def render(identity: Identity, expression: np.ndarray, age: float) -> tuple[np.n
             d[r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] += amp * patch
         if pix.size and amp < 0:
             lines[pix[-amp * taper >= VISIBLE_DEPTH]] = True
+    if anatomy:
+        layer = np.zeros((SIZE, SIZE), np.float32)
+        templates = _anatomy_templates()
+        for (r0, c0, patch, _, _), amp in zip(templates, anatomy_amplitudes(identity, expression)):
+            if patch.size:
+                layer[r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] += amp * patch
+        flat = layer.ravel()
+        features = np.zeros(SIZE * SIZE, bool)
+        for copies in _anatomy_copies():  # per base curve, the copy along its deepest valley
+            pix = min((templates[i][3] for i in copies), key=lambda p: flat[p].mean() if p.size else 0.0)
+            features[pix[flat[pix] <= -ANATOMY_LINE_DEPTH]] = True
+        lines |= skeletonize(features.reshape(SIZE, SIZE)).ravel()  # neighbouring valleys: 1-px centrelines
+        d += layer
     mask = c["mask"]
     d = d * mask
     d = d - cv2.GaussianBlur(d, (0, 0), HIGH_PASS_SIGMA) / c["norm"]
@@ -709,7 +861,8 @@ def with_line_edit(identity: Identity, rng: np.random.Generator, age: float | No
         new = _fine_line(rng, onset=16.0)
         new.depth = WRINKLE_DEPTH * rng.uniform(0.7, 1.1)
         els.append(new)
-    cache = {k: v for k, v in identity._cache.items() if k in ("mask", "norm", "young", "old", "hair", "rim")}
+    cache = {k: v for k, v in identity._cache.items() if k in ("mask", "norm", "young", "old", "hair", "rim",
+                                                                "anatomy_gain")}
     return dataclasses.replace(identity, elements=tuple(els), _cache=cache)
 
 
