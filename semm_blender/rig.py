@@ -6,6 +6,7 @@ Operators (`operators.py`) and the frame handler (`live.py`) are thin callers of
 from __future__ import annotations
 
 import base64
+import hashlib
 from pathlib import Path
 
 import bpy
@@ -80,10 +81,11 @@ def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> No
     from .sketch_lines import pack_lines
     s = ob.semm
     displacement, source_lines = identity_source(ob)
+    age = None if s.identity_source == "FILE" else s.identity_age  # the age the map shows
     if lines is None:
-        code = model().encode(displacement, lines=source_lines)
-    else:  # a sketch: the region around the changed lines is left to the line map (semm_model.line_edit)
-        code = model().encode_line_edit(displacement, source_lines, lines)
+        code = model().encode(displacement, lines=source_lines, age=age)
+    else:  # a sketch: the drawn lines become valleys, erased ones flatten (semm_model.line_edit)
+        code = model().encode_line_edit(displacement, source_lines, lines, age=age)
     s.identity_code_previous, s.identity_lines_previous = s.identity_code, s.identity_lines
     s.identity_code = base64.b64encode(code.to_bytes()).decode("ascii")
     s.identity_lines = "" if lines is None else pack_lines(lines)
@@ -119,10 +121,10 @@ def shape_key_values(ob: bpy.types.Object) -> dict[str, float]:
 def current_map(ob: bpy.types.Object) -> np.ndarray:
     """The detail map (256 x 256, model units) for the object's current shape keys and age; cached."""
     expression = expression_from_keys(mapping(ob), shape_key_values(ob))
-    code_bytes = ob.semm.identity_code.encode("ascii")
-    key = cache_key(code_bytes, expression, ob.semm.age)
+    code_digest = hashlib.blake2b(ob.semm.identity_code.encode("ascii"), digest_size=16).digest()  # codes hold maps
+    key = cache_key(code_digest, expression, ob.semm.age)
     m = model()
-    return CACHE.get(key, lambda: m.decode(m.edit(identity(ob), expression=expression, age=ob.semm.age)))
+    return CACHE.get(key, lambda: m.frame(identity(ob), expression=expression, age=ob.semm.age))
 
 
 def write_image(image: bpy.types.Image, displacement: np.ndarray) -> None:

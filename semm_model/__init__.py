@@ -3,7 +3,7 @@
     from semm_model import DetailModel
     model = DetailModel.load()                       # the bundled default
     code = model.encode(displacement)                # once per identity
-    frame = model.decode(model.edit(code, expression, age=40))
+    frame = model.frame(code, expression, age=40)   # the code's own map plus the predicted change
 
 Never imports bpy. Heavy modules (torch) load on first use of `DetailModel`, `DetailCode`, `ModelConfig`.
 """

@@ -40,7 +40,7 @@ def run(out: Path, model_path: str | None = None, seed: int = 7) -> dict:
         row, row_labels = [], []
         for name in SHOTS:
             t0 = time.perf_counter()
-            d = model.decode(model.edit(code, expression=key_expression(name), age=age))
+            d = model.frame(code, expression=key_expression(name), age=age)
             decode_ms.append((time.perf_counter() - t0) * 1000)
             write_png16(out / f"{name.split('_', 1)[1]}_age{age}.png", d)
             row.append(shade(d))

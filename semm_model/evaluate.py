@@ -185,7 +185,8 @@ def structure_scores(model, displacement: np.ndarray, lines: np.ndarray) -> tupl
 
     face = displacement != 0
     edited, added, removed = edit_line_map(lines, face)
-    field, out = model.generate(model.encode_line_edit(displacement, lines, edited))
+    code = model.encode_line_edit(displacement, lines, edited)
+    field, out = model.generate(code)[0], model.frame(code)
     half_pixel = 0.5 / 256 / TRUNCATION / 10  # half a pixel in distance-field units: lines within it count
     from_field = (field <= LINE_VALUE + half_pixel) & face
     from_map = extract_lines(out, roi=face)
@@ -229,8 +230,8 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
     rows, previews = [], {}
     for i in sources:
         js = [j for j in range(len(names)) if j != i]
-        own = model.decode(model.edit(codes[i], expression=key_expression(names[i])))  # p0: same code, own expression
-        preds = np.stack([model.decode(model.edit(codes[i], expression=key_expression(names[j]))) for j in js])
+        own = model.frame(codes[i], expression=key_expression(names[i]))  # p0: same code, own expression
+        preds = np.stack([model.frame(codes[i], expression=key_expression(names[j])) for j in js])
         edit = _pairs_lpips(lpips, lpips.embed(preds), target_feats, js)
         static = _pairs_lpips(lpips, [f[[i] * len(js)] for f in target_feats], target_feats, js)
         for k, j in enumerate(js):
@@ -258,7 +259,7 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
     tiles: list[tuple[str, np.ndarray]] = []
     if n is not None:
         neutral = maps[n]
-        energies = [wrinkle_energy(model.decode(model.edit(codes[n], age=a)), neutral != 0) for a in AGES]
+        energies = [wrinkle_energy(model.frame(codes[n], age=a), neutral != 0) for a in AGES]
         res["age_energy"] = dict(zip(map(str, AGES), energies))
         res["age_monotonic"] = bool(np.all(np.diff(energies) > 0))
         scores, _ = structure_scores(model, neutral, lines[n])
@@ -272,6 +273,38 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
     if progress is not None:
         progress.update(1)
     return res, tiles
+
+
+PROCEDURAL_SEED = 90_000  # unseen procedural identities: seeds no training or fit uses
+
+
+def procedural_change_correlation(model, identities: int = 12, age: float = 30.0) -> dict:
+    """On unseen procedural identities at `age`: the change correlation of the model's frames against the
+    teacher's exact change per key expression, and the same with the population part alone (the change
+    model's person part zeroed) where the model has a change model."""
+    import dataclasses
+
+    from .data import procedural as P
+    from .vocabulary import KEY_EXPRESSIONS
+
+    variants = {"procedural_change_correlation": model}
+    if model.change_model is not None:
+        population_only = dataclasses.replace(model.change_model, person=np.zeros_like(model.change_model.person),
+                                              age_lines=0.0)
+        variants["procedural_population_change_correlation"] = model.with_change_model(population_only)
+    scores: dict[str, list[float]] = {k: [] for k in variants}
+    zero = np.zeros(51, np.float32)
+    for i in range(identities):
+        person = P.sample_identity(np.random.default_rng(PROCEDURAL_SEED + i))
+        neutral, lines = P.render(person, zero, age)
+        code = model.encode(neutral, lines=lines, age=age)
+        for name, e in KEY_EXPRESSIONS.items():
+            if name == NEUTRAL:
+                continue
+            target = P.render(person, e, age)[0]
+            for key, m in variants.items():
+                scores[key].append(change_correlation(m.frame(code, e, age), m.frame(code, zero, age), target, neutral))
+    return {k: float(np.mean(v)) for k, v in scores.items()}
 
 
 def reference_change_correlation(data: FaceScapeFolder, ids: list[str]) -> dict[str, dict[str, float]]:
@@ -365,6 +398,17 @@ def markdown_table(result: dict) -> str:
     for s, r in result["per_subject"].items():
         lines.append(f"| {s} | " + " | ".join(_cell(r.get(k)) for _, k in _COLUMNS) + " |")
     lines.append("| **overall** | " + " | ".join(_cell(result.get(k)) for _, k in _COLUMNS) + " |")
+    per = {}
+    for r in result["per_subject"].values():
+        for e, v in r.get("per_expression_from_neutral", {}).items():
+            per.setdefault(e, []).append((v.get("change_correlation"), v.get("reference_change_correlation")))
+    if per:
+        lines += ["", "| expression | change corr | others' mean |", "|---|---:|---:|"]
+        lines += [f"| {e} | {_cell(_mean(a for a, _ in v))} | {_cell(_mean(b for _, b in v))} |" for e, v in per.items()]
+    procedural = [k for k in ("procedural_change_correlation", "procedural_population_change_correlation") if k in result]
+    if procedural:
+        lines += ["", "| unseen procedural identities, against the teacher's exact change | |", "|---|---:|"]
+        lines += [f"| {k.replace('_', ' ')} | {_cell(result[k])} |" for k in procedural]
     return "\n".join(lines) + "\n"
 
 
@@ -423,6 +467,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, metavar="DIR", help="write evaluation.md and grid.png here")
     parser.add_argument("--quick", action="store_true", help="skip the all-to-all editing (from neutral only)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.add_argument("--procedural", type=int, default=12, metavar="N",
+                        help="also score changes on N unseen procedural identities against the teacher (0: skip)")
     parser.add_argument("--threads", type=int, metavar="N",
                         help="torch CPU threads (default torch's choice; 1 is far faster on a busy machine)")
     args = parser.parse_args(argv)
@@ -444,6 +490,8 @@ def main(argv: list[str] | None = None) -> int:
         lpips = LPIPS.from_npz(args.lpips_weights)
         model = load_model(args.model)
         result, grid = evaluate(model, lpips, data, ids, all_to_all=not args.quick, show_progress=not args.no_progress)
+        if args.procedural > 0:
+            result.update(procedural_change_correlation(model, args.procedural))
         result["model"] = args.model or "bundled default"
         result = _json_ready(result)
         table = markdown_table(result)

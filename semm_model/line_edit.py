@@ -35,3 +35,16 @@ def smooth_edited(displacement, lines_before, lines_after) -> np.ndarray:
         return d.copy()
     blurred = cv2.GaussianBlur(d, (0, 0), EDIT_SIGMA, borderType=cv2.BORDER_REFLECT)
     return (d * (1.0 - w) + blurred * w).astype(np.float32)
+
+
+SKETCH_DEPTH = 0.12  # model units: a drawn line's valley at rest (a clear wrinkle on the real sample's scale)
+
+
+def edited_map(displacement, lines_before, lines_after, depth: float = SKETCH_DEPTH) -> np.ndarray:
+    """The map a line edit shows at rest: `smooth_edited`, with a valley `depth` deep along every drawn line
+    (profile `change_model.line_weight`); erased lines are left smoothed flat. 0 stays 0 outside the face."""
+    from .change_model import line_weight
+    before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")
+    d = smooth_edited(displacement, before, after)
+    drawn = after & ~before
+    return np.where(d != 0, d - depth * line_weight(drawn), 0.0).astype(np.float32)

@@ -1,14 +1,19 @@
-"""`DetailModel`: the one small API everything else uses (load, encode, edit, decode, set_noise).
+"""`DetailModel`: the one small API everything else uses (load, encode, edit, decode, frame, set_noise).
 
-A face's details are a `DetailCode` (structure + texture code). Encoding runs once per identity; each
-animation frame is `decode(edit(code, expression, age))`. The generator's noise is fixed per model (seeded)
-so equal inputs give equal maps on every frame and every run.
+A face's details are a `DetailCode`: the structure + texture code, and, for a code made by `encode`, the
+map it was made from, its line map and age. Encoding runs once per identity; each animation frame is
+`frame(code, expression, age)`: that map plus the predicted change (the model file's `ChangeModel` where it
+has one, else the networks' `decode(edit(...)) - decode(code)`), so a face keeps every pore of its own map
+at rest. The generator's noise is fixed per model (seeded), so equal inputs give equal maps every time.
 """
 
 from __future__ import annotations
 
+import copy
+import functools
 import os
 import struct
+import zlib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -18,6 +23,7 @@ import numpy as np
 import torch
 
 from . import vocabulary
+from .change_model import PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, line_weight
 from .checkpoints import load_checkpoint, save_checkpoint, select_weights
 from .config import ModelConfig, get_config
 from .detail_maps import check_line_map, check_map
@@ -33,33 +39,69 @@ Expression = Mapping[str, float] | Sequence[float] | np.ndarray
 
 @dataclass(frozen=True, eq=False)
 class DetailCode:
-    """The latent code of one face's details: structure (C, 8, 8) and texture (64,), float32."""
+    """The latent code of one face's details: structure (C, S, S) and texture (T,), float32; for a code
+    made by `encode`, also the map it remembers (256, 256 float32), its line map (bool) and its age."""
 
     structure: np.ndarray
     texture: np.ndarray
+    displacement: np.ndarray | None = None
+    lines: np.ndarray | None = None
+    age: float = REFERENCE_AGE
 
     _MAGIC = b"SEMMCODE"
     _HEADER = struct.Struct("<8sBHHHH")  # magic, version, C, H, W, texture length
+    _MAP = struct.Struct("<fI")  # version 2: age, length of the zlib block (map float32 + packed lines)
+
+    @functools.cached_property
+    def line_weight(self) -> np.ndarray:
+        """`change_model.line_weight` of the code's lines (computed once)."""
+        return line_weight(self.lines)
+
+    def without_map(self) -> "DetailCode":
+        """The latent part alone (what `edit` returns: an edited code no longer shows the remembered map)."""
+        return DetailCode(self.structure, self.texture)
 
     def to_bytes(self) -> bytes:
-        """Compact binary form (float16; 1.2 kB for the paper's 576 numbers), e.g. to store in a .blend."""
+        """Compact binary form: the code as float16 (4.2 kB for `realtime`), then, for a code that remembers
+        its map, the map (float32, exact) and line map, zlib-compressed; e.g. to store in a .blend."""
         c, h, w = self.structure.shape
-        header = self._HEADER.pack(self._MAGIC, 1, c, h, w, self.texture.shape[0])
-        return header + self.structure.astype("<f2").tobytes() + self.texture.astype("<f2").tobytes()
+        version = 1 if self.displacement is None else 2
+        header = self._HEADER.pack(self._MAGIC, version, c, h, w, self.texture.shape[0])
+        out = header + self.structure.astype("<f2").tobytes() + self.texture.astype("<f2").tobytes()
+        if version == 2:
+            lines = np.zeros(self.displacement.shape, bool) if self.lines is None else self.lines
+            block = zlib.compress(self.displacement.astype("<f4").tobytes() + np.packbits(lines).tobytes(), 6)
+            out += self._MAP.pack(float(self.age), len(block)) + block
+        return out
 
     @classmethod
     def from_bytes(cls, data: bytes) -> "DetailCode":
         n = cls._HEADER.size
+        data = bytes(data)
         try:
-            magic, version, c, h, w, t = cls._HEADER.unpack(bytes(data[:n]))
+            magic, version, c, h, w, t = cls._HEADER.unpack(data[:n])
         except struct.error:
             raise InputError("not a DetailCode: the data is too short") from None
-        if magic != cls._MAGIC or version != 1:
+        if magic != cls._MAGIC or version not in (1, 2):
             raise InputError("not a DetailCode (wrong magic bytes or version)")
-        values = np.frombuffer(bytes(data[n:]), dtype="<f2").astype(np.float32)
+        end = n + 2 * (c * h * w + t)
+        values = np.frombuffer(data[n:end], dtype="<f2").astype(np.float32)
         if values.size != c * h * w + t:
             raise InputError(f"DetailCode data is truncated: {values.size} of {c * h * w + t} values")
-        return cls(values[: c * h * w].reshape(c, h, w), values[c * h * w:])
+        structure, texture = values[: c * h * w].reshape(c, h, w), values[c * h * w:]
+        if version == 1:
+            return cls(structure, texture)
+        try:
+            age, length = cls._MAP.unpack(data[end:end + cls._MAP.size])
+            block = zlib.decompress(data[end + cls._MAP.size:end + cls._MAP.size + length])
+        except (struct.error, zlib.error):
+            raise InputError("DetailCode data is truncated or corrupt: its map cannot be read") from None
+        size = 256 * 256
+        if len(block) != 4 * size + size // 8:
+            raise InputError("DetailCode data is corrupt: its map has the wrong size")
+        displacement = np.frombuffer(block[:4 * size], "<f4").reshape(256, 256).astype(np.float32)
+        lines = np.unpackbits(np.frombuffer(block[4 * size:], np.uint8)).reshape(256, 256).astype(bool)
+        return cls(structure, texture, displacement, lines, float(age))
 
     def save(self, path: str | os.PathLike) -> None:
         Path(path).write_bytes(self.to_bytes())
@@ -75,10 +117,12 @@ class DetailCode:
 class DetailModel:
     """A SEMM detail model ready for inference; `DetailModel.load()` gives the bundled default."""
 
-    def __init__(self, net: SEMM, info: dict | None = None, noise_seed: int = 0):
+    def __init__(self, net: SEMM, info: dict | None = None, noise_seed: int = 0,
+                 change_model: ChangeModel | None = None):
         self.net = net.eval().requires_grad_(False)
         self.config: ModelConfig = net.cfg
         self.info = dict(info or {})
+        self.change_model = change_model
         self._noise_layers = net.G.noise_layers()
         self.set_noise(self.default_noise(noise_seed))
 
@@ -107,7 +151,9 @@ class DetailModel:
                 raise CheckpointError(f"{path}: {key} has shape {tuple(value.shape)}, the architecture "
                                       f"inferred from the file needs {tuple(expected[key].shape)}")
         net.load_state_dict(weights)
-        model = cls(net, info={**meta, "path": str(path)}, noise_seed=int(meta.get("noise_seed", 0)))
+        change = ChangeModel.from_tensors({k: v.float().numpy() for k, v in state.items() if k.startswith(CHANGE_PREFIX)})
+        model = cls(net, info={**meta, "path": str(path)}, noise_seed=int(meta.get("noise_seed", 0)),
+                    change_model=change)
         noise = [state[k] for k in sorted(k for k in state if k.startswith(NOISE_PREFIX))]
         if noise:
             model.set_noise(noise)
@@ -124,8 +170,16 @@ class DetailModel:
         """Save as safetensors (weights and the fixed noise) plus a JSON config beside it."""
         state = {k: v for k, v in self.net.state_dict().items() if not k.startswith("D.")}
         state.update({f"{NOISE_PREFIX}{i:02d}": n.fixed_noise for i, n in enumerate(self._noise_layers)})
+        if self.change_model is not None:
+            state.update({k: torch.from_numpy(v) for k, v in self.change_model.to_tensors().items()})
         keep = {k: v for k, v in self.info.items() if k not in ("path", "config", "format", "format_version")}
         return save_checkpoint(path, state, self.config, {**keep, **(info or {})})
+
+    def with_change_model(self, change_model: ChangeModel | None) -> "DetailModel":
+        """The same networks with `change_model` predicting every frame's change (None: the networks do)."""
+        other = copy.copy(self)
+        other.change_model = change_model
+        return other
 
     # ------------------------------------------------------------------ noise
     def noise_shapes(self) -> list[tuple[int, ...]]:
@@ -151,9 +205,10 @@ class DetailModel:
 
     # ------------------------------------------------------------------ inference
     @torch.inference_mode()
-    def encode(self, displacement, lines=None, distance_field=None) -> DetailCode:
+    def encode(self, displacement, lines=None, distance_field=None, age: float | None = None) -> DetailCode:
         """Encode a displacement map (model units) with its wrinkle lines: a binary line map, or a ready
-        distance-field channel; with neither, lines are extracted from the displacement."""
+        distance-field channel; with neither, lines are extracted from the displacement. The code remembers
+        the map, its lines and `age` (the age the map shows, default REFERENCE_AGE) for `frame`."""
         d = check_map(displacement, "displacement")
         if distance_field is not None:
             if lines is not None:
@@ -166,28 +221,50 @@ class DetailModel:
             if lines is None:
                 from .wrinkle_lines import extract_lines
                 lines = extract_lines(d)
-            df = make_distance_field(check_line_map(lines))
+            lines = check_line_map(lines)
+            df = make_distance_field(lines)
+        if lines is None:  # a ready distance field: its line pixels
+            lines = df <= LINE_VALUE + 0.5 / 256 / 0.05 / 10
         x = torch.from_numpy(np.stack([df, d])[None]).float()
         structure, texture = self.net.E(x)
-        return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy())
+        return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy(), d.copy(), np.asarray(lines, bool),
+                          REFERENCE_AGE if age is None else float(age))
 
-    def encode_line_edit(self, displacement, lines_before, lines_after) -> DetailCode:
+    def encode_line_edit(self, displacement, lines_before, lines_after, age: float | None = None) -> DetailCode:
         """Encode a line-map edit: `displacement` with its own lines `lines_before`, to carry `lines_after`
-        instead (drawn lines become valleys, erased ones flatten; see `semm_model.line_edit`)."""
-        from .line_edit import smooth_edited
-        return self.encode(smooth_edited(displacement, lines_before, lines_after), lines=lines_after)
+        instead; the code remembers the map smoothed where lines changed, with valleys along the drawn lines
+        (drawn lines become valleys, erased ones flatten; see `semm_model.line_edit`)."""
+        from .line_edit import edited_map
+        return self.encode(edited_map(displacement, lines_before, lines_after), lines=lines_after, age=age)
 
     @torch.inference_mode()
     def edit(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> DetailCode:
         """Move a code to an expression (the 51-vector in FaceScape order, or a dict of channel names)
         and/or an age in years: expression alone applies T_exp, age alone T_age, both T_exp then T_age."""
-        structure, texture = self._code_tensors(code)
+        structure, texture = self._code_tensors(code)  # the result is latent only: see DetailCode.without_map
         if expression is not None:
             structure = self.net.TExp(structure, torch.from_numpy(self.expression_condition(expression))[None])
         if age is not None:
             value = torch.tensor([vocabulary.age_to_network(age)], dtype=torch.float32)
             structure, texture = self.net.TAge(structure, texture, value)
         return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy())
+
+    def frame(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> np.ndarray:
+        """The map the rig shows (256, 256) float32: the code's own map (its `decode` when it remembers none),
+        plus, for an expression and/or an age in years, the predicted `change` from it."""
+        base = code.displacement if code.displacement is not None else self.decode(code)
+        if expression is None and age is None:
+            return np.array(base, np.float32)
+        return (base + self.change(code, expression, age)).astype(np.float32)
+
+    def change(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> np.ndarray:
+        """The predicted change (256, 256) of the code's map for an expression and/or an age in years: the
+        model file's `ChangeModel` where it has one, else `decode(edit(code, ...)) - decode(code)`."""
+        if self.change_model is None or code.displacement is None:
+            return self.decode(self.edit(code, expression, age)) - self.decode(code)
+        e = np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None else vocabulary.expression_vector(expression)
+        years = 0.0 if age is None else float(age) - code.age
+        return self.change_model.predict(e, years, code.displacement, code.line_weight)
 
     @torch.inference_mode()
     def decode(self, code: DetailCode) -> np.ndarray:

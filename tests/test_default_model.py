@@ -1,5 +1,6 @@
 """The bundled default model: loads with no arguments, is small, was trained on redistributable data, and
-its edits do what animators rely on (forehead lines with browInnerUp, more wrinkles with age)."""
+its frames do what animators rely on (forehead lines with browInnerUp, more wrinkles with age, a drawn
+line becomes a valley)."""
 
 import json
 from pathlib import Path
@@ -53,36 +54,25 @@ def test_default_loads_with_no_arguments_and_is_small(model):
     assert meta["training"].startswith("procedural")
 
 
-NOT_YET = pytest.mark.xfail(strict=True, reason=(
-    "the bundled default (2,244 CPU steps of procedural training) localises brow-raise detail only weakly: "
-    "forehead energy +5 %, chin -5 % (the test asks +15 %); retrain longer (issue 3), then drop this mark"))
-
-
-@NOT_YET
 def test_brow_raise_adds_forehead_detail_and_leaves_the_chin(model, codes):
     forehead, chin = [], []
     for code in codes:
-        rest = model.decode(model.edit(code, {"browInnerUp": 0.0}, age=30))
-        raised = model.decode(model.edit(code, {"browInnerUp": 1.0}, age=30))
+        rest = model.frame(code, {"browInnerUp": 0.0}, age=30)
+        raised = model.frame(code, {"browInnerUp": 1.0}, age=30)
         forehead.append(energy(raised, FOREHEAD) / energy(rest, FOREHEAD))
         chin.append(abs(np.log(energy(raised, CHIN) / energy(rest, CHIN))))
+        change = np.abs(raised - rest)
+        assert change[FOREHEAD].mean() >= 3 * change[CHIN].mean()
     assert np.mean(forehead) > 1.15
     assert np.mean(chin) < 0.1
 
 
 def test_age_raises_wrinkle_energy(model, codes):
     face = np.ones((256, 256), bool)
-    young = np.mean([energy(model.decode(model.edit(c, age=20)), face) for c in codes])
-    old = np.mean([energy(model.decode(model.edit(c, age=70)), face) for c in codes])
-    assert old > young * 1.05
+    energies = [np.mean([energy(model.frame(c, age=a), face) for c in codes]) for a in range(20, 71, 10)]
+    assert all(b > a for a, b in zip(energies, energies[1:])) and energies[-1] >= 1.2 * energies[0], energies
 
 
-SKETCH_NOT_YET = pytest.mark.xfail(strict=True, reason=(
-    "the bundled default (2,244 CPU steps) flattens erased lines but does not yet draw added ones: the map "
-    "under a new line changes by less than 0.1 of its spread; retrain longer (issue 3), then drop this mark"))
-
-
-@SKETCH_NOT_YET
 def test_an_added_line_becomes_a_valley_along_it(model):
     """What a sketch relies on: encode(the same map, lines + a new cheek line) makes a valley along the line."""
     import cv2
@@ -96,8 +86,8 @@ def test_an_added_line_becomes_a_valley_along_it(model):
         r, c = int(LANDMARKS_RC[31, 0]) - 10, int(LANDMARKS_RC[48, 1]) - 47
         cv2.polylines(canvas, [np.array([[c, r], [c + 18, r + 12], [c + 35, r + 25]], np.int32)[:, None]], False, 1)
         stroke = (canvas > 0) & ~ndimage.binary_dilation(lines, iterations=2)
-        before = model.decode(model.encode(d, lines=lines))
-        after = model.decode(model.encode_line_edit(d, lines, lines | stroke))
+        before = model.frame(model.encode(d, lines=lines))
+        after = model.frame(model.encode_line_edit(d, lines, lines | stroke))
         band = ndimage.binary_dilation(stroke, iterations=8)
         drops.append((before[stroke].mean() - after[stroke].mean()) / before[band].std())
         f1s.append(line_scores(extract_lines(after, roi=after != 0) & band, stroke, 3)["f1"])

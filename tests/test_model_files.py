@@ -51,9 +51,11 @@ def test_noise_is_fixed_so_equal_inputs_give_equal_maps():
 
 def test_detail_code_is_compact_and_faithful(tmp_path, small):
     code = _some_code(small)
+    assert len(code.without_map().to_bytes()) < 1300  # the latent: 576 numbers as float16 plus a 17-byte header
     data = code.to_bytes()
-    assert len(data) < 1300  # 576 numbers as float16 plus a 17-byte header
+    assert len(data) < 300_000  # with the map it remembers (float32, exact) and its lines, compressed
     again = DetailCode.from_bytes(data)
+    assert np.array_equal(again.displacement, code.displacement) and np.array_equal(again.lines, code.lines)
     assert np.abs(again.structure - code.structure).max() < 1e-3
     assert np.abs(small.decode(again) - small.decode(code)).max() < 2e-3
     code.save(tmp_path / "id.semmcode")

@@ -138,3 +138,19 @@ def test_random_expression():
     es = np.stack([P.random_expression(rng) for _ in range(200)])
     assert es.shape == (200, N_CHANNELS) and es.min() >= 0 and es.max() <= 1
     assert (es.sum(1) > 0).mean() > 0.95 and es.std(0).max() > 0.1
+
+
+def test_age_multiplies_lines_without_blotching_the_skin(people):
+    import dataclasses
+
+    import cv2
+
+    def blotches(d):  # energy at the 2-6 px scale, where the old generator's age blotches sat
+        face = d != 0
+        return float(((cv2.GaussianBlur(d, (0, 0), 2) - cv2.GaussianBlur(d, (0, 0), 6))[face] ** 2).mean())
+
+    for ident in people:
+        counts = [int(P.render(ident, NEUTRAL, age)[1].sum()) for age in (20, 45, 70)]
+        assert counts[0] < counts[1] < counts[2] and counts[2] > 1.5 * counts[0], counts
+        skin = dataclasses.replace(ident, elements=(), _cache={})  # texture and anatomy only
+        assert blotches(P.render(skin, NEUTRAL, 70)[0]) < 1.4 * blotches(P.render(skin, NEUTRAL, 20)[0])

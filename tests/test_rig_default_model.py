@@ -1,7 +1,6 @@
-"""The rig on the template face with the bundled default model: keyframing browInnerUp 0 -> 1 should raise
-detail energy on the forehead and leave the chin nearly unchanged (not yet: see NOT_YET); an age ramp raises
-wrinkle energy; erasing a forehead line flattens it, and a sketched cheek line becomes a valley that animates
-(not yet: SKETCH_NOT_YET)."""
+"""The rig on the template face with the bundled default model: keyframing browInnerUp 0 -> 1 raises detail
+energy on the forehead and leaves the chin nearly unchanged; an age ramp raises wrinkle energy at every step;
+erasing a forehead line flattens it, and a sketched cheek line becomes a valley that deepens with a smile."""
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from semm_blender import rig  # noqa: E402
 from semm_blender.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
 
 from semm_model.data.landmarks import LANDMARKS_RC as L  # noqa: E402
-from test_default_model import CHIN, FOREHEAD, NOT_YET, energy  # noqa: E402
+from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -34,7 +33,6 @@ def template():
     return bpy.context.active_object
 
 
-@NOT_YET
 def test_brow_raise_on_the_template_face(template):
     ob = template
     kb = ob.data.shape_keys.key_blocks["browInnerUp"]
@@ -48,6 +46,8 @@ def test_brow_raise_on_the_template_face(template):
     raised = detail(ob)
     assert energy(raised, FOREHEAD) > 1.15 * energy(rest, FOREHEAD)
     assert abs(np.log(energy(raised, CHIN) / energy(rest, CHIN))) < 0.1
+    change = np.abs(raised - rest)
+    assert change[FOREHEAD].mean() >= 3 * change[CHIN].mean()
 
 
 def test_age_ramp_on_the_template_face_raises_wrinkle_energy(template):
@@ -56,11 +56,12 @@ def test_age_ramp_on_the_template_face_raises_wrinkle_energy(template):
     ob.semm.age = 20
     ob.keyframe_insert("semm.age", frame=1)
     ob.semm.age = 70
-    ob.keyframe_insert("semm.age", frame=30)
-    bpy.context.scene.frame_set(1)
-    young = energy(detail(ob), face)
-    bpy.context.scene.frame_set(30)
-    assert energy(detail(ob), face) > 1.05 * young
+    ob.keyframe_insert("semm.age", frame=51)  # linear enough: 20, 30, ... 70 every 10 frames
+    energies = []
+    for frame in range(1, 52, 10):
+        bpy.context.scene.frame_set(frame)
+        energies.append(energy(detail(ob), face))
+    assert all(b > a for a, b in zip(energies, energies[1:])) and energies[-1] >= 1.2 * energies[0], energies
 
 
 def draw(ob, layer, xy):
@@ -72,16 +73,10 @@ def draw(ob, layer, xy):
 
 def cheek_stroke():
     """About 43 px across the subject's right cheek, below the eye and out towards the jaw."""
-    r0, c0 = L[31, 0] - 10, L[48, 1] - 12
+    r0, c0 = L[31, 0], L[48, 1] - 12  # clear of the generated face's own lines by more than 5 px
     return list(zip(np.linspace(c0 - 35, c0, 30), r0 + np.linspace(0, 25, 30)))
 
 
-SKETCH_NOT_YET = pytest.mark.xfail(strict=True, reason=(
-    "the bundled default (2,244 CPU steps) flattens erased lines but does not yet draw added ones: the map "
-    "under a sketched line changes by less than 0.1 of its spread; retrain longer (issue 3), then drop this mark"))
-
-
-@SKETCH_NOT_YET
 def test_a_sketched_cheek_line_becomes_a_valley_that_animates(template):
     from scipy import ndimage
 
@@ -101,6 +96,7 @@ def test_a_sketched_cheek_line_becomes_a_valley_that_animates(template):
     for k in ("mouthSmileLeft", "mouthSmileRight"):  # another expression: the valley stays
         ob.data.shape_keys.key_blocks[k].value = 1.0
     smiling = rig.current_map(ob).copy()
+    assert smiling[stroke].mean() < after[stroke].mean()  # and deepens with the smile that drives the cheek
     bpy.ops.semm.sketch_undo()
     plain_smile = rig.current_map(ob)
     assert smiling[stroke].mean() < plain_smile[stroke].mean() - 0.5 * before[band].std()

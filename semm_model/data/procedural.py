@@ -119,6 +119,10 @@ def _drive_table() -> dict[str, dict[int, float]]:
 
 
 DRIVES: dict[str, dict[int, float]] = _drive_table()
+# Channels whose fitted anatomy response stays above the nose tip (see anatomy_response).
+UPPER_FACE_CHANNELS = tuple(f"{stem}{side}" for stem in ("eyeBlink", "eyeSquint", "eyeWide", "eyeLookDown",
+                                                          "eyeLookIn", "eyeLookOut", "eyeLookUp", "browDown",
+                                                          "browOuterUp") for side in ("Left", "Right")) + ("browInnerUp",)
 DRIVE_NAMES: tuple[str, ...] = tuple(DRIVES)
 _DRIVE_MATRIX = np.zeros((len(DRIVE_NAMES), N_CHANNELS), np.float32)
 for _k, _name in enumerate(DRIVE_NAMES):
@@ -420,6 +424,10 @@ def anatomy_response() -> tuple[np.ndarray, np.ndarray]:
             other = channel_index(ch.arkit[:-4] + "Right")
             both = per_channel[:, ch.index] + per_channel[:, other]
             per_channel[:, ch.index], per_channel[:, other] = both * left, both * (1 - left)
+    # The eye and brow muscles move the upper face only: what the sample's brow raises and eye closings do
+    # below the nose is the mouth's posture changing between captures, not the channel.
+    lower = np.array([np.mean(pts[:, 0]) > _L(30)[0] for _, _, pts, _ in anatomy_curves()])
+    per_channel[np.ix_(lower, [channel_index(n) for n in UPPER_FACE_CHANNELS])] = 0.0
     return np.asarray(fit.ANATOMY_REST, np.float32), per_channel.astype(np.float32)
 
 

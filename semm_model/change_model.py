@@ -1,0 +1,210 @@
+"""How a face's detail map changes with expression and age: a population part and a person part.
+
+Why: on a CPU a convolutional network learns slowly to draw thin, position-specific lines, while "where does
+this channel put wrinkles, on average" is nearly linear and cheap to fit. So a model file may carry a
+`ChangeModel` beside its networks, and `DetailModel.frame` uses it for every frame's change:
+
+    change = sum_c e_c * population_c                       where this channel changes faces on average
+           + line_weight(own lines) * sum_c e_c * person_c  how much this face's own lines deepen there
+           + dt * (age_population + age_detail * map + age_lines * line_weight)
+
+with `e` the 51 channels, `dt` the years from the code's age, `map` the face's own detail map and
+`line_weight` 1 on the face's wrinkle lines falling off over LINE_SIGMA px. The person part follows the
+lines a code carries, so a sketched line deepens with the channels that drive its region. Fitted by least
+squares on exact pairs from the procedural teacher (`fit`, `python -m semm_model.change_model`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from .errors import InputError
+from .vocabulary import N_CHANNELS
+
+SIZE = 256
+PERSON_SIZE = 64  # the person part varies smoothly: stored at 64 x 64, upsampled bilinearly
+LINE_SIGMA = 1.2  # px: how far a line's deepening reaches (a wrinkle valley's half width)
+REFERENCE_AGE = 30.0  # the age a code is taken to show when nobody says (FaceScape's sample: 22 to 35)
+PREFIX = "change."
+
+
+def line_weight(lines: np.ndarray | None) -> np.ndarray:
+    """1 on line pixels, exp(-d^2 / 2 sigma^2) at d px from the nearest; zeros without lines."""
+    if lines is None or not np.any(lines):
+        return np.zeros((SIZE, SIZE), np.float32)
+    d = ndimage.distance_transform_edt(~np.asarray(lines, bool))
+    return np.exp(-0.5 * (d / LINE_SIGMA) ** 2).astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class ChangeModel:
+    """The fitted change maps (see the module doc); immutable, float32."""
+
+    population: np.ndarray  # (51, 256, 256): change per unit of each channel
+    person: np.ndarray  # (51, 64, 64): change per unit of each channel, per unit of line weight
+    age_population: np.ndarray  # (256, 256): change per year
+    age_detail: float  # per year, the fraction by which the face's own map deepens
+    age_lines: float  # per year, change per unit of line weight
+
+    def __post_init__(self) -> None:
+        shapes = {"population": (N_CHANNELS, SIZE, SIZE), "person": (N_CHANNELS, PERSON_SIZE, PERSON_SIZE),
+                  "age_population": (SIZE, SIZE)}
+        for name, shape in shapes.items():
+            value = getattr(self, name)
+            if value.shape != shape or not np.isfinite(value).all():
+                raise InputError(f"change model: {name} must be finite {shape}, got {value.shape}")
+
+    def predict(self, expression: np.ndarray, years: float, displacement: np.ndarray,
+                weight: np.ndarray) -> np.ndarray:
+        """The change (256, 256) float32 for the 51-vector `expression`, `years` from the code's age, the
+        code's own map and its `line_weight`."""
+        e = np.asarray(expression, np.float32).reshape(N_CHANNELS)
+        active = np.flatnonzero(e)
+        out = np.zeros((SIZE, SIZE), np.float32)
+        if active.size:
+            out += np.tensordot(e[active], self.population[active], 1)
+            person = np.tensordot(e[active], self.person[active], 1)
+            out += cv2.resize(person, (SIZE, SIZE), interpolation=cv2.INTER_LINEAR) * weight
+        if years:
+            out += years * (self.age_population + self.age_detail * displacement + self.age_lines * weight)
+        return out * (displacement != 0)
+
+    def to_tensors(self) -> dict[str, np.ndarray]:
+        """Arrays for the model file (float16 maps; the two age gains as float32)."""
+        return {PREFIX + "population": self.population.astype(np.float16),
+                PREFIX + "person": self.person.astype(np.float16),
+                PREFIX + "age_population": self.age_population.astype(np.float16),
+                PREFIX + "age_gains": np.array([self.age_detail, self.age_lines], np.float32)}
+
+    @classmethod
+    def from_tensors(cls, tensors: dict[str, np.ndarray]) -> "ChangeModel | None":
+        """The change model stored in a model file's tensors, or None when it has none."""
+        if not any(k.startswith(PREFIX) for k in tensors):
+            return None
+        try:
+            gains = np.asarray(tensors[PREFIX + "age_gains"], np.float32)
+            return cls(np.asarray(tensors[PREFIX + "population"], np.float32),
+                       np.asarray(tensors[PREFIX + "person"], np.float32),
+                       np.asarray(tensors[PREFIX + "age_population"], np.float32), *map(float, gains[:2]))
+        except (KeyError, IndexError) as exc:
+            raise InputError(f"the model file's change model is incomplete ({exc})") from None
+
+
+# ---------------------------------------------------------------------------------------------- fitting
+
+def _down(x: np.ndarray) -> np.ndarray:
+    f = SIZE // PERSON_SIZE
+    return x.reshape(PERSON_SIZE, f, PERSON_SIZE, f).mean((1, 3)).ravel()
+
+
+def _single_channel(rng: np.random.Generator) -> np.ndarray:
+    """One channel (and, half the time, its mirror partner) at a random strength: pairs that say what each
+    channel does alone, so the fit does not lend one channel the changes of those it usually comes with."""
+    from .data.procedural import _mirror_channels
+
+    e = np.zeros(N_CHANNELS, np.float32)
+    e[int(rng.integers(N_CHANNELS))] = rng.uniform(0.3, 1.0)
+    return np.maximum(e, _mirror_channels(e)) if rng.uniform() < 0.5 else e
+
+
+def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 1e-2, log=print) -> ChangeModel:
+    """Least squares on exact teacher pairs (same person, neutral and another expression, or another age).
+
+    Half the expression pairs move one channel (or a mirrored pair), half are `random_expression` blends.
+    Population: the per-channel maps that best predict the change over all pairs. Person: per 64 x 64 cell,
+    the per-channel gain of the face's own line weight that best predicts what the population part leaves.
+    Age: the mean change per year, then the two gains on the own map and lines.
+    """
+    from .data import procedural as P
+
+    rng = np.random.default_rng(seed)
+    people = [P.sample_identity(np.random.default_rng(seed * 100_003 + i)) for i in range(identities)]
+    zero = np.zeros(N_CHANNELS, np.float32)
+    start = time.perf_counter()
+    samples = []
+    for k in range(pairs):
+        person, age = people[k % identities], float(rng.uniform(20, 70))
+        neutral, lines = P.render(person, zero, age)
+        e = P.random_expression(rng) if k % 2 else _single_channel(rng)
+        samples.append((e, P.render(person, e, age)[0] - neutral, line_weight(lines)))
+        if log and (k + 1) % 200 == 0:
+            log(f"change model: {k + 1}/{pairs} expression pairs ({time.perf_counter() - start:.0f} s)")
+    E = np.stack([s[0] for s in samples]).astype(np.float64)
+    D = np.stack([s[1].ravel() for s in samples])
+    gram = E.T @ E
+    population = np.linalg.solve(gram + ridge * np.trace(gram) / N_CHANNELS * np.eye(N_CHANNELS), E.T @ D)
+    population = population.astype(np.float32)
+    cells = PERSON_SIZE * PERSON_SIZE
+    M, rhs = np.zeros((cells, N_CHANNELS, N_CHANNELS)), np.zeros((cells, N_CHANNELS))
+    for (e, change, w), pred in zip(samples, E.astype(np.float32) @ population):
+        residual = change.ravel() - pred
+        e = e.astype(np.float64)
+        M += _down(w * w)[:, None, None] * np.outer(e, e)[None]
+        rhs += _down((residual.reshape(SIZE, SIZE) * w))[:, None] * e[None]
+    lam = 1e-3 * np.trace(M, axis1=1, axis2=2).mean() / N_CHANNELS + 1e-12
+    person = np.linalg.solve(M + lam * np.eye(N_CHANNELS)[None], rhs[..., None])[..., 0]
+    person = person.T.reshape(N_CHANNELS, PERSON_SIZE, PERSON_SIZE).astype(np.float32)
+    age = fit_age(people, rng, max(pairs // 6, 8))
+    if log:
+        log(f"change model: fitted in {time.perf_counter() - start:.0f} s (age gains per year: map "
+            f"{age['age_detail']:.4f}, lines {age['age_lines']:.4f})")
+    return ChangeModel(population.reshape(N_CHANNELS, SIZE, SIZE), person, **age)
+
+
+def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
+    """The age part, from one person at rest at REFERENCE_AGE and at another age: the mean change per year,
+    and by least squares the per-year gain on the person's own lines. The gain on the person's own map is
+    set so that the map's energy grows from 20 to 70 as the teacher's does: new wrinkles appear at places
+    no one can predict from a young face, so a least-squares fit would regress that growth to the mean."""
+    from .data import procedural as P
+
+    zero = np.zeros(N_CHANNELS, np.float32)
+    ages, energy = [], {20.0: [], 70.0: []}
+    for k in range(pairs):
+        p = people[k % len(people)]
+        base, lines = P.render(p, zero, REFERENCE_AGE)
+        years = float(rng.uniform(16, 75)) - REFERENCE_AGE
+        ages.append((years, P.render(p, zero, REFERENCE_AGE + years)[0] - base, line_weight(lines)))
+        if k < len(people):
+            for a in energy:
+                d = P.render(p, zero, a)[0]
+                energy[a].append(float((d[base != 0] ** 2).mean()))
+    t = np.array([a[0] for a in ages])
+    change = np.stack([a[1] for a in ages])
+    age_population = (np.tensordot(t, change, 1) / (t @ t)).astype(np.float32)
+    rest = change - t[:, None, None] * age_population
+    lines = np.stack([a[0] * a[2] for a in ages])
+    age_lines = float((rest * lines).sum() / max((lines * lines).sum(), 1e-12))
+    growth = np.sqrt(np.mean(energy[70.0]) / np.mean(energy[20.0]))  # amplitude ratio, 70 against 20
+    age_detail = float((growth - 1) / ((70 - REFERENCE_AGE) - growth * (20 - REFERENCE_AGE)))
+    return {"age_population": age_population, "age_detail": age_detail, "age_lines": age_lines}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Fit a change model and add it to a model file (the bundled default by default)."""
+    from .model import DetailModel
+
+    parser = argparse.ArgumentParser(prog="python -m semm_model.change_model", description=main.__doc__)
+    parser.add_argument("--model", help="model file to read (default: the bundled default)")
+    parser.add_argument("--out", required=True, help="model file to write (.safetensors)")
+    parser.add_argument("--pairs", type=int, default=1200)
+    parser.add_argument("--identities", type=int, default=150)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    model = DetailModel.load(args.model)
+    change = fit(args.pairs, args.identities, args.seed, log=lambda m: print(m, file=sys.stderr))
+    recipe = f"python -m semm_model.change_model --pairs {args.pairs} --identities {args.identities} --seed {args.seed}"
+    model.with_change_model(change).save(args.out, info={"change_model": recipe})
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

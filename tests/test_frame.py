@@ -1,0 +1,105 @@
+"""`DetailModel.frame`: identity-exact frames (a code remembers its map), the change model in a model file,
+and what it does on unseen procedural faces and on the template face's frame path."""
+
+import cv2
+import numpy as np
+import pytest
+
+from semm_model import DetailModel, InputError
+from semm_model.change_model import ChangeModel, fit, line_weight
+from semm_model.data import procedural as P
+from semm_model.model import DetailCode
+from test_default_model import CHIN, FOREHEAD, energy
+
+ZERO = np.zeros(51, np.float32)
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    return DetailModel.load()
+
+
+@pytest.fixture(scope="module")
+def face():
+    return P.render(P.sample_identity(np.random.default_rng(4242)), ZERO, 30.0)
+
+
+def test_a_code_remembers_its_map_exactly_and_survives_bytes(bundled, face):
+    d, lines = face
+    code = bundled.encode(d, lines=lines, age=35)
+    assert np.abs(bundled.frame(code) - d).max() <= 1e-4
+    again = DetailCode.from_bytes(code.to_bytes())
+    assert np.array_equal(again.displacement, d) and np.array_equal(again.lines, lines) and again.age == 35
+    assert np.array_equal(bundled.frame(again), bundled.frame(code))
+    assert np.abs(bundled.frame(code, ZERO, age=35) - d).max() <= 1e-4  # at rest and its own age: itself
+    with pytest.raises(InputError, match="truncated or corrupt"):
+        DetailCode.from_bytes(code.to_bytes()[:-100])
+
+
+def test_every_other_frame_is_the_map_plus_the_predicted_change(bundled, face):
+    d, lines = face
+    code = bundled.encode(d, lines=lines)
+    smile = {"mouthSmileLeft": 1.0, "mouthSmileRight": 1.0}
+    f = bundled.frame(code, smile, age=50)
+    assert np.allclose(f, d + bundled.change(code, smile, age=50), atol=1e-6)
+    assert np.abs(f - d).mean() > 0.003 and np.all(f[d == 0] == 0)  # it changes, inside the face only
+
+
+def test_a_scanned_face_keeps_every_pore_at_rest(bundled):
+    rng = np.random.default_rng(0)
+    scan = np.where(P.face_mask(), rng.normal(0, 0.05, (256, 256)), 0).astype(np.float32)  # pore-level detail
+    code = bundled.encode(scan)
+    assert np.array_equal(bundled.frame(code), scan)
+    smiling = bundled.frame(code, {"mouthSmileLeft": 1.0})
+    assert np.abs(smiling - scan).max() > 0.01  # it animates ...
+    fine = lambda x: x - cv2.GaussianBlur(x, (0, 0), 1.0)  # noqa: E731
+    assert np.corrcoef(fine(smiling).ravel(), fine(scan).ravel())[0, 1] > 0.8  # ... and keeps its pores
+
+
+def test_models_without_a_change_model_use_their_networks(face):
+    d, lines = face
+    model = DetailModel.random("tiny", seed=3)
+    assert model.change_model is None
+    code = model.encode(d, lines=lines)
+    expected = model.decode(model.edit(code, {"browInnerUp": 1.0})) - model.decode(code)
+    assert np.allclose(model.frame(code, {"browInnerUp": 1.0}), d + expected, atol=1e-6)
+
+
+def test_the_change_model_round_trips_through_a_model_file(tmp_path, bundled, face):
+    d, lines = face
+    path = bundled.save(tmp_path / "m.safetensors")
+    loaded = DetailModel.load(path)
+    code = bundled.encode(d, lines=lines)
+    assert np.allclose(loaded.frame(code, {"jawOpen": 1.0}, 60), bundled.frame(code, {"jawOpen": 1.0}, 60), atol=1e-6)
+    plain = DetailModel.load(bundled.with_change_model(None).save(tmp_path / "plain.safetensors"))
+    assert plain.change_model is None
+
+
+def test_fitting_recovers_a_channel_from_the_teacher():
+    change = fit(pairs=24, identities=6, seed=3, log=None)
+    assert isinstance(change, ChangeModel)
+    brow = change.population[P.channel_index("browInnerUp")]
+    assert np.abs(brow[FOREHEAD]).mean() > np.abs(brow[CHIN]).mean()
+    assert line_weight(np.eye(256, dtype=bool))[10, 10] == 1.0
+
+
+def test_changes_follow_the_teacher_on_unseen_faces(bundled):
+    from semm_model.evaluate import procedural_change_correlation
+    scores = procedural_change_correlation(bundled, identities=4)
+    assert scores["procedural_change_correlation"] >= 0.7
+    assert scores["procedural_change_correlation"] > scores["procedural_population_change_correlation"]
+
+
+def test_brow_raise_changes_the_forehead_more_than_the_chin(bundled, face):
+    d, lines = face
+    code = bundled.encode(d, lines=lines)
+    change = np.abs(bundled.frame(code, {"browInnerUp": 1.0}) - bundled.frame(code, {"browInnerUp": 0.0}))
+    assert change[FOREHEAD].mean() >= 3 * change[CHIN].mean()
+
+
+def test_age_raises_wrinkle_energy_monotonically(bundled, face):
+    d, lines = face
+    code = bundled.encode(d, lines=lines)
+    whole = np.ones((256, 256), bool)
+    energies = [energy(bundled.frame(code, age=a), whole) for a in range(20, 71, 10)]
+    assert all(b > a for a, b in zip(energies, energies[1:])) and energies[-1] >= 1.2 * energies[0], energies
