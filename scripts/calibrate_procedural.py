@@ -99,12 +99,15 @@ def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
     smooth_bases = np.stack([smooth(b) for b in bases])
     neutrals = np.stack([real[(s, NEUTRAL)] for s in subjects])
     face = (neutrals != 0).all(0) & P.face_mask()
-    rest = _ridge(bases[:, face], (neutrals.mean(0) - rest_of_teacher[0])[face])
+    # rendered, the anatomy is ANATOMY_SHARPNESS x these depths (a person's features are sharper than the
+    # sample mean): fit so that the teacher's mean is the sharpened real mean, the rest of the teacher included
+    sharp = P.ANATOMY_SHARPNESS
+    rest = _ridge(bases[:, face], (neutrals.mean(0) - rest_of_teacher[0] / sharp)[face])
     response = []
     for k, e in enumerate(names[1:], 1):
         real_change = np.mean([smoothed_change(real[(s, e)], real[(s, NEUTRAL)],
                                                (real[(s, e)] != 0) & (real[(s, NEUTRAL)] != 0)) for s in subjects], 0)
-        own = smooth(rest_of_teacher[k] - rest_of_teacher[0])
+        own = smooth(rest_of_teacher[k] - rest_of_teacher[0]) / sharp
         response.append(_ridge(smooth_bases[:, face], (real_change - own)[face]))
     return {"names": [n for n, *_ in P.anatomy_curves()], "expressions": names[1:], "rest": rest,
             "response": np.stack(response, 1), "rest_of_teacher": rest_of_teacher, "bases": bases}
@@ -113,15 +116,17 @@ def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
 def held_out_change_correlation(real: dict) -> dict:
     """The teacher change correlation when each subject is left out of the fit and scored on its own: what
     the fit knows about people it never saw (its in-sample figure can flatter). The teacher's mean change is
-    linear in the fitted responses (mean family gain = ANATOMY_SHARPNESS), so no re-rendering is needed."""
+    linear in the channel responses (mean family gain = ANATOMY_SHARPNESS), so no re-rendering is needed."""
     subjects = sorted({s for s, _ in real})
     names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
     scores = {e: [] for e in names}
     for s in subjects:
         fit = fit_anatomy(real, [t for t in subjects if t != s])
         own = fit["rest_of_teacher"]
+        per_channel = P.channel_response(fit["response"], fit["expressions"])
         for k, e in enumerate(names):
-            change = own[k + 1] - own[0] + P.ANATOMY_SHARPNESS * np.tensordot(fit["response"][:, k], fit["bases"], 1)
+            weights = per_channel @ KEY_EXPRESSIONS[e]
+            change = own[k + 1] - own[0] + P.ANATOMY_SHARPNESS * np.tensordot(weights, fit["bases"], 1)
             n = real[(s, NEUTRAL)]
             scores[e].append(change_correlation(change, np.zeros_like(n), real[(s, e)], n))
     return {"held_out_change_correlation": float(np.mean([v for vs in scores.values() for v in vs])),

@@ -85,7 +85,7 @@ def test_fitting_recovers_a_channel_from_the_teacher():
 
 def test_changes_follow_the_teacher_on_unseen_faces(bundled):
     from semm_model.evaluate import procedural_change_correlation
-    scores = procedural_change_correlation(bundled, identities=4)
+    scores = procedural_change_correlation(bundled, identities=12)
     assert scores["procedural_change_correlation"] >= 0.7
     assert scores["procedural_change_correlation"] > scores["procedural_population_change_correlation"]
 

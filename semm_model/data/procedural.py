@@ -344,9 +344,10 @@ def _anatomy_paths() -> dict[str, tuple[str, np.ndarray, bool]]:
         nostril = 0.5 * (_L(31) + _L(32)) if s == "R" else 0.5 * (_L(34) + _L(35))
         p["nostril_" + s] = ("nose", _ellipse(nostril + [-3, 0], (4.0, 5.0)), True)
     bridge = L(27, 28, 29, 30)
-    p["nose_side_R"] = ("nose", _polyline(bridge + [0, -7]), True)
-    p["nose_side_L"] = ("nose", _polyline(bridge + [0, 7]), True)
-    p["nose_midline"] = ("nose", _polyline(bridge), True)
+    # the bridge is smooth in real maps: one copy each (copies at every offset ring into stripes)
+    p["nose_side_R"] = ("nose", _polyline(bridge + [0, -7]), False)
+    p["nose_side_L"] = ("nose", _polyline(bridge + [0, 7]), False)
+    p["nose_midline"] = ("nose", _polyline(bridge), False)
     p["nose_tip"] = ("nose", _ellipse(_L(30) + [-1, 0], (6.0, 8.0)), False)
     p["nostril_sill"] = ("nose", _polyline(L(31, 32, 33, 34, 35)), True)
     ala = _bezier(_L(31) + [-14, 3], _L(31) + [-6, -10], _L(31) + [6, 2], 30)
@@ -355,7 +356,7 @@ def _anatomy_paths() -> dict[str, tuple[str, np.ndarray, bool]]:
     p["lip_lower"] = ("lip", _polyline(L(48, 59, 58, 57, 56, 55, 54)), True)
     p["slit_upper"] = ("mouth", _polyline(L(48, 61, 62, 63, 54)), True)
     p["slit_lower"] = ("mouth", _polyline(L(48, 67, 66, 65, 54)), True)
-    p["philtrum"] = ("lip", _polyline(L(33, 51), 16), True)
+    p["philtrum"] = ("lip", _polyline(L(33, 51), 16), False)
     top, end = _L(31) + [-5, -7], _L(48) + [14, -9]
     fold = _bezier(top, 0.5 * (top + end) + [0, -8], end, 30)
     p["nasolabial_R"], p["nasolabial_L"] = ("nasolabial", fold, True), ("nasolabial", _mirror(fold), True)
@@ -404,21 +405,28 @@ def _anatomy_templates() -> tuple:
 
 @functools.lru_cache(maxsize=1)
 def anatomy_response() -> tuple[np.ndarray, np.ndarray]:
-    """(rest depth per curve, depth change per curve and channel (n, 51)) from the fitted key-expression
-    responses: the minimum-norm channel weights that reproduce each key expression's fitted change."""
+    """(rest depth per curve, depth change per curve and channel (n, 51)) from `procedural_fit.py`."""
     from . import procedural_fit as fit
 
     names = [n for n, *_ in anatomy_curves()]
     if list(fit.ANATOMY_CURVES) != names:
         raise RuntimeError("procedural_fit.py does not match the anatomy library; rerun "
                            "scripts/calibrate_procedural.py --fit")
-    keys = np.stack([KEY_EXPRESSIONS[k] for k in fit.RESPONSE_EXPRESSIONS]).astype(np.float64)  # (19, 51)
-    response = np.asarray(fit.ANATOMY_RESPONSE, np.float64)  # (n, 19)
+    per_channel = channel_response(np.asarray(fit.ANATOMY_RESPONSE, np.float64), fit.RESPONSE_EXPRESSIONS)
+    return np.asarray(fit.ANATOMY_REST, np.float32), per_channel
+
+
+def channel_response(response: np.ndarray, expressions) -> np.ndarray:
+    """Per anatomy curve and channel (n, 51), from its fitted change per key expression (n, 19): the
+    minimum-norm channel weights that reproduce each key expression's change, split by side for paired
+    muscles, and kept above the nose for the eye and brow channels."""
+    keys = np.stack([KEY_EXPRESSIONS[k] for k in expressions]).astype(np.float64)  # (19, 51)
     per_channel = response @ np.linalg.solve(keys @ keys.T + 1e-3 * np.eye(len(keys)), keys)
     # The key expressions move both sides of a paired muscle together: a pair's summed response goes to
     # each side's curves (subject-left = image right; curves on the midline share), so a one-sided smile
     # changes one side and a symmetric one reproduces the fit exactly.
-    left = np.array([np.mean(np.clip(0.5 + (pts[:, 1] - MID_COL) / 8.0, 0, 1)) for _, _, pts, _ in anatomy_curves()])
+    curves = anatomy_curves()
+    left = np.array([np.mean(np.clip(0.5 + (pts[:, 1] - MID_COL) / 8.0, 0, 1)) for _, _, pts, _ in curves])
     for ch in CHANNELS:
         if ch.facescape.endswith("_L"):
             other = channel_index(ch.arkit[:-4] + "Right")
@@ -426,9 +434,9 @@ def anatomy_response() -> tuple[np.ndarray, np.ndarray]:
             per_channel[:, ch.index], per_channel[:, other] = both * left, both * (1 - left)
     # The eye and brow muscles move the upper face only: what the sample's brow raises and eye closings do
     # below the nose is the mouth's posture changing between captures, not the channel.
-    lower = np.array([np.mean(pts[:, 0]) > _L(30)[0] for _, _, pts, _ in anatomy_curves()])
+    lower = np.array([np.mean(pts[:, 0]) > _L(30)[0] for _, _, pts, _ in curves])
     per_channel[np.ix_(lower, [channel_index(n) for n in UPPER_FACE_CHANNELS])] = 0.0
-    return np.asarray(fit.ANATOMY_REST, np.float32), per_channel.astype(np.float32)
+    return per_channel.astype(np.float32)
 
 
 # ---- face outline, regions, texture --------------------------------------------------------------------------
