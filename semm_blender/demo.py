@@ -70,7 +70,8 @@ def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
     cam.rotation_euler = (math.radians(90), 0, 0)
     scene.collection.objects.link(cam)
     scene.camera = cam
-    for name, energy, offset in (("Key", 12.0, (-0.9, -0.8, 0.9)), ("Fill", 2.0, (0.9, -0.9, 0.0))):
+    # a key low on the side rakes across the skin, so the wrinkles read by their shading; a faint fill
+    for name, energy, offset in (("Key", 16.0, (-1.3, -0.45, 0.55)), ("Fill", 1.2, (0.9, -0.9, 0.0))):
         light = bpy.data.objects.new(f"SEMM {name}", bpy.data.lights.new(name, "AREA"))
         light.data.energy, light.data.size = energy, height
         light.location = centre + Vector(offset) * height * 2.5
@@ -85,6 +86,41 @@ def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
         if bsdf is not None:
             bsdf.inputs["Base Color"].default_value = (0.72, 0.52, 0.42, 1.0)
             bsdf.inputs["Roughness"].default_value = 0.45
+
+
+def add_eyes(ob) -> None:
+    """Eyeballs behind the template's lids (its mesh has eye openings, not eyes): a sclera and an iris each,
+    placed from the eye-corner landmarks, parented to the face."""
+    import bpy
+    from mathutils import Vector
+
+    from .template_face import template
+
+    materials = {}
+    for name, colour, roughness in (("SEMM sclera", (0.85, 0.82, 0.78, 1.0), 0.2), ("SEMM iris", (0.06, 0.035, 0.02, 1.0), 0.1)):
+        mat = bpy.data.materials.new(name)
+        mat.use_nodes = True
+        bsdf = mat.node_tree.nodes["Principled BSDF"]
+        bsdf.inputs["Base Color"].default_value, bsdf.inputs["Roughness"].default_value = colour, roughness
+        materials[name] = mat
+    world, verts, landmarks = ob.matrix_world, ob.data.vertices, template().landmarks
+    for side, (a, b) in (("R", ("36", "39")), ("L", ("42", "45"))):
+        p, q = world @ verts[landmarks[a]].co, world @ verts[landmarks[b]].co
+        r = (p - q).length * 0.6
+        centre = (p + q) / 2 + Vector((0.0, r * 0.8, 0.0))  # behind the lids; the camera looks along +Y
+        for part, radius, offset, mat in (("eye", r, 0.0, "SEMM sclera"), ("iris", r * 0.5, -r * 0.72, "SEMM iris")):
+            bpy.ops.mesh.primitive_uv_sphere_add(radius=radius, location=centre + Vector((0.0, offset, 0.0)),
+                                                 segments=32, ring_count=16)
+            eye = bpy.context.active_object
+            eye.name = f"SEMM {part} {side}"
+            if part == "iris":
+                eye.scale.y = 0.45
+            eye.data.materials.append(materials[mat])
+            bpy.ops.object.shade_smooth()
+            eye.parent = ob
+            eye.matrix_parent_inverse = world.inverted()
+    bpy.context.view_layer.objects.active = ob
+    ob.select_set(True)
 
 
 def use_cycles_cpu(scene, size: int, samples: int) -> None:
@@ -117,6 +153,7 @@ def run(out: Path, size: int = 320, samples: int = 16) -> dict:
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, FRAMES
     animate(ob)
+    add_eyes(ob)
     stage(scene, ob, size, samples)
     bake = bake_rig(ob, str(out / "maps"), 1, FRAMES, "OPEN_EXR", normals=False, overwrite=True)
     renders = []
