@@ -88,6 +88,8 @@ class DetailCode:
         values = np.frombuffer(data[n:end], dtype="<f2").astype(np.float32)
         if values.size != c * h * w + t:
             raise InputError(f"DetailCode data is truncated: {values.size} of {c * h * w + t} values")
+        if not np.isfinite(values).all():
+            raise InputError("DetailCode data is corrupt: it holds NaN or infinite values")
         structure, texture = values[: c * h * w].reshape(c, h, w), values[c * h * w:]
         if version == 1:
             return cls(structure, texture)
@@ -100,6 +102,8 @@ class DetailCode:
         if len(block) != 4 * size + size // 8:
             raise InputError("DetailCode data is corrupt: its map has the wrong size")
         displacement = np.frombuffer(block[:4 * size], "<f4").reshape(256, 256).astype(np.float32)
+        if not np.isfinite(displacement).all():
+            raise InputError("DetailCode data is corrupt: its map holds NaN or infinite values")
         lines = np.unpackbits(np.frombuffer(block[4 * size:], np.uint8)).reshape(256, 256).astype(bool)
         return cls(structure, texture, displacement, lines, float(age))
 

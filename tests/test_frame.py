@@ -103,3 +103,12 @@ def test_age_raises_wrinkle_energy_monotonically(bundled, face):
     whole = np.ones((256, 256), bool)
     energies = [energy(bundled.frame(code, age=a), whole) for a in range(20, 71, 10)]
     assert all(b > a for a, b in zip(energies, energies[1:])) and energies[-1] >= 1.2 * energies[0], energies
+
+
+def test_a_code_holding_nan_is_refused(bundled, face):
+    d, lines = face
+    bad = d.copy()
+    bad[100, 100] = np.nan
+    code = DetailCode(np.zeros((8, 16, 16), np.float32), np.zeros(64, np.float32), bad, lines)
+    with pytest.raises(InputError, match="NaN"):
+        DetailCode.from_bytes(code.to_bytes())

@@ -46,12 +46,11 @@ FACE_EDGE_RIGHT = (190, 206, 219, 228, 240, 241, 242, 242, 241, 239, 238, 235, 2
 # Real neutral maps: std of d over the face 0.049..0.108 (median ~0.057); target band for the identities.
 SKIN_NOISE_AMP = (0.6, 1.4)  # per-identity scale of the fitted texture strength (TEXTURE_*_STD)
 SKIN_SLOPE = (0.8, 1.5)  # power-spectrum slope of the fine noise (P ~ k^-slope); real maps: 1.44 on k 8..90
-SKIN_ROLLOFF = 110.0
-SKIN_KMIN = 10.0  # real high-passed maps carry little power below ~10 cycles/map  # Gaussian roll-off (cycles/map) standing in for the real bilateral denoising
+SKIN_ROLLOFF = 110.0  # Gaussian roll-off (cycles/map) standing in for the real bilateral denoising
+SKIN_KMIN = 10.0  # real high-passed maps carry little power below ~10 cycles/map
 PORE_DENSITY = (0.08, 0.18)  # pores per face pixel
 PORE_DEPTH = (0.01, 0.025)
 WRINKLE_DEPTH = 0.22  # typical valley depth of a fully expressed dynamic wrinkle, model units
-FEATURE_DEPTH = 0.40  # eye outline, mouth slit, alar crease
 VISIBLE_DEPTH = 0.035  # a centreline pixel counts as a visible line when its valley is at least this deep
 RIM_AMP = (0.0, 0.0)  # no scan-edge rim: real maps are flat over the outer 6 px (std 0.004)
 # Skin texture strength: std of the fine texture (what a 1.5 px high-pass keeps), medians over the real
@@ -486,14 +485,12 @@ def _region_fields() -> dict[str, np.ndarray]:
     pores = (0.7 + 0.5 * _soft_region((125, 128), (30, 18)) + 0.3 * _soft_region((130, 70), (30, 30))
              + 0.3 * _soft_region((130, 186), (30, 30)) - 0.5 * _soft_region(_L(37) * 0.5 + _L(40) * 0.5, (6, 16))
              - 0.5 * _soft_region(_L(44) * 0.5 + _L(46) * 0.5, (6, 16)))
-    rr, cc = np.mgrid[0:SIZE, 0:SIZE].astype(np.float64) + 0.5
     weights = {"forehead": _soft_region((24, MID_COL), (22, 60)),
                "cheeks": _soft_region((135, 62), (28, 26)) + _soft_region((135, 194), (28, 26)),
                "nose": _soft_region((95, MID_COL), (28, 12)), "chin": _soft_region((222, MID_COL), (20, 40))}
     total = sum(weights.values())
     texture = sum(TEXTURE_REGION_STD[k] * w for k, w in weights.items()) + TEXTURE_REGION_STD["other"] * np.clip(1 - total, 0, 1)
     texture = texture / np.maximum(total + np.clip(1 - total, 0, 1), 1e-6)
-    del rr, cc
     return {"brows": np.clip(brows, 0, 1), "beard": np.clip(beard, 0, 1), "pores": np.clip(pores, 0.2, 1.6),
             "texture": texture.astype(np.float32)}
 
