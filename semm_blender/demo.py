@@ -99,7 +99,8 @@ def add_eyes(ob) -> None:
     materials = {}
     for name, colour, roughness in (("SEMM sclera", (0.85, 0.82, 0.78, 1.0), 0.2), ("SEMM iris", (0.06, 0.035, 0.02, 1.0), 0.1)):
         mat = bpy.data.materials.new(name)
-        mat.use_nodes = True
+        if mat.node_tree is None:  # Blender 4.x; from 5.0 a material always has its node tree
+            mat.use_nodes = True
         bsdf = mat.node_tree.nodes["Principled BSDF"]
         bsdf.inputs["Base Color"].default_value, bsdf.inputs["Roughness"].default_value = colour, roughness
         materials[name] = mat

@@ -6,6 +6,7 @@ this channel put wrinkles, on average" is nearly linear and cheap to fit. So a m
 
     change = sum_c e_c * population_c                       where this channel changes faces on average
            + line_weight(own lines) * sum_c e_c * person_c  how much this face's own lines deepen there
+           + map * sum_c e_c * detail_c                     how much this face's own detail grows there
            + dt * (age_population + age_detail * map + age_lines * line_weight)
 
 with `e` the 51 channels, `dt` the years from the code's age, `map` the face's own detail map and
@@ -49,13 +50,14 @@ class ChangeModel:
 
     population: np.ndarray  # (51, 256, 256): change per unit of each channel
     person: np.ndarray  # (51, 64, 64): change per unit of each channel, per unit of line weight
+    detail: np.ndarray  # (51, 64, 64): change per unit of each channel, per unit of the face's own map
     age_population: np.ndarray  # (256, 256): change per year
     age_detail: float  # per year, the fraction by which the face's own map deepens
     age_lines: float  # per year, change per unit of line weight
 
     def __post_init__(self) -> None:
         shapes = {"population": (N_CHANNELS, SIZE, SIZE), "person": (N_CHANNELS, PERSON_SIZE, PERSON_SIZE),
-                  "age_population": (SIZE, SIZE)}
+                  "detail": (N_CHANNELS, PERSON_SIZE, PERSON_SIZE), "age_population": (SIZE, SIZE)}
         for name, shape in shapes.items():
             value = getattr(self, name)
             if value.shape != shape or not np.isfinite(value).all():
@@ -71,7 +73,9 @@ class ChangeModel:
         if active.size:
             out += np.tensordot(e[active], self.population[active], 1)
             person = np.tensordot(e[active], self.person[active], 1)
+            detail = np.tensordot(e[active], self.detail[active], 1)
             out += cv2.resize(person, (SIZE, SIZE), interpolation=cv2.INTER_LINEAR) * weight
+            out += cv2.resize(detail, (SIZE, SIZE), interpolation=cv2.INTER_LINEAR) * displacement
         if years:
             out += years * (self.age_population + self.age_detail * displacement + self.age_lines * weight)
         return out * (displacement != 0)
@@ -80,6 +84,7 @@ class ChangeModel:
         """Arrays for the model file (float16 maps; the two age gains as float32)."""
         return {PREFIX + "population": self.population.astype(np.float16),
                 PREFIX + "person": self.person.astype(np.float16),
+                PREFIX + "detail": self.detail.astype(np.float16),
                 PREFIX + "age_population": self.age_population.astype(np.float16),
                 PREFIX + "age_gains": np.array([self.age_detail, self.age_lines], np.float32)}
 
@@ -92,6 +97,7 @@ class ChangeModel:
             gains = np.asarray(tensors[PREFIX + "age_gains"], np.float32)
             return cls(np.asarray(tensors[PREFIX + "population"], np.float32),
                        np.asarray(tensors[PREFIX + "person"], np.float32),
+                       np.asarray(tensors.get(PREFIX + "detail", 0 * tensors[PREFIX + "person"]), np.float32),
                        np.asarray(tensors[PREFIX + "age_population"], np.float32), *map(float, gains[:2]))
         except (KeyError, IndexError) as exc:
             raise InputError(f"the model file's change model is incomplete ({exc})") from None
@@ -102,6 +108,24 @@ class ChangeModel:
 def _down(x: np.ndarray) -> np.ndarray:
     f = SIZE // PERSON_SIZE
     return x.reshape(PERSON_SIZE, f, PERSON_SIZE, f).mean((1, 3)).ravel()
+
+
+def _upsample(cells: np.ndarray) -> np.ndarray:
+    return cv2.resize(np.asarray(cells, np.float32), (SIZE, SIZE), interpolation=cv2.INTER_LINEAR)
+
+
+def _fit_cells(inputs: list[tuple[np.ndarray, np.ndarray]], residuals: list[np.ndarray]) -> np.ndarray:
+    """Per 64 x 64 cell, the per-channel gains (51, 64, 64) on a feature map that best predict the
+    residuals: residual(x) ~ feature(x) * sum_c e_c gain_c(cell of x), least squares with a small ridge."""
+    cells = PERSON_SIZE * PERSON_SIZE
+    M, rhs = np.zeros((cells, N_CHANNELS, N_CHANNELS)), np.zeros((cells, N_CHANNELS))
+    for (e, feature), residual in zip(inputs, residuals):
+        e = e.astype(np.float64)
+        M += _down(feature * feature)[:, None, None] * np.outer(e, e)[None]
+        rhs += _down(residual * feature)[:, None] * e[None]
+    lam = 1e-3 * np.trace(M, axis1=1, axis2=2).mean() / N_CHANNELS + 1e-12
+    gains = np.linalg.solve(M + lam * np.eye(N_CHANNELS)[None], rhs[..., None])[..., 0]
+    return gains.T.reshape(N_CHANNELS, PERSON_SIZE, PERSON_SIZE).astype(np.float32)
 
 
 def _single_channel(rng: np.random.Generator) -> np.ndarray:
@@ -119,7 +143,8 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
 
     Half the expression pairs move one channel (or a mirrored pair), half are `random_expression` blends.
     Population: the per-channel maps that best predict the change over all pairs. Person: per 64 x 64 cell,
-    the per-channel gain of the face's own line weight that best predicts what the population part leaves.
+    the per-channel gains of the face's own line weight, then of its own map, that best predict what the
+    population part leaves.
     Age: the mean change per year, then the two gains on the own map and lines.
     """
     from .data import procedural as P
@@ -133,7 +158,7 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
         person, age = people[k % identities], float(rng.uniform(20, 70))
         neutral, lines = P.render(person, zero, age)
         e = P.random_expression(rng) if k % 2 else _single_channel(rng)
-        samples.append((e, P.render(person, e, age)[0] - neutral, line_weight(lines)))
+        samples.append((e, P.render(person, e, age)[0] - neutral, line_weight(lines), neutral))
         if log and (k + 1) % 200 == 0:
             log(f"change model: {k + 1}/{pairs} expression pairs ({time.perf_counter() - start:.0f} s)")
     E = np.stack([s[0] for s in samples]).astype(np.float64)
@@ -141,21 +166,16 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     gram = E.T @ E
     population = np.linalg.solve(gram + ridge * np.trace(gram) / N_CHANNELS * np.eye(N_CHANNELS), E.T @ D)
     population = population.astype(np.float32)
-    cells = PERSON_SIZE * PERSON_SIZE
-    M, rhs = np.zeros((cells, N_CHANNELS, N_CHANNELS)), np.zeros((cells, N_CHANNELS))
-    for (e, change, w), pred in zip(samples, E.astype(np.float32) @ population):
-        residual = change.ravel() - pred
-        e = e.astype(np.float64)
-        M += _down(w * w)[:, None, None] * np.outer(e, e)[None]
-        rhs += _down((residual.reshape(SIZE, SIZE) * w))[:, None] * e[None]
-    lam = 1e-3 * np.trace(M, axis1=1, axis2=2).mean() / N_CHANNELS + 1e-12
-    person = np.linalg.solve(M + lam * np.eye(N_CHANNELS)[None], rhs[..., None])[..., 0]
-    person = person.T.reshape(N_CHANNELS, PERSON_SIZE, PERSON_SIZE).astype(np.float32)
+    predicted = E.astype(np.float32) @ population
+    residuals = [change - pred.reshape(SIZE, SIZE) for (_, change, _, _), pred in zip(samples, predicted)]
+    person = _fit_cells([(e, w) for e, _, w, _ in samples], residuals)
+    residuals = [r - _upsample(np.tensordot(e, person, 1)) * w for (e, _, w, _), r in zip(samples, residuals)]
+    detail = _fit_cells([(e, m) for e, _, _, m in samples], residuals)
     age = fit_age(people, rng, max(pairs // 6, 8))
     if log:
         log(f"change model: fitted in {time.perf_counter() - start:.0f} s (age gains per year: map "
             f"{age['age_detail']:.4f}, lines {age['age_lines']:.4f})")
-    return ChangeModel(population.reshape(N_CHANNELS, SIZE, SIZE), person, **age)
+    return ChangeModel(population.reshape(N_CHANNELS, SIZE, SIZE), person, detail, **age)
 
 
 def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:

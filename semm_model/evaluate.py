@@ -281,7 +281,7 @@ PROCEDURAL_SEED = 90_000  # unseen procedural identities: seeds no training or f
 def procedural_change_correlation(model, identities: int = 12, age: float = 30.0) -> dict:
     """On unseen procedural identities at `age`: the change correlation of the model's frames against the
     teacher's exact change per key expression, and the same with the population part alone (the change
-    model's person part zeroed) where the model has a change model."""
+    model's person parts zeroed) where the model has a change model."""
     import dataclasses
 
     from .data import procedural as P
@@ -289,7 +289,8 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
 
     variants = {"procedural_change_correlation": model}
     if model.change_model is not None:
-        population_only = dataclasses.replace(model.change_model, person=np.zeros_like(model.change_model.person),
+        c = model.change_model
+        population_only = dataclasses.replace(c, person=np.zeros_like(c.person), detail=np.zeros_like(c.detail),
                                               age_lines=0.0)
         variants["procedural_population_change_correlation"] = model.with_change_model(population_only)
     scores: dict[str, list[float]] = {k: [] for k in variants}
@@ -404,8 +405,10 @@ def markdown_table(result: dict) -> str:
             per.setdefault(e, []).append((v.get("change_correlation"), v.get("reference_change_correlation")))
     if per:
         lines += ["", "| expression | change corr | others' mean |", "|---|---:|---:|"]
-        lines += [f"| {e} | {_cell(_mean(a for a, _ in v))} | {_cell(_mean(b for _, b in v))} |" for e, v in per.items()]
-    procedural = [k for k in ("procedural_change_correlation", "procedural_population_change_correlation") if k in result]
+        lines += [f"| {e} | {_cell(_mean(a for a, _ in v))} | {_cell(_mean(b for _, b in v))} |"
+                  for e, v in per.items()]
+    procedural = [k for k in ("procedural_change_correlation", "procedural_population_change_correlation")
+                  if k in result]
     if procedural:
         lines += ["", "| unseen procedural identities, against the teacher's exact change | |", "|---|---:|"]
         lines += [f"| {k.replace('_', ' ')} | {_cell(result[k])} |" for k in procedural]

@@ -155,7 +155,8 @@ class DetailModel:
                 raise CheckpointError(f"{path}: {key} has shape {tuple(value.shape)}, the architecture "
                                       f"inferred from the file needs {tuple(expected[key].shape)}")
         net.load_state_dict(weights)
-        change = ChangeModel.from_tensors({k: v.float().numpy() for k, v in state.items() if k.startswith(CHANGE_PREFIX)})
+        change = ChangeModel.from_tensors({k: v.float().numpy() for k, v in state.items()
+                                           if k.startswith(CHANGE_PREFIX)})
         model = cls(net, info={**meta, "path": str(path)}, noise_seed=int(meta.get("noise_seed", 0)),
                     change_model=change)
         noise = [state[k] for k in sorted(k for k in state if k.startswith(NOISE_PREFIX))]
@@ -266,7 +267,8 @@ class DetailModel:
         model file's `ChangeModel` where it has one, else `decode(edit(code, ...)) - decode(code)`."""
         if self.change_model is None or code.displacement is None:
             return self.decode(self.edit(code, expression, age)) - self.decode(code)
-        e = np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None else vocabulary.expression_vector(expression)
+        e = (np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None
+             else vocabulary.expression_vector(expression))
         years = 0.0 if age is None else float(age) - code.age
         return self.change_model.predict(e, years, code.displacement, code.line_weight)
 

@@ -119,9 +119,9 @@ def _drive_table() -> dict[str, dict[int, float]]:
 
 DRIVES: dict[str, dict[int, float]] = _drive_table()
 # Channels whose fitted anatomy response stays above the nose tip (see anatomy_response).
-UPPER_FACE_CHANNELS = tuple(f"{stem}{side}" for stem in ("eyeBlink", "eyeSquint", "eyeWide", "eyeLookDown",
-                                                          "eyeLookIn", "eyeLookOut", "eyeLookUp", "browDown",
-                                                          "browOuterUp") for side in ("Left", "Right")) + ("browInnerUp",)
+UPPER_FACE_CHANNELS = ("browInnerUp",) + tuple(
+    f"{stem}{side}" for stem in ("eyeBlink", "eyeSquint", "eyeWide", "eyeLookDown", "eyeLookIn", "eyeLookOut",
+                                 "eyeLookUp", "browDown", "browOuterUp") for side in ("Left", "Right"))
 DRIVE_NAMES: tuple[str, ...] = tuple(DRIVES)
 _DRIVE_MATRIX = np.zeros((len(DRIVE_NAMES), N_CHANNELS), np.float32)
 for _k, _name in enumerate(DRIVE_NAMES):
@@ -300,9 +300,9 @@ def _template(e: Element) -> tuple:
 
 ANATOMY_OFFSETS = (-6.0, -3.0, 0.0, 3.0, 6.0)
 ANATOMY_WIDTHS = (1.2, 2.5)
-ANATOMY_LINE_DEPTH = 0.08
+ANATOMY_LINE_DEPTH = 0.08  # a centreline pixel of the anatomy layer this deep (or more) counts as a line
 ANATOMY_GAIN_SIGMA = 0.25  # per person and family, lognormal spread of the anatomy's depths
-ANATOMY_SHARPNESS = 2.0  # a person's features are deeper than the sample mean, which misalignment blurs (LPIPS)  # a centreline pixel of the anatomy layer this deep (or more) counts as a line
+ANATOMY_SHARPNESS = 2.0  # a person's features are deeper than the sample mean, which misalignment blurs (LPIPS)
 
 
 def _polyline(points, n: int = 40) -> np.ndarray:
