@@ -154,9 +154,15 @@ class DetailModel:
             if value.shape != expected[key].shape:
                 raise CheckpointError(f"{path}: {key} has shape {tuple(value.shape)}, the architecture "
                                       f"inferred from the file needs {tuple(expected[key].shape)}")
+            if value.is_floating_point() and not torch.isfinite(value).all():
+                raise CheckpointError(f"{path}: {key} holds NaN or infinite values (a corrupt file?); "
+                                      "download or train it again")
         net.load_state_dict(weights)
-        change = ChangeModel.from_tensors({k: v.float().numpy() for k, v in state.items()
-                                           if k.startswith(CHANGE_PREFIX)})
+        try:
+            change = ChangeModel.from_tensors({k: v.float().numpy() for k, v in state.items()
+                                               if k.startswith(CHANGE_PREFIX)})
+        except InputError as exc:
+            raise CheckpointError(f"{path}: {exc}") from None
         model = cls(net, info={**meta, "path": str(path)}, noise_seed=int(meta.get("noise_seed", 0)),
                     change_model=change)
         noise = [state[k] for k in sorted(k for k in state if k.startswith(NOISE_PREFIX))]

@@ -118,3 +118,27 @@ def test_keys_or_shapes_that_fit_no_architecture(tmp_path):
     torch.save(state, tmp_path / "missing_key.pth")
     with pytest.raises(CheckpointError, match="E.ToGlobalCode.0.weight is missing"):
         DetailModel.load(tmp_path / "missing_key.pth")
+
+
+def test_weights_holding_nan_are_refused_at_load(tmp_path, small):
+    from safetensors.torch import load_file, save_file
+
+    path = small.save(tmp_path / "m.safetensors")
+    state = load_file(str(path))
+    key = next(k for k in state if k.startswith("G."))
+    state[key] = state[key].clone()
+    state[key].view(-1)[0] = float("nan")
+    save_file(state, str(path))
+    with pytest.raises(CheckpointError, match="NaN"):
+        DetailModel.load(path)
+
+
+def test_a_broken_change_model_is_refused_at_load(tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    path = DetailModel.load().save(tmp_path / "m.safetensors")
+    state = load_file(str(path))
+    state["change.population"] = state["change.population"][:10].clone()
+    save_file(state, str(path))
+    with pytest.raises(CheckpointError, match="population"):
+        DetailModel.load(path)
