@@ -1,4 +1,4 @@
-"""How a face's detail map changes with expression and age: a population part and a person part.
+"""How a face's detail map changes with expression and age: a population part and person parts.
 
 Why: on a CPU a convolutional network learns slowly to draw thin, position-specific lines, while "where does
 this channel put wrinkles, on average" is nearly linear and cheap to fit. So a model file may carry a
@@ -74,8 +74,7 @@ class ChangeModel:
             out += np.tensordot(e[active], self.population[active], 1)
             person = np.tensordot(e[active], self.person[active], 1)
             detail = np.tensordot(e[active], self.detail[active], 1)
-            out += cv2.resize(person, (SIZE, SIZE), interpolation=cv2.INTER_LINEAR) * weight
-            out += cv2.resize(detail, (SIZE, SIZE), interpolation=cv2.INTER_LINEAR) * displacement
+            out += _upsample(person) * weight + _upsample(detail) * displacement
         if years:
             out += years * (self.age_population + self.age_detail * displacement + self.age_lines * weight)
         return out * (displacement != 0)
@@ -145,7 +144,7 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     Population: the per-channel maps that best predict the change over all pairs. Person: per 64 x 64 cell,
     the per-channel gains of the face's own line weight, then of its own map, that best predict what the
     population part leaves.
-    Age: the mean change per year, then the two gains on the own map and lines.
+    Age: see `fit_age`.
     """
     from .data import procedural as P
 
