@@ -18,18 +18,22 @@ from semm_model.vocabulary import N_CHANNELS, channel_index
 @dataclass
 class Capture:
     """Samples of a performance: expressions (n, 51) in FaceScape order, and times in seconds when the
-    file carries time codes (None: one sample per frame at the capture's rate)."""
+    file carries time codes (None: one sample per frame at the capture's rate). `channels` (51 bools) says
+    which channels the file carries: only those may be keyed, so an animator's other keys survive."""
 
     expressions: np.ndarray
     times: np.ndarray | None
     problems: list[str] = field(default_factory=list)
     source: str = ""
+    channels: np.ndarray = field(default_factory=lambda: np.ones(N_CHANNELS, bool))
 
     def frames(self, frame_start: int, scene_fps: float, capture_fps: float | None = None) -> np.ndarray:
         """Scene frame of every sample. Time codes map through seconds; a stream without them maps one
         sample to one frame, or resamples from `capture_fps` when given."""
         if self.times is not None:
             return frame_start + (self.times - self.times[0]) * scene_fps
+        if capture_fps is not None and not (np.isfinite(capture_fps) and capture_fps > 0):
+            raise InputError(f"the capture's frame rate must be a positive number, not {capture_fps}")
         step = 1.0 if not capture_fps else scene_fps / capture_fps
         return frame_start + np.arange(len(self.expressions)) * step
 
@@ -39,13 +43,23 @@ def read_capture(path: str | Path, timecode_fps: float = 60.0) -> Capture:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"capture file not found: {path}")
-    text = path.read_text(errors="replace")
+    if not (np.isfinite(timecode_fps) and timecode_fps > 0):
+        raise InputError(f"the capture's frame rate must be a positive number, not {timecode_fps}")
+    text = decode_text(path.read_bytes())
     first = text.lstrip().split("\n", 1)[0]
     capture = read_live_link_csv(text, timecode_fps) if first.startswith("Timecode,") else read_faceshift(text)
     capture.source = str(path)
     if not len(capture.expressions):
         raise InputError(f"{path}: no usable frames ({'; '.join(capture.problems[:3]) or 'empty file'})")
     return capture
+
+
+def decode_text(data: bytes) -> str:
+    """A capture file's text: UTF-16 when it starts with a UTF-16 byte-order mark, else UTF-8 (a UTF-8
+    byte-order mark dropped); undecodable bytes become U+FFFD, so the line they are on is reported."""
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        return data.decode("utf-16", errors="replace")
+    return data.decode("utf-8-sig", errors="replace")
 
 
 def read_faceshift(text: str) -> Capture:
@@ -85,12 +99,21 @@ def read_live_link_csv(text: str, timecode_fps: float = 60.0) -> Capture:
     columns = [(i, c) for i, c in columns if c is not None]
     if not columns:
         raise InputError("the CSV header names no ARKit blend shape")
-    rows, times, problems = [], [], []
+    present = np.zeros(N_CHANNELS, bool)
+    present[[c for _, c in columns]] = True
+    rows, times, problems, day = [], [], [], 0.0
     for number, cells in enumerate(reader, 2):
         if not cells or not any(c.strip() for c in cells):
             continue
         try:
-            t = parse_timecode(cells[0], timecode_fps)
+            t = parse_timecode(cells[0], timecode_fps) + day
+            if times and t < times[-1]:
+                if times[-1] - t > 12 * 3600:  # a take across midnight: the clock wrapped
+                    day += 24 * 3600
+                    t += 24 * 3600
+                else:
+                    raise InputError(f"line {number}: time code {cells[0].strip()} goes back before the line "
+                                     "above; a Live Link take's time codes must not go backwards")
             values = np.zeros(N_CHANNELS, np.float32)
             for i, c in columns:
                 values[c] = float(cells[i])
@@ -101,4 +124,5 @@ def read_live_link_csv(text: str, timecode_fps: float = 60.0) -> Capture:
             continue
         rows.append(values)
         times.append(t)
-    return Capture(np.array(rows, np.float32).reshape(-1, N_CHANNELS), np.array(times, np.float64), problems)
+    return Capture(np.array(rows, np.float32).reshape(-1, N_CHANNELS), np.array(times, np.float64), problems,
+                   channels=present)

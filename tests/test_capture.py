@@ -8,7 +8,7 @@ import pytest
 
 from semm_blender.capture import parse_timecode, read_capture
 from semm_model import InputError
-from semm_model.vocabulary import CHANNELS
+from semm_model.vocabulary import CHANNELS, channel_index
 
 from conftest import make_face, shared
 
@@ -111,3 +111,54 @@ def test_import_capture_command_line(blender, tmp_path):
     assert bpy.data.objects["Face"].data.shape_keys.key_blocks["jawOpen"].value == pytest.approx(0.5)
     assert run(["import-capture", str(tmp_path / "face.blend"), str(tmp_path / "none.csv"),
                 "--out", str(tmp_path / "x.blend")]) == 1
+
+
+def small_live_link_csv(path, columns=("JawOpen", "EyeBlinkLeft"), codes=None, encoding="utf-8"):
+    """A Live Link CSV with only `columns`, a ramp in the first, and the given time codes."""
+    codes = codes or [f"10:20:30:{i * 2:02d}.000" for i in range(4)]
+    lines = ["Timecode,BlendShapeCount," + ",".join(columns)]
+    lines += [f"{c},{len(columns)}," + ",".join([f"{i / (len(codes) - 1):.3f}"] + ["0"] * (len(columns) - 1))
+              for i, c in enumerate(codes)]
+    path.write_bytes(("\n".join(lines) + "\n").encode(encoding))
+    return path
+
+
+def test_only_channels_in_the_file_are_keyed(blender, tmp_path):
+    bpy = blender
+    bpy.ops.wm.read_homefile(use_empty=True)
+    ob = make_face(keys=("jawOpen", "eyeBlinkLeft", "mouthSmileLeft"))
+    smile = ob.data.shape_keys.key_blocks["mouthSmileLeft"]
+    for frame, value in ((1, 0.0), (20, 1.0)):  # the animator's own ramp
+        smile.value = value
+        smile.keyframe_insert("value", frame=frame)
+    bpy.context.scene.render.fps = 60
+    bpy.ops.semm.import_capture(filepath=str(small_live_link_csv(tmp_path / "take.csv")), fps=60)
+    bpy.context.scene.frame_set(20)
+    assert smile.value == pytest.approx(1.0)  # kept, not replaced by zeros
+    bpy.context.scene.frame_set(7)  # the 4th sample: 3 x 2 capture frames at 60 fps after frame 1
+    assert ob.data.shape_keys.key_blocks["jawOpen"].value == pytest.approx(1.0, abs=1e-3)  # the file's channel
+
+
+@pytest.mark.parametrize("encoding", ["utf-8-sig", "utf-16"])
+def test_byte_order_marks_are_read(tmp_path, encoding):
+    cap = read_capture(small_live_link_csv(tmp_path / "take.csv", encoding=encoding), timecode_fps=60)
+    assert len(cap.expressions) == 4 and not cap.problems
+    jaw, blink = channel_index("jawOpen"), channel_index("eyeBlinkLeft")
+    assert cap.channels.sum() == 2 and cap.channels[jaw] and cap.channels[blink]
+    assert cap.expressions[:, jaw].max() == pytest.approx(1.0) and cap.expressions[:, blink].max() == 0
+
+
+def test_time_codes_going_backwards_are_refused_and_midnight_is_not(tmp_path):
+    back = ["10:20:30:00.000", "10:20:30:02.000", "10:20:29:00.000", "10:20:30:04.000"]
+    with pytest.raises(InputError, match="line 4: time code 10:20:29:00.000 goes back"):
+        read_capture(small_live_link_csv(tmp_path / "back.csv", codes=back), timecode_fps=60)
+    midnight = ["23:59:59:58.000", "23:59:59:59.000", "00:00:00:00.000", "00:00:00:01.000"]
+    cap = read_capture(small_live_link_csv(tmp_path / "night.csv", codes=midnight), timecode_fps=60)
+    assert np.allclose(cap.frames(1, scene_fps=60), [1, 2, 3, 4])
+
+
+@pytest.mark.parametrize("fps", [0.0, -30.0, float("nan")])
+def test_a_capture_rate_that_is_not_positive_is_refused(tmp_path, fps):
+    path = small_live_link_csv(tmp_path / "take.csv")
+    with pytest.raises(InputError, match="positive number"):
+        read_capture(path, timecode_fps=fps)
