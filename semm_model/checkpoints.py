@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from .config import CONFIGS, ModelConfig
+from .detail_maps import honour_umask
 from .errors import CheckpointError
 
 FORMAT = "semm-detail-model"
@@ -41,6 +42,7 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, torch.Tensor], con
     tmp = path.with_name(f".{path.name}.tmp")
     save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp),
               metadata={"format": FORMAT})
+    honour_umask(tmp)
     os.replace(tmp, path)
     cfg_tmp = config_path(path).with_name(f".{config_path(path).name}.tmp")
     cfg_tmp.write_text(json.dumps(meta, indent=2) + "\n")

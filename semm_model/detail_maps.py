@@ -131,6 +131,7 @@ def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray])
     try:
         with OpenEXR.File(header, data) as f:
             f.write(tmp)
+        honour_umask(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -172,12 +173,21 @@ def read_line_map(path: str | os.PathLike) -> np.ndarray:
     return check_line_map(raw > 0, str(path))
 
 
+def honour_umask(path: str | os.PathLike) -> None:
+    """Give a file the mode a plain `open` would (0666 less the umask): `mkstemp` makes it 0600, which a
+    render node running as another user cannot read."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 def atomic_write(path: Path, data: bytes) -> None:
     """Write bytes to a temporary file beside `path`, then rename, so readers never see half a file."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        honour_umask(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -142,3 +142,23 @@ def test_a_broken_change_model_is_refused_at_load(tmp_path):
     save_file(state, str(path))
     with pytest.raises(CheckpointError, match="population"):
         DetailModel.load(path)
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_written_files_honour_the_umask(tmp_path, small, umask):
+    """A render node running as another user must be able to read frames and models (mkstemp gives 0600)."""
+    import os
+    import stat
+
+    from semm_model.detail_maps import write_exr, write_png16
+
+    old = os.umask(umask)
+    try:
+        d = np.zeros((256, 256), np.float32)
+        write_exr(tmp_path / "f.exr", d)
+        write_png16(tmp_path / "f.png", d)
+        small.save(tmp_path / "m.safetensors")
+    finally:
+        os.umask(old)
+    for name in ("f.exr", "f.png", "m.safetensors", "m.json"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o666 & ~umask, name
