@@ -12,13 +12,15 @@ import time
 import bpy
 
 from . import rig
-from .bake_files import FORMATS, check_writable, frame_path, frames_to_bake, write_frame
+from .bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest, remove_stale_temporaries,
+                         write_frame)
 
 
 def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: int,
              file_format: str = "OPEN_EXR", normals: bool = False, overwrite: bool = False,
              use_baked: bool = True, progress=None) -> dict:
-    """Write one map per frame (resuming: finished frames are skipped unless `overwrite`); returns counts."""
+    """Write one map per frame; returns counts. Resuming, a frame is skipped when its files decode and the
+    manifest says they were made from this frame's current inputs (unless `overwrite`)."""
     if not ob.semm.is_rig:
         raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
     if file_format not in FORMATS:
@@ -28,23 +30,31 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
     directory = str(check_writable(bpy.path.abspath(directory)))
     scene = bpy.context.scene
     frames = list(range(frame_start, frame_end + 1))
-    todo = frames_to_bake(directory, frames, file_format, normals, overwrite)
+    remove_stale_temporaries(directory)
+    manifest = BakeManifest(directory)
+    model = rig.model_id()
     was_live, current = ob.semm.live, scene.frame_current
     ob.semm.live = False  # the bake computes each frame itself; no double work in the handler
     t0 = time.perf_counter()
+    written = 0
     try:
-        for i, frame in enumerate(todo):
+        for i, frame in enumerate(frames):
             scene.frame_set(frame)
-            write_frame(directory, frame, rig.current_map(ob), file_format, normals, ob.semm.strength)
+            key, _ = rig.frame_inputs(ob)
+            digest = inputs_digest(model, key, file_format, normals, ob.semm.strength if normals else None)
+            if overwrite or not manifest.is_current(frame, digest, file_format, normals):
+                write_frame(directory, frame, rig.current_map(ob), file_format, normals, ob.semm.strength)
+                manifest.record(frame, digest)
+                written += 1
+                print(f"SEMM bake {ob.name}: frame {frame} ({i + 1}/{len(frames)})", file=sys.stderr)
             if progress:
-                progress(i + 1, len(todo))
-            print(f"SEMM bake {ob.name}: frame {frame} ({i + 1}/{len(todo)})", file=sys.stderr)
+                progress(i + 1, len(frames))
     finally:
         ob.semm.live = was_live
         scene.frame_set(current)
     if use_baked:
         use_baked_sequence(ob, directory, frame_start, frame_end, file_format)
-    return {"written": len(todo), "skipped": len(frames) - len(todo), "seconds": time.perf_counter() - t0}
+    return {"written": written, "skipped": len(frames) - written, "seconds": time.perf_counter() - t0}
 
 
 def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, file_format: str) -> None:

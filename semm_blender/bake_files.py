@@ -1,21 +1,27 @@
 """Baked image sequences on disk: frame file names, atomic writes, resuming, tangent-space normal maps.
 
 Plain Python (no bpy). Every file is written to a temporary name and renamed, so a file with the final name
-is always complete; an interrupted bake therefore resumes by skipping the frames whose files exist.
+is always complete. A manifest beside the frames (`semm_bake.json`) records a digest of the inputs that
+made each frame (model, identity, expression, age, settings), so a resumed bake skips exactly the frames
+that are readable and still current, and redoes stale, missing or unreadable ones.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from semm_model.detail_maps import atomic_write, check_map, write_exr_channels, write_map
+from semm_model.detail_maps import atomic_write, check_map, read_map, write_exr_channels, write_map
+from semm_model.errors import SEMMError
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
 NORMAL_PREFIX = "semm_normal_"
+MANIFEST = "semm_bake.json"
 # Scene units per texel of the canonical frame: the 256 px crop spans about 0.2 m of a real face.
 TEXEL_SIZE = 0.2 / 256
 
@@ -26,12 +32,60 @@ def frame_path(directory: str | os.PathLike, frame: int, file_format: str, norma
     return Path(directory) / f"{prefix}{frame:04d}{FORMATS[file_format]}"
 
 
-def frames_to_bake(directory, frames, file_format: str, normals: bool, overwrite: bool) -> list[int]:
-    """The frames still to write: all of them when overwriting, else those with a file missing."""
-    if overwrite:
-        return list(frames)
-    return [f for f in frames if not frame_path(directory, f, file_format).is_file()
-            or (normals and not frame_path(directory, f, file_format, normal=True).is_file())]
+def inputs_digest(*inputs) -> str:
+    """A short hex digest of a frame's inputs (anything with a stable repr)."""
+    return hashlib.blake2b(repr(inputs).encode(), digest_size=12).hexdigest()
+
+
+def readable(path: Path) -> bool:
+    """Whether a baked file exists and decodes (a zero-byte or truncated file does not)."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return False
+    try:
+        if path.name.startswith(DISPLACEMENT_PREFIX):
+            read_map(path)
+        elif path.suffix == ".exr":
+            import OpenEXR
+            with OpenEXR.File(str(path)) as f:
+                f.channels()
+        else:
+            import cv2
+            if cv2.imread(str(path), cv2.IMREAD_UNCHANGED) is None:
+                return False
+    except (SEMMError, OSError, RuntimeError, ValueError):
+        return False
+    return True
+
+
+class BakeManifest:
+    """The digest of the inputs that made each baked frame, read from and written to `DIR/semm_bake.json`."""
+
+    def __init__(self, directory: str | os.PathLike):
+        self.path = Path(directory) / MANIFEST
+        try:
+            self.frames: dict[str, str] = dict(json.loads(self.path.read_text())["frames"])
+        except (OSError, ValueError, KeyError, TypeError):  # none yet, or unreadable: every frame is redone
+            self.frames = {}
+
+    def is_current(self, frame: int, digest: str, file_format: str, normals: bool) -> bool:
+        """True when the frame's files decode and were made from exactly these inputs."""
+        paths = [frame_path(self.path.parent, frame, file_format)]
+        if normals:
+            paths.append(frame_path(self.path.parent, frame, file_format, normal=True))
+        return self.frames.get(str(frame)) == digest and all(readable(p) for p in paths)
+
+    def record(self, frame: int, digest: str) -> None:
+        """Note a frame as made from `digest` and save the manifest (atomically, so a kill keeps it whole)."""
+        self.frames[str(frame)] = digest
+        atomic_write(self.path, json.dumps({"version": 1, "frames": self.frames}, indent=0).encode())
+
+
+def remove_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files a killed bake left (`.semm_disp_0004.exr.x1b2.exr` and the like)."""
+    stale = [p for p in Path(directory).glob(".semm_*") if p.is_file()]
+    for p in stale:
+        p.unlink()
+    return stale
 
 
 def normal_map(displacement: np.ndarray, strength: float, texel_size: float = TEXEL_SIZE) -> np.ndarray:

@@ -118,11 +118,27 @@ def shape_key_values(ob: bpy.types.Object) -> dict[str, float]:
     return {kb.name: kb.value for kb in keys.key_blocks[1:]} if keys else {}
 
 
-def current_map(ob: bpy.types.Object) -> np.ndarray:
-    """The detail map (256 x 256, model units) for the object's current shape keys and age; cached."""
+def frame_inputs(ob: bpy.types.Object) -> tuple[tuple, np.ndarray]:
+    """What the current frame's map depends on besides the model: (a hashable key of the identity code's
+    digest, the rounded expression and age; the expression itself)."""
     expression = expression_from_keys(mapping(ob), shape_key_values(ob))
     code_digest = hashlib.blake2b(ob.semm.identity_code.encode("ascii"), digest_size=16).digest()  # codes hold maps
-    key = cache_key(code_digest, expression, ob.semm.age)
+    return cache_key(code_digest, expression, ob.semm.age), expression
+
+
+def model_id() -> str:
+    """Which model makes the maps: its file (with size and time) or its description; for bake manifests."""
+    info = model().info
+    path = Path(info.get("path", ""))
+    if path.is_file():
+        st = path.stat()
+        return f"{path.resolve()}:{st.st_size}:{st.st_mtime_ns}"
+    return repr(sorted((k, str(v)) for k, v in info.items()))
+
+
+def current_map(ob: bpy.types.Object) -> np.ndarray:
+    """The detail map (256 x 256, model units) for the object's current shape keys and age; cached."""
+    key, expression = frame_inputs(ob)
     m = model()
     return CACHE.get(key, lambda: m.frame(identity(ob), expression=expression, age=ob.semm.age))
 

@@ -50,11 +50,13 @@ def test_bake_writes_one_exact_map_per_frame(animated_face, tmp_path):
 
 def test_an_interrupted_bake_resumes_without_rewriting_finished_frames(animated_face, tmp_path):
     bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=3, use_baked=False)
-    stamps = {p: p.stat().st_mtime_ns for p in tmp_path.iterdir()}
-    (tmp_path / ".semm_disp_0004.exr.partial.exr").write_bytes(b"half a file")  # a crash mid-write
+    stamps = {p: p.stat().st_mtime_ns for p in tmp_path.glob("semm_disp_*")}
+    partial = tmp_path / ".semm_disp_0004.exr.partial.exr"
+    partial.write_bytes(b"half a file")  # a crash mid-write
     bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=6, use_baked=False)
     assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())
     assert len(list(tmp_path.glob("semm_disp_*.exr"))) == 6
+    assert not partial.exists()  # what the killed bake left is cleaned up
     bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=2, use_baked=False, overwrite=True)
     assert frame_path(tmp_path, 1, "OPEN_EXR").stat().st_mtime_ns != stamps[frame_path(tmp_path, 1, "OPEN_EXR")]
 
@@ -185,3 +187,40 @@ def test_bake_to_uv_reads_a_baked_sequence_frame_by_frame(animated_face, tmp_pat
         want = read_exr(frame_path(tmp_path / "seq", frame, "OPEN_EXR"))[::-1, ::-1].T[::2, ::2]
         assert np.corrcoef(maps[-1][4:-4, 4:-4].ravel(), want[4:-4, 4:-4].ravel())[0, 1] > 0.8
     assert not np.allclose(maps[0], maps[1])
+
+
+def _stamps(directory):
+    return {p.name: p.stat().st_mtime_ns for p in directory.glob("semm_disp_*")}
+
+
+def test_a_changed_animation_rebakes_only_the_frames_it_changed(animated_face, tmp_path):
+    ob = animated_face
+    bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=12, use_baked=False)
+    before = _stamps(tmp_path)
+    kb = ob.data.shape_keys.key_blocks["browInnerUp"]
+    kb.value = 0.0
+    kb.keyframe_insert("value", frame=12)  # frames 7..12 now relax back to 0; 1..6 are unchanged
+    result = rig_bake(ob, tmp_path)
+    after = _stamps(tmp_path)
+    changed = {n for n in after if after[n] != before[n]}
+    assert changed == {f"semm_disp_{f:04d}.exr" for f in range(7, 13)}, sorted(changed)
+    assert result["written"] == 6 and result["skipped"] == 6
+    for frame in (6, 9, 12):
+        assert np.array_equal(read_exr(frame_path(tmp_path, frame, "OPEN_EXR")), expected(ob, frame))
+
+
+def test_a_truncated_or_empty_frame_is_redone(animated_face, tmp_path):
+    ob = animated_face
+    rig_bake(ob, tmp_path, 1, 4)
+    frame_path(tmp_path, 2, "OPEN_EXR").write_bytes(b"")
+    data = frame_path(tmp_path, 3, "OPEN_EXR").read_bytes()
+    frame_path(tmp_path, 3, "OPEN_EXR").write_bytes(data[: len(data) // 2])
+    result = rig_bake(ob, tmp_path, 1, 4)
+    assert (result["written"], result["skipped"]) == (2, 2)
+    for frame in (2, 3):
+        assert np.array_equal(read_exr(frame_path(tmp_path, frame, "OPEN_EXR")), expected(ob, frame))
+
+
+def rig_bake(ob, directory, start=1, end=12):
+    from semm_blender.bake import bake_rig
+    return bake_rig(ob, str(directory), start, end, "OPEN_EXR", use_baked=False)
