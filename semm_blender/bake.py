@@ -11,6 +11,8 @@ import time
 
 import bpy
 
+from semm_model.errors import SEMMError
+
 from . import rig
 from .bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest, remove_stale_temporaries,
                          write_frame)
@@ -112,7 +114,7 @@ class SEMM_OT_bake(bpy.types.Operator):
             result = bake_rig(context.active_object, self.directory, self.frame_start, self.frame_end,
                               self.file_format, self.normals, self.overwrite, self.use_baked,
                               progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))))
-        except (rig.RigError, OSError) as exc:
+        except (SEMMError, OSError) as exc:  # a missing model or a corrupt code too: one sentence
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         finally:

@@ -6,6 +6,7 @@ Operators (`operators.py`) and the frame handler (`live.py`) are thin callers of
 from __future__ import annotations
 
 import base64
+import binascii
 import hashlib
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import bpy
 import numpy as np
 
 from semm_model.detail_maps import MAP_SIZE
-from semm_model.errors import SEMMError
+from semm_model.errors import InputError, SEMMError
 
 from .channel_mapping import ChannelSource, auto_mapping, expression_from_keys
 from .frame_cache import MapCache, cache_key
@@ -104,7 +105,11 @@ def identity(ob: bpy.types.Object):
     from semm_model.model import DetailCode
     if not ob.semm.identity_code:
         raise RigError(f"{ob.name} has no identity code; run Setup Rig (semm.setup_rig) again")
-    return DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code))
+    try:
+        return DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code, validate=True))
+    except (binascii.Error, ValueError, InputError) as exc:
+        raise RigError(f"{ob.name}'s stored identity code is corrupt ({exc}); run Setup Rig (semm.setup_rig) "
+                       "again") from None
 
 
 # ----------------------------------------------------------------------------- per frame

@@ -108,6 +108,15 @@ def test_bake_errors(animated_face, tmp_path):
         bpy.ops.semm.bake(directory=str(tmp_path), frame_start=5, frame_end=2)
 
 
+@pytest.mark.parametrize("corrupt", ["not base64 at all!", "U0VNTUNPREUB", "AAAA" * 40])
+def test_a_corrupt_stored_code_gives_one_sentence(animated_face, tmp_path, corrupt):
+    ob = animated_face
+    ob.semm.identity_code = corrupt
+    rig.CACHE.clear()
+    with pytest.raises(RuntimeError, match="stored identity code is corrupt.*run Setup Rig"):
+        bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=2)
+
+
 def test_command_line_bake_of_a_saved_file(animated_face, tmp_path):
     from semm_blender.cli import run
     path = tmp_path / "shot.blend"
