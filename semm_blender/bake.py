@@ -29,7 +29,7 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
         raise rig.RigError(f"unknown file format {file_format!r}; use OPEN_EXR or PNG16")
     if frame_end < frame_start:
         raise rig.RigError(f"frame_end {frame_end} is before frame_start {frame_start}")
-    directory = str(check_writable(bpy.path.abspath(directory)))
+    directory = str(check_writable(bake_folder(directory)))
     scene = bpy.context.scene
     frames = list(range(frame_start, frame_end + 1))
     remove_stale_temporaries(directory)
@@ -59,10 +59,27 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
     return {"written": written, "skipped": len(frames) - written, "seconds": time.perf_counter() - t0}
 
 
+def bake_folder(directory: str) -> str:
+    """The absolute bake folder: `//` paths relative to the saved .blend; never the working directory by
+    accident (an empty path, or `//` in a file never saved, is refused)."""
+    if not directory or not directory.strip():
+        raise rig.RigError("choose a folder to bake the frames into")
+    if directory.startswith("//") and not bpy.data.filepath:
+        raise rig.RigError(f"{directory} is relative to the .blend, which is not saved yet; save it first or "
+                           "choose an absolute folder")
+    return bpy.path.abspath(directory)
+
+
 def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, file_format: str) -> None:
-    """Point the rig's Image Texture nodes at the baked sequence and stop live updates."""
+    """Point the rig's Image Texture nodes at the baked sequence and stop live updates. In a saved .blend
+    the sequence is stored relative to it (`//...`), so the project can move and the farm can find it."""
     first = frame_path(directory, frame_start, file_format)
     image = bpy.data.images.load(str(first), check_existing=True)
+    if bpy.data.filepath:
+        try:
+            image.filepath = bpy.path.relpath(str(first))
+        except ValueError:  # another drive (Windows): no relative path exists
+            pass
     image.source = "SEQUENCE"
     image.colorspace_settings.name = "Non-Color"
     for mat in {m for m in ob.data.materials if m is not None}:
@@ -93,7 +110,8 @@ class SEMM_OT_bake(bpy.types.Operator):
     bl_label = "Bake Wrinkles"
     bl_options = {"REGISTER"}
 
-    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_bake/")
+    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_bake/",
+                                        options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     frame_start: bpy.props.IntProperty(name="Start", default=1)
     frame_end: bpy.props.IntProperty(name="End", default=250)
     file_format: bpy.props.EnumProperty(name="Format", default="OPEN_EXR", items=[

@@ -16,6 +16,7 @@ import numpy as np
 from semm_model.detail_maps import write_exr_channels
 
 from . import rig
+from .bake import bake_folder
 from .bake_files import check_writable
 
 EMISSION, TARGET = rig.MATERIAL_NODE_PREFIX + "UV bake emission", rig.MATERIAL_NODE_PREFIX + "UV bake target"
@@ -39,7 +40,7 @@ def bake_to_uv(ob: bpy.types.Object, uv_map: str, directory: str, frames: list[i
             if m.node_tree and m.node_tree.nodes.get(rig.MATERIAL_NODE_PREFIX + "Detail")]
     if not mats:
         raise rig.RigError(f"{ob.name}'s materials have no SEMM detail node; run semm.setup_rig again")
-    directory = check_writable(bpy.path.abspath(directory))
+    directory = check_writable(bake_folder(directory))
     scene = bpy.context.scene
     target = bpy.data.images.new(f"SEMM {uv_map} bake", size, size, alpha=False, float_buffer=True)
     target.colorspace_settings.name = "Non-Color"
@@ -119,7 +120,8 @@ class SEMM_OT_bake_to_uv(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     uv_map: bpy.props.StringProperty(name="UV map", default="UVMap")
-    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_uv_bake/")
+    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_uv_bake/",
+                                        options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     size: bpy.props.IntProperty(name="Size", default=1024, min=16, max=16384)
     margin: bpy.props.IntProperty(name="Margin", default=8, min=0, max=64, description="Pixels of padding")
     frame_start: bpy.props.IntProperty(name="Start", default=0, description="0 with End 0: the current frame")

@@ -76,7 +76,8 @@ def run(argv: list[str]) -> int:
         start = scene.frame_start if args.start is None else args.start
         end = scene.frame_end if args.end is None else args.end
         for ob in rigs:
-            out = Path(args.out) / ob.name if len(rigs) > 1 else Path(args.out)
+            out = Path(args.out).resolve()  # the shell's folder, not wherever the .blend is opened next
+            out = out / ob.name if len(rigs) > 1 else out
             result = bake_rig(ob, str(out), start, end, FORMAT_NAMES[args.format], args.normals,
                               args.overwrite, use_baked=args.save)
             print(f"semm bake: {ob.name}: {result['written']} frames written, {result['skipped']} already done "

@@ -233,3 +233,30 @@ def test_a_truncated_or_empty_frame_is_redone(animated_face, tmp_path):
 def rig_bake(ob, directory, start=1, end=12):
     from semm_blender.bake import bake_rig
     return bake_rig(ob, str(directory), start, end, "OPEN_EXR", use_baked=False)
+
+
+def test_a_saved_file_finds_its_frames_after_the_project_moves(animated_face, tmp_path):
+    import shutil
+
+    project = tmp_path / "project"
+    project.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(project / "shot.blend"))
+    assert bpy.ops.semm.bake(directory="//maps", frame_start=1, frame_end=2) == {"FINISHED"}
+    assert (project / "maps" / "semm_disp_0001.exr").is_file()
+    image = next(im for im in bpy.data.images if im.source == "SEQUENCE")
+    assert image.filepath.startswith("//"), image.filepath  # stored relative to the .blend
+    bpy.ops.wm.save_mainfile()
+    moved = tmp_path / "elsewhere"
+    shutil.move(str(project), str(moved))
+    bpy.ops.wm.open_mainfile(filepath=str(moved / "shot.blend"))
+    image = next(im for im in bpy.data.images if im.source == "SEQUENCE")
+    assert (moved / "maps" / "semm_disp_0001.exr").samefile(bpy.path.abspath(image.filepath))
+
+
+def test_no_bake_lands_in_the_working_directory_by_accident(animated_face, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(RuntimeError, match="choose a folder"):
+        bpy.ops.semm.bake(directory="", frame_start=1, frame_end=2)
+    with pytest.raises(RuntimeError, match="not saved yet"):
+        bpy.ops.semm.bake(directory="//maps", frame_start=1, frame_end=2)
+    assert not list(tmp_path.iterdir())
