@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from semm_model.detail_maps import atomic_write, check_map, read_map, write_exr_channels, write_map
-from semm_model.errors import SEMMError
+from semm_model.errors import InputError, SEMMError
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
@@ -102,7 +102,7 @@ def write_frame(directory, frame: int, displacement: np.ndarray, file_format: st
                 normals: bool = False, strength: float = 0.003) -> list[Path]:
     """Write one frame's displacement (model units) and optionally its normal map; returns the paths."""
     if file_format not in FORMATS:
-        raise ValueError(f"unknown bake format {file_format!r}; use one of {sorted(FORMATS)}")
+        raise InputError(f"unknown bake format {file_format!r}; use one of {sorted(FORMATS)}")
     path = frame_path(directory, frame, file_format)
     write_map(path, displacement)  # by extension: float32 EXR or 16-bit PNG, both atomic
     written = [path]

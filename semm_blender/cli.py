@@ -92,7 +92,9 @@ def run(argv: list[str]) -> int:
 
 def _import_capture(args) -> int:
     import bpy
+
     from .capture_import import import_capture
+    from .rig import RigError
 
     path = Path(args.file)
     if not path.is_file():
@@ -104,7 +106,7 @@ def _import_capture(args) -> int:
     rigged = [ob for ob in faces if ob.semm.is_rig]
     faces = rigged if len(rigged) == 1 else faces
     if len(faces) != 1:
-        raise ValueError(f"found {len(faces)} candidate faces; name one with --object")
+        raise RigError(f"found {len(faces)} candidate faces; name one with --object")
     gains = {}
     for item in args.channel_gain:
         name, _, value = item.partition("=")

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from semm_model.detail_maps import MAP_SIZE
+from semm_model.errors import DetailMapError
 
 # A segment whose length in the map exceeds its length on the surface by this factor (plus SEAM_SLACK_PX)
 # crosses a UV seam or leaves the face region: it is dropped rather than drawn across the frame.
@@ -124,15 +125,18 @@ def pack_lines(lines: np.ndarray) -> str:
     """A 256 x 256 line map as text (base64 of the packed bits, 11 kB) for a string property in the .blend."""
     lines = np.asarray(lines, bool)
     if lines.shape != (MAP_SIZE, MAP_SIZE):
-        raise ValueError(f"a line map is {MAP_SIZE} x {MAP_SIZE}, not {lines.shape}")
+        raise DetailMapError(f"a line map is {MAP_SIZE} x {MAP_SIZE}, not {lines.shape}")
     return base64.b64encode(np.packbits(lines).tobytes()).decode("ascii")
 
 
 def unpack_lines(text: str) -> np.ndarray:
     """The inverse of `pack_lines`."""
-    bits = np.frombuffer(base64.b64decode(text), np.uint8)
+    try:
+        bits = np.frombuffer(base64.b64decode(text, validate=True), np.uint8)
+    except ValueError:  # binascii.Error included
+        raise DetailMapError("a stored line map is not valid base64 text (the file is damaged)") from None
     if bits.size * 8 != MAP_SIZE * MAP_SIZE:
-        raise ValueError(f"a stored line map holds {bits.size * 8} bits, not {MAP_SIZE * MAP_SIZE}")
+        raise DetailMapError(f"a stored line map holds {bits.size * 8} bits, not {MAP_SIZE * MAP_SIZE}")
     return np.unpackbits(bits).astype(bool).reshape(MAP_SIZE, MAP_SIZE)
 
 
@@ -151,7 +155,7 @@ def lines_from_gray(gray: np.ndarray) -> np.ndarray:
     if g.ndim == 3:
         g = g[..., :3].mean(axis=2) if g.shape[2] >= 3 else g[..., 0]
     if g.ndim != 2 or g.size == 0:
-        raise ValueError(f"a line-map image must be a 2-D grey or colour image, not shape {np.shape(gray)}")
+        raise DetailMapError(f"a line-map image must be a 2-D grey or colour image, not shape {np.shape(gray)}")
     if g.shape != (MAP_SIZE, MAP_SIZE):
         g = cv2.resize(g, (MAP_SIZE, MAP_SIZE), interpolation=cv2.INTER_AREA)
     lo, hi = float(g.min()), float(g.max())

@@ -17,7 +17,7 @@ import numpy as np
 
 from semm_model.canonical_frame import (JAW, LANDMARK_TARGETS, ThinPlateSpline, canonical_uv, occluded,
                                          signed_area, untangle, vertex_normals)
-from semm_model.errors import SEMMError
+from semm_model.errors import InputError, SEMMError
 from semm_model.vocabulary import CHANNELS
 
 ASSETS_ENV = "SEMM_ASSETS"
@@ -85,7 +85,7 @@ def load_obj(path: Path) -> ObjMesh:
             elif tag == "f ":
                 corners = line[2:].split()
                 if len(corners) != 4:
-                    raise ValueError(f"{path}: face {len(faces) + 1} has {len(corners)} corners; only quads expected")
+                    raise InputError(f"{path}: face {len(faces) + 1} has {len(corners)} corners; only quads expected")
                 groups.setdefault(group, []).append(len(faces))
                 faces.append([int(x) for c in corners for x in c.split("/")[:2]])
             elif tag == "g ":
@@ -103,7 +103,7 @@ def load_target(path: Path, n_vertices: int) -> np.ndarray:
     out = np.zeros((n_vertices, 3))
     ids = data[:, 0].astype(np.int64)
     if len(ids) and (ids.min() < 0 or ids.max() >= n_vertices):
-        raise ValueError(f"{path}: vertex ids {ids.min()}..{ids.max()} do not fit a {n_vertices}-vertex mesh")
+        raise InputError(f"{path}: vertex ids {ids.min()}..{ids.max()} do not fit a {n_vertices}-vertex mesh")
     out[ids] = data[:, 1:]
     return out
 
@@ -374,7 +374,7 @@ def build(root: Path | None = None, landmarks: dict[str, int] | None = None, fix
     hv = v[base_ids]
     lm = {k: int(remap[i]) for k, i in landmarks.items()}
     if min(lm.values()) < 0:
-        raise ValueError(f"landmarks {[k for k, i in lm.items() if i < 0]} are not on the head")
+        raise InputError(f"landmarks {[k for k, i in lm.items() if i < 0]} are not on the head")
     ids = np.array(list(lm.values()))
     projected = project(hv, *cylinder(mesh))
     semm_uv = ThinPlateSpline(projected[ids], np.array([canonical_uv(k) for k in lm]))(projected)

@@ -17,7 +17,7 @@ import torch
 
 from .config import CONFIGS, ModelConfig
 from .detail_maps import honour_umask
-from .errors import CheckpointError
+from .errors import CheckpointError, InputError
 
 FORMAT = "semm-detail-model"
 FORMAT_VERSION = 1
@@ -78,7 +78,7 @@ def _load_safetensors(path: Path):
         if meta.get("format") != FORMAT:
             raise ValueError(f"format is {meta.get('format')!r}, expected {FORMAT!r}")
         config = ModelConfig.from_dict(meta["config"])
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, AttributeError, InputError) as exc:
         raise CheckpointError(f"{cfg_file}: not a valid model config ({exc})") from None
     return config, state, meta
 
@@ -151,7 +151,7 @@ def config_from_state_dict(state: dict[str, torch.Tensor], source: str | Path = 
             generator_head_channels=tuple(head), generator_up_channels=tuple(up),
             num_expression=texp_in - structure_numel, mapping_dim=mapping_dim, mapping_layers=mapping_layers,
             image_channels=image_channels, size=size, **disc)
-    except (ValueError, IndexError) as exc:
+    except (ValueError, IndexError, InputError) as exc:
         raise CheckpointError(f"{source}: parameter shapes fit no known SEMM architecture ({exc})") from None
     paper = CONFIGS["paper"]
     return paper if replace(config, name=paper.name) == paper else config

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
+from .errors import InputError
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -26,6 +28,26 @@ class ModelConfig:
     # model works in raw model units (1.0), ours in about unit variance, which trains far faster
     size: int = 256
 
+    def __post_init__(self) -> None:
+        """Every size a positive int (bools are not ints here), channel lists non-empty, io_scale positive."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "name":
+                ok = isinstance(value, str) and bool(value)
+            elif f.name == "io_scale":
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0
+            elif isinstance(f.default, tuple):
+                ok = (isinstance(value, tuple) and len(value) > 0
+                      and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in value))
+            else:
+                ok = isinstance(value, int) and not isinstance(value, bool) and value > 0
+            if not ok:
+                raise InputError(f"model config {f.name} = {value!r} is not valid: sizes are positive whole "
+                                 "numbers (lists of them for the channel lists)")
+        if self.size >> (len(self.encoder_channels) - 1) < 1:
+            raise InputError(f"model config: a {self.size} px map cannot go through {len(self.encoder_channels)} "
+                             "encoder stages")
+
     @property
     def structure_size(self) -> int:
         return self.size >> (len(self.encoder_channels) - 1)
@@ -40,10 +62,12 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "ModelConfig":
         """Build from a JSON dict; unknown keys are an error so that typos do not pass silently."""
+        if not isinstance(data, dict):
+            raise InputError(f"a model config is a JSON object of named sizes, not {type(data).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
-            raise ValueError(f"unknown config keys: {sorted(unknown)}")
+            raise InputError(f"unknown config keys: {sorted(unknown)}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
@@ -75,8 +99,8 @@ CONFIGS: dict[str, ModelConfig] = {
 
 
 def get_config(name: str) -> ModelConfig:
-    """A named config; raises ValueError listing the names there are."""
+    """A named config; raises InputError listing the names there are."""
     try:
         return CONFIGS[name]
-    except KeyError:
-        raise ValueError(f"unknown model config {name!r}; choose one of {sorted(CONFIGS)}") from None
+    except (KeyError, TypeError):
+        raise InputError(f"unknown model config {name!r}; choose one of {sorted(CONFIGS)}") from None

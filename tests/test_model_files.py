@@ -162,3 +162,25 @@ def test_written_files_honour_the_umask(tmp_path, small, umask):
         os.umask(old)
     for name in ("f.exr", "f.png", "m.safetensors", "m.json"):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o666 & ~umask, name
+
+
+@pytest.mark.parametrize("config", [[1, 2], "realtime", {"size": "big"}, {"encoder_channels": [8, -16]},
+                                    {"structure_channels": 0}, {"io_scale": True}, {"typo": 1}])
+def test_a_model_config_with_wrong_types_is_one_sentence(tmp_path, small, config):
+    path = small.save(tmp_path / "m.safetensors")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["config"] = config if not isinstance(config, dict) else {**meta["config"], **config}
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="not a valid model config"):
+        DetailModel.load(path)
+
+
+def test_an_unknown_config_name_is_one_sentence():
+    from semm_model import InputError, SEMMError
+    from semm_model.config import get_config
+    from semm_model.evaluate import load_model
+
+    with pytest.raises(InputError, match="choose one of"):
+        get_config("huge")
+    with pytest.raises(SEMMError, match="unknown model config 'huge'"):  # what evaluate --model reports
+        load_model("random:huge")

@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from semm_model.errors import DetailMapError
+
 from semm_blender.sketch_lines import (SurfaceStroke, apply_sketch, barycentric, draw_lines, erase_lines,
                                        kept_segments, lines_from_gray, pack_lines, pixels_per_unit,
                                        unpack_lines, uv_to_pixels)
@@ -84,9 +86,9 @@ def test_line_maps_pack_into_text_and_back():
     text = pack_lines(lines)
     assert isinstance(text, str) and len(text) < 12_000
     assert (unpack_lines(text) == lines).all()
-    with pytest.raises(ValueError, match="256 x 256"):
+    with pytest.raises(DetailMapError, match="256 x 256"):
         pack_lines(np.zeros((64, 64), bool))
-    with pytest.raises(ValueError, match="bits"):
+    with pytest.raises(DetailMapError, match="bits"):
         unpack_lines(pack_lines(lines)[:100])
 
 
@@ -100,5 +102,5 @@ def test_a_painted_image_becomes_centrelines_at_any_size_and_in_colour():
     assert lines[115, 125] or lines[114:117, 124:127].any()
     assert lines.sum() < 200  # thinned: about the stroke's 153 px length, not its area
     assert not lines_from_gray(np.zeros((256, 256))).any()
-    with pytest.raises(ValueError, match="2-D"):
+    with pytest.raises(DetailMapError, match="2-D"):
         lines_from_gray(np.zeros(10))
