@@ -162,7 +162,8 @@ def teacher_realism(real: dict, lpips) -> tuple[dict, dict]:
     neutrals = np.stack([real[(s, NEUTRAL)] for s in subjects])
     to_teacher = lpips.distance(np.repeat(neutrals, len(people), 0), np.tile(teacher[:, 0], (len(subjects), 1, 1)))
     to_teacher = np.asarray(to_teacher).reshape(len(subjects), len(people))
-    to_real = np.asarray(lpips.distance(np.repeat(neutrals, len(subjects), 0), np.tile(neutrals, (len(subjects), 1, 1))))
+    n = len(subjects)
+    to_real = np.asarray(lpips.distance(np.repeat(neutrals, n, 0), np.tile(neutrals, (n, 1, 1))))
     to_real = to_real.reshape(len(subjects), len(subjects)) + np.diag(np.full(len(subjects), np.inf))
     corr = {e: {} for e in names}
     ref = {e: {} for e in names}
@@ -206,7 +207,8 @@ def picture(path: Path, pictures: dict, old_age_map: np.ndarray) -> None:
         return img
 
     pairs = [np.hstack([tile(pictures["real_mean_change"][e], 0.04, "real " + e),
-                        tile(pictures["teacher_mean_change"][e], 0.04, "teacher")]) for e in pictures["real_mean_change"]]
+                        tile(pictures["teacher_mean_change"][e], 0.04, "teacher")])
+             for e in pictures["real_mean_change"]]
     pairs.append(np.hstack([tile(old_age_map, 0.25, "teacher age 70"), tile(np.zeros((256, 256)), 1, "")]))
     rows = [np.hstack(pairs[i:i + 4] + [np.zeros_like(pairs[0])] * (4 - len(pairs[i:i + 4])))
             for i in range(0, len(pairs), 4)]
@@ -264,7 +266,8 @@ def main(argv=None) -> int:
     old = P.render(fixed_identities(1)[0], np.zeros(51, np.float32), 70)[0]
     picture(args.out / "realism.png", pictures, old)
     print(f"{'figure':44s} {'teacher':>8s} {'reference':>9s}")
-    print(f"{'nearest-neighbour LPIPS (real neutral)':44s} {figures['nearest_lpips']:8.3f} {figures['nearest_real_lpips']:9.3f}")
+    print(f"{'nearest-neighbour LPIPS (real neutral)':44s} {figures['nearest_lpips']:8.3f} "
+          f"{figures['nearest_real_lpips']:9.3f}")
     print(f"{'change correlation (mean over 19 x subjects)':44s} {figures['teacher_change_correlation']:8.3f} "
           f"{figures['others_mean_change_correlation']:9.3f}")
     held = figures.get("held_out_per_expression", {})
@@ -272,7 +275,8 @@ def main(argv=None) -> int:
         print(f"{'  the same, each subject left out of the fit':44s} {figures['held_out_change_correlation']:8.3f}")
     for e, r in figures["per_expression"].items():
         print(f"  {e:42s} {r['teacher']:8.3f} {r['others_mean']:9.3f}" + (f" {held[e]:9.3f}" if held else ""))
-    print(f"render: median {figures['timing']['render_ms_median']:.2f} ms, p95 {figures['timing']['render_ms_p95']:.2f} ms")
+    timing = figures["timing"]
+    print(f"render: median {timing['render_ms_median']:.2f} ms, p95 {timing['render_ms_p95']:.2f} ms")
     print(f"wrote {args.out / 'realism.json'} and {args.out / 'realism.png'}")
     return 0
 

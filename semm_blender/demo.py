@@ -97,7 +97,8 @@ def add_eyes(ob) -> None:
     from .template_face import template
 
     materials = {}
-    for name, colour, roughness in (("SEMM sclera", (0.85, 0.82, 0.78, 1.0), 0.2), ("SEMM iris", (0.06, 0.035, 0.02, 1.0), 0.1)):
+    for name, colour, roughness in (("SEMM sclera", (0.85, 0.82, 0.78, 1.0), 0.2),
+                                    ("SEMM iris", (0.06, 0.035, 0.02, 1.0), 0.1)):
         mat = bpy.data.materials.new(name)
         if mat.node_tree is None:  # Blender 4.x; from 5.0 a material always has its node tree
             mat.use_nodes = True

@@ -14,7 +14,8 @@ import numpy as np
 
 
 def cache_key(identity: bytes, expression: np.ndarray, age: float) -> tuple:
-    """Hashable key of one frame's inputs: the identity (its code's bytes or their digest), rounded expression and age."""
+    """Hashable key of one frame's inputs: the identity (its code's bytes or their digest), the rounded
+    expression and age."""
     return identity, tuple(np.round(np.asarray(expression, np.float64), 3).tolist()), round(float(age), 2)
 
 

@@ -88,7 +88,8 @@ def change_correlation(prediction: np.ndarray, prediction_neutral: np.ndarray, t
     change (target - neutral) and the smoothed predicted change (prediction - prediction_neutral, both from
     one code). Using the model's own neutral means forgetting the input earns nothing."""
     face = (neutral != 0) & (target != 0)
-    return pearson(smoothed_change(target, neutral, face), smoothed_change(prediction, prediction_neutral, face), face)
+    real = smoothed_change(target, neutral, face)
+    return pearson(real, smoothed_change(prediction, prediction_neutral, face), face)
 
 
 def wrinkle_energy(displacement: np.ndarray, face: np.ndarray) -> float:

@@ -489,8 +489,9 @@ def _region_fields() -> dict[str, np.ndarray]:
                "cheeks": _soft_region((135, 62), (28, 26)) + _soft_region((135, 194), (28, 26)),
                "nose": _soft_region((95, MID_COL), (28, 12)), "chin": _soft_region((222, MID_COL), (20, 40))}
     total = sum(weights.values())
-    texture = sum(TEXTURE_REGION_STD[k] * w for k, w in weights.items()) + TEXTURE_REGION_STD["other"] * np.clip(1 - total, 0, 1)
-    texture = texture / np.maximum(total + np.clip(1 - total, 0, 1), 1e-6)
+    rest = np.clip(1 - total, 0, 1)
+    texture = sum(TEXTURE_REGION_STD[k] * w for k, w in weights.items()) + TEXTURE_REGION_STD["other"] * rest
+    texture = texture / np.maximum(total + rest, 1e-6)
     return {"brows": np.clip(brows, 0, 1), "beard": np.clip(beard, 0, 1), "pores": np.clip(pores, 0.2, 1.6),
             "texture": texture.astype(np.float32)}
 
