@@ -310,8 +310,12 @@ class Trainer:
         path = self.out / "train_state.pt"
         if not path.is_file():
             return False
-        state = torch.load(path, map_location=self.device, weights_only=True)
-        saved = TrainConfig(**state["train_config"])
+        try:
+            state = torch.load(path, map_location=self.device, weights_only=True)
+            saved = TrainConfig(**state["train_config"])
+        except Exception as exc:  # torch reports a truncated file in its own error types
+            raise SEMMError(f"{path} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0][:120]}); "
+                            "delete it to start afresh, or resume from a good copy") from None
         if saved.config != self.cfg.config:
             raise SEMMError(f"{path} trains config {saved.config!r}, not {self.cfg.config!r}; use another --out")
         self.net.load_state_dict(state["net"])

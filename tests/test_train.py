@@ -48,6 +48,16 @@ def test_distributed_data_parallel_with_one_process(tmp_path, monkeypatch):
     assert (tmp_path / "ddp" / "model.safetensors").is_file()
 
 
+def test_resuming_from_a_truncated_state_is_one_sentence(tmp_path, capsys):
+    assert main(ARGS + ["--out", str(tmp_path), "--steps", "2", "--w-adv", "0"]) == 0
+    state = tmp_path / "train_state.pt"
+    state.write_bytes(state.read_bytes()[:1000])
+    capsys.readouterr()
+    assert main(ARGS + ["--out", str(tmp_path), "--steps", "4", "--w-adv", "0", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "train_state.pt cannot be read" in err and "Traceback" not in err
+
+
 def test_bad_arguments_give_a_one_line_error(tmp_path, capsys):
     assert main(["--config", "huge", "--out", str(tmp_path)]) == 2
     assert "unknown model config 'huge'" in capsys.readouterr().err
