@@ -13,6 +13,7 @@ import copy
 import functools
 import os
 import struct
+import warnings
 import zlib
 from dataclasses import dataclass
 from importlib import resources
@@ -127,6 +128,7 @@ class DetailModel:
         self.config: ModelConfig = net.cfg
         self.info = dict(info or {})
         self.change_model = change_model
+        self._warned_range = False
         self._noise_layers = net.G.noise_layers()
         self.set_noise(self.default_noise(noise_seed))
 
@@ -275,6 +277,12 @@ class DetailModel:
             return self.decode(self.edit(code, expression, age)) - self.decode(code)
         e = (np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None
              else vocabulary.expression_vector(expression))
+        if e.min() < 0 or e.max() > 1:  # the change model is linear: -10 or 1e6 would extrapolate wildly
+            if not self._warned_range:
+                warnings.warn(f"expression values outside 0..1 (here {e.min():.3g} to {e.max():.3g}) are clamped "
+                              "to 0..1; check the shape keys and channel gains", stacklevel=2)
+                self._warned_range = True
+            e = np.clip(e, 0.0, 1.0)
         years = 0.0 if age is None else float(age) - code.age
         return self.change_model.predict(e, years, code.displacement, code.line_weight)
 

@@ -19,9 +19,17 @@ INSTALL = textwrap.dedent("""
     result = bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default",
                                                       enable_on_install=True)
     import semm_blender
+
+    def registered(name):  # hasattr(bpy.ops.semm, name) is true for any name
+        try:
+            getattr(bpy.ops.semm, name).get_rna_type()
+            return True
+        except (KeyError, AttributeError):
+            return False
+
     print("RESULT " + json.dumps({
         "result": sorted(result),
-        "operators": [name for name in ("setup_rig", "bake", "update") if hasattr(bpy.ops.semm, name)],
+        "operators": [name for name in ("setup_rig", "bake", "update", "no_such_op") if registered(name)],
         "module": semm_blender.__file__,
         "has_settings": hasattr(bpy.types.Object, "semm"),
     }))

@@ -112,3 +112,16 @@ def test_a_code_holding_nan_is_refused(bundled, face):
     code = DetailCode(np.zeros((8, 16, 16), np.float32), np.zeros(64, np.float32), bad, lines)
     with pytest.raises(InputError, match="NaN"):
         DetailCode.from_bytes(code.to_bytes())
+
+
+def test_expressions_outside_0_to_1_are_clamped_once_with_a_warning(face):
+    d, lines = face
+    model = DetailModel.load()  # its own instance: the warning is given once per model
+    code = model.encode(d, lines=lines)
+    with pytest.warns(UserWarning, match="clamped to 0..1"):
+        wild = model.frame(code, {"jawOpen": 1e6, "browInnerUp": -10})
+    assert np.array_equal(wild, model.frame(code, {"jawOpen": 1.0}))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.frame(code, {"jawOpen": 5.0})  # once is enough
