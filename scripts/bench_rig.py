@@ -1,8 +1,9 @@
-"""Benchmark the live rig: one frame change that misses the cache (edit + decode + image write), in Blender.
+"""Benchmark the live rig: one frame change that misses the cache (the frame's map + image write), in Blender.
 
-    .venv/bin/python scripts/bench_rig.py [--frames 40] [--model PATH] [--json OUT]
+    .venv/bin/python scripts/bench_rig.py [--frames 40] [--model PATH] [--load N] [--json OUT]
 
-Target on the 2-core dev machine: <= 20 ms per frame with the default model. Each timed frame has a new
+Targets on the 2-core dev machine: <= 20 ms per frame with the default model; <= 25 ms with one other busy
+process beside it (`--load 1` starts N processes that spin on a CPU core while it measures). Each timed frame has a new
 expression (a keyed ramp), so every frame misses the cache; a second pass over the same frames times hits.
 It also times `semm.sketch_apply` with one 40-point Draw stroke (surface lookup, rasterising, re-encoding,
 the new frame), which has no target but should feel immediate.
@@ -46,8 +47,19 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--model", help="model file (default: the bundled model)")
+    p.add_argument("--load", type=int, default=0, metavar="N", help="busy processes beside the benchmark")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
+    import subprocess
+    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(args.load, 0))]
+    try:
+        return _bench(args)
+    finally:
+        for proc in busy:
+            proc.kill()
+
+
+def _bench(args) -> int:
 
     import bpy
     import semm_blender
@@ -81,11 +93,11 @@ def main(argv=None) -> int:
     misses = timed_pass()
     hits = timed_pass()
     sketch = timed_sketches(bpy, ob, repeats=7)
-    result = {"model": rig._model.config.name, "frames": args.frames,
+    result = {"model": rig._model.config.name, "frames": args.frames, "load": args.load,
               "miss_ms_median": statistics.median(misses), "hit_ms_median": statistics.median(hits),
               "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits,
               "sketch_apply_ms_median": statistics.median(sketch)}
-    print(f"live rig ({result['model']} model): cache miss {result['miss_ms_median']:.1f} ms, "
+    print(f"live rig ({result['model']} model, {args.load} busy processes beside): cache miss {result['miss_ms_median']:.1f} ms, "
           f"hit {result['hit_ms_median']:.2f} ms per frame (median of {args.frames}); "
           f"sketch apply {result['sketch_apply_ms_median']:.0f} ms (median of {len(sketch)})")
     if args.json:
