@@ -35,7 +35,8 @@ sys.path.insert(0, str(REPO))
 
 from semm_model.data import procedural as P  # noqa: E402
 from semm_model.data.facescape import FaceScapeFolder  # noqa: E402
-from semm_model.evaluate import CHANGE_SIGMA, change_correlation, smoothed_change  # noqa: E402
+from semm_model.evaluate import (CHANGE_SIGMA, change_correlation, leave_one_out_change_correlation,  # noqa: E402
+                                 smoothed_change)
 from semm_model.vocabulary import KEY_EXPRESSIONS  # noqa: E402
 
 SHARED = REPO.parent / "shared" / "data"
@@ -55,6 +56,12 @@ def smooth(x: np.ndarray) -> np.ndarray:
     import cv2
 
     return cv2.GaussianBlur(x.astype(np.float32), (0, 0), CHANGE_SIGMA)
+
+
+def real_mean_change(real: dict, expression: str, subjects: list[str]) -> np.ndarray:
+    """The subjects' mean signed, smoothed real change (expression - neutral) over each one's face."""
+    return np.mean([smoothed_change(real[(s, expression)], real[(s, NEUTRAL)],
+                                    (real[(s, expression)] != 0) & (real[(s, NEUTRAL)] != 0)) for s in subjects], 0)
 
 
 def load_real(data: Path) -> dict:
@@ -105,8 +112,7 @@ def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
     rest = _ridge(bases[:, face], (neutrals.mean(0) - rest_of_teacher[0] / sharp)[face])
     response = []
     for k, e in enumerate(names[1:], 1):
-        real_change = np.mean([smoothed_change(real[(s, e)], real[(s, NEUTRAL)],
-                                               (real[(s, e)] != 0) & (real[(s, NEUTRAL)] != 0)) for s in subjects], 0)
+        real_change = real_mean_change(real, e, subjects)
         own = smooth(rest_of_teacher[k] - rest_of_teacher[0]) / sharp
         response.append(_ridge(smooth_bases[:, face], (real_change - own)[face]))
     return {"names": [n for n, *_ in P.anatomy_curves()], "expressions": names[1:], "rest": rest,
@@ -166,17 +172,13 @@ def teacher_realism(real: dict, lpips) -> tuple[dict, dict]:
     to_real = np.asarray(lpips.distance(np.repeat(neutrals, n, 0), np.tile(neutrals, (n, 1, 1))))
     to_real = to_real.reshape(len(subjects), len(subjects)) + np.diag(np.full(len(subjects), np.inf))
     corr = {e: {} for e in names}
-    ref = {e: {} for e in names}
     for s in subjects:
         n = real[(s, NEUTRAL)]
         for k, e in enumerate(names):
-            if (s, e) not in real:
-                continue
-            y = real[(s, e)]
-            corr[e][s] = change_correlation(mean_change[k], np.zeros_like(n), y, n)
-            others = [(real[(t, e)] - real[(t, NEUTRAL)]) * ((real[(t, e)] != 0) & (real[(t, NEUTRAL)] != 0))
-                      for t in subjects if t != s and (t, e) in real]
-            ref[e][s] = change_correlation(np.mean(others, 0), np.zeros_like(n), y, n)
+            if (s, e) in real:
+                corr[e][s] = change_correlation(mean_change[k], np.zeros_like(n), real[(s, e)], n)
+    by_subject = leave_one_out_change_correlation(real, subjects)
+    ref = {e: {s: by_subject[s][e] for s in subjects if e in by_subject[s]} for e in names}
     per_expression = {e: {"teacher": float(np.mean(list(corr[e].values()))),
                           "others_mean": float(np.mean(list(ref[e].values())))} for e in names}
     figures = {
@@ -188,11 +190,9 @@ def teacher_realism(real: dict, lpips) -> tuple[dict, dict]:
         "per_expression": per_expression,
         "identities": len(people), "age": FIT_AGE,
     }
-    real_mean = {e: np.mean([smoothed_change(real[(s, e)], real[(s, NEUTRAL)],
-                                             (real[(s, e)] != 0) & (real[(s, NEUTRAL)] != 0)) for s in subjects], 0)
-                 for e in names}
+    real_mean = {e: real_mean_change(real, e, subjects) for e in names}
     pictures = {"real_mean_change": real_mean, "teacher_mean_change": dict(zip(names, map(smooth, mean_change))),
-                "neutrals": neutrals, "nearest": teacher[to_teacher.argmin(1), 0], "teacher_old": None}
+                "neutrals": neutrals, "nearest": teacher[to_teacher.argmin(1), 0]}
     return figures, pictures
 
 

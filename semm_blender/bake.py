@@ -42,10 +42,10 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
     try:
         for i, frame in enumerate(frames):
             scene.frame_set(frame)
-            key, _ = rig.frame_inputs(ob)
-            digest = inputs_digest(model, key, file_format, normals, ob.semm.strength if normals else None)
+            inputs = rig.frame_inputs(ob)
+            digest = inputs_digest(model, inputs[0], file_format, normals, ob.semm.strength if normals else None)
             if overwrite or not manifest.is_current(frame, digest, file_format, normals):
-                write_frame(directory, frame, rig.current_map(ob), file_format, normals, ob.semm.strength)
+                write_frame(directory, frame, rig.current_map(ob, inputs), file_format, normals, ob.semm.strength)
                 manifest.record(frame, digest)
                 written += 1
                 print(f"SEMM bake {ob.name}: frame {frame} ({i + 1}/{len(frames)})", file=sys.stderr)

@@ -30,10 +30,10 @@ class Capture:
     def frames(self, frame_start: int, scene_fps: float, capture_fps: float | None = None) -> np.ndarray:
         """Scene frame of every sample. Time codes map through seconds; a stream without them maps one
         sample to one frame, or resamples from `capture_fps` when given."""
-        if self.times is not None:
-            return frame_start + (self.times - self.times[0]) * scene_fps
         if capture_fps is not None and not (np.isfinite(capture_fps) and capture_fps > 0):
             raise InputError(f"the capture's frame rate must be a positive number, not {capture_fps}")
+        if self.times is not None:
+            return frame_start + (self.times - self.times[0]) * scene_fps
         step = 1.0 if not capture_fps else scene_fps / capture_fps
         return frame_start + np.arange(len(self.expressions)) * step
 

@@ -38,8 +38,6 @@ def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = 
         if index is None:
             raise RigError(f"--channel-gain: {name!r} names no expression channel")
         per_channel[index] *= value
-    if fps is not None and not (np.isfinite(fps) and fps > 0):
-        raise RigError(f"the capture's frame rate must be a positive number of frames per second, not {fps}")
     scene = bpy.context.scene
     capture = read_capture(bpy.path.abspath(filepath), timecode_fps=fps or scene.render.fps)
     frames = capture.frames(frame_start, scene.render.fps / scene.render.fps_base, fps)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
+from collections import OrderedDict
 from pathlib import Path
 
 import bpy
@@ -101,15 +102,31 @@ def restore_previous_identity(ob: bpy.types.Object) -> None:
     s.identity_lines, s.identity_lines_previous = s.identity_lines_previous, s.identity_lines
 
 
-def identity(ob: bpy.types.Object):
+_DECODED: OrderedDict[bytes, object] = OrderedDict()  # code digest -> DetailCode, the few faces in use
+
+
+def code_digest(ob: bpy.types.Object) -> bytes:
+    """A short digest of the stored identity code (codes hold maps: 200 kB is too long to key on)."""
+    return hashlib.blake2b(ob.semm.identity_code.encode("ascii"), digest_size=16).digest()
+
+
+def identity(ob: bpy.types.Object, digest: bytes | None = None):
+    """The object's DetailCode, decoded once per stored code (base64, zlib and its line weight are not
+    redone on every frame)."""
     from semm_model.model import DetailCode
     if not ob.semm.identity_code:
         raise RigError(f"{ob.name} has no identity code; run Setup Rig (semm.setup_rig) again")
-    try:
-        return DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code, validate=True))
-    except (binascii.Error, ValueError, InputError) as exc:
-        raise RigError(f"{ob.name}'s stored identity code is corrupt ({exc}); run Setup Rig (semm.setup_rig) "
-                       "again") from None
+    digest = code_digest(ob) if digest is None else digest
+    if digest not in _DECODED:
+        try:
+            _DECODED[digest] = DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code, validate=True))
+        except (binascii.Error, ValueError, InputError) as exc:
+            raise RigError(f"{ob.name}'s stored identity code is corrupt ({exc}); run Setup Rig "
+                           "(semm.setup_rig) again") from None
+        while len(_DECODED) > 8:
+            _DECODED.popitem(last=False)
+    _DECODED.move_to_end(digest)
+    return _DECODED[digest]
 
 
 # ----------------------------------------------------------------------------- per frame
@@ -127,8 +144,7 @@ def frame_inputs(ob: bpy.types.Object) -> tuple[tuple, np.ndarray]:
     """What the current frame's map depends on besides the model: (a hashable key of the identity code's
     digest, the rounded expression and age; the expression itself)."""
     expression = expression_from_keys(mapping(ob), shape_key_values(ob))
-    code_digest = hashlib.blake2b(ob.semm.identity_code.encode("ascii"), digest_size=16).digest()  # codes hold maps
-    return cache_key(code_digest, expression, ob.semm.age), expression
+    return cache_key(code_digest(ob), expression, ob.semm.age), expression
 
 
 def model_id() -> str:
@@ -141,11 +157,12 @@ def model_id() -> str:
     return repr(sorted((k, str(v)) for k, v in info.items()))
 
 
-def current_map(ob: bpy.types.Object) -> np.ndarray:
-    """The detail map (256 x 256, model units) for the object's current shape keys and age; cached."""
-    key, expression = frame_inputs(ob)
+def current_map(ob: bpy.types.Object, inputs: tuple[tuple, np.ndarray] | None = None) -> np.ndarray:
+    """The detail map (256 x 256, model units) for the object's current shape keys and age; cached.
+    `inputs`: `frame_inputs(ob)` when the caller has them already."""
+    key, expression = frame_inputs(ob) if inputs is None else inputs
     m = model()
-    return CACHE.get(key, lambda: m.frame(identity(ob), expression=expression, age=ob.semm.age))
+    return CACHE.get(key, lambda: m.frame(identity(ob, key[0]), expression=expression, age=ob.semm.age))
 
 
 def write_image(image: bpy.types.Image, displacement: np.ndarray) -> None:

@@ -96,7 +96,7 @@ class ChangeModel:
             gains = np.asarray(tensors[PREFIX + "age_gains"], np.float32)
             return cls(np.asarray(tensors[PREFIX + "population"], np.float32),
                        np.asarray(tensors[PREFIX + "person"], np.float32),
-                       np.asarray(tensors.get(PREFIX + "detail", 0 * tensors[PREFIX + "person"]), np.float32),
+                       np.asarray(tensors[PREFIX + "detail"], np.float32),
                        np.asarray(tensors[PREFIX + "age_population"], np.float32), *map(float, gains[:2]))
         except (KeyError, IndexError) as exc:
             raise InputError(f"the model file's change model is incomplete ({exc})") from None

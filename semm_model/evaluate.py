@@ -312,15 +312,17 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
 def reference_change_correlation(data: FaceScapeFolder, ids: list[str]) -> dict[str, dict[str, float]]:
     """Per subject and key expression: the change correlation of the mean real change of the *other*
     subjects (what knowing only "where this expression changes faces" scores); needs two subjects or more."""
+    maps = {(s, e): data.displacement(s, e) for s in ids for e in data.expressions(s)}
+    return leave_one_out_change_correlation(maps, ids)
+
+
+def leave_one_out_change_correlation(maps: dict, ids: list[str]) -> dict[str, dict[str, float]]:
+    """`reference_change_correlation` on maps already read: {(subject, expression): map}."""
     changes = {}
-    for s in ids:
-        if NEUTRAL not in data.expressions(s):
-            continue
-        n = data.displacement(s, NEUTRAL)
-        for e in data.expressions(s):
-            if e != NEUTRAL:
-                y = data.displacement(s, e)
-                changes[(s, e)] = (y, n, (y - n) * ((y != 0) & (n != 0)))
+    for (s, e), y in maps.items():
+        n = maps.get((s, NEUTRAL))
+        if e != NEUTRAL and n is not None:
+            changes[(s, e)] = (y, n, (y - n) * ((y != 0) & (n != 0)))
     out: dict[str, dict[str, float]] = {s: {} for s in ids}
     for (s, e), (y, n, _) in changes.items():
         others = [c for (t, f), (_, _, c) in changes.items() if f == e and t != s]

@@ -28,7 +28,7 @@ from .change_model import PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, l
 from .checkpoints import load_checkpoint, save_checkpoint, select_weights
 from .config import ModelConfig, get_config
 from .detail_maps import check_line_map, check_map
-from .distance_field import LINE_VALUE, distance_field as make_distance_field
+from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
 from .errors import CheckpointError, DetailMapError, InputError
 from .networks import SEMM
 
@@ -57,10 +57,6 @@ class DetailCode:
     def line_weight(self) -> np.ndarray:
         """`change_model.line_weight` of the code's lines (computed once)."""
         return line_weight(self.lines)
-
-    def without_map(self) -> "DetailCode":
-        """The latent part alone (what `edit` returns: an edited code no longer shows the remembered map)."""
-        return DetailCode(self.structure, self.texture)
 
     def to_bytes(self) -> bytes:
         """Compact binary form: the code as float16 (4.2 kB for `realtime`), then, for a code that remembers
@@ -237,7 +233,7 @@ class DetailModel:
             lines = check_line_map(lines)
             df = make_distance_field(lines)
         if lines is None:  # a ready distance field: its line pixels
-            lines = df <= LINE_VALUE + 0.5 / 256 / 0.05 / 10
+            lines = lines_from_distance_field(df)
         x = torch.from_numpy(np.stack([df, d])[None]).float()
         structure, texture = self.net.E(x)
         return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy(), d.copy(), np.asarray(lines, bool),
@@ -254,7 +250,7 @@ class DetailModel:
     def edit(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> DetailCode:
         """Move a code to an expression (the 51-vector in FaceScape order, or a dict of channel names)
         and/or an age in years: expression alone applies T_exp, age alone T_age, both T_exp then T_age."""
-        structure, texture = self._code_tensors(code)  # the result is latent only: see DetailCode.without_map
+        structure, texture = self._code_tensors(code)  # the result is latent only: no remembered map
         if expression is not None:
             structure = self.net.TExp(structure, torch.from_numpy(self.expression_condition(expression))[None])
         if age is not None:

@@ -51,7 +51,7 @@ def test_noise_is_fixed_so_equal_inputs_give_equal_maps():
 
 def test_detail_code_is_compact_and_faithful(tmp_path, small):
     code = _some_code(small)
-    assert len(code.without_map().to_bytes()) < 1300  # the latent: 576 numbers as float16 plus a 17-byte header
+    assert len(DetailCode(code.structure, code.texture).to_bytes()) < 1300  # the latent: 576 numbers as float16 plus a 17-byte header
     data = code.to_bytes()
     assert len(data) < 300_000  # with the map it remembers (float32, exact) and its lines, compressed
     again = DetailCode.from_bytes(data)

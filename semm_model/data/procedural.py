@@ -140,8 +140,8 @@ class Element:
     `points` (N, 2) row/col polyline for lines (`width` = valley sigma in px); blobs give `points` (1, 2) centre
     and `radius` (r_rows, r_cols, angle). Depth: `sign * depth * (rest(age) + dyn * s(drive))` with
     rest(age) = rest_max * clip((age - onset) / 25, 0, 1) (+ `rest0` from birth) and s a smoothstep from
-    drive = `threshold` to `threshold + 0.5`. `kind` is "static" (editable wrinkle), "dynamic", "feature"
-    (anatomy) or "blob"; only lines (not blobs) appear in the line map.
+    drive = `threshold` to `threshold + 0.5`. `kind` is "static" (editable wrinkle), "dynamic" or "blob";
+    only lines (not blobs) appear in the line map. (The eyes, nose and lips are the shared anatomy library.)
     """
 
     kind: str
@@ -162,10 +162,8 @@ class Element:
     _template: tuple | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
-        if self.kind in ("feature", "blob") and self.drive == "none" and self.rest0 == 0 and self.rest_max == 0:
-            self.rest0 = 1.0  # static anatomy
-        if self.kind == "feature" and self.drive != "none" and self.rest0 == 0:
-            self.rest0 = 1.0
+        if self.kind == "blob" and self.drive == "none" and self.rest0 == 0 and self.rest_max == 0:
+            self.rest0 = 1.0  # a static blob is there from birth
 
     @property
     def is_line(self) -> bool:
@@ -387,18 +385,20 @@ def anatomy_curves() -> tuple[tuple[str, str, np.ndarray, float], ...]:
 
 @functools.lru_cache(maxsize=1)
 def _anatomy_copies() -> tuple[tuple[int, ...], ...]:
-    """Per base curve, the indices of its narrowest copies (one per offset) in `anatomy_curves()`."""
-    groups: dict[str, list[int]] = {}
-    for i, (name, _, _, w) in enumerate(anatomy_curves()):
-        if w == ANATOMY_WIDTHS[0]:
-            groups.setdefault(name.split("+")[0].split("-")[0], []).append(i)
-    return tuple(tuple(v) for v in groups.values())
+    """Per base curve, the indices of its narrowest copies (one per offset) in `anatomy_curves()`, which
+    lists every base curve's offsets in turn, each at every width."""
+    out, start, widths = [], 0, len(ANATOMY_WIDTHS)
+    for _, _, offsets in _anatomy_paths().values():
+        n = len(ANATOMY_OFFSETS) if offsets else 1
+        out.append(tuple(start + k * widths for k in range(n)))
+        start += n * widths
+    return tuple(out)
 
 
 @functools.lru_cache(maxsize=1)
 def _anatomy_templates() -> tuple:
     """Per anatomy curve: its unit-depth template (r0, c0, patch, centreline pixels, taper), built once."""
-    return tuple(_build_template(Element("feature", fam, "none", pts, width=w, depth=1.0, shoulder=0.0,
+    return tuple(_build_template(Element("static", fam, "none", pts, width=w, depth=1.0, shoulder=0.0,
                                          taper_power=0.3)) for _, fam, pts, w in anatomy_curves())
 
 
@@ -549,7 +549,6 @@ def _element_arrays(ident: Identity) -> dict[str, np.ndarray]:
         "dyn": np.array([e.dyn for e in els], np.float32),
         "thr": np.array([e.threshold for e in els], np.float32),
         "stretched": np.array([e.family in _STRETCHED for e in els], np.float32),
-        "feature": np.array([e.kind == "feature" for e in els], np.float32),
     }
 
 
@@ -785,7 +784,7 @@ def amplitudes(identity: Identity, expression: np.ndarray, age: float) -> np.nda
     a = float(np.clip(age, AGE_MIN, AGE_MAX))
     rest = c["rest0"] + c["rest_max"] * np.clip((a - c["onset"]) / 25.0, 0.0, 1.0)
     dyn = c["dyn"] * _smoothstep((drive - c["thr"]) / 0.5)
-    aging = 1.0 + 0.5 * np.clip((a - 25.0) / 45.0, 0.0, 1.0) * (1 - c["feature"])
+    aging = 1.0 + 0.5 * np.clip((a - 25.0) / 45.0, 0.0, 1.0)
     stretch = 1.0 - c["stretched"] * (0.6 * e[_ch("cheekPuff")] + 0.2 * e[_ch("jawOpen")])
     return (c["depth"] * (rest + dyn) * aging * stretch).astype(np.float32)
 
