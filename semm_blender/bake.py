@@ -11,9 +11,9 @@ import time
 
 import bpy
 
-from semm_model.errors import SEMMError
 
 from . import rig
+from .operators import ReportingOperator, needs_rig
 from .bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest, remove_stale_temporaries,
                          write_frame)
 
@@ -43,9 +43,9 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
         for i, frame in enumerate(frames):
             scene.frame_set(frame)
             inputs = rig.frame_inputs(ob)
-            digest = inputs_digest(model, inputs[0], file_format, normals, ob.semm.strength if normals else None)
+            digest = inputs_digest(model, inputs[0], file_format, normals, ob.semm.depth_mm if normals else None)
             if overwrite or not manifest.is_current(frame, digest, file_format, normals):
-                write_frame(directory, frame, rig.current_map(ob, inputs), file_format, normals, ob.semm.strength)
+                write_frame(directory, frame, rig.current_map(ob, inputs), file_format, normals, ob.semm.depth_mm)
                 manifest.record(frame, digest)
                 written += 1
                 print(f"SEMM bake {ob.name}: frame {frame} ({i + 1}/{len(frames)})", file=sys.stderr)
@@ -103,7 +103,7 @@ def use_live(ob) -> None:
     rig.update(ob)
 
 
-class SEMM_OT_bake(bpy.types.Operator):
+class SEMM_OT_bake(ReportingOperator, bpy.types.Operator):
     """Bake the wrinkle animation to an image sequence (resumes an interrupted bake)"""
 
     bl_idname = "semm.bake"
@@ -121,24 +121,18 @@ class SEMM_OT_bake(bpy.types.Operator):
     use_baked: bpy.props.BoolProperty(name="Use baked sequence", default=True,
                                       description="Switch the material to the baked frames afterwards")
 
-    @classmethod
-    def poll(cls, context):
-        return rig.is_rig(context.active_object)
+    poll = classmethod(needs_rig)
 
-    def execute(self, context):
+    def run(self, context, ob):
         wm = context.window_manager
         wm.progress_begin(0, 100)
         try:
-            result = bake_rig(context.active_object, self.directory, self.frame_start, self.frame_end,
+            result = bake_rig(ob, self.directory, self.frame_start, self.frame_end,
                               self.file_format, self.normals, self.overwrite, self.use_baked,
                               progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))))
-        except (SEMMError, OSError) as exc:  # a missing model or a corrupt code too: one sentence
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
         finally:
             wm.progress_end()
         self.report({"INFO"}, f"baked {result['written']} frames, skipped {result['skipped']} finished ones")
-        return {"FINISHED"}
 
 
 def register() -> None:

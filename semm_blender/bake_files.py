@@ -15,15 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from semm_model.detail_maps import atomic_write, check_map, read_map, write_exr_channels, write_map
+from semm_model.canonical_frame import frame_mm
+from semm_model.detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map,
+                                    write_exr_channels, write_map)
 from semm_model.errors import InputError, SEMMError
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
 NORMAL_PREFIX = "semm_normal_"
 MANIFEST = "semm_bake.json"
-# Scene units per texel of the canonical frame: the 256 px crop spans about 0.2 m of a real face.
-TEXEL_SIZE = 0.2 / 256
 
 
 def frame_path(directory: str | os.PathLike, frame: int, file_format: str, normal: bool = False) -> Path:
@@ -88,18 +88,19 @@ def remove_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
     return stale
 
 
-def normal_map(displacement: np.ndarray, strength: float, texel_size: float = TEXEL_SIZE) -> np.ndarray:
+def normal_map(displacement: np.ndarray, depth_mm: float = MM_PER_MODEL_UNIT) -> np.ndarray:
     """Tangent-space normal map (256, 256, 3) in [0, 1] (OpenGL convention, +Y up) of a displacement map
-    in model units shown at `strength` scene units per model unit."""
-    height = check_map(displacement).astype(np.float64) * strength
-    dy, dx = np.gradient(height, texel_size)  # rows grow downwards, so +v is -row
+    in model units shown `depth_mm` millimetres deep per unit, on an adult face (`frame_mm` across): in
+    millimetres on both axes, so the normals are the same on any head."""
+    height = check_map(displacement).astype(np.float64) * depth_mm
+    dy, dx = np.gradient(height, frame_mm() / MAP_SIZE)  # rows grow downwards, so +v is -row
     n = np.stack([-dx, dy, np.ones_like(height)], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     return (n * 0.5 + 0.5).astype(np.float32)
 
 
 def write_frame(directory, frame: int, displacement: np.ndarray, file_format: str,
-                normals: bool = False, strength: float = 0.003) -> list[Path]:
+                normals: bool = False, depth_mm: float = MM_PER_MODEL_UNIT) -> list[Path]:
     """Write one frame's displacement (model units) and optionally its normal map; returns the paths."""
     if file_format not in FORMATS:
         raise InputError(f"unknown bake format {file_format!r}; use one of {sorted(FORMATS)}")
@@ -108,7 +109,7 @@ def write_frame(directory, frame: int, displacement: np.ndarray, file_format: st
     written = [path]
     if normals:
         n_path = frame_path(directory, frame, file_format, normal=True)
-        _write_rgb(n_path, normal_map(displacement, strength), file_format)
+        _write_rgb(n_path, normal_map(displacement, depth_mm), file_format)
         written.append(n_path)
     return written
 

@@ -16,6 +16,7 @@ import numpy as np
 from semm_model.detail_maps import write_exr_channels
 
 from . import rig
+from .operators import ReportingOperator, needs_rig
 from .bake import bake_folder
 from .bake_files import check_writable
 
@@ -112,7 +113,7 @@ def _restore(scene, ob, mats, saved: dict) -> None:
     bpy.context.view_layer.objects.active = saved["active"]
 
 
-class SEMM_OT_bake_to_uv(bpy.types.Operator):
+class SEMM_OT_bake_to_uv(ReportingOperator, bpy.types.Operator):
     """Bake the wrinkle map into one of the mesh's own UV layouts (EXR per frame), for game engines"""
 
     bl_idname = "semm.bake_to_uv"
@@ -127,30 +128,25 @@ class SEMM_OT_bake_to_uv(bpy.types.Operator):
     frame_start: bpy.props.IntProperty(name="Start", default=0, description="0 with End 0: the current frame")
     frame_end: bpy.props.IntProperty(name="End", default=0)
 
-    @classmethod
-    def poll(cls, context):
-        return rig.is_rig(context.active_object)
+    poll = classmethod(needs_rig)
 
-    def execute(self, context):
-        ob, wm = context.active_object, context.window_manager
+    def run(self, context, ob):
+        wm = context.window_manager
         if self.frame_start == 0 and self.frame_end == 0:
             frames = [context.scene.frame_current]
         elif self.frame_end < self.frame_start:
-            self.report({"ERROR"}, f"End {self.frame_end} is before Start {self.frame_start}")
-            return {"CANCELLED"}
+            raise rig.RigError(f"End {self.frame_end} is before Start {self.frame_start}; swap them")
         else:
             frames = list(range(self.frame_start, self.frame_end + 1))
         wm.progress_begin(0, 100)
         try:
             paths = bake_to_uv(ob, self.uv_map, self.directory, frames, self.size, self.margin,
                                progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))))
-        except (rig.RigError, OSError, RuntimeError) as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        except RuntimeError as exc:  # Blender's own bake
+            raise rig.RigError(f"Blender's bake failed: {str(exc).strip()}") from None
         finally:
             wm.progress_end()
         self.report({"INFO"}, f"baked {len(paths)} frame(s) into {self.uv_map}: {paths[0].parent}")
-        return {"FINISHED"}
 
 
 def register() -> None:

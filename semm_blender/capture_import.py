@@ -11,12 +11,12 @@ from typing import Mapping
 import bpy
 import numpy as np
 
-from semm_model.errors import SEMMError
 from semm_model.vocabulary import channel_index
 
 from .capture import read_capture
 from .channel_mapping import auto_mapping
 from .rig import RigError, mapping
+from .operators import ReportingOperator
 
 
 def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = None, gain: float = 1.0,
@@ -68,12 +68,11 @@ def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = 
     return {"frames": n, "curves": curves, "first": int(frames[0]), "last": last, "problems": capture.problems}
 
 
-class SEMM_OT_import_capture(bpy.types.Operator):
+class SEMM_OT_import_capture(ReportingOperator, bpy.types.Operator):
     """Import a FaceShift stream or a Live Link Face CSV as shape-key keyframes on the active face"""
 
     bl_idname = "semm.import_capture"
     bl_label = "Import Facial Capture"
-    bl_options = {"REGISTER", "UNDO"}
 
     filepath: bpy.props.StringProperty(subtype="FILE_PATH")
     filter_glob: bpy.props.StringProperty(default="*.txt;*.csv;*.fs", options={"HIDDEN"})
@@ -87,17 +86,12 @@ class SEMM_OT_import_capture(bpy.types.Operator):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
-    def execute(self, context):
-        try:
-            r = import_capture(context.active_object, self.filepath, self.frame_start, self.fps or None, self.gain)
-        except SEMMError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+    def run(self, context, ob):
+        r = import_capture(ob, self.filepath, self.frame_start, self.fps or None, self.gain)
         for problem in r["problems"][:5]:
             self.report({"WARNING"}, problem)
         self.report({"INFO"}, f"keyed {r['frames']} frames on {r['curves']} shape keys (frames {r['first']}-{r['last']})"
                     + (f", skipped {len(r['problems'])} bad lines" if r["problems"] else ""))
-        return {"FINISHED"}
 
 
 def register() -> None:

@@ -159,15 +159,14 @@ def run(out: Path, size: int = 320, samples: int = 16) -> dict:
     stage(scene, ob, size, samples)
     bake = bake_rig(ob, str(out / "maps"), 1, FRAMES, "OPEN_EXR", normals=False, overwrite=True)
     renders = []
-    strength = ob.semm.strength
     for frame in RENDER_FRAMES:
         scene.frame_set(frame)
-        for label, s in (("with", strength), ("without", 0.0)):
-            set_strength(ob, s)
+        for label, strength in (("with", None), ("without", 0.0)):
+            rig.apply_strength(ob, strength)
             scene.render.filepath = str(out / f"render_{frame:02d}_{label}.png")
             bpy.ops.render.render(write_still=True)
             renders.append(scene.render.filepath)
-        set_strength(ob, strength)
+        rig.apply_strength(ob)
     sheet = contact_sheet(out)
     bpy.ops.wm.save_as_mainfile(filepath=str(out / "demo.blend"))
     report = {"frames": FRAMES, "bake": bake, "renders": renders, "contact_sheet": str(sheet),
@@ -192,16 +191,6 @@ def sketch_wrinkles(ob) -> None:
         add_stroke(ob.semm.sketch_object, layer, points_on_face(ob, depsgraph, xy))
     bpy.ops.semm.sketch_apply()
     bpy.context.view_layer.objects.active = ob
-
-
-def set_strength(ob, strength: float) -> None:
-    from . import rig
-    for mat in {m for m in ob.data.materials if m is not None}:
-        nodes = mat.node_tree.nodes
-        for name, socket in (("Displacement", "Scale"), ("Bump", "Distance")):
-            node = nodes.get(rig.MATERIAL_NODE_PREFIX + name)
-            if node is not None:
-                node.inputs[socket].default_value = strength
 
 
 def contact_sheet(out: Path) -> Path:

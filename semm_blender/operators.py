@@ -10,8 +10,9 @@ from . import rig
 
 
 class ReportingOperator:
-    """Mixin for operators whose work is `run(context, target)`: a library error becomes an error report and
-    CANCELLED. `target` is the active object unless a subclass says otherwise."""
+    """Mixin for every SEMM operator: its work is `run(context, target)`, which may report warnings and returns
+    nothing or the operator's result set. A library error (`SEMMError`) or a file error becomes one error
+    report and CANCELLED, never a traceback. `target` is the active object unless a subclass says otherwise."""
 
     bl_options = {"REGISTER", "UNDO"}
 
@@ -20,62 +21,54 @@ class ReportingOperator:
 
     def execute(self, context):
         try:
-            return self.run(context, self.target(context))
+            return self.run(context, self.target(context)) or {"FINISHED"}
         except SEMMError as exc:
             self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        except OSError as exc:  # a folder that cannot be written, a disk that is full
+            self.report({"ERROR"}, f"{exc.strerror or exc}: {exc.filename or ''}; check the path and its permissions")
+        return {"CANCELLED"}
 
 
-class SEMM_OT_setup_rig(bpy.types.Operator):
+def needs_rig(cls, context) -> bool:
+    """The poll of operators that work on a rig: false, with a message saying what to do, for anything else."""
+    if rig.is_rig(context.active_object):
+        return True
+    cls.poll_message_set("select a face set up as a wrinkle rig (Setup Wrinkle Rig) first")
+    return False
+
+
+class SEMM_OT_setup_rig(ReportingOperator, bpy.types.Operator):
     """Make the active mesh a wrinkle rig: detail image, material, channel mapping and identity"""
 
     bl_idname = "semm.setup_rig"
     bl_label = "Setup Wrinkle Rig"
-    bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context):
-        try:
-            warnings = rig.setup(context.active_object)
-        except SEMMError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        for w in warnings:
+    def run(self, context, ob):
+        for w in rig.setup(ob):
             self.report({"WARNING"}, w)
-        self.report({"INFO"}, f"{context.active_object.name}: wrinkle rig ready")
-        return {"FINISHED"}
+        self.report({"INFO"}, f"{ob.name}: wrinkle rig ready")
 
 
-class SEMM_OT_update(bpy.types.Operator):
+class SEMM_OT_update(ReportingOperator, bpy.types.Operator):
     """Recompute the active rig's wrinkle map now (re-encodes the identity when asked)"""
 
     bl_idname = "semm.update"
     bl_label = "Update Wrinkles"
-    bl_options = {"REGISTER", "UNDO"}
 
     reencode: bpy.props.BoolProperty(name="Re-encode identity", default=False)
+    poll = classmethod(needs_rig)
 
-    @classmethod
-    def poll(cls, context):
-        return rig.is_rig(context.active_object)
-
-    def execute(self, context):
-        ob = context.active_object
-        try:
-            if self.reencode:
-                rig.encode_identity(ob)
-            rig.update(ob)
-        except SEMMError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        return {"FINISHED"}
+    def run(self, context, ob):
+        if self.reencode:
+            rig.encode_identity(ob)
+        rig.update(ob)
 
 
-class SEMM_OT_identity_from_scan(bpy.types.Operator):
+class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
     """Turn a detailed head scan into the active rig's identity (its displacement map in the canonical frame)"""
 
     bl_idname = "semm.identity_from_scan"
     bl_label = "Identity from Scan"
-    bl_options = {"REGISTER", "UNDO"}
 
     filepath: bpy.props.StringProperty(name="Scan", subtype="FILE_PATH", description="OBJ, PLY or GLB")
     landmarks: bpy.props.StringProperty(name="Landmarks", subtype="FILE_PATH",
@@ -85,35 +78,26 @@ class SEMM_OT_identity_from_scan(bpy.types.Operator):
     mm_per_unit: bpy.props.FloatProperty(name="mm per scan unit", default=0.0, min=0.0,
                                          description="0: from the eye-corner distance")
 
-    @classmethod
-    def poll(cls, context):
-        return rig.is_rig(context.active_object)
+    poll = classmethod(needs_rig)
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
         return {"RUNNING_MODAL"}
 
-    def execute(self, context):
+    def run(self, context, ob):
         from pathlib import Path
 
         from semm_model.canonical_frame import read_landmark_file
         from semm_model.detail_maps import write_map
         from semm_model.scan import scan_to_displacement
-        ob = context.active_object
         scan = Path(bpy.path.abspath(self.filepath))
         out = Path(bpy.path.abspath(self.output)) if self.output else scan.with_name(scan.stem + "_detail.exr")
-        try:
-            marks = read_landmark_file(bpy.path.abspath(self.landmarks))
-            d = scan_to_displacement(scan, marks, self.mm_per_unit or None)
-            write_map(out, d)
-            ob.semm.identity_source, ob.semm.identity_file = "FILE", str(out)
-            rig.encode_identity(ob)
-            rig.update(ob)
-        except (SEMMError, OSError) as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+        marks = read_landmark_file(bpy.path.abspath(self.landmarks))
+        write_map(out, scan_to_displacement(scan, marks, self.mm_per_unit or None))
+        ob.semm.identity_source, ob.semm.identity_file = "FILE", str(out)
+        rig.encode_identity(ob)
+        rig.update(ob)
         self.report({"INFO"}, f"{ob.name}: identity from {scan.name} (map written to {out})")
-        return {"FINISHED"}
 
 
 CLASSES = (SEMM_OT_setup_rig, SEMM_OT_update, SEMM_OT_identity_from_scan)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import bpy
 
+from semm_model.canonical_frame import EYE_CORNERS_MM
+
 
 class SEMM_PT_rig(bpy.types.Panel):
     bl_label = "Wrinkle Rig"
@@ -35,7 +37,9 @@ class SEMM_PT_rig(bpy.types.Panel):
         row.prop(s, "live")
         row.operator("semm.update", text="Update")
         layout.prop(s, "age")
-        layout.prop(s, "strength")
+        layout.prop(s, "depth_mm", text="Depth (mm per unit)")
+        size = f"eyes {EYE_CORNERS_MM * s.units_per_mm:.4g} mesh units apart" if s.units_per_mm else "size not measured"
+        layout.label(text=f"Deep wrinkle: {0.2 * s.depth_mm:.2f} mm ({size})")
         box = layout.box()
         box.prop(s, "identity_source")
         if s.identity_source == "FILE":

@@ -6,9 +6,19 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
 
-# Scene units per model unit. FaceScape maps are in millimetre-scale units of a real head: a deep wrinkle
-# is about 0.2 model units and about 0.6 mm deep, so 3 mm per unit looks right on a head in metres.
-DEFAULT_STRENGTH = 0.003
+from semm_model.detail_maps import MM_PER_MODEL_UNIT
+
+METRES = 0.001  # mesh units per millimetre assumed for a rig whose face was never measured (older files)
+
+
+def strength(s: "SEMMSettings") -> float:
+    """Mesh units of displacement per model unit: Depth times the face's measured mesh units per millimetre."""
+    return s.depth_mm * (s.units_per_mm or METRES)
+
+
+def _depth_changed(s, context) -> None:
+    from . import rig
+    rig.apply_strength(s.id_data)
 
 
 class SEMMChannel(bpy.types.PropertyGroup):
@@ -16,7 +26,7 @@ class SEMMChannel(bpy.types.PropertyGroup):
 
     index: IntProperty(name="Channel", min=0, max=50)
     shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged")
-    gain: FloatProperty(name="Gain", default=1.0, min=0.0, soft_max=2.0,
+    gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=4.0, soft_max=2.0,
                         description="Multiplies the key value (captures are often over- or under-driven)")
 
 
@@ -25,8 +35,14 @@ class SEMMSettings(bpy.types.PropertyGroup):
     live: BoolProperty(name="Live", default=True, description="Update the wrinkle map on every frame change")
     age: FloatProperty(name="Age", default=30.0, min=0.0, max=120.0, soft_min=16.0, soft_max=80.0,
                        description="Age in years; keyframe it to age the face over a shot")
-    strength: FloatProperty(name="Strength", default=DEFAULT_STRENGTH, min=0.0, soft_max=0.02, precision=4,
-                            description="Scene units of displacement per model unit")
+    depth_mm: FloatProperty(name="Depth", default=MM_PER_MODEL_UNIT, min=0.0, soft_max=10.0, precision=2,
+                            update=_depth_changed,
+                            description="Millimetres of displacement per model unit (a deep wrinkle is about 0.2 "
+                                        "units), the same on any head whatever its units or scale")
+    units_per_mm: FloatProperty(name="Mesh units per mm", default=0.0, min=0.0, options={"HIDDEN"},
+                                description="The face's size measured at setup between its eye corners (0: unknown)")
+    strength: FloatProperty(name="Strength", get=strength, precision=6,
+                            description="Mesh units of displacement per model unit (from Depth and the face's size)")
     identity_source: EnumProperty(name="Identity", default="GENERATED", items=[
         ("GENERATED", "Generated", "A procedural identity from an age and a seed"),
         ("FILE", "Map file", "A displacement map in the canonical frame (16-bit PNG or EXR)")])

@@ -209,9 +209,15 @@ def setup(ob: bpy.types.Object) -> list[str]:
     matched = sum(1 for c in s.channels if c.shape_keys)
     if names and matched == 0:
         warnings.append("no shape key name matched an expression channel; map them by hand in the panel")
+    try:
+        s.units_per_mm = measure_face(ob)
+    except SEMMError as exc:
+        s.units_per_mm = 0.0
+        warnings.append(f"{exc}; until then the wrinkle depth assumes a head modelled in metres")
     encode_identity(ob)
     s.image = map_image(f"SEMM detail {ob.name}", float_buffer=True)
-    _material(ob, s.image, s.strength)
+    _material(ob, s.image)
+    apply_strength(ob)
     s.is_rig = True
     update(ob)
     return warnings
@@ -231,7 +237,32 @@ def map_image(name: str, float_buffer: bool) -> bpy.types.Image:
     return image
 
 
-def _material(ob, image, strength: float) -> None:
+def measure_face(ob: bpy.types.Object) -> float:
+    """The face's mesh units per millimetre, from where its SEMM layout puts the eye corners (see
+    `canonical_frame.units_per_mm`)."""
+    from semm_model.canonical_frame import units_per_mm
+    me = ob.data
+    me.calc_loop_triangles()
+    loops = read_array(me.loop_triangles, "loops", np.int32, 3)
+    uv = read_array(me.uv_layers[UV_LAYER].uv, "vector", np.float32, 2)
+    corner = read_array(me.loops, "vertex_index", np.int32, 1)[:, 0]
+    return units_per_mm(uv[loops], read_array(me.vertices, "co", np.float32, 3)[corner[loops]])
+
+
+def apply_strength(ob: bpy.types.Object, strength: float | None = None) -> None:
+    """Set the material's displacement (object space) and bump (world space) to `strength` mesh units per
+    model unit (default: the rig's own), so the wrinkles keep their depth in millimetres at any object scale."""
+    strength = ob.semm.strength if strength is None else strength
+    world = float(np.mean([abs(x) for x in ob.matrix_world.to_scale()]))
+    for mat in {m for m in ob.data.materials if m is not None}:
+        nodes = mat.node_tree.nodes
+        for name, socket, value in (("Displacement", "Scale", strength), ("Bump", "Distance", strength * world)):
+            node = nodes.get(MATERIAL_NODE_PREFIX + name)
+            if node is not None:
+                node.inputs[socket].default_value = value
+
+
+def _material(ob, image) -> None:
     """Image Texture on the SEMM UV -> Displacement (Cycles) and Bump (EEVEE, viewport), in every slot."""
     if not ob.data.materials:
         ob.data.materials.append(bpy.data.materials.new(f"{ob.name} skin"))
@@ -249,12 +280,11 @@ def _material(ob, image, strength: float) -> None:
         height = _edge_fade(nt, uv, tex)
         disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
         disp.inputs["Midlevel"].default_value = 0.0
-        disp.inputs["Scale"].default_value = strength
+        disp.space = "OBJECT"
         nt.links.new(height, disp.inputs["Height"])
         nt.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
         if bsdf is not None:
             bump = _node(nt, "ShaderNodeBump", "Bump", (-300, -150))
-            bump.inputs["Distance"].default_value = strength
             nt.links.new(height, bump.inputs["Height"])
             nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
         mat.displacement_method = "BOTH"

@@ -5,10 +5,10 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from semm_model.errors import SEMMError
 
 from . import template_face
 from .rig import UV_LAYER
+from .operators import ReportingOperator
 
 OBJECT_NAME = "SEMM Template Face"
 MESH_UV = "UVMap"
@@ -49,26 +49,23 @@ def add_template_face(context: bpy.types.Context) -> bpy.types.Object:
     return ob
 
 
-class SEMM_OT_add_template_face(bpy.types.Operator):
+class SEMM_OT_add_template_face(ReportingOperator, bpy.types.Operator):
     """Add a CC0 template head (MakeHuman base mesh, Face Units ARKit shape keys) with a SEMM UV layer"""
 
     bl_idname = "semm.add_template_face"
     bl_label = "SEMM Template Face"
-    bl_options = {"REGISTER", "UNDO"}
 
     @classmethod
     def poll(cls, context):
-        return context.mode == "OBJECT"
+        if context.mode == "OBJECT":
+            return True
+        cls.poll_message_set("switch to Object Mode to add the template face")
+        return False
 
-    def execute(self, context):
-        try:
-            ob = add_template_face(context)
-        except SEMMError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+    def run(self, context, _active):
+        ob = add_template_face(context)
         self.report({"INFO"}, f"{ob.name}: {len(ob.data.vertices)} vertices, "
                               f"{len(ob.data.shape_keys.key_blocks) - 1} ARKit shape keys; run Setup Wrinkle Rig")
-        return {"FINISHED"}
 
 
 def _menu(self, context):

@@ -36,6 +36,7 @@ REQUIRED_LANDMARKS: dict[str, str] = {
     "45": "left eye, outer corner", "30": "nose tip", "48": "mouth, right corner", "54": "mouth, left corner",
     "19": "right brow, middle", "24": "left brow, middle", "8": "chin"}
 INNER_LIPS = tuple(str(i) for i in range(60, 68))  # open and closed mouths put these far from the mean face's
+EYE_CORNERS_MM = 90.0  # an adult's outer eye-corner distance (36 to 45): the ruler for faces of unknown units
 
 
 class LandmarkError(SEMMError):
@@ -51,6 +52,48 @@ def canonical_uv(name: str) -> np.ndarray:
         return LANDMARKS_UV[int(name)]
     raise LandmarkError(f"landmark {name!r} has no canonical position; use an iBUG-68 number (0-67, except the "
                         "ear-level jaw points 0, 1, 14, 15, 16) or one of " + ", ".join(sorted(LANDMARK_TARGETS)))
+
+
+def frame_mm() -> float:
+    """The canonical frame's width on an adult face in millimetres (about 214): its eye corners are 90 mm apart."""
+    return EYE_CORNERS_MM / float(np.linalg.norm(canonical_uv("45") - canonical_uv("36")))
+
+
+def surface_point(corner_uv: np.ndarray, corner_points: np.ndarray, target) -> np.ndarray | None:
+    """The mesh point laid out at canonical (u, v) `target`: `corner_uv` (T, 3, 2) and `corner_points` (T, 3, 3)
+    are each triangle's corners in the frame and in space; None when no triangle covers `target`. A frontal
+    layout also covers `target` with the back of the head and the eye sockets: the front-most hit along the
+    layout's viewing direction wins (each normal, flipped where the layout flips the triangle, points there)."""
+    uv, points = np.asarray(corner_uv, np.float64), np.asarray(corner_points, np.float64)
+    a, b, c = uv[:, 0], uv[:, 1], uv[:, 2]
+    t = np.asarray(target, np.float64)
+    den = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    ok = np.abs(den) > 1e-15
+    den = np.where(ok, den, 1.0)
+    w1 = ((t[0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (t[1] - a[:, 1])) / den
+    w2 = ((b[:, 0] - a[:, 0]) * (t[1] - a[:, 1]) - (t[0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / den
+    w = np.stack([1 - w1 - w2, w1, w2], axis=1)
+    inside = np.flatnonzero(ok & (w >= -1e-4).all(1))  # float32 layouts put a landmark on its vertex only to ~1e-5
+    if not len(inside):
+        return None
+    normals = np.cross(points[:, 1] - points[:, 0], points[:, 2] - points[:, 0]) * np.sign(den)[:, None]
+    forward = normals[ok & ((uv >= 0) & (uv <= 1)).all((1, 2))].sum(0)
+    hits = np.einsum("tk,tkd->td", w[inside], points[inside])
+    return hits[np.argmax(hits @ forward)]
+
+
+def units_per_mm(corner_uv: np.ndarray, corner_points: np.ndarray) -> float:
+    """A face's mesh units per millimetre, measured between the points its layout puts at the canonical outer
+    eye corners (an adult's are EYE_CORNERS_MM apart), so any head, in any units, gets the same wrinkle depth.
+    Raises LandmarkError when the layout does not cover both corners."""
+    ends = [surface_point(corner_uv, corner_points, canonical_uv(k)) for k in ("36", "45")]
+    if any(e is None for e in ends):
+        raise LandmarkError("the face's SEMM layout does not cover its eye corners, so its size cannot be measured; "
+                            "rebuild the layout from the face's landmarks (semm.make_semm_uv)")
+    distance = float(np.linalg.norm(ends[1] - ends[0]))
+    if not np.isfinite(distance) or distance <= 0:
+        raise LandmarkError("the face's eye corners sit on one point in space; rebuild the layout from its landmarks")
+    return distance / EYE_CORNERS_MM
 
 
 def face_frame(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, float]:

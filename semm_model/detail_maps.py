@@ -16,6 +16,7 @@ from .errors import DetailMapError
 
 MAP_SIZE = 256
 PNG_NEUTRAL = 32768
+MM_PER_MODEL_UNIT = 3.0  # FaceScape's maps: a deep wrinkle of about 0.6 mm is about 0.2 model units
 
 
 def check_map(array, name: str = "displacement map", size: int = MAP_SIZE) -> np.ndarray:

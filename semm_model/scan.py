@@ -18,13 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .canonical_frame import LandmarkError, fit_canonical_uv, read_landmark_file
-from .detail_maps import MAP_SIZE, write_map
+from .canonical_frame import EYE_CORNERS_MM, LandmarkError, fit_canonical_uv, read_landmark_file
+from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_map
 from .errors import SEMMError
 from .high_pass import high_pass
 
-MM_PER_MODEL_UNIT = 3.0  # FaceScape's maps: a deep wrinkle of about 0.6 mm is about 0.2 model units
-EYE_CORNERS_MM = 90.0  # an adult's outer eye-corner distance, for scans whose units are unknown
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
 
 

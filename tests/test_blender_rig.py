@@ -108,6 +108,9 @@ def test_errors_are_clear_and_never_break_playback():
     make_face(name="OtherUV", uv="UVMap")
     with pytest.raises(RuntimeError, match="no 'SEMM' UV layer"):
         bpy.ops.semm.setup_rig()
+    for op in (bpy.ops.semm.identity_from_scan, bpy.ops.semm.update, bpy.ops.semm.bake, bpy.ops.semm.bake_to_uv):
+        with pytest.raises(RuntimeError, match="set up as a wrinkle rig"):  # a sentence, not a bare poll failure
+            op()
     ob = make_face(name="Rigged")
     bpy.ops.semm.setup_rig()
     ob.semm.image.scale(128, 128)  # someone resized the detail image
@@ -142,3 +145,43 @@ def test_every_panel_button_names_a_registered_operator():
     assert len(ids) >= 15
     for module, name in ids:
         assert getattr(getattr(bpy.ops, module), name).get_rna_type() is not None, f"{module}.{name}"
+
+
+def _world_depth(ob):
+    """World-space displacement and bump distance per model unit that the rig's material applies."""
+    nodes = ob.data.materials[0].node_tree.nodes
+    return (nodes[rig.MATERIAL_NODE_PREFIX + "Displacement"].inputs["Scale"].default_value * ob.scale.x,
+            nodes[rig.MATERIAL_NODE_PREFIX + "Bump"].inputs["Distance"].default_value)
+
+
+def test_a_head_in_any_units_and_scale_gets_the_same_wrinkle_depth_in_millimetres():
+    from mathutils import Matrix
+    from semm_model.canonical_frame import EYE_CORNERS_MM, canonical_uv
+    metres = make_face("Metres")
+    bpy.ops.semm.setup_rig()
+    eyes = 0.2 * np.linalg.norm(canonical_uv("45") - canonical_uv("36"))  # the 0.2 m grid's "eye corners"
+    assert metres.semm.units_per_mm * EYE_CORNERS_MM == pytest.approx(eyes, rel=1e-3)
+    big = make_face("Tenth millimetres")  # the mesh in 0.1 mm units, shown at metre size by the object scale
+    big.data.transform(Matrix.Scale(5000, 4))
+    big.scale = (0.0002,) * 3
+    bpy.context.view_layer.update()
+    bpy.ops.semm.setup_rig()
+    assert big.semm.units_per_mm == pytest.approx(5000 * metres.semm.units_per_mm, rel=1e-3)
+    assert _world_depth(big) == pytest.approx(_world_depth(metres), rel=1e-3)
+    assert _world_depth(metres)[0] == pytest.approx(3.0 * eyes / EYE_CORNERS_MM, rel=1e-3)  # 3 mm per unit
+    big.semm.depth_mm = 6.0  # the panel's Depth takes effect at once, in millimetres
+    assert _world_depth(big)[0] == pytest.approx(2 * _world_depth(metres)[0], rel=1e-3)
+
+
+def test_every_operator_reports_through_the_one_mixin():
+    import importlib
+    import pkgutil
+
+    import semm_blender
+    from semm_blender.operators import ReportingOperator
+    ops = [cls for info in pkgutil.iter_modules(semm_blender.__path__) if info.name != "__main__"
+           for cls in vars(importlib.import_module(f"semm_blender.{info.name}")).values()
+           if isinstance(cls, type) and issubclass(cls, bpy.types.Operator) and cls.__module__.startswith("semm_blender")]
+    assert len(ops) >= 17
+    assert [c.__name__ for c in ops if not issubclass(c, ReportingOperator)] == []
+    assert [c.__name__ for c in ops if "execute" in vars(c)] == []  # errors become reports in one place

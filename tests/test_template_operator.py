@@ -87,6 +87,12 @@ def test_setup_rig_maps_the_arkit_keys(face):
     mapped = {c.name: c.shape_keys for c in ob.semm.channels if c.shape_keys}
     assert len(mapped) >= 50
     assert mapped["jawOpen"] == "jawOpen" and mapped["mouthSmileLeft"] == "mouthSmileLeft"
+    # its size is measured where its layout puts the eye corners (its landmark vertices), not on the back of
+    # the head or in the eye sockets that a frontal layout also covers there
+    from semm_model.canonical_frame import EYE_CORNERS_MM
+    co = read(ob.data.vertices, "co", 3)
+    eyes = np.linalg.norm(co[face.landmarks["45"]] - co[face.landmarks["36"]])
+    assert ob.semm.units_per_mm * EYE_CORNERS_MM == pytest.approx(eyes, rel=1e-3)
 
 
 def test_missing_assets_raise_and_name_the_fetch_command(tmp_path, monkeypatch):
