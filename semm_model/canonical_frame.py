@@ -96,14 +96,20 @@ def units_per_mm(corner_uv: np.ndarray, corner_points: np.ndarray) -> float:
     return distance / EYE_CORNERS_MM
 
 
+def require_landmarks(names, how: str = "assign them in Edit Mode (semm.assign_landmark) or import a landmark "
+                                        "file") -> None:
+    """Raise LandmarkError naming the REQUIRED_LANDMARKS missing from `names`, and `how` to add them."""
+    missing = [k for k in REQUIRED_LANDMARKS if k not in names]
+    if missing:
+        raise LandmarkError("missing landmarks: " + ", ".join(f"{k} ({REQUIRED_LANDMARKS[k]})" for k in missing)
+                            + f"; {how}")
+
+
 def face_frame(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, float]:
     """The face's own axes from its landmarks: rows (towards the subject's left, up, towards the viewer), the
     nose tip as origin, and the eye-corner distance as unit. Raises LandmarkError when some of the required
     landmarks are missing or they do not span a face (collinear, or all at one point)."""
-    missing = [k for k in REQUIRED_LANDMARKS if k not in points]
-    if missing:
-        raise LandmarkError("missing landmarks: " + ", ".join(f"{k} ({REQUIRED_LANDMARKS[k]})" for k in missing)
-                            + "; assign them in Edit Mode (semm.assign_landmark) or import a landmark file")
+    require_landmarks(points)
     p = {k: np.asarray(v, np.float64) for k, v in points.items()}
     right, left = (p["36"] + p["39"]) / 2, (p["42"] + p["45"]) / 2
     x = left - right
@@ -284,8 +290,10 @@ def plausibility_problems(local_points: dict[str, np.ndarray]) -> list[str]:
         problems.append("the brow middles are not above the eyes")
     if not p["8"][1] < min(p["48"][1], p["54"][1]):
         problems.append("the chin is not below the mouth corners")
-    if not p["30"][2] > (p["39"][2] + p["42"][2]) / 2:
-        problems.append("the nose tip is not in front of the inner eye corners")
+    if not p["30"][2] > (p["39"][2] + p["42"][2]) / 2:  # the face's z comes from its left-right axis
+        problems.append("the nose tip comes out behind the inner eye corners, so the subject's right and left "
+                        "landmarks are probably swapped (36-41, 48 and 19 are the subject's own right eye, mouth "
+                        "corner and brow, on the viewer's left) or the nose tip (30) is on the wrong vertex")
     return problems
 
 

@@ -18,12 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .canonical_frame import EYE_CORNERS_MM, LandmarkError, fit_canonical_uv, read_landmark_file
+from .canonical_frame import EYE_CORNERS_MM, LandmarkError, fit_canonical_uv, read_landmark_file, require_landmarks
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_map
 from .errors import SEMMError
 from .high_pass import high_pass
 
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
+SNAP_TOLERANCE = 0.05  # a landmark point farther from the scan than this share of its size is in other units
+COMPRESSIONS = {"EXT_meshopt_compression": "meshopt", "KHR_draco_mesh_compression": "Draco",
+                "KHR_mesh_quantization": "quantised"}  # glTF extensions the reader (trimesh) cannot decode
+LANDMARK_FILE_HELP = "add them to the landmark file, one `NAME X Y Z` or `NAME VERTEX_ID` line each"
 
 
 class ScanError(SEMMError):
@@ -36,6 +40,11 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
     path = Path(path)
     if not path.is_file():
         raise ScanError(f"scan not found: {path}")
+    if path.suffix.lower() in (".glb", ".gltf"):
+        used = [name for ext, name in COMPRESSIONS.items() if ext.encode() in _gltf_json(path)]
+        if used:
+            raise ScanError(f"{path.name} uses {' and '.join(used)} mesh compression, which the scan reader cannot "
+                            "decode; export it again without compression (or as OBJ or PLY)")
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds for unreadable files
@@ -45,10 +54,21 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
     return mesh
 
 
+def _gltf_json(path: Path) -> bytes:
+    """The JSON part of a .gltf or .glb file (a .glb's first chunk), to read the extensions it needs."""
+    data = path.read_bytes()
+    if data[:4] == b"glTF" and len(data) >= 20:
+        return data[20:20 + int.from_bytes(data[12:16], "little")]
+    return data
+
+
 def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
-    """Landmarks as vertex ids: points snap to the nearest vertex, ids are checked against the mesh."""
+    """Landmarks as vertex ids: ids are checked against the mesh; points snap to the nearest vertex, and a
+    point far off the scan (landmarks in other units or another frame) is refused rather than snapped."""
     from scipy.spatial import cKDTree
+    require_landmarks(landmarks, LANDMARK_FILE_HELP)
     out, tree = {}, None
+    size = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     for name, value in landmarks.items():
         if np.ndim(value) == 0:
             if not 0 <= int(value) < len(mesh.vertices):
@@ -56,7 +76,12 @@ def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
             out[name] = int(value)
         else:
             tree = tree or cKDTree(mesh.vertices)
-            out[name] = int(tree.query(np.asarray(value, np.float64))[1])
+            distance, out[name] = tree.query(np.asarray(value, np.float64))
+            if distance > SNAP_TOLERANCE * size:
+                raise LandmarkError(f"landmark {name} is {distance:.4g} units from the nearest point of the scan, "
+                                    f"which is {size:.4g} units across: give the landmarks in the scan's own units "
+                                    "and frame (or as vertex ids)")
+            out[name] = int(out[name])
     return out
 
 

@@ -86,6 +86,7 @@ def test_the_command_line_writes_the_map(head, tmp_path):
     r = subprocess.run([sys.executable, "-m", "semm_model.scan", str(scan), "--landmarks", str(marks),
                         "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 1 and "missing landmarks" in r.stderr and "Traceback" not in r.stderr
+    assert "landmark file" in r.stderr and "Edit Mode" not in r.stderr  # a file's user has no Edit Mode
 
 
 def test_bad_scans_and_landmarks_give_clear_errors(head, tmp_path):
@@ -98,9 +99,41 @@ def test_bad_scans_and_landmarks_give_clear_errors(head, tmp_path):
         scan_to_displacement(tmp_path / "missing.obj", landmarks)
     with pytest.raises(LandmarkError, match="missing landmarks: .*chin"):
         scan_to_displacement(mesh, {k: p for k, p in landmarks.items() if k != "8"})
-    line = {k: np.array([0.01 * i, 0.0, 0.1]) for i, k in enumerate(REQUIRED_LANDMARKS)}
+    line = {k: np.array([0.001 * i, 0.0, RADII[2]]) for i, k in enumerate(REQUIRED_LANDMARKS)}  # on the skin
     with pytest.raises(LandmarkError, match="collinear|coincide"):
         scan_to_displacement(mesh, line)
     back = {k: p * [1, 1, -1] for k, p in landmarks.items()}  # the landmarks on the back of the head
     with pytest.raises((LandmarkError, ScanError), match="look wrong|nose tip|covers only"):
         scan_to_displacement(mesh, back)
+
+
+SWAPS = {"36": "45", "39": "42", "48": "54", "19": "24", "45": "36", "42": "39", "54": "48", "24": "19"}
+
+
+def test_landmark_mistakes_are_named(head):
+    mesh, landmarks = head
+    swapped = {SWAPS.get(k, k): p for k, p in landmarks.items()}  # the subject's right and left exchanged
+    with pytest.raises(LandmarkError, match="right and left landmarks are probably swapped"):
+        scan_to_displacement(mesh, swapped)
+    millimetres = {k: p * 1000 for k, p in landmarks.items()}  # a scan in metres, landmarks in millimetres
+    with pytest.raises(LandmarkError, match="in the scan's own units"):
+        scan_to_displacement(mesh, millimetres)
+
+
+def test_a_compressed_glb_says_so(head, tmp_path):
+    import json
+    import struct
+    mesh, _ = head
+    glb = tmp_path / "meshopt.glb"
+    mesh.export(glb)
+    data = glb.read_bytes()  # re-pack the file's JSON chunk with the extension a meshopt export declares
+    n = struct.unpack("<I", data[12:16])[0]
+    doc = json.loads(data[20:20 + n])
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["EXT_meshopt_compression"]
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    rest = data[20 + n:]
+    glb.write_bytes(b"glTF" + struct.pack("<II", 2, 12 + 8 + len(text) + len(rest))
+                    + struct.pack("<I", len(text)) + b"JSON" + text + rest)
+    with pytest.raises(ScanError, match="uses meshopt mesh compression, which the scan reader cannot decode"):
+        scan_to_displacement(glb, {})
