@@ -37,6 +37,10 @@ REQUIRED_LANDMARKS: dict[str, str] = {
     "19": "right brow, middle", "24": "left brow, middle", "8": "chin"}
 INNER_LIPS = tuple(str(i) for i in range(60, 68))  # open and closed mouths put these far from the mean face's
 EYE_CORNERS_MM = 90.0  # an adult's outer eye-corner distance (36 to 45): the ruler for faces of unknown units
+# The face region real maps cover, in pixels of the 256 px frame: a superellipse (centre x, centre y, half
+# width, half height above and below the centre, exponent) fitted to the FaceScape sample's neutral maps
+# (IoU 0.976 with their mean coverage; the maps agree with each other to 0.990). Ears and neck lie outside.
+FACE_REGION = (123.5, 112.7, 117.9, 119.9, 170.2, 2.48)
 
 
 class LandmarkError(SEMMError):
@@ -52,6 +56,15 @@ def canonical_uv(name: str) -> np.ndarray:
         return LANDMARKS_UV[int(name)]
     raise LandmarkError(f"landmark {name!r} has no canonical position; use an iBUG-68 number (0-67, except the "
                         "ear-level jaw points 0, 1, 14, 15, 16) or one of " + ", ".join(sorted(LANDMARK_TARGETS)))
+
+
+def face_region(size: int = 256) -> np.ndarray:
+    """(size, size) bool: the part of the canonical frame a face's detail map covers (FACE_REGION)."""
+    *lengths, exponent = FACE_REGION
+    cx, cy, half_width, above, below = (v * size / 256 for v in lengths)
+    y, x = np.mgrid[0:size, 0:size] + 0.5
+    half_height = np.where(y < cy, above, below)
+    return (np.abs(x - cx) / half_width) ** exponent + (np.abs(y - cy) / half_height) ** exponent <= 1
 
 
 def frame_mm() -> float:

@@ -5,7 +5,8 @@
 Steps: load (OBJ/PLY/GLB through trimesh) -> Taubin smoothing gives the face's broad shape -> each vertex's
 offset from it along the smoothed normal is the detail -> every vertex gets its canonical (u, v) from the
 scan's landmarks (`canonical_frame.fit_canonical_uv`) -> the offsets are rasterised straight into the
-256 x 256 frame (front-most surface wins) -> the official high-pass (`high_pass`) inside the covered region.
+256 x 256 frame (front-most surface wins; surfaces seen edge-on, such as the ears, are left out, and so is
+everything outside the face region real maps cover) -> the official high-pass (`high_pass`) inside it.
 Rasterising in the canonical frame directly needs no intermediate atlas (and so no xatlas) and resamples
 the scan once. Landmarks are `NAME X Y Z` points (snapped to the nearest vertex) or `NAME VERTEX_ID` lines.
 """
@@ -18,12 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .canonical_frame import EYE_CORNERS_MM, LandmarkError, fit_canonical_uv, read_landmark_file, require_landmarks
+from .canonical_frame import (EYE_CORNERS_MM, LandmarkError, face_region, fit_canonical_uv, read_landmark_file,
+                              require_landmarks)
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_map
 from .errors import SEMMError
 from .high_pass import high_pass
 
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
+GRAZING = 0.25  # surfaces seen more edge-on than this cosine (ears, the sides of the neck) smear into streaks
 SNAP_TOLERANCE = 0.05  # a landmark point farther from the scan than this share of its size is in other units
 COMPRESSIONS = {"EXT_meshopt_compression": "meshopt", "KHR_draco_mesh_compression": "Draco",
                 "KHR_mesh_quantization": "quantised"}  # glTF extensions the reader (trimesh) cannot decode
@@ -141,7 +144,11 @@ def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None
     if mm_per_unit is None:
         mm_per_unit = EYE_CORNERS_MM / float(np.linalg.norm(mesh.vertices[ids["45"]] - mesh.vertices[ids["36"]]))
     offsets = detail_offsets(mesh, smoothing) * mm_per_unit / MM_PER_MODEL_UNIT
-    value, covered = rasterise(fit.uv, offsets, fit.local[:, 2], mesh.faces[fit.region])
+    tris = mesh.faces[fit.region]
+    normal = np.cross(fit.local[tris[:, 1]] - fit.local[tris[:, 0]], fit.local[tris[:, 2]] - fit.local[tris[:, 0]])
+    facing = normal[:, 2] > GRAZING * np.linalg.norm(normal, axis=1)
+    value, covered = rasterise(fit.uv, offsets, fit.local[:, 2], tris[facing])
+    covered &= face_region()
     if covered.sum() < 0.2 * MAP_SIZE ** 2:
         raise ScanError(f"the scan covers only {covered.mean():.0%} of the canonical frame; check the landmarks "
                         "(is the face found?) and that the scan includes the front of the face")

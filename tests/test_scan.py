@@ -137,3 +137,25 @@ def test_a_compressed_glb_says_so(head, tmp_path):
                     + struct.pack("<I", len(text)) + b"JSON" + text + rest)
     with pytest.raises(ScanError, match="uses meshopt mesh compression, which the scan reader cannot decode"):
         scan_to_displacement(glb, {})
+
+
+def test_only_the_face_region_is_kept_and_edge_on_surfaces_leave_no_streaks(head):
+    from semm_model.canonical_frame import face_region
+    mesh, landmarks = head
+    plain = scan_to_displacement(mesh, landmarks, mm_per_unit=1000.0)
+    assert plain.any() and not plain[~face_region()].any()  # the neck and the frame's corners stay empty
+    # an "ear": a rippled plate standing 3 cm out of the cheek, seen nearly edge-on from the front (cos 0.1)
+    s, t = np.meshgrid(np.linspace(0, 1, 24), np.linspace(0, 1, 24))
+    root = on_front(0.85, 0.5)
+    plate = np.stack([root[0] + 0.003 * s, -0.02 + 0.04 * t, root[2] + 0.03 * s], axis=-1).reshape(-1, 3)
+    plate[:, 0] += 0.0015 * np.sin(2 * np.pi * plate[:, 1] / 0.006) * s.ravel()
+    quads = np.array([[i * 24 + j, i * 24 + j + 1, (i + 1) * 24 + j + 1, (i + 1) * 24 + j]
+                      for i in range(23) for j in range(23)])
+    faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    n = np.cross(plate[faces[:, 1]] - plate[faces[:, 0]], plate[faces[:, 2]] - plate[faces[:, 0]])
+    faces = np.where((n[:, 2] > 0)[:, None], faces, faces[:, ::-1])  # its side that faces the viewer
+    eared = trimesh.Trimesh(np.concatenate([mesh.vertices, plate]),
+                            np.concatenate([mesh.faces, faces + len(mesh.vertices)]), process=False)
+    d = scan_to_displacement(eared, landmarks, mm_per_unit=1000.0)
+    diff = np.abs(d - plain).max()
+    assert diff < 0.02, diff  # the skin behind the ear shows, not a smear of the ear
