@@ -1,12 +1,13 @@
 """Benchmark the live rig: one frame change that misses the cache (the frame's map + image write), in Blender.
 
-    .venv/bin/python scripts/bench_rig.py [--frames 40] [--model PATH] [--load N] [--json OUT]
+    .venv/bin/python scripts/bench_rig.py [--frames 40] [--model PATH] [--load N] [--threads T] [--json OUT]
 
 Targets on the 2-core dev machine: <= 20 ms per frame with the default model; <= 25 ms with one other busy
 process beside it (`--load 1` starts N processes that spin on a CPU core while it measures). Each timed frame has a new
 expression (a keyed ramp), so every frame misses the cache; a second pass over the same frames times hits.
 It also times `semm.sketch_apply` with one 40-point Draw stroke (surface lookup, rasterising, re-encoding,
-the new frame), which has no target but should feel immediate.
+the new frame), which has no target but should feel immediate. `--threads` sets torch's threads (default: the
+rig's `interactive_threads()`, half the cores).
 """
 
 from __future__ import annotations
@@ -48,8 +49,11 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--model", help="model file (default: the bundled model)")
     p.add_argument("--load", type=int, default=0, metavar="N", help="busy processes beside the benchmark")
+    p.add_argument("--threads", type=int, help="torch threads (default: the rig's choice for an interactive host)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
+    if args.threads:
+        os.environ["SEMM_THREADS"] = str(args.threads)
     import subprocess
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(max(args.load, 0))]
     try:
@@ -67,7 +71,7 @@ def _bench(args) -> int:
     from semm_model import DetailModel
 
     semm_blender.register()
-    rig._model = DetailModel.load(args.model)
+    rig.set_model(DetailModel.load(args.model))
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=64, y_subdivisions=64, size=0.2, calc_uvs=True)
     ob = bpy.context.active_object
@@ -93,11 +97,14 @@ def _bench(args) -> int:
     misses = timed_pass()
     hits = timed_pass()
     sketch = timed_sketches(bpy, ob, repeats=7)
-    result = {"model": rig._model.config.name, "frames": args.frames, "load": args.load,
+    import torch
+    result = {"model": rig.model().config.name, "frames": args.frames, "load": args.load,
+              "torch_threads": torch.get_num_threads(),
               "miss_ms_median": statistics.median(misses), "hit_ms_median": statistics.median(hits),
               "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits,
               "sketch_apply_ms_median": statistics.median(sketch)}
-    print(f"live rig ({result['model']} model, {args.load} busy processes beside): cache miss {result['miss_ms_median']:.1f} ms, "
+    print(f"live rig ({result['model']} model, {args.load} busy processes beside, {result['torch_threads']} torch "
+          f"threads): cache miss {result['miss_ms_median']:.1f} ms, "
           f"hit {result['hit_ms_median']:.2f} ms per frame (median of {args.frames}); "
           f"sketch apply {result['sketch_apply_ms_median']:.0f} ms (median of {len(sketch)})")
     if args.json:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
+import os
 from collections import OrderedDict
 from pathlib import Path
 
@@ -43,13 +44,38 @@ def read_array(collection, attr: str, dtype, width: int) -> np.ndarray:
     return out.reshape(-1, width)
 
 
+def interactive_threads() -> int:
+    """Torch threads for a host someone works in: half the cores, at most 4 (`SEMM_THREADS` overrides). Blender,
+    its renders and other tools share the cores, and torch's default of every core runs many times slower as
+    soon as one of them is busy (its threads wait on each other)."""
+    try:
+        return max(1, int(os.environ["SEMM_THREADS"]))
+    except (KeyError, ValueError):
+        return max(1, min(4, (os.cpu_count() or 2) // 2))
+
+
 def model():
-    """The detail model, loaded once per session (the bundled default)."""
-    global _model
+    """The detail model every rig uses: the bundled default, loaded once per session, unless `set_model` chose."""
     if _model is None:
         from semm_model import DetailModel
-        _model = DetailModel.load()
+        set_model(DetailModel.load())
     return _model
+
+
+def model_loaded() -> bool:
+    """Whether a model is in memory (a baked sequence plays without one)."""
+    return _model is not None
+
+
+def set_model(detail_model) -> None:
+    """Make `detail_model` (a DetailModel; None: the bundled default, on next use) the one every rig uses, with
+    `interactive_threads()`; cached maps of the previous model are dropped."""
+    global _model
+    import torch
+    torch.set_num_threads(interactive_threads())
+    _model = detail_model
+    CACHE.clear()
+    _DECODED.clear()
 
 
 # ----------------------------------------------------------------------------- identity

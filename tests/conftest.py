@@ -38,9 +38,9 @@ def blender():
     import semm_blender
     from semm_blender import rig
     semm_blender.register()
-    rig._model = small_model()
+    rig.set_model(small_model())
     yield bpy
-    rig._model = None
+    rig.set_model(None)
     semm_blender.unregister()
 
 

@@ -89,12 +89,14 @@ def test_the_baked_sequence_renders_without_the_model(animated_face, tmp_path):
     camera.location = (0, 0, 0.5)  # looks down -Z at the face grid
     scene.collection.objects.link(camera)
     scene.camera = camera
-    misses, rig._model = rig.CACHE.misses, None  # no model from here on: only the files
+    rig.set_model(None)  # no model from here on: only the files
+    misses = rig.CACHE.misses
     try:
         scene.frame_start, scene.frame_end = 2, 3
         bpy.ops.render.render(animation=True)
+        assert not rig.model_loaded()
     finally:
-        rig._model = small_model()
+        rig.set_model(small_model())
     assert rig.CACHE.misses == misses
     assert (tmp_path / "render_0002.png").is_file() and (tmp_path / "render_0003.png").is_file()
 
@@ -183,12 +185,13 @@ def test_bake_to_uv_reads_a_baked_sequence_frame_by_frame(animated_face, tmp_pat
     add_transposed_uv(ob)
     bpy.ops.semm.bake(directory=str(tmp_path / "seq"), frame_start=1, frame_end=6)
     assert not ob.semm.live  # the material now reads the sequence, with no model
-    rig._model, model = None, rig._model
+    model = rig.model()
+    rig.set_model(None)
     try:
         bpy.ops.semm.bake_to_uv(uv_map="Own", directory=str(tmp_path / "uv"), size=128, frame_start=1, frame_end=6)
-        assert rig._model is None  # no model was needed (nor loaded)
+        assert not rig.model_loaded()  # no model was needed (nor loaded)
     finally:
-        rig._model = model
+        rig.set_model(model)
     maps = []
     for frame in (1, 6):
         with OpenEXR.File(str(uv_bake_path(tmp_path / "uv", ob.name, "Own", frame))) as f:

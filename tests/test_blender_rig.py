@@ -32,6 +32,8 @@ def test_setup_builds_image_material_and_mapping():
     assert len(s.channels) == 51
     assert by_name["browInnerUp"] == "browInnerUp" and by_name["mouthSmileLeft"] == "mouthSmile_L"
     assert by_name["eyeBlinkLeft"] == ""  # unmapped channels stay visible, empty
+    s.channels[0].gain = 1e6  # a typo in the panel: the gain stops at the model's range, not at a million
+    assert s.channels[0].gain == 4.0
     nt = ob.data.materials[0].node_tree
     uv = next(n for n in nt.nodes if n.type == "UVMAP")
     assert uv.uv_map == "SEMM"

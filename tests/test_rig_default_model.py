@@ -21,7 +21,7 @@ def addon(blender):
         require_assets()
     except TemplateAssetsMissing as exc:
         pytest.skip(str(exc))
-    rig._model = None  # the bundled default
+    rig.set_model(None)  # the bundled default
     yield
 
 
