@@ -133,7 +133,7 @@ _DECODED: OrderedDict[bytes, object] = OrderedDict()  # code digest -> DetailCod
 
 def code_digest(ob: bpy.types.Object) -> bytes:
     """A short digest of the stored identity code (codes hold maps: 200 kB is too long to key on)."""
-    return hashlib.blake2b(ob.semm.identity_code.encode("ascii"), digest_size=16).digest()
+    return hashlib.blake2b(ob.semm.identity_code.encode("utf-8"), digest_size=16).digest()
 
 
 def identity(ob: bpy.types.Object, digest: bytes | None = None):
@@ -146,7 +146,7 @@ def identity(ob: bpy.types.Object, digest: bytes | None = None):
     if digest not in _DECODED:
         try:
             _DECODED[digest] = DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code, validate=True))
-        except (binascii.Error, ValueError, InputError) as exc:
+        except (binascii.Error, ValueError, InputError) as exc:  # UnicodeEncodeError is a ValueError
             raise RigError(f"{ob.name}'s stored identity code is corrupt ({exc}); run Setup Rig "
                            "(semm.setup_rig) again") from None
         while len(_DECODED) > 8:

@@ -52,6 +52,7 @@ class DetailCode:
     _MAGIC = b"SEMMCODE"
     _HEADER = struct.Struct("<8sBHHHH")  # magic, version, C, H, W, texture length
     _MAP = struct.Struct("<fI")  # version 2: age, length of the zlib block (map float32 + packed lines)
+    _CHECK = struct.Struct("<I")  # version 3: version 2, then a CRC-32 of everything before it
 
     @functools.cached_property
     def line_weight(self) -> np.ndarray:
@@ -60,15 +61,16 @@ class DetailCode:
 
     def to_bytes(self) -> bytes:
         """Compact binary form: the code as float16 (4.2 kB for `realtime`), then, for a code that remembers
-        its map, the map (float32, exact) and line map, zlib-compressed; e.g. to store in a .blend."""
+        its map, the map (float32, exact) and line map, zlib-compressed, and a checksum; e.g. to store in a .blend."""
         c, h, w = self.structure.shape
-        version = 1 if self.displacement is None else 2
+        version = 1 if self.displacement is None else 3
         header = self._HEADER.pack(self._MAGIC, version, c, h, w, self.texture.shape[0])
         out = header + self.structure.astype("<f2").tobytes() + self.texture.astype("<f2").tobytes()
-        if version == 2:
+        if version == 3:
             lines = np.zeros(self.displacement.shape, bool) if self.lines is None else self.lines
             block = zlib.compress(self.displacement.astype("<f4").tobytes() + np.packbits(lines).tobytes(), 6)
             out += self._MAP.pack(float(self.age), len(block)) + block
+            out += self._CHECK.pack(zlib.crc32(out))
         return out
 
     @classmethod
@@ -79,8 +81,12 @@ class DetailCode:
             magic, version, c, h, w, t = cls._HEADER.unpack(data[:n])
         except struct.error:
             raise InputError("not a DetailCode: the data is too short") from None
-        if magic != cls._MAGIC or version not in (1, 2):
+        if magic != cls._MAGIC or version not in (1, 2, 3):
             raise InputError("not a DetailCode (wrong magic bytes or version)")
+        if version == 3:  # a flipped byte in the code's values would otherwise pass as another face
+            data, check = data[:-cls._CHECK.size], data[-cls._CHECK.size:]
+            if len(check) < cls._CHECK.size or cls._CHECK.unpack(check)[0] != zlib.crc32(data):
+                raise InputError("DetailCode data is truncated or corrupt: its checksum does not match")
         end = n + 2 * (c * h * w + t)
         values = np.frombuffer(data[n:end], dtype="<f2").astype(np.float32)
         if values.size != c * h * w + t:

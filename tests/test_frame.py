@@ -34,6 +34,13 @@ def test_a_code_remembers_its_map_exactly_and_survives_bytes(bundled, face):
     assert np.abs(bundled.frame(code, ZERO, age=35) - d).max() <= 1e-4  # at rest and its own age: itself
     with pytest.raises(InputError, match="truncated or corrupt"):
         DetailCode.from_bytes(code.to_bytes()[:-100])
+    data = bytearray(code.to_bytes())
+    data[300] ^= 0x10  # one flipped bit in the latent values: finite, so only the checksum can tell
+    with pytest.raises(InputError, match="checksum does not match"):
+        DetailCode.from_bytes(bytes(data))
+    v2 = bytearray(code.to_bytes()[:-4])  # files written before the checksum still read
+    v2[8] = 2
+    assert np.array_equal(DetailCode.from_bytes(bytes(v2)).displacement, d)
 
 
 def test_every_other_frame_is_the_map_plus_the_predicted_change(bundled, face):
