@@ -77,6 +77,9 @@ def test_missing_empty_and_truncated_files(tmp_path, small):
     (tmp_path / "cut.pth").write_bytes(data[: len(data) // 2])
     with pytest.raises(CheckpointError, match="truncated or corrupt"):
         DetailModel.load(tmp_path / "cut.pth")
+    (tmp_path / "notes.pth").write_text("hello\n")  # a text file with a model's name
+    with pytest.raises(CheckpointError, match="not a readable PyTorch checkpoint"):
+        DetailModel.load(tmp_path / "notes.pth")
     path = small.save(tmp_path / "m.safetensors")
     data = path.read_bytes()
     (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
