@@ -28,8 +28,8 @@ def texture(size: int = 512) -> np.ndarray:
     """RGB uint8 in the canonical frame (row 0 = forehead): checker of 16 px cells, 32 px grid, landmarks."""
     import cv2
 
-    from semm_blender.template_face import LANDMARK_TARGETS, canonical_uv
-    from semm_model.data.landmarks import LANDMARKS_UV
+    from semm_model.template_face import LANDMARK_TARGETS, canonical_uv
+    from semm_model.landmarks import LANDMARKS_UV
 
     s = size / 256
     r, c = np.mgrid[0:size, 0:size] // int(16 * s)
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=16)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
-    from semm_blender.template_face import TemplateAssetsMissing, require_assets
+    from semm_model.template_face import TemplateAssetsMissing, require_assets
 
     try:
         require_assets()

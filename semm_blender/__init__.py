@@ -5,8 +5,9 @@ Thin glue over `semm_model`; `register()` / `unregister()` are what Blender (or 
 
 from __future__ import annotations
 
-_MODULES = ("properties", "operators", "bake", "bake_uv", "capture_import", "template_operator", "face_landmarks",
-            "sketch_operators", "panel", "live")
+# Each concern is a logic module (`bake`) beside its operators (`bake_ops`); these are what register.
+_MODULES = ("properties", "rig_ops", "bake_ops", "bake_uv_ops", "capture_ops", "template_ops", "landmarks_ops",
+            "sketch_ops", "panel", "live")
 
 
 _cli_handle = None

@@ -1,6 +1,6 @@
 """Bake the detail animation to image sequences, and switch the material to the baked frames.
 
-`bake_rig` is shared by the operator `bpy.ops.semm.bake(...)` and the command line. A baked file renders
+`bake_rig` is shared by the operator `semm.bake` (`bake_ops`) and the command line. A baked file renders
 on any machine: the material reads the sequence, and the rig is set not to recompute.
 """
 
@@ -13,8 +13,7 @@ import bpy
 
 
 from . import rig
-from .operators import ReportingOperator, needs_rig
-from .bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest, remove_stale_temporaries,
+from semm_model.bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest, remove_stale_temporaries,
                          write_frame)
 
 
@@ -101,43 +100,3 @@ def use_live(ob) -> None:
             tex.image = ob.semm.image
     ob.semm.live = True
     rig.update(ob)
-
-
-class SEMM_OT_bake(ReportingOperator, bpy.types.Operator):
-    """Bake the wrinkle animation to an image sequence (resumes an interrupted bake)"""
-
-    bl_idname = "semm.bake"
-    bl_label = "Bake Wrinkles"
-    bl_options = {"REGISTER"}
-
-    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_bake/",
-                                        options={"PATH_SUPPORTS_BLEND_RELATIVE"})
-    frame_start: bpy.props.IntProperty(name="Start", default=1)
-    frame_end: bpy.props.IntProperty(name="End", default=250)
-    file_format: bpy.props.EnumProperty(name="Format", default="OPEN_EXR", items=[
-        ("OPEN_EXR", "OpenEXR", "32-bit float, one channel"), ("PNG16", "PNG 16-bit", "neutral 32768")])
-    normals: bpy.props.BoolProperty(name="Normal maps", default=False)
-    overwrite: bpy.props.BoolProperty(name="Overwrite", default=False, description="Rewrite finished frames")
-    use_baked: bpy.props.BoolProperty(name="Use baked sequence", default=True,
-                                      description="Switch the material to the baked frames afterwards")
-
-    poll = classmethod(needs_rig)
-
-    def run(self, context, ob):
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        try:
-            result = bake_rig(ob, self.directory, self.frame_start, self.frame_end,
-                              self.file_format, self.normals, self.overwrite, self.use_baked,
-                              progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))))
-        finally:
-            wm.progress_end()
-        self.report({"INFO"}, f"baked {result['written']} frames, skipped {result['skipped']} finished ones")
-
-
-def register() -> None:
-    bpy.utils.register_class(SEMM_OT_bake)
-
-
-def unregister() -> None:
-    bpy.utils.unregister_class(SEMM_OT_bake)

@@ -1,4 +1,4 @@
-"""`semm.bake_to_uv`: the detail map (live or a baked sequence) moved into the mesh's own UV layout with
+"""Baking to the mesh's own UVs (operator `semm.bake_to_uv` in `bake_uv_ops`): the detail map (live or a baked sequence) moved into the mesh's own UV layout with
 Blender's bake, for game engines and tools that know nothing of the canonical frame.
 
 Cycles bakes an Emission shader that shows the detail image through the `SEMM` UVs into a float image laid
@@ -16,9 +16,8 @@ import numpy as np
 from semm_model.detail_maps import write_exr_channels
 
 from . import rig
-from .operators import ReportingOperator, needs_rig
 from .bake import bake_folder
-from .bake_files import check_writable
+from semm_model.bake_files import check_writable
 
 EMISSION, TARGET = rig.MATERIAL_NODE_PREFIX + "UV bake emission", rig.MATERIAL_NODE_PREFIX + "UV bake target"
 
@@ -111,47 +110,3 @@ def _restore(scene, ob, mats, saved: dict) -> None:
     for other in saved["selected"]:
         other.select_set(True)
     bpy.context.view_layer.objects.active = saved["active"]
-
-
-class SEMM_OT_bake_to_uv(ReportingOperator, bpy.types.Operator):
-    """Bake the wrinkle map into one of the mesh's own UV layouts (EXR per frame), for game engines"""
-
-    bl_idname = "semm.bake_to_uv"
-    bl_label = "Bake to Own UV"
-    bl_options = {"REGISTER"}
-
-    uv_map: bpy.props.StringProperty(name="UV map", default="UVMap")
-    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_uv_bake/",
-                                        options={"PATH_SUPPORTS_BLEND_RELATIVE"})
-    size: bpy.props.IntProperty(name="Size", default=1024, min=16, max=16384)
-    margin: bpy.props.IntProperty(name="Margin", default=8, min=0, max=64, description="Pixels of padding")
-    frame_start: bpy.props.IntProperty(name="Start", default=0, description="0 with End 0: the current frame")
-    frame_end: bpy.props.IntProperty(name="End", default=0)
-
-    poll = classmethod(needs_rig)
-
-    def run(self, context, ob):
-        wm = context.window_manager
-        if self.frame_start == 0 and self.frame_end == 0:
-            frames = [context.scene.frame_current]
-        elif self.frame_end < self.frame_start:
-            raise rig.RigError(f"End {self.frame_end} is before Start {self.frame_start}; swap them")
-        else:
-            frames = list(range(self.frame_start, self.frame_end + 1))
-        wm.progress_begin(0, 100)
-        try:
-            paths = bake_to_uv(ob, self.uv_map, self.directory, frames, self.size, self.margin,
-                               progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))))
-        except RuntimeError as exc:  # Blender's own bake
-            raise rig.RigError(f"Blender's bake failed: {str(exc).strip()}") from None
-        finally:
-            wm.progress_end()
-        self.report({"INFO"}, f"baked {len(paths)} frame(s) into {self.uv_map}: {paths[0].parent}")
-
-
-def register() -> None:
-    bpy.utils.register_class(SEMM_OT_bake_to_uv)
-
-
-def unregister() -> None:
-    bpy.utils.unregister_class(SEMM_OT_bake_to_uv)

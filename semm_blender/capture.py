@@ -1,128 +1,67 @@
-"""Facial capture files -> per-frame 51-channel expressions: FaceShift text streams, Live Link Face CSV.
+"""A capture (parsed by `semm_model.capture`) becomes shape-key keyframes; its operator is in `capture_ops`.
 
-Plain Python (no bpy). A malformed line is reported with its line number and skipped; good lines are kept.
+One F-curve per shape key, filled in bulk (`keyframe_points.add` + `foreach_set`), through the same name
+mapping as the rig (the object's channel table when it is rigged, else matched from the key names).
 """
 
 from __future__ import annotations
 
-import csv
-from dataclasses import dataclass, field
-from pathlib import Path
+from typing import Mapping
 
+import bpy
 import numpy as np
 
-from semm_model.errors import InputError
-from semm_model.vocabulary import N_CHANNELS, channel_index
+from semm_model.vocabulary import channel_index
+
+from semm_model.capture import read_capture
+from semm_model.channel_mapping import auto_mapping
+from .rig import RigError, mapping
 
 
-@dataclass
-class Capture:
-    """Samples of a performance: expressions (n, 51) in FaceScape order, and times in seconds when the
-    file carries time codes (None: one sample per frame at the capture's rate). `channels` (51 bools) says
-    which channels the file carries: only those may be keyed, so an animator's other keys survive."""
+def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = None, gain: float = 1.0,
+                   channel_gains: Mapping[str, float] | None = None) -> dict:
+    """Key the capture onto `ob`'s shape keys; returns counts and the problems found in the file.
 
-    expressions: np.ndarray
-    times: np.ndarray | None
-    problems: list[str] = field(default_factory=list)
-    source: str = ""
-    channels: np.ndarray = field(default_factory=lambda: np.ones(N_CHANNELS, bool))
-
-    def frames(self, frame_start: int, scene_fps: float, capture_fps: float | None = None) -> np.ndarray:
-        """Scene frame of every sample. Time codes map through seconds; a stream without them maps one
-        sample to one frame, or resamples from `capture_fps` when given."""
-        if capture_fps is not None and not (np.isfinite(capture_fps) and capture_fps > 0):
-            raise InputError(f"the capture's frame rate must be a positive number, not {capture_fps}")
-        if self.times is not None:
-            return frame_start + (self.times - self.times[0]) * scene_fps
-        step = 1.0 if not capture_fps else scene_fps / capture_fps
-        return frame_start + np.arange(len(self.expressions)) * step
-
-
-def read_capture(path: str | Path, timecode_fps: float = 60.0) -> Capture:
-    """Read a FaceShift stream (lines `FS ... C 51 <coefficients> ...`) or a Live Link Face CSV."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"capture file not found: {path}")
-    if not (np.isfinite(timecode_fps) and timecode_fps > 0):
-        raise InputError(f"the capture's frame rate must be a positive number, not {timecode_fps}")
-    text = decode_text(path.read_bytes())
-    first = text.lstrip().split("\n", 1)[0]
-    capture = read_live_link_csv(text, timecode_fps) if first.startswith("Timecode,") else read_faceshift(text)
-    capture.source = str(path)
-    if not len(capture.expressions):
-        raise InputError(f"{path}: no usable frames ({'; '.join(capture.problems[:3]) or 'empty file'})")
-    return capture
-
-
-def decode_text(data: bytes) -> str:
-    """A capture file's text: UTF-16 when it starts with a UTF-16 byte-order mark, else UTF-8 (a UTF-8
-    byte-order mark dropped); undecodable bytes become U+FFFD, so the line they are on is reported."""
-    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
-        return data.decode("utf-16", errors="replace")
-    return data.decode("utf-8-sig", errors="replace")
-
-
-def read_faceshift(text: str) -> Capture:
-    """FaceShift text stream: the 51 coefficients after `C 51` are already in our (FaceShift) order."""
-    rows, problems = [], []
-    for number, line in enumerate(text.splitlines(), 1):
-        parts = line.split()
-        if not parts:
-            continue
-        try:
-            if parts[0] != "FS":
-                raise ValueError("does not start with FS")
-            at = parts.index("C")
-            if int(parts[at + 1]) != N_CHANNELS:
-                raise ValueError(f"has {parts[at + 1]} coefficients, expected {N_CHANNELS}")
-            values = np.array([float(v) for v in parts[at + 2:at + 2 + N_CHANNELS]], np.float32)
-            if values.size != N_CHANNELS or not np.isfinite(values).all():
-                raise ValueError("coefficients are truncated or not numbers")
-        except (ValueError, IndexError) as exc:
-            problems.append(f"line {number}: {exc if str(exc) else 'malformed'}; skipped")
-            continue
-        rows.append(values)
-    return Capture(np.array(rows, np.float32).reshape(-1, N_CHANNELS), None, problems)
-
-
-def parse_timecode(code: str, fps: float) -> float:
-    """`HH:MM:SS:FF[.sub]` (Live Link Face) in seconds, frames counted at `fps`."""
-    h, m, s, f = code.strip().split(":")
-    return int(h) * 3600 + int(m) * 60 + int(s) + float(f) / fps
-
-
-def read_live_link_csv(text: str, timecode_fps: float = 60.0) -> Capture:
-    """Live Link Face CSV: `Timecode,BlendShapeCount,EyeBlinkLeft,...` (head and eye rotations ignored)."""
-    reader = csv.reader(text.splitlines())
-    header = next(reader)
-    columns = [(i, channel_index(name)) for i, name in enumerate(header[2:], 2)]
-    columns = [(i, c) for i, c in columns if c is not None]
-    if not columns:
-        raise InputError("the CSV header names no ARKit blend shape")
-    present = np.zeros(N_CHANNELS, bool)
-    present[[c for _, c in columns]] = True
-    rows, times, problems, day = [], [], [], 0.0
-    for number, cells in enumerate(reader, 2):
-        if not cells or not any(c.strip() for c in cells):
-            continue
-        try:
-            t = parse_timecode(cells[0], timecode_fps) + day
-            if times and t < times[-1]:
-                if times[-1] - t > 12 * 3600:  # a take across midnight: the clock wrapped
-                    day += 24 * 3600
-                    t += 24 * 3600
-                else:
-                    raise InputError(f"line {number}: time code {cells[0].strip()} goes back before the line "
-                                     "above; a Live Link take's time codes must not go backwards")
-            values = np.zeros(N_CHANNELS, np.float32)
-            for i, c in columns:
-                values[c] = float(cells[i])
-            if not np.isfinite(values).all():
-                raise ValueError("values are not finite")
-        except (ValueError, IndexError) as exc:
-            problems.append(f"line {number}: {exc if str(exc) else 'malformed'}; skipped")
-            continue
-        rows.append(values)
-        times.append(t)
-    return Capture(np.array(rows, np.float32).reshape(-1, N_CHANNELS), np.array(times, np.float64), problems,
-                   channels=present)
+    `gain` scales every channel; `channel_gains` ({channel name in any spelling: gain}) scales single ones
+    on top, for captures that over- or under-drive some channels."""
+    if ob is None or ob.type != "MESH" or ob.data.shape_keys is None:
+        raise RigError("select a mesh with shape keys (the face) to import a capture onto")
+    key = ob.data.shape_keys
+    sources = mapping(ob) if ob.semm.is_rig else auto_mapping(kb.name for kb in key.key_blocks[1:])
+    sources = [s for s in sources if s.keys]
+    if not sources:
+        raise RigError(f"no shape key of {ob.name} matches an expression channel; nothing to key")
+    per_channel = np.full(51, gain, np.float32)
+    for name, value in (channel_gains or {}).items():
+        index = channel_index(name)
+        if index is None:
+            raise RigError(f"--channel-gain: {name!r} names no expression channel")
+        per_channel[index] *= value
+    scene = bpy.context.scene
+    capture = read_capture(bpy.path.abspath(filepath), timecode_fps=fps or scene.render.fps)
+    frames = capture.frames(frame_start, scene.render.fps / scene.render.fps_base, fps)
+    sources = [s for s in sources if capture.channels[s.index]]  # only what the file carries: keep the rest
+    if not sources:
+        raise RigError(f"{filepath} carries none of the channels {ob.name}'s shape keys drive; nothing to key")
+    ad = key.animation_data or key.animation_data_create()
+    if ad.action is None:
+        ad.action = bpy.data.actions.new(f"{ob.name} capture")
+    n = len(frames)
+    co = np.empty(2 * n, np.float32)
+    co[0::2] = frames
+    curves = 0
+    for src in sources:
+        co[1::2] = np.clip(capture.expressions[:, src.index] * per_channel[src.index], 0.0, 1.0)
+        for name in src.keys:
+            fc = ad.action.fcurve_ensure_for_datablock(key, f'key_blocks["{name}"].value')
+            fc.keyframe_points.clear()
+            fc.keyframe_points.add(n)
+            fc.keyframe_points.foreach_set("co", co)
+            fc.keyframe_points.foreach_set("interpolation", np.full(n, 1, np.int32))  # LINEAR
+            fc.update()
+            curves += 1
+    last = int(np.ceil(frames[-1]))
+    scene.frame_end = max(scene.frame_end, last)
+    for problem in capture.problems:
+        print(f"SEMM capture {capture.source}: {problem}")
+    return {"frames": n, "curves": curves, "first": int(frames[0]), "last": last, "problems": capture.problems}

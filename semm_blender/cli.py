@@ -93,7 +93,7 @@ def run(argv: list[str]) -> int:
 def _import_capture(args) -> int:
     import bpy
 
-    from .capture_import import import_capture
+    from .capture import import_capture
     from .rig import RigError
 
     path = Path(args.file)

@@ -94,7 +94,7 @@ def add_eyes(ob) -> None:
     import bpy
     from mathutils import Vector
 
-    from .template_face import template
+    from semm_model.template_face import template
 
     materials = {}
     for name, colour, roughness in (("SEMM sclera", (0.85, 0.82, 0.78, 1.0), 0.2),
@@ -198,7 +198,7 @@ def contact_sheet(out: Path) -> Path:
     import cv2
     from semm_model.detail_maps import read_exr
     from semm_model.preview import grid, shade, write_png
-    from .bake_files import frame_path
+    from semm_model.bake_files import frame_path
 
     tiles, labels = [], []
     for frame in RENDER_FRAMES:

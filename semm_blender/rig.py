@@ -1,6 +1,6 @@
 """Rig logic over bpy: set a mesh up, read its shape keys and age, compute and write its detail map.
 
-Operators (`operators.py`) and the frame handler (`live.py`) are thin callers of these functions.
+Operators (`rig_ops.py`) and the frame handler (`live.py`) are thin callers of these functions.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import numpy as np
 from semm_model.detail_maps import MAP_SIZE
 from semm_model.errors import InputError, SEMMError
 
-from .channel_mapping import ChannelSource, auto_mapping, expression_from_keys
-from .frame_cache import MapCache, cache_key
+from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_from_keys
+from semm_model.frame_cache import MapCache, cache_key
 
 UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
@@ -98,7 +98,7 @@ def identity_source(ob: bpy.types.Object) -> tuple[np.ndarray, np.ndarray]:
 
 def identity_lines(ob: bpy.types.Object) -> np.ndarray:
     """The identity's current line map: the sketched one if there is one, else the source map's own."""
-    from .sketch_lines import unpack_lines
+    from semm_model.line_maps import unpack_lines
     return unpack_lines(ob.semm.identity_lines) if ob.semm.identity_lines else identity_source(ob)[1]
 
 
@@ -106,7 +106,7 @@ def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> No
     """Encode the identity the settings name, with `lines` as its line map (default: the source's own, which
     drops sketch edits), and store the code on the object (saved in the .blend). The code and line map it
     replaces are kept, so `restore_previous_identity` undoes the change."""
-    from .sketch_lines import pack_lines
+    from semm_model.line_maps import pack_lines
     s = ob.semm
     displacement, source_lines = identity_source(ob)
     age = None if s.identity_source == "FILE" else s.identity_age  # the age the map shows

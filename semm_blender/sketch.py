@@ -1,5 +1,5 @@
 """Grease Pencil sketching over bpy: strokes on the face -> points on the surface -> UVs -> the edited
-line map (`sketch_lines`) -> a new identity code (`rig.encode_identity`).
+line map (`semm_model.line_maps`) -> a new identity code (`rig.encode_identity`).
 
 The sketch object holds two layers, "Draw" (adds wrinkle lines) and "Erase" (removes them); it is parented
 to the face so the strokes follow it. The face is looked up as evaluated (shape keys and modifiers applied),
@@ -15,7 +15,7 @@ from semm_model.detail_maps import MAP_SIZE
 
 from . import rig
 from .rig import RigError, read_array
-from .sketch_lines import SurfaceStroke, apply_sketch, barycentric, pixels_per_unit
+from semm_model.line_maps import SurfaceStroke, apply_sketch, barycentric, pixels_per_unit
 
 LAYERS = {"Draw": (0.85, 0.1, 0.05), "Erase": (0.1, 0.75, 0.95)}  # layer name -> tint (and material colour)
 MISS_FRACTION = 0.02  # a point farther from the face than this share of its size missed it
@@ -270,7 +270,7 @@ def write_line_image(image: bpy.types.Image, lines: np.ndarray) -> None:
 
 def read_line_image(image: bpy.types.Image) -> np.ndarray:
     """An image datablock (painted in the Image Editor, say) as a line map."""
-    from .sketch_lines import lines_from_gray
+    from semm_model.line_maps import lines_from_gray
     w, h = image.size
     if w == 0 or h == 0:
         raise SketchError(f"image {image.name} has no pixels (is its file missing?)")

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .data.landmarks import LANDMARKS_UV
+from .landmarks import LANDMARKS_UV
 from .errors import SEMMError
 
 # Landmark name -> the iBUG-68 points whose mean is its canonical position (LANDMARKS_UV). iBUG's 36-41 and

@@ -108,7 +108,7 @@ def _mean(values) -> float | None:
 
 def _feature_region(shape: tuple[int, int], pad: int = 4) -> np.ndarray:
     """Boxes around the eyes, the nostrils and the lips (landmarks 36-47, 31-35, 48-59), padded."""
-    from .data.landmarks import LANDMARKS_RC
+    from .landmarks import LANDMARKS_RC
 
     region = np.zeros(shape, bool)
     for group in ((36, 42), (42, 48), (31, 36), (48, 60)):
@@ -122,7 +122,7 @@ def _stroke_centre(lines: np.ndarray, face: np.ndarray) -> tuple[int, int]:
     """The cheek pixel farthest from existing lines (both cheeks searched; inside the face)."""
     from scipy import ndimage
 
-    from .data.landmarks import LANDMARKS_RC as L
+    from .landmarks import LANDMARKS_RC as L
 
     box = np.zeros_like(face)
     r0, r1 = int(L[31, 0]) - 25, int(L[48, 0]) - 5  # subject's right cheek, image left

@@ -10,7 +10,7 @@ from conftest import make_face, small_model
 
 bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
-from semm_blender.bake_files import frame_path  # noqa: E402
+from semm_model.bake_files import frame_path  # noqa: E402
 from semm_model.detail_maps import read_exr, read_png16  # noqa: E402
 
 

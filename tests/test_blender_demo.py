@@ -8,7 +8,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 from semm_blender import demo  # noqa: E402
-from semm_blender.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
+from semm_model.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -9,7 +9,7 @@ from conftest import make_face, shared
 bpy = pytest.importorskip("bpy")
 import bmesh  # noqa: E402
 
-from semm_blender import face_landmarks  # noqa: E402
+from semm_blender import landmarks as face_landmarks  # noqa: E402
 from semm_model.canonical_frame import (REQUIRED_LANDMARKS, canonical_uv, front_visible,  # noqa: E402
                                         read_landmark_file, signed_area)
 
@@ -131,7 +131,7 @@ def test_missing_wrong_or_collinear_landmarks_give_clear_errors(tmp_path):
 
 
 def test_the_template_face_is_a_preset():
-    from semm_blender.template_face import TemplateAssetsMissing, require_assets
+    from semm_model.template_face import TemplateAssetsMissing, require_assets
     try:
         require_assets()
     except TemplateAssetsMissing as exc:

@@ -180,7 +180,7 @@ def test_every_operator_reports_through_the_one_mixin():
     import pkgutil
 
     import semm_blender
-    from semm_blender.operators import ReportingOperator
+    from semm_blender.reporting import ReportingOperator
     ops = [cls for info in pkgutil.iter_modules(semm_blender.__path__) if info.name != "__main__"
            for cls in vars(importlib.import_module(f"semm_blender.{info.name}")).values()
            if isinstance(cls, type) and issubclass(cls, bpy.types.Operator) and cls.__module__.startswith("semm_blender")]

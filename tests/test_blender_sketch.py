@@ -10,7 +10,7 @@ from conftest import detail_pixels as pixels, make_face
 bpy = pytest.importorskip("bpy")
 from mathutils import Vector  # noqa: E402
 from semm_blender import rig, sketch  # noqa: E402
-from semm_blender.sketch_lines import unpack_lines  # noqa: E402
+from semm_model.line_maps import unpack_lines  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -214,7 +214,7 @@ def test_scripted_strokes_find_the_surface_point_of_a_map_pixel():
 def test_scripted_strokes_on_the_template_face_land_on_their_pixels():
     from scipy import ndimage
 
-    from semm_blender.template_face import TemplateAssetsMissing, require_assets
+    from semm_model.template_face import TemplateAssetsMissing, require_assets
     try:
         require_assets()
     except TemplateAssetsMissing as exc:

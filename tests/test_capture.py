@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from semm_blender.capture import parse_timecode, read_capture
+from semm_model.capture import parse_timecode, read_capture
 from semm_model import InputError
 from semm_model.vocabulary import CHANNELS, channel_index
 
@@ -73,7 +73,7 @@ def test_faceshift_clip_keys_fast_and_bakes_different_maps(blender, tmp_path):
     a, b = np.unravel_index(np.argmax(distance), distance.shape)  # two frames with different expressions
     frames = sorted({int(a) + 1, int(b) * 20 + 1})
     from semm_blender.bake import bake_rig
-    from semm_blender.bake_files import frame_path
+    from semm_model.bake_files import frame_path
     from semm_model.detail_maps import read_exr
     for f in frames:
         bake_rig(ob, str(tmp_path), f, f, use_baked=False)

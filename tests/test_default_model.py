@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from semm_model import DetailModel
-from semm_model.data.landmarks import LANDMARKS_RC
+from semm_model.landmarks import LANDMARKS_RC
 from semm_model.data.procedural import render, sample_identity
 from semm_model.high_pass import high_pass
 

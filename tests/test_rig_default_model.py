@@ -9,9 +9,9 @@ from conftest import detail_pixels as detail
 
 bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
-from semm_blender.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
+from semm_model.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
 
-from semm_model.data.landmarks import LANDMARKS_RC as L  # noqa: E402
+from semm_model.landmarks import LANDMARKS_RC as L  # noqa: E402
 from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
 
 

@@ -6,7 +6,7 @@ from scipy import ndimage
 
 from semm_model.errors import DetailMapError
 
-from semm_blender.sketch_lines import (SurfaceStroke, apply_sketch, barycentric, draw_lines, erase_lines,
+from semm_model.line_maps import (SurfaceStroke, apply_sketch, barycentric, draw_lines, erase_lines,
                                        kept_segments, lines_from_gray, pack_lines, pixels_per_unit,
                                        unpack_lines, uv_to_pixels)
 

@@ -4,7 +4,7 @@ preset against the geometric finder. Skips when the assets are not fetched (scri
 import numpy as np
 import pytest
 
-from semm_blender import template_face as tf
+from semm_model import template_face as tf
 
 MIRRORED = [("36", "45"), ("39", "42"), ("48", "54"), ("19", "24"), ("21", "22"),
             ("upper_lid_r", "upper_lid_l"), ("lower_lid_r", "lower_lid_l")]

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig, template_face, template_operator  # noqa: E402
+from semm_blender import rig, template as template_operator
+from semm_model import template_face  # noqa: E402
 
 
 @pytest.fixture(scope="module", autouse=True)

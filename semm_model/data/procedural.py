@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..vocabulary import CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
-from .landmarks import LANDMARKS_RC
+from ..landmarks import LANDMARKS_RC
 
 SIZE = 256
 MID_COL = 127.7  # facial midline (landmarks 27-30, 51, 57, 8)

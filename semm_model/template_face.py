@@ -3,7 +3,7 @@
 Units and axes stay base.obj's (decimetres, +Y up, +Z forward, the subject's left at +X) until
 `TemplateFace.blender_coords` turns them into Blender's (metres, +Z up, facing -Y). The SEMM layer is a
 cylindrical projection warped by a thin-plate spline so each landmark vertex lands on its canonical position;
-`find_landmarks` says how each is found. `template_operator.py` builds the Blender object from this.
+`find_landmarks` says how each is found. `semm_blender.template` builds the Blender object from this.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from semm_model.canonical_frame import (JAW, LANDMARK_TARGETS, ThinPlateSpline, canonical_uv, occluded,
+from .canonical_frame import (JAW, LANDMARK_TARGETS, ThinPlateSpline, canonical_uv, occluded,
                                          signed_area, untangle, vertex_normals)
-from semm_model.errors import InputError, SEMMError
-from semm_model.vocabulary import CHANNELS
+from .errors import InputError, SEMMError
+from .vocabulary import CHANNELS
 
 ASSETS_ENV = "SEMM_ASSETS"
 FETCH_COMMAND = ".venv/bin/python scripts/fetch_assets.py"
@@ -30,7 +30,7 @@ CREDITS = ("Template head: MakeHuman hm08 base mesh (MPFB2; CC0 1.0, Data Collec
 ARKIT_NAMES: tuple[str, ...] = tuple(sorted([c.arkit for c in CHANNELS] + ["tongueOut"]))  # the 52 targets
 METRES_PER_UNIT = 0.1  # base.obj is in decimetres (the body is 16.9 units tall, the head 2.3)
 NECK_BELOW_CHIN = 0.35  # the head is cut by a horizontal plane this far (3.5 cm) below the chin landmark
-VERTEX_COUNT = 4286  # of the head that cut leaves: how `face_landmarks.preset` recognises the template
+VERTEX_COUNT = 4286  # of the head that cut leaves: how `semm_blender.landmarks.preset` recognises the template
 
 
 # ----------------------------------------------------------------------------- assets

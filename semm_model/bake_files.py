@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from semm_model.canonical_frame import frame_mm
-from semm_model.detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map,
+from .canonical_frame import frame_mm
+from .detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map,
                                     write_exr_channels, write_map)
-from semm_model.errors import InputError, SEMMError
+from .errors import InputError, SEMMError
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semm_model.detail_maps import MAP_SIZE
-from semm_model.errors import DetailMapError
+from .detail_maps import MAP_SIZE
+from .errors import DetailMapError
 
 # A segment whose length in the map exceeds its length on the surface by this factor (plus SEAM_SLACK_PX)
 # crosses a UV seam or leaves the face region: it is dropped rather than drawn across the frame.

@@ -1,4 +1,5 @@
-"""Operator `semm.add_template_face`: a ready-to-rig CC0 head (MakeHuman + Face Units) with 52 ARKit keys."""
+"""The CC0 template head (MakeHuman + Face Units, `semm_model.template_face`) as a ready-to-rig Blender object
+with 52 ARKit shape keys and both UV layers. Its operator is in `template_ops`."""
 
 from __future__ import annotations
 
@@ -6,9 +7,8 @@ import bpy
 import numpy as np
 
 
-from . import template_face
+from semm_model import template_face
 from .rig import UV_LAYER
-from .operators import ReportingOperator
 
 OBJECT_NAME = "SEMM Template Face"
 MESH_UV = "UVMap"
@@ -47,36 +47,3 @@ def add_template_face(context: bpy.types.Context) -> bpy.types.Object:
     ob.select_set(True)
     context.view_layer.objects.active = ob
     return ob
-
-
-class SEMM_OT_add_template_face(ReportingOperator, bpy.types.Operator):
-    """Add a CC0 template head (MakeHuman base mesh, Face Units ARKit shape keys) with a SEMM UV layer"""
-
-    bl_idname = "semm.add_template_face"
-    bl_label = "SEMM Template Face"
-
-    @classmethod
-    def poll(cls, context):
-        if context.mode == "OBJECT":
-            return True
-        cls.poll_message_set("switch to Object Mode to add the template face")
-        return False
-
-    def run(self, context, _active):
-        ob = add_template_face(context)
-        self.report({"INFO"}, f"{ob.name}: {len(ob.data.vertices)} vertices, "
-                              f"{len(ob.data.shape_keys.key_blocks) - 1} ARKit shape keys; run Setup Wrinkle Rig")
-
-
-def _menu(self, context):
-    self.layout.operator(SEMM_OT_add_template_face.bl_idname, icon="USER")
-
-
-def register() -> None:
-    bpy.utils.register_class(SEMM_OT_add_template_face)
-    bpy.types.VIEW3D_MT_mesh_add.append(_menu)
-
-
-def unregister() -> None:
-    bpy.types.VIEW3D_MT_mesh_add.remove(_menu)
-    bpy.utils.unregister_class(SEMM_OT_add_template_face)

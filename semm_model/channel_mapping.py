@@ -10,7 +10,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from semm_model.vocabulary import CHANNELS, match_shape_keys
+from .vocabulary import CHANNELS, match_shape_keys
 
 
 @dataclass

@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 
 from . import sketch
-from .operators import ReportingOperator
+from .reporting import ReportingOperator
 from .rig import RigError, identity_lines
 
 
@@ -133,7 +133,7 @@ class SEMM_OT_import_line_map(_SketchOperator, bpy.types.Operator):
 def read_line_file(path: str) -> np.ndarray:
     import cv2
 
-    from .sketch_lines import lines_from_gray
+    from semm_model.line_maps import lines_from_gray
     if not path or not Path(path).is_file():
         raise RigError(f"line-map image not found: {path or '(none set)'}")
     image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
