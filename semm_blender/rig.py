@@ -15,11 +15,12 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_from_keys
 from semm_model.detail_maps import MAP_SIZE
 from semm_model.errors import InputError, SEMMError
-
-from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_from_keys
 from semm_model.frame_cache import MapCache, cache_key
+from semm_model.identity import IdentityMaps
+from semm_model.line_maps import pack_lines, unpack_lines
 
 UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
@@ -80,43 +81,48 @@ def set_model(detail_model) -> None:
 
 # ----------------------------------------------------------------------------- identity
 
-def identity_source(ob: bpy.types.Object) -> tuple[np.ndarray, np.ndarray]:
-    """The identity's neutral displacement map and its wrinkle-line map, as the settings name them."""
+def identity_source(ob: bpy.types.Object) -> IdentityMaps:
+    """The maps the identity is encoded from, as the settings name them: a map file or a generated person."""
     s = ob.semm
     if s.identity_source == "FILE":
-        from semm_model.detail_maps import read_map
-        from semm_model.wrinkle_lines import extract_lines
-        path = bpy.path.abspath(s.identity_file)
-        if not s.identity_file or not Path(path).is_file():
-            raise RigError(f"identity map not found: {path or '(none set)'}; choose a 16-bit PNG or EXR file")
-        displacement = read_map(path)
-        return displacement, extract_lines(displacement)
-    from semm_model.data.procedural import render, sample_identity
-    face = sample_identity(np.random.default_rng(s.identity_seed))
-    return render(face, np.zeros(51, np.float32), s.identity_age)
+        if not s.identity_file:
+            raise RigError("no identity map file is set; choose a 16-bit PNG or EXR file")
+        try:
+            return IdentityMaps.from_file(bpy.path.abspath(s.identity_file))
+        except InputError as exc:
+            raise RigError(str(exc)) from None
+    return IdentityMaps.generated(s.identity_seed, s.identity_age)
 
 
 def identity_lines(ob: bpy.types.Object) -> np.ndarray:
-    """The identity's current line map: the sketched one if there is one, else the source map's own."""
-    from semm_model.line_maps import unpack_lines
-    return unpack_lines(ob.semm.identity_lines) if ob.semm.identity_lines else identity_source(ob)[1]
+    """The identity's current line map: the one its code remembers (a sketch's edited lines included)."""
+    lines = identity(ob).lines
+    if lines is not None:
+        return lines
+    return unpack_lines(ob.semm.identity_lines) if ob.semm.identity_lines else identity_source(ob).lines
 
 
 def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> None:
     """Encode the identity the settings name, with `lines` as its line map (default: the source's own, which
     drops sketch edits), and store the code on the object (saved in the .blend). The code and line map it
     replaces are kept, so `restore_previous_identity` undoes the change."""
-    from semm_model.line_maps import pack_lines
     s = ob.semm
-    displacement, source_lines = identity_source(ob)
-    age = None if s.identity_source == "FILE" else s.identity_age  # the age the map shows
-    if lines is None:
-        code = model().encode(displacement, lines=source_lines, age=age)
-    else:  # a sketch: the drawn lines become valleys, erased ones flatten (semm_model.line_edit)
-        code = model().encode_line_edit(displacement, source_lines, lines, age=age)
+    code = model().encode_identity(identity_source(ob), lines)  # the source is read or rendered once
     s.identity_code_previous, s.identity_lines_previous = s.identity_code, s.identity_lines
     s.identity_code = base64.b64encode(code.to_bytes()).decode("ascii")
     s.identity_lines = "" if lines is None else pack_lines(lines)
+    _remember(code_digest(ob), code)  # the next frame needs no decoding
+
+
+def set_identity_lines(ob: bpy.types.Object, lines: np.ndarray, before: np.ndarray | None = None) -> bool:
+    """Re-encode the identity to carry `lines` (a sketch, or an imported line map) and update its map; False,
+    changing nothing, when they equal its current lines (`before`, if the caller has them)."""
+    before = identity_lines(ob) if before is None else before
+    if np.array_equal(before, lines):
+        return False
+    encode_identity(ob, lines=lines)
+    update(ob)
+    return True
 
 
 def restore_previous_identity(ob: bpy.types.Object) -> None:
@@ -139,20 +145,24 @@ def code_digest(ob: bpy.types.Object) -> bytes:
 def identity(ob: bpy.types.Object, digest: bytes | None = None):
     """The object's DetailCode, decoded once per stored code (base64, zlib and its line weight are not
     redone on every frame)."""
-    from semm_model.model import DetailCode
+    from semm_model.model import DetailCode  # torch: loaded on first use, not when Blender starts
     if not ob.semm.identity_code:
         raise RigError(f"{ob.name} has no identity code; run Setup Rig (semm.setup_rig) again")
     digest = code_digest(ob) if digest is None else digest
     if digest not in _DECODED:
         try:
-            _DECODED[digest] = DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code, validate=True))
+            _remember(digest, DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code, validate=True)))
         except (binascii.Error, ValueError, InputError) as exc:  # UnicodeEncodeError is a ValueError
             raise RigError(f"{ob.name}'s stored identity code is corrupt ({exc}); run Setup Rig "
                            "(semm.setup_rig) again") from None
-        while len(_DECODED) > 8:
-            _DECODED.popitem(last=False)
     _DECODED.move_to_end(digest)
     return _DECODED[digest]
+
+
+def _remember(digest: bytes, code) -> None:
+    _DECODED[digest] = code
+    while len(_DECODED) > 8:
+        _DECODED.popitem(last=False)
 
 
 # ----------------------------------------------------------------------------- per frame

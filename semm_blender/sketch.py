@@ -1,5 +1,5 @@
 """Grease Pencil sketching over bpy: strokes on the face -> points on the surface -> UVs -> the edited
-line map (`semm_model.line_maps`) -> a new identity code (`rig.encode_identity`).
+line map (`semm_model.line_maps.apply_sketch`) -> the identity re-encoded with it (`rig.set_identity_lines`).
 
 The sketch object holds two layers, "Draw" (adds wrinkle lines) and "Erase" (removes them); it is parented
 to the face so the strokes follow it. The face is looked up as evaluated (shape keys and modifiers applied),
@@ -11,11 +11,12 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
+from semm_model.canonical_frame import surface_points
 from semm_model.detail_maps import MAP_SIZE
+from semm_model.line_maps import SurfaceStroke, apply_sketch, lines_from_gray, stroke_on_surface
 
 from . import rig
 from .rig import RigError, read_array
-from semm_model.line_maps import SurfaceStroke, apply_sketch, barycentric, pixels_per_unit
 
 LAYERS = {"Draw": (0.85, 0.1, 0.05), "Erase": (0.1, 0.75, 0.95)}  # layer name -> tint (and material colour)
 MISS_FRACTION = 0.02  # a point farther from the face than this share of its size missed it
@@ -138,15 +139,8 @@ class FaceSurface:
             elif not ok and start is not None:
                 runs.append(np.arange(start, i))
                 start = None
-        strokes = []
-        for idx in runs:
-            loc = np.array([tuple(found[i][0]) for i in idx])
-            tri = np.array([found[i][2] for i in idx])
-            w = barycentric(loc, *self.corners[tri].transpose(1, 0, 2))
-            uv = np.einsum("nk,nkd->nd", w, self.corner_uv[tri])
-            ppu = pixels_per_unit(self.corners[tri], self.corner_uv[tri])
-            step = np.linalg.norm(np.diff(loc, axis=0), axis=1) * 0.5 * (ppu[1:] + ppu[:-1])
-            strokes.append(SurfaceStroke(uv, radii_world[idx] / self.scale * ppu, step))
+        strokes = [stroke_on_surface(np.array([tuple(found[i][0]) for i in idx]), np.array([found[i][2] for i in idx]),
+                                     self.corners, self.corner_uv, radii_world[idx] / self.scale) for idx in runs]
         return strokes, int((~hit).sum())
 
 
@@ -155,28 +149,17 @@ def points_on_face(face: bpy.types.Object, depsgraph, xy: np.ndarray, offset: fl
     `offset` along the surface normal: what Blender's surface placement makes of a stroke drawn there. For
     scripted sketches; raises SketchError for a pixel no part of the face maps to."""
     co, tv, uv = evaluated_triangles(face, depsgraph)
-    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
-    area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    inside = ((uv >= 0) & (uv <= 1)).all((1, 2))
-    front = np.sign(np.sum(np.sign(area[inside]))) or 1.0  # the face's winding; its far side comes mirrored
-    corners = [np.c_[uv[:, k], np.zeros(len(uv))] for k in range(3)]
-    normals = np.cross(co[tv[:, 1]] - co[tv[:, 0]], co[tv[:, 2]] - co[tv[:, 0]])
-    forward = normals[inside & (np.sign(area) == front)].sum(0)  # where the face looks: the viewer's side
-    height = co[tv].mean(1) @ forward  # of overlapping candidates (lips, lids, nostrils) the outermost wins
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    targets = np.stack([(xy[:, 0] + 0.5) / MAP_SIZE, 1 - (xy[:, 1] + 0.5) / MAP_SIZE], axis=1)
+    points, tris = surface_points(uv, co[tv], targets)
+    if (tris < 0).any():
+        x, y = xy[np.argmax(tris < 0)]
+        raise SketchError(f"no part of {face.name} maps to pixel ({x:.0f}, {y:.0f}) of the canonical frame")
+    a, b, c = (co[tv[tris, k]] for k in range(3))
+    n = np.cross(b - a, c - a)
+    points = points + offset * n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     world = np.array(face.matrix_world)
-    out = []
-    for x, y in np.asarray(xy, np.float64).reshape(-1, 2):
-        q = np.array([(x + 0.5) / 256, 1 - (y + 0.5) / 256, 0.0])
-        w = barycentric(np.repeat(q[None], len(uv), 0), *corners)
-        hits = np.flatnonzero((w >= -1e-9).all(1) & (np.sign(area) == front))
-        if not len(hits):
-            raise SketchError(f"no part of {face.name} maps to pixel ({x:.0f}, {y:.0f}) of the canonical frame")
-        t = hits[np.argmax(height[hits])]
-        a, b, c = co[tv[t]]
-        n = np.cross(b - a, c - a)
-        p = w[t] @ co[tv[t]] + offset * n / max(np.linalg.norm(n), 1e-12)
-        out.append(world[:3, :3] @ p + world[:3, 3])
-    return np.array(out)
+    return points @ world[:3, :3].T + world[:3, 3]
 
 
 def add_stroke(gp_ob: bpy.types.Object, layer: str, world_points: np.ndarray, radius: float = 0.002) -> None:
@@ -231,8 +214,8 @@ def apply(face: bpy.types.Object, depsgraph, keep_strokes: bool = False) -> list
     if missed == total:
         raise SketchError(f"all {total} stroke points lie more than {surface.tolerance * surface.scale:.3g} from "
                           f"{face.name}'s surface; draw with Placement set to Surface, on the face")
-    before = rig.identity_lines(face)
     warnings = [f"{missed} of {total} stroke points missed the face and were ignored"] if missed else []
+    before = rig.identity_lines(face)
     if not set_line_map(face, apply_sketch(before, placed["Draw"], placed["Erase"]), before):
         warnings.append("the strokes changed no line pixel (erasing where there is no line?)")
     if not keep_strokes:
@@ -241,15 +224,13 @@ def apply(face: bpy.types.Object, depsgraph, keep_strokes: bool = False) -> list
 
 
 def set_line_map(face: bpy.types.Object, lines: np.ndarray, before: np.ndarray | None = None) -> bool:
-    """Make `lines` the identity's line map (a sketch, or the 2-D path) and show both; False when it equals
-    the current one (`before`, if the caller has it), and nothing changes."""
+    """Give the face the line map `lines` (a sketch, or an imported map) and show it beside the one it
+    replaces (`before`, if the caller has it); False, changing nothing, when the two are equal."""
     before = rig.identity_lines(face) if before is None else before
-    if np.array_equal(before, lines):
+    if not rig.set_identity_lines(face, lines, before):
         return False
-    rig.encode_identity(face, lines=lines)
     show_lines(face, before, "before")
     show_lines(face, lines, "after")
-    rig.update(face)
     return True
 
 
@@ -270,7 +251,6 @@ def write_line_image(image: bpy.types.Image, lines: np.ndarray) -> None:
 
 def read_line_image(image: bpy.types.Image) -> np.ndarray:
     """An image datablock (painted in the Image Editor, say) as a line map."""
-    from semm_model.line_maps import lines_from_gray
     w, h = image.size
     if w == 0 or h == 0:
         raise SketchError(f"image {image.name} has no pixels (is its file missing?)")

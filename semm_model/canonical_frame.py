@@ -72,35 +72,39 @@ def frame_mm() -> float:
     return EYE_CORNERS_MM / float(np.linalg.norm(canonical_uv("45") - canonical_uv("36")))
 
 
-def surface_point(corner_uv: np.ndarray, corner_points: np.ndarray, target) -> np.ndarray | None:
-    """The mesh point laid out at canonical (u, v) `target`: `corner_uv` (T, 3, 2) and `corner_points` (T, 3, 3)
-    are each triangle's corners in the frame and in space; None when no triangle covers `target`. A frontal
-    layout also covers `target` with the back of the head and the eye sockets: the front-most hit along the
-    layout's viewing direction wins (each normal, flipped where the layout flips the triangle, points there)."""
+def surface_points(corner_uv: np.ndarray, corner_points: np.ndarray, targets) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh points laid out at canonical (u, v) `targets` (N, 2): `corner_uv` (T, 3, 2) and `corner_points`
+    (T, 3, 3) are each triangle's corners in the frame and in space. Returns the points (N, 3) and their
+    triangles (N,), NaN and -1 where no triangle covers a target. A frontal layout also covers a target
+    with the back of the head, the eye sockets or the inner lips: the front-most hit along the layout's
+    viewing direction wins (each normal, flipped where the layout flips its triangle, points there)."""
     uv, points = np.asarray(corner_uv, np.float64), np.asarray(corner_points, np.float64)
     a, b, c = uv[:, 0], uv[:, 1], uv[:, 2]
-    t = np.asarray(target, np.float64)
     den = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
     ok = np.abs(den) > 1e-15
     den = np.where(ok, den, 1.0)
-    w1 = ((t[0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (t[1] - a[:, 1])) / den
-    w2 = ((b[:, 0] - a[:, 0]) * (t[1] - a[:, 1]) - (t[0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / den
-    w = np.stack([1 - w1 - w2, w1, w2], axis=1)
-    inside = np.flatnonzero(ok & (w >= -1e-4).all(1))  # float32 layouts put a landmark on its vertex only to ~1e-5
-    if not len(inside):
-        return None
     normals = np.cross(points[:, 1] - points[:, 0], points[:, 2] - points[:, 0]) * np.sign(den)[:, None]
     forward = normals[ok & ((uv >= 0) & (uv <= 1)).all((1, 2))].sum(0)
-    hits = np.einsum("tk,tkd->td", w[inside], points[inside])
-    return hits[np.argmax(hits @ forward)]
+    targets = np.asarray(targets, np.float64).reshape(-1, 2)
+    out, tris = np.full((len(targets), 3), np.nan), np.full(len(targets), -1)
+    for n, t in enumerate(targets):
+        w1 = ((t[0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (t[1] - a[:, 1])) / den
+        w2 = ((b[:, 0] - a[:, 0]) * (t[1] - a[:, 1]) - (t[0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / den
+        w = np.stack([1 - w1 - w2, w1, w2], axis=1)
+        inside = np.flatnonzero(ok & (w >= -1e-4).all(1))  # float32 layouts put a landmark on its vertex to ~1e-5
+        if len(inside):
+            hits = np.einsum("tk,tkd->td", w[inside], points[inside])
+            best = np.argmax(hits @ forward)
+            out[n], tris[n] = hits[best], inside[best]
+    return out, tris
 
 
 def units_per_mm(corner_uv: np.ndarray, corner_points: np.ndarray) -> float:
     """A face's mesh units per millimetre, measured between the points its layout puts at the canonical outer
     eye corners (an adult's are EYE_CORNERS_MM apart), so any head, in any units, gets the same wrinkle depth.
     Raises LandmarkError when the layout does not cover both corners."""
-    ends = [surface_point(corner_uv, corner_points, canonical_uv(k)) for k in ("36", "45")]
-    if any(e is None for e in ends):
+    ends, tris = surface_points(corner_uv, corner_points, [canonical_uv("36"), canonical_uv("45")])
+    if (tris < 0).any():
         raise LandmarkError("the face's SEMM layout does not cover its eye corners, so its size cannot be measured; "
                             "rebuild the layout from the face's landmarks (semm.make_semm_uv)")
     distance = float(np.linalg.norm(ends[1] - ends[0]))

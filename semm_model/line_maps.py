@@ -58,6 +58,17 @@ def pixels_per_unit(xyz: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return np.sqrt(area2 / np.maximum(area3, 1e-30)) * MAP_SIZE
 
 
+def stroke_on_surface(points: np.ndarray, triangles: np.ndarray, corners: np.ndarray, corner_uv: np.ndarray,
+                      radii: np.ndarray) -> SurfaceStroke:
+    """A run of stroke points found on the face -> its `SurfaceStroke`: `points` (N, 3) lie on `triangles`
+    (N,) of a mesh whose triangles have corners (T, 3, 3) and SEMM UVs (T, 3, 2); `radii` in the same units."""
+    c, uv = corners[triangles], corner_uv[triangles]
+    w = barycentric(points, *c.transpose(1, 0, 2))
+    ppu = pixels_per_unit(c, uv)
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1) * 0.5 * (ppu[1:] + ppu[:-1])
+    return SurfaceStroke(np.einsum("nk,nkd->nd", w, uv), radii * ppu, step)
+
+
 def uv_to_pixels(uv: np.ndarray) -> np.ndarray:
     """(u, v) -> (x, y) in map pixels, pixel centres at integers, row 0 at the top of the frame (v = 1)."""
     uv = np.asarray(uv, np.float64).reshape(-1, 2)

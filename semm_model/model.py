@@ -252,6 +252,13 @@ class DetailModel:
         from .line_edit import edited_map
         return self.encode(edited_map(displacement, lines_before, lines_after), lines=lines_after, age=age)
 
+    def encode_identity(self, identity, lines=None) -> DetailCode:
+        """An `identity.IdentityMaps` as a code: with its own lines, or carrying edited `lines` instead (a
+        sketch: `encode_line_edit`)."""
+        if lines is None:
+            return self.encode(identity.displacement, lines=identity.lines, age=identity.age)
+        return self.encode_line_edit(identity.displacement, identity.lines, lines, age=identity.age)
+
     @torch.inference_mode()
     def edit(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> DetailCode:
         """Move a code to an expression (the 51-vector in FaceScape order, or a dict of channel names)
