@@ -28,7 +28,7 @@ def texture(size: int = 512) -> np.ndarray:
     """RGB uint8 in the canonical frame (row 0 = forehead): checker of 16 px cells, 32 px grid, landmarks."""
     import cv2
 
-    from semm_model.template_face import LANDMARK_TARGETS, canonical_uv
+    from semm_model.canonical_frame import LANDMARK_TARGETS, canonical_uv
     from semm_model.landmarks import LANDMARKS_UV
 
     s = size / 256

@@ -19,8 +19,6 @@ from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_f
 from semm_model.detail_maps import MAP_SIZE
 from semm_model.errors import InputError, SEMMError
 from semm_model.frame_cache import MapCache, cache_key
-from semm_model.identity import IdentityMaps
-from semm_model.line_maps import pack_lines, unpack_lines
 
 UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
@@ -81,8 +79,10 @@ def set_model(detail_model) -> None:
 
 # ----------------------------------------------------------------------------- identity
 
-def identity_source(ob: bpy.types.Object) -> IdentityMaps:
-    """The maps the identity is encoded from, as the settings name them: a map file or a generated person."""
+def identity_source(ob: bpy.types.Object):
+    """The maps the identity is encoded from (`IdentityMaps`), as the settings name them: a map file or a
+    generated person."""
+    from semm_model.identity import IdentityMaps  # scikit-image and the teacher: loaded on first use
     s = ob.semm
     if s.identity_source == "FILE":
         if not s.identity_file:
@@ -96,6 +96,7 @@ def identity_source(ob: bpy.types.Object) -> IdentityMaps:
 
 def identity_lines(ob: bpy.types.Object) -> np.ndarray:
     """The identity's current line map: the one its code remembers (a sketch's edited lines included)."""
+    from semm_model.line_maps import unpack_lines
     lines = identity(ob).lines
     if lines is not None:
         return lines
@@ -106,6 +107,7 @@ def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> No
     """Encode the identity the settings name, with `lines` as its line map (default: the source's own, which
     drops sketch edits), and store the code on the object (saved in the .blend). The code and line map it
     replaces are kept, so `restore_previous_identity` undoes the change."""
+    from semm_model.line_maps import pack_lines
     s = ob.semm
     code = model().encode_identity(identity_source(ob), lines)  # the source is read or rendered once
     s.identity_code_previous, s.identity_lines_previous = s.identity_code, s.identity_lines

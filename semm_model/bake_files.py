@@ -13,11 +13,12 @@ import json
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
+import OpenEXR
 
 from .canonical_frame import frame_mm
-from .detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map,
-                                    write_exr_channels, write_map)
+from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map, write_exr_channels, write_map
 from .errors import InputError, SEMMError
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
@@ -45,11 +46,9 @@ def readable(path: Path) -> bool:
         if path.name.startswith(DISPLACEMENT_PREFIX):
             read_map(path)
         elif path.suffix == ".exr":
-            import OpenEXR
             with OpenEXR.File(str(path)) as f:
                 f.channels()
         else:
-            import cv2
             if cv2.imread(str(path), cv2.IMREAD_UNCHANGED) is None:
                 return False
     except (SEMMError, OSError, RuntimeError, ValueError):
@@ -116,7 +115,6 @@ def write_frame(directory, frame: int, displacement: np.ndarray, file_format: st
 
 def _write_rgb(path: Path, rgb: np.ndarray, file_format: str) -> None:
     if file_format == "PNG16":
-        import cv2
         ok, data = cv2.imencode(".png", np.rint(rgb[..., ::-1] * 65535).astype(np.uint16))
         if not ok:
             raise OSError(f"{path}: PNG encoding failed")

@@ -10,11 +10,12 @@ and `untangle`, which unfolds the few slivers the warp's curvature flips. Used b
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from .landmarks import LANDMARKS_UV
 from .errors import SEMMError
+from .landmarks import LANDMARKS_UV
 
 # Landmark name -> the iBUG-68 points whose mean is its canonical position (LANDMARKS_UV). iBUG's 36-41 and
 # 48 are the subject's right (-X in base.obj), shown at small u. The inner-lip points 60-67 are not used one
@@ -318,7 +319,6 @@ def read_landmark_file(path) -> dict[str, int] | dict[str, np.ndarray]:
     """Landmarks from a text file: `NAME VERTEX_ID` or `NAME X Y Z` per line, or (ICT-FaceKit's layout) just the
     68 vertex ids in iBUG order, one per line. `#` starts a comment. The iBUG layout drops the points with no
     canonical position and the inner lips (`INNER_LIPS`)."""
-    from pathlib import Path
     try:
         rows = [line.split("#")[0].split() for line in Path(path).read_text().splitlines()]
     except (OSError, UnicodeDecodeError) as exc:

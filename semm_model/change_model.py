@@ -26,6 +26,8 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from .data import procedural as P
+from .data.procedural import _mirror_channels
 from .errors import InputError
 from .vocabulary import N_CHANNELS
 
@@ -130,7 +132,6 @@ def _fit_cells(inputs: list[tuple[np.ndarray, np.ndarray]], residuals: list[np.n
 def _single_channel(rng: np.random.Generator) -> np.ndarray:
     """One channel (and, half the time, its mirror partner) at a random strength: pairs that say what each
     channel does alone, so the fit does not lend one channel the changes of those it usually comes with."""
-    from .data.procedural import _mirror_channels
 
     e = np.zeros(N_CHANNELS, np.float32)
     e[int(rng.integers(N_CHANNELS))] = rng.uniform(0.3, 1.0)
@@ -146,7 +147,6 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     population part leaves.
     Age: see `fit_age`.
     """
-    from .data import procedural as P
 
     rng = np.random.default_rng(seed)
     people = [P.sample_identity(np.random.default_rng(seed * 100_003 + i)) for i in range(identities)]
@@ -182,7 +182,6 @@ def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
     and by least squares the per-year gain on the person's own lines. The gain on the person's own map is
     set so that the map's energy grows from 20 to 70 as the teacher's does: new wrinkles appear at places
     no one can predict from a young face, so a least-squares fit would regress that growth to the mean."""
-    from .data import procedural as P
 
     zero = np.zeros(N_CHANNELS, np.float32)
     ages, energy = [], {20.0: [], 70.0: []}

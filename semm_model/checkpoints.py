@@ -13,6 +13,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
 
 from .config import CONFIGS, ModelConfig
 from .detail_maps import honour_umask
@@ -31,7 +33,6 @@ def config_path(weights: Path) -> Path:
 def save_checkpoint(path: str | os.PathLike, state: dict[str, torch.Tensor], config: ModelConfig,
                     info: dict | None = None) -> Path:
     """Write `path` (.safetensors) and its JSON config beside it; both atomically."""
-    from safetensors.torch import save_file
 
     path = Path(path)
     if path.suffix != ".safetensors":
@@ -62,8 +63,6 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[ModelConfig, dict[str, tor
 
 
 def _load_safetensors(path: Path):
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
 
     try:
         state = load_file(str(path))

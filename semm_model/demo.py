@@ -15,8 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .data.procedural import render, sample_identity
 from .detail_maps import write_png16
 from .errors import SEMMError
+from .model import DetailModel
+from .preview import grid, shade, write_png
 from .vocabulary import key_expression
 
 SHOTS = ["1_neutral", "2_smile", "19_brow_raiser", "20_brow_lower", "18_eye_closed"]
@@ -24,9 +27,6 @@ AGES = (25, 45, 70)
 
 
 def run(out: Path, model_path: str | None = None, seed: int = 7) -> dict:
-    from .data.procedural import render, sample_identity
-    from .model import DetailModel
-    from .preview import grid, shade, write_png
 
     model = DetailModel.load(model_path)
     face = sample_identity(np.random.default_rng(seed))

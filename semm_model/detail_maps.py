@@ -1,6 +1,6 @@
 """Displacement maps in the canonical detail frame: validation and 16-bit PNG / EXR files.
 
-Model units: d = (png16 - 32768) / 32768, positive outward along the normal (DESIGN.md). Array row 0 is the
+Model units: d = (png16 - 32768) / 32768, positive outward along the normal. Array row 0 is the
 top of the face. Every reader returns float32 (256, 256) in model units and every writer takes the same.
 """
 
@@ -10,7 +10,9 @@ import os
 import tempfile
 from pathlib import Path
 
+import cv2
 import numpy as np
+import OpenEXR
 
 from .errors import DetailMapError
 
@@ -66,7 +68,6 @@ def _require_file(path: Path, what: str) -> Path:
 
 def read_png16(path: str | os.PathLike) -> np.ndarray:
     """Read a 16-bit greyscale PNG displacement map (neutral 32768) into model units."""
-    import cv2
 
     path = _require_file(Path(path), "displacement map")
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -86,7 +87,6 @@ def read_png16(path: str | os.PathLike) -> np.ndarray:
 
 def write_png16(path: str | os.PathLike, displacement) -> None:
     """Write model units to a 16-bit PNG (neutral 32768), clipping to the PNG range; atomic."""
-    import cv2
 
     d = check_map(displacement)
     raw = np.clip(np.rint(d * PNG_NEUTRAL + PNG_NEUTRAL), 0, 65535).astype(np.uint16)
@@ -98,7 +98,6 @@ def write_png16(path: str | os.PathLike, displacement) -> None:
 
 def read_exr(path: str | os.PathLike) -> np.ndarray:
     """Read a single-channel (or first channel of an RGB) EXR displacement map in model units."""
-    import OpenEXR
 
     path = _require_file(Path(path), "displacement map")
     try:
@@ -122,7 +121,6 @@ def write_exr(path: str | os.PathLike, displacement, channel: str = "Y") -> None
 
 def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray]) -> None:
     """Write float32 image channels of any size (`"RGB"` may be H x W x 3) to a ZIP-compressed EXR; atomic."""
-    import OpenEXR
 
     path = Path(path)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
@@ -163,7 +161,6 @@ def write_map(path: str | os.PathLike, displacement) -> None:
 
 def read_line_map(path: str | os.PathLike) -> np.ndarray:
     """Read a wrinkle-line mask image (lines = 255, or any non-zero) as bool (256, 256)."""
-    import cv2
 
     path = _require_file(Path(path), "line map")
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)

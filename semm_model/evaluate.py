@@ -33,16 +33,28 @@ is many times faster than torch's default thread count.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
+import torch
+from scipy import ndimage
+from tqdm import tqdm
 
+from .data import procedural as P
 from .data.facescape import FaceScapeFolder
+from .distance_field import LINE_VALUE, TRUNCATION
 from .errors import SEMMError
-from .vocabulary import key_expression
+from .high_pass import high_pass
+from .landmarks import LANDMARKS_RC
+from .lpips import LPIPS
+from .model import DetailModel
+from .vocabulary import KEY_EXPRESSIONS, key_expression
+from .wrinkle_lines import extract_lines, line_scores
 
 NEUTRAL = "1_neutral"
 AGES = (20, 30, 40, 50, 60, 70)
@@ -69,7 +81,6 @@ def l1(prediction: np.ndarray, target: np.ndarray) -> float:
 
 def smoothed_change(after: np.ndarray, before: np.ndarray, face: np.ndarray, sigma: float = CHANGE_SIGMA) -> np.ndarray:
     """gauss(sigma px) of (after - before) * face: a change as position-aware signal, scan noise smoothed."""
-    import cv2
 
     return cv2.GaussianBlur(((after - before) * face).astype(np.float32), (0, 0), sigma)
 
@@ -94,7 +105,6 @@ def change_correlation(prediction: np.ndarray, prediction_neutral: np.ndarray, t
 
 def wrinkle_energy(displacement: np.ndarray, face: np.ndarray) -> float:
     """Mean squared high-pass displacement (model units squared) over `face`."""
-    from .high_pass import high_pass
 
     return float((high_pass(displacement)[face] ** 2).mean())
 
@@ -108,7 +118,6 @@ def _mean(values) -> float | None:
 
 def _feature_region(shape: tuple[int, int], pad: int = 4) -> np.ndarray:
     """Boxes around the eyes, the nostrils and the lips (landmarks 36-47, 31-35, 48-59), padded."""
-    from .landmarks import LANDMARKS_RC
 
     region = np.zeros(shape, bool)
     for group in ((36, 42), (42, 48), (31, 36), (48, 60)):
@@ -120,15 +129,12 @@ def _feature_region(shape: tuple[int, int], pad: int = 4) -> np.ndarray:
 
 def _stroke_centre(lines: np.ndarray, face: np.ndarray) -> tuple[int, int]:
     """The cheek pixel farthest from existing lines (both cheeks searched; inside the face)."""
-    from scipy import ndimage
-
-    from .landmarks import LANDMARKS_RC as L
 
     box = np.zeros_like(face)
-    r0, r1 = int(L[31, 0]) - 25, int(L[48, 0]) - 5  # subject's right cheek, image left
-    box[r0:r1, int(L[2, 1]) + 15:int(L[48, 1]) - 5] = True
-    r0, r1 = int(L[35, 0]) - 25, int(L[54, 0]) - 5  # left cheek, image right
-    box[r0:r1, int(L[54, 1]) + 5:int(L[13, 1]) - 15] = True
+    r0, r1 = int(LANDMARKS_RC[31, 0]) - 25, int(LANDMARKS_RC[48, 0]) - 5  # subject's right cheek, image left
+    box[r0:r1, int(LANDMARKS_RC[2, 1]) + 15:int(LANDMARKS_RC[48, 1]) - 5] = True
+    r0, r1 = int(LANDMARKS_RC[35, 0]) - 25, int(LANDMARKS_RC[54, 0]) - 5  # left cheek, image right
+    box[r0:r1, int(LANDMARKS_RC[54, 1]) + 5:int(LANDMARKS_RC[13, 1]) - 15] = True
     inner = ndimage.binary_erosion(face, iterations=16)
     far = ndimage.distance_transform_edt(~lines) if lines.any() else np.full(face.shape, 1e3)
     score = np.where(box & inner, far, -1)
@@ -144,8 +150,6 @@ def edit_line_map(lines: np.ndarray, face: np.ndarray) -> tuple[np.ndarray, np.n
     the scan's border, so not the hairline) and mostly (70 %) outside the eye, nostril and lip contours,
     so a wrinkle rather than a facial feature's outline.
     """
-    import cv2
-    from scipy import ndimage
 
     r, c = _stroke_centre(lines, face)
     t = np.linspace(0, 1, 32)[:, None]
@@ -170,7 +174,6 @@ def edit_line_map(lines: np.ndarray, face: np.ndarray) -> tuple[np.ndarray, np.n
 
 def _near(pixels: np.ndarray, lines: np.ndarray, tolerance: float = LINE_TOLERANCE) -> float | None:
     """Fraction of `pixels` within `tolerance` of a line pixel."""
-    from scipy import ndimage
 
     if not pixels.any():
         return None
@@ -181,8 +184,6 @@ def _near(pixels: np.ndarray, lines: np.ndarray, tolerance: float = LINE_TOLERAN
 
 def structure_scores(model, displacement: np.ndarray, lines: np.ndarray) -> tuple[dict, dict]:
     """Line F1 of the output against an edited line map (see `edit_line_map`); also the pictures."""
-    from .distance_field import LINE_VALUE, TRUNCATION
-    from .wrinkle_lines import extract_lines, line_scores
 
     face = displacement != 0
     edited, added, removed = edit_line_map(lines, face)
@@ -204,7 +205,6 @@ def structure_scores(model, displacement: np.ndarray, lines: np.ndarray) -> tupl
 # ---------------------------------------------------------------------------------------------- evaluation
 
 def _pairs_lpips(lpips, pred_feats, target_feats, targets: list[int]) -> np.ndarray:
-    import torch
 
     with torch.inference_mode():
         idx = torch.as_tensor(targets)
@@ -283,10 +283,6 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
     """On unseen procedural identities at `age`: the change correlation of the model's frames against the
     teacher's exact change per key expression, and the same with the population part alone (the change
     model's person parts zeroed) where the model has a change model."""
-    import dataclasses
-
-    from .data import procedural as P
-    from .vocabulary import KEY_EXPRESSIONS
 
     variants = {"procedural_change_correlation": model}
     if model.change_model is not None:
@@ -334,7 +330,6 @@ def leave_one_out_change_correlation(maps: dict, ids: list[str]) -> dict[str, di
 def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, all_to_all: bool = True,
              show_progress: bool = True) -> tuple[dict, list[list[tuple[str, np.ndarray]]]]:
     """Every figure per subject and overall (JSON-ready), and the picture grid's rows."""
-    from tqdm import tqdm
 
     ids = data.subjects if ids is None else ids
     steps = sum(2 + (len(data.expressions(s)) if all_to_all else 1) for s in ids)
@@ -420,7 +415,6 @@ def markdown_table(result: dict) -> str:
 
 def write_grid(path: Path, grid: list[list[tuple[str, np.ndarray]]]) -> None:
     """One row per subject: neutral input, then (prediction, real) for a few expressions; 0.5 + d, clipped."""
-    import cv2
 
     grid = [row for row in grid if row]
     if not grid:
@@ -453,7 +447,6 @@ def _json_ready(value):
 
 def load_model(spec: str | None):
     """`None` -> the bundled default; `random:CONFIG` -> an untrained model; anything else is a path."""
-    from .model import DetailModel
 
     if spec is None:
         return DetailModel.load()
@@ -478,13 +471,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, metavar="N",
                         help="torch CPU threads (default torch's choice; 1 is far faster on a busy machine)")
     args = parser.parse_args(argv)
-    import torch
 
     threads = torch.get_num_threads()
     if args.threads:
         torch.set_num_threads(max(1, args.threads))
     try:
-        from .lpips import LPIPS
 
         data = FaceScapeFolder(args.data)
         ids = None

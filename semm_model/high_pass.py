@@ -6,6 +6,7 @@ then a Gaussian blur with sigma 10 (the low frequencies) is subtracted.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from .detail_maps import check_map
@@ -22,7 +23,6 @@ def high_pass(displacement, sigma: float = GAUSSIAN_SIGMA, bilateral_diameter: i
     data, e.g. a scan's coverage) the blur averages inside it only, so the border does not read as a cliff,
     and the result is 0 outside it.
     """
-    import cv2
 
     d = check_map(displacement)
     if bilateral_sigma_value > 0 and bilateral_diameter > 0:

@@ -8,8 +8,11 @@ region in from it: a drawn line becomes a valley, an erased one flattens.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
+from .change_model import line_weight
 from .detail_maps import check_line_map, check_map
 
 EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
@@ -18,7 +21,6 @@ EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, na
 
 def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.ndarray:
     """Soft mask (float32 0..1, 256 x 256): 1 within `radius` px of a line pixel that differs, 0 beyond 2x."""
-    from scipy import ndimage
     changed = check_line_map(lines_before, "lines before") ^ check_line_map(lines_after, "lines after")
     if not changed.any():
         return np.zeros(changed.shape, np.float32)
@@ -28,7 +30,6 @@ def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.nd
 
 def smooth_edited(displacement, lines_before, lines_after) -> np.ndarray:
     """`displacement` with the region around the changed lines replaced by its blur (see module doc)."""
-    import cv2
     d = check_map(displacement)
     w = edit_region(lines_before, lines_after)
     if not w.any():
@@ -43,7 +44,6 @@ SKETCH_DEPTH = 0.12  # model units: a drawn line's valley at rest (a clear wrink
 def edited_map(displacement, lines_before, lines_after, depth: float = SKETCH_DEPTH) -> np.ndarray:
     """The map a line edit shows at rest: `smooth_edited`, with a valley `depth` deep along every drawn line
     (profile `change_model.line_weight`); erased lines are left smoothed flat. 0 stays 0 outside the face."""
-    from .change_model import line_weight
     before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")
     d = smooth_edited(displacement, before, after)
     drawn = after & ~before

@@ -11,7 +11,10 @@ from __future__ import annotations
 import base64
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+from scipy import ndimage
+from skimage.morphology import skeletonize
 
 from .detail_maps import MAP_SIZE
 from .errors import DetailMapError
@@ -84,7 +87,6 @@ def kept_segments(stroke: SurfaceStroke) -> np.ndarray:
 
 def draw_lines(lines: np.ndarray, strokes: list[SurfaceStroke]) -> np.ndarray:
     """`lines` with every stroke added as a 1-px, 8-connected centreline (seam-jumping segments dropped)."""
-    import cv2
 
     canvas = np.zeros((MAP_SIZE, MAP_SIZE), np.uint8)
     for stroke in strokes:
@@ -158,9 +160,6 @@ def lines_from_gray(gray: np.ndarray) -> np.ndarray:
     Brush strokes thicker than 2 px are thinned to centrelines (a thick brush means the same as a thin one);
     thin lines stay as they are, so an exported line map comes back unchanged.
     """
-    import cv2
-    from scipy import ndimage
-    from skimage.morphology import skeletonize
 
     g = np.asarray(gray, np.float64)
     if g.ndim == 3:

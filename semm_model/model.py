@@ -30,7 +30,9 @@ from .config import ModelConfig, get_config
 from .detail_maps import check_line_map, check_map
 from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
 from .errors import CheckpointError, DetailMapError, InputError
+from .line_edit import edited_map
 from .networks import SEMM
+from .wrinkle_lines import extract_lines
 
 DEFAULT_WEIGHTS = "default.safetensors"
 NOISE_PREFIX = "noise."
@@ -234,7 +236,6 @@ class DetailModel:
                                      "pass a binary map as `lines` instead")
         else:
             if lines is None:
-                from .wrinkle_lines import extract_lines
                 lines = extract_lines(d)
             lines = check_line_map(lines)
             df = make_distance_field(lines)
@@ -249,7 +250,6 @@ class DetailModel:
         """Encode a line-map edit: `displacement` with its own lines `lines_before`, to carry `lines_after`
         instead; the code remembers the map smoothed where lines changed, with valleys along the drawn lines
         (drawn lines become valleys, erased ones flatten; see `semm_model.line_edit`)."""
-        from .line_edit import edited_map
         return self.encode(edited_map(displacement, lines_before, lines_after), lines=lines_after, age=age)
 
     def encode_identity(self, identity, lines=None) -> DetailCode:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 
@@ -25,7 +26,6 @@ def grey(displacement: np.ndarray, span: float = 0.25) -> np.ndarray:
 
 def grid(tiles: list[list[np.ndarray]], labels: list[list[str]] | None = None, pad: int = 4) -> np.ndarray:
     """Rows of equally sized uint8 tiles with an optional caption under each; returns one uint8 image."""
-    import cv2
 
     h, w = tiles[0][0].shape[:2]
     caption = 18 if labels else 0
@@ -42,7 +42,6 @@ def grid(tiles: list[list[np.ndarray]], labels: list[list[str]] | None = None, p
 
 
 def write_png(path: str | Path, image: np.ndarray) -> Path:
-    import cv2
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

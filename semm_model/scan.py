@@ -18,6 +18,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import trimesh
+from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from .canonical_frame import (EYE_CORNERS_MM, LandmarkError, face_region, fit_canonical_uv, read_landmark_file,
                               require_landmarks)
@@ -39,7 +42,6 @@ class ScanError(SEMMError):
 
 def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
     """The scan as one triangle mesh (a scene's meshes are joined); raises ScanError when it has no faces."""
-    import trimesh
     path = Path(path)
     if not path.is_file():
         raise ScanError(f"scan not found: {path}")
@@ -68,7 +70,6 @@ def _gltf_json(path: Path) -> bytes:
 def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
     """Landmarks as vertex ids: ids are checked against the mesh; points snap to the nearest vertex, and a
     point far off the scan (landmarks in other units or another frame) is refused rather than snapped."""
-    from scipy.spatial import cKDTree
     require_landmarks(landmarks, LANDMARK_FILE_HELP)
     out, tree = {}, None
     size = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
@@ -90,7 +91,6 @@ def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
 
 def detail_offsets(mesh, iterations: int = SMOOTHING_ITERATIONS) -> np.ndarray:
     """Per-vertex signed offset (scan units) from the Taubin-smoothed surface along its normal: + outwards."""
-    import trimesh
     smooth = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
     trimesh.smoothing.filter_taubin(smooth, lamb=0.5, nu=0.53, iterations=iterations)
     return ((mesh.vertices - smooth.vertices) * smooth.vertex_normals).sum(axis=1)
@@ -137,7 +137,6 @@ def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.nd
 def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None,
                          smoothing: int = SMOOTHING_ITERATIONS) -> np.ndarray:
     """A scan (path or trimesh) and its landmarks -> float32 (256, 256) displacement in model units."""
-    from scipy import ndimage
     mesh = load_scan(scan) if isinstance(scan, (str, Path)) else scan
     ids = landmark_vertices(mesh, landmarks)
     fit = fit_canonical_uv(mesh.vertices, mesh.faces, ids, fix_folds=False)

@@ -22,14 +22,20 @@ import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
+from scipy import ndimage
 from torch import nn
+from tqdm import tqdm
 
 from . import vocabulary
 from .config import get_config
+from .data import procedural
+from .data.facescape import FaceScapeFolder
 from .distance_field import distance_field
 from .errors import SEMMError
+from .line_edit import smooth_edited
 from .model import DetailModel
 from .networks import SEMM
+from .wrinkle_lines import extract_lines
 
 
 @dataclass
@@ -65,12 +71,9 @@ class ProceduralPairs:
     """Batches of exact pairs from the procedural generator (semm_model.data.procedural)."""
 
     def __init__(self, cfg: TrainConfig):
-        from .data import procedural
         self.p, self.cfg = procedural, cfg
 
     def batch(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        from .line_edit import smooth_edited
-        from .wrinkle_lines import extract_lines
         p, rows = self.p, []
         for _ in range(self.cfg.batch):
             face = p.sample_identity(rng)
@@ -97,7 +100,6 @@ class RealPairs:
     """Batches from a FaceScape-format folder: the same subject at two key expressions."""
 
     def __init__(self, cfg: TrainConfig):
-        from .data.facescape import FaceScapeFolder
         self.folder, self.cfg = FaceScapeFolder(cfg.data), cfg
         self.items = [(s, e) for s in self.folder.subjects for e in self.folder.expressions(s)]
         if not self.items:
@@ -124,7 +126,6 @@ def _image(lines, displacement) -> np.ndarray:
 
 def _changed(before: np.ndarray, after: np.ndarray, threshold: float = 0.01) -> np.ndarray:
     """Where a line edit changed the map (grown by 3 px): the pixels the edit loss looks at closely."""
-    from scipy import ndimage
     return ndimage.binary_dilation(np.abs(after - before) > threshold, iterations=3)[None].astype(np.float32)
 
 
@@ -327,7 +328,6 @@ class Trainer:
 
     # ------------------------------------------------------------------ loop
     def run(self) -> Path:
-        from tqdm import tqdm
         cfg, start = self.cfg, time.monotonic()
         bar = tqdm(total=cfg.steps, initial=self.step, disable=self.rank != 0, desc="train", dynamic_ncols=True)
         while self.step < cfg.steps:

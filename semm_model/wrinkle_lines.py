@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 from scipy import ndimage
+from skimage.filters import apply_hysteresis_threshold
+from skimage.morphology import skeletonize
 
 from .detail_maps import check_line_map, check_map
 from .errors import InputError
@@ -26,7 +29,6 @@ def valley_strength(surface, sigmas: Sequence[float] = SIGMAS, gamma: float = GA
     A crease (negative displacement groove) curves upward across its axis, so the largest eigenvalue of the
     Hessian is positive there; ridges and flat skin give zero. Units: model units (scale-normalised).
     """
-    import cv2
 
     h = check_map(surface, "surface")
     best = np.zeros_like(h)
@@ -52,8 +54,6 @@ def extract_lines(displacement, *, roi=None, apply_high_pass: bool = True, sigma
     floor so that a map without wrinkles, e.g. flat with mild noise, yields no lines. `roi` (bool or 0/255
     256 x 256) restricts the statistics and the output; None means the whole map.
     """
-    from skimage.filters import apply_hysteresis_threshold
-    from skimage.morphology import skeletonize
 
     d = check_map(displacement)
     if not 0 < low_quantile <= high_quantile < 1:

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from semm_model import template_face as tf
+import template_checks as checks
 
 MIRRORED = [("36", "45"), ("39", "42"), ("48", "54"), ("19", "24"), ("21", "22"),
             ("upper_lid_r", "upper_lid_l"), ("lower_lid_r", "lower_lid_l")]
@@ -85,8 +86,8 @@ def test_landmarks_are_anatomically_ordered(face):
 
 
 def test_semm_uv_puts_landmarks_on_their_canonical_positions(face):
-    err = tf.landmark_errors_px(face)
-    assert len(err) == len(tf.LANDMARK_TARGETS) >= 20
+    err = checks.landmark_errors_px(face)
+    assert len(err) == len(checks.LANDMARK_TARGETS) >= 20
     assert max(err.values()) < 1.0, err
 
 
@@ -94,26 +95,26 @@ def test_semm_uv_covers_the_frame_inside_the_landmarks(face):
     from scipy.spatial import Delaunay
 
     tris = face.triangles()
-    region = tf.face_region(face)
+    region = checks.face_region(face)
     ids = list(face.landmarks.values())
     inside = Delaunay(face.projected[ids]).find_simplex(face.projected) >= 0
     seen = np.zeros(len(face.vertices), bool)
     seen[tris[tf._front_visible(face.vertices, tris, face.eyeballs)]] = True
     uv = face.semm_uv[inside & seen]
     assert len(uv) > 1000 and uv.min() >= 0 and uv.max() <= 1  # the visible face within the landmarks
-    area = np.abs(tf.signed_area(face.semm_uv, tris[region])).sum()
+    area = np.abs(checks.signed_area(face.semm_uv, tris[region])).sum()
     assert area > 0.75  # fold-free, so the share of the frame the visible face covers (the rest: the corners
     # below the jaw outline, hidden from the front, the eye openings and triangles crossing the frame's edge)
 
 
 def test_no_folded_triangles_on_the_face(face):
-    assert len(tf.folded_triangles(face)) == 0
+    assert len(checks.folded_triangles(face)) == 0
     raw = tf.build(_assets(), fix_folds=False)
-    assert len(tf.folded_triangles(raw)) < 20  # a few slivers along the lid and lip edges
+    assert len(checks.folded_triangles(raw)) < 20  # a few slivers along the lid and lip edges
     assert np.abs(raw.semm_uv - face.semm_uv).max() * 256 < 0.5  # ... unfolded by sub-pixel moves
 
 
 def test_preset_matches_the_geometric_finder(mesh):
     root = _assets()
     targets = {n: tf.load_target(root / tf.TARGETS_DIR / f"{n}.target", len(mesh.vertices)) for n in tf.ARKIT_NAMES}
-    assert tf.find_landmarks(mesh, targets) == tf.LANDMARK_PRESET
+    assert checks.find_landmarks(mesh, targets) == tf.LANDMARK_PRESET

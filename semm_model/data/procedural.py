@@ -29,14 +29,17 @@ import dataclasses
 import functools
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
+from skimage.morphology import skeletonize
 
-from ..vocabulary import CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
+from ..high_pass import GAUSSIAN_SIGMA
 from ..landmarks import LANDMARKS_RC
+from ..vocabulary import AGE_MIN, CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
+from . import procedural_fit as fit
 
 SIZE = 256
 MID_COL = 127.7  # facial midline (landmarks 27-30, 51, 57, 8)
-HIGH_PASS_SIGMA = 10.0  # as semm_model.high_pass
 
 # ---- fitted constants (scripts/calibrate_procedural.py, FaceScape sample, 8 subjects x 20 expressions) ----
 # Face support: left/right edge column at these rows (median over subjects of the nonzero support).
@@ -62,7 +65,7 @@ TEXTURE_REGION_STD = {"forehead": 0.038, "cheeks": 0.019, "nose": 0.022, "chin":
 TEXTURE_GAIN = 0.6  # the real texture's strength reads as noise in LPIPS when drawn as random noise: 0.6 x
 TEXTURE_KURTOSIS = 0.35  # g * (1 + k g^2): real fine texture is heavy-tailed (kurtosis 4-7)
 
-AGE_MIN, AGE_MAX = 16.0, 80.0
+OLDEST = 80.0  # the teacher's lines stop deepening here: FaceScape's oldest, past the network's vocabulary.AGE_MAX
 
 
 def _L(i: int) -> np.ndarray:
@@ -232,7 +235,6 @@ def _arc(center, direction_deg: float, start: float, length: float, bend: float,
 
 def _build_template(e: Element) -> tuple:
     """(r0, c0, patch float32 unit-depth, centreline flat indices, centreline taper) for an element."""
-    import cv2
 
     pts = np.asarray(e.points, np.float64)
     if not e.is_line:
@@ -405,7 +407,6 @@ def _anatomy_templates() -> tuple:
 @functools.lru_cache(maxsize=1)
 def anatomy_response() -> tuple[np.ndarray, np.ndarray]:
     """(rest depth per curve, depth change per curve and channel (n, 51)) from `procedural_fit.py`."""
-    from . import procedural_fit as fit
 
     names = [n for n, *_ in anatomy_curves()]
     if list(fit.ANATOMY_CURVES) != names:
@@ -503,7 +504,6 @@ def _textures(ident: Identity) -> dict[str, np.ndarray]:
         c.update(_element_arrays(ident))
     if "young" in c:
         return c
-    import cv2
 
     rng = np.random.default_rng(ident.texture_seed)
     mask = face_mask(ident.edge_jitter)
@@ -527,7 +527,7 @@ def _textures(ident: Identity) -> dict[str, np.ndarray]:
     c["mask"] = mask
     fam = [f for _, f, _, _ in anatomy_curves()]
     c["anatomy_gain"] = np.array([ident.anatomy_gains.get(f, 1.0) for f in fam], np.float32)
-    c["norm"] = cv2.GaussianBlur(mf, (0, 0), HIGH_PASS_SIGMA) + 1e-6
+    c["norm"] = cv2.GaussianBlur(mf, (0, 0), GAUSSIAN_SIGMA) + 1e-6
     texture = ident.noise_amp * TEXTURE_GAIN * strength * fine
     c["young"] = (texture + pores["young"] * regions["pores"]).astype(np.float32)
     c["old"] = (1.15 * texture + 1.2 * pores["old"] * regions["pores"]).astype(np.float32)  # no blotches: finer, deeper
@@ -781,7 +781,7 @@ def amplitudes(identity: Identity, expression: np.ndarray, age: float) -> np.nda
     c = _textures(identity)
     e = np.clip(np.asarray(expression, np.float32).reshape(N_CHANNELS), 0.0, 1.0)
     drive = np.clip(_DRIVE_MATRIX @ e, 0.0, 1.0)[c["drive_idx"]]
-    a = float(np.clip(age, AGE_MIN, AGE_MAX))
+    a = float(np.clip(age, AGE_MIN, OLDEST))
     rest = c["rest0"] + c["rest_max"] * np.clip((a - c["onset"]) / 25.0, 0.0, 1.0)
     dyn = c["dyn"] * _smoothstep((drive - c["thr"]) / 0.5)
     aging = 1.0 + 0.5 * np.clip((a - 25.0) / 45.0, 0.0, 1.0)
@@ -805,12 +805,10 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
     VISIBLE_DEPTH deep. Deterministic: equal inputs give equal outputs. `anatomy=False` leaves the fitted
     anatomy library out (the calibration fits it to what the rest of the face leaves over).
     """
-    import cv2
-    from skimage.morphology import skeletonize
 
     c = _textures(identity)
-    a = float(np.clip(age, AGE_MIN, AGE_MAX))
-    w_old = (a - AGE_MIN) / (AGE_MAX - AGE_MIN)
+    a = float(np.clip(age, AGE_MIN, OLDEST))
+    w_old = (a - AGE_MIN) / (OLDEST - AGE_MIN)
     d = (1 - w_old) * c["young"] + w_old * c["old"] + c["hair"] + c["rim"]
     amps = amplitudes(identity, expression, a)
     lines = np.zeros(SIZE * SIZE, bool)
@@ -837,7 +835,7 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
         d += layer
     mask = c["mask"]
     d = d * mask
-    d = d - cv2.GaussianBlur(d, (0, 0), HIGH_PASS_SIGMA) / c["norm"]
+    d = d - cv2.GaussianBlur(d, (0, 0), GAUSSIAN_SIGMA) / c["norm"]
     d = np.where(mask, d, 0.0).astype(np.float32)
     return d, lines.reshape(SIZE, SIZE) & mask
 
@@ -901,7 +899,6 @@ def random_expression(rng: np.random.Generator) -> np.ndarray:
 
 @functools.lru_cache(maxsize=1)
 def _partner() -> np.ndarray:
-    from ..vocabulary import CHANNELS
 
     p = np.arange(N_CHANNELS)
     for ch in CHANNELS:
