@@ -44,6 +44,24 @@ def blender():
     semm_blender.unregister()
 
 
+@pytest.fixture
+def empty_scene(blender):
+    """An empty scene and an empty map cache for the test (`pytestmark = usefixtures("empty_scene")`)."""
+    from semm_blender import rig
+    blender.ops.wm.read_homefile(use_empty=True)
+    rig.CACHE.clear()
+
+
+@pytest.fixture(scope="session")
+def template_assets():
+    """The template face's asset folder; skips the test, naming the fetch command, when it is not there."""
+    from semm_model.template_face import TemplateAssetsMissing, require_assets
+    try:
+        return require_assets()
+    except TemplateAssetsMissing as exc:
+        pytest.skip(str(exc))
+
+
 def detail_pixels(ob):
     """The rig's detail image as (256, 256) model units, row 0 at the top of the canonical frame."""
     import numpy as np

@@ -14,9 +14,7 @@ from semm_model.bake_files import frame_path  # noqa: E402
 from semm_model.detail_maps import read_exr, read_png16  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def addon(blender):
-    yield
+pytestmark = pytest.mark.usefixtures("blender")
 
 
 @pytest.fixture

@@ -14,14 +14,7 @@ from semm_model.canonical_frame import (REQUIRED_LANDMARKS, canonical_uv, front_
                                         read_landmark_file, signed_area)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def addon(blender):
-    yield
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_homefile(use_empty=True)
+pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 
 
 def mesh_from_obj(path, name):

@@ -10,15 +10,7 @@ bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def addon(blender):
-    yield
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_homefile(use_empty=True)
-    rig.CACHE.clear()
+pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 
 
 def test_setup_builds_image_material_and_mapping():

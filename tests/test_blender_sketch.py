@@ -13,15 +13,7 @@ from semm_blender import rig, sketch  # noqa: E402
 from semm_model.line_maps import unpack_lines  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def addon(blender):
-    yield
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_homefile(use_empty=True)
-    rig.CACHE.clear()
+pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 
 
 def grid_point(px, py, z=0.001):

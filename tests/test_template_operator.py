@@ -11,15 +11,7 @@ from semm_blender import rig, template as template_operator
 from semm_model import template_face  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def addon(blender):
-    yield
-
-
-@pytest.fixture(autouse=True)
-def empty_scene():
-    bpy.ops.wm.read_homefile(use_empty=True)
-    rig.CACHE.clear()
+pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 
 
 @pytest.fixture
