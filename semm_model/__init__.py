@@ -5,14 +5,15 @@
     code = model.encode(displacement)                # once per identity
     frame = model.frame(code, expression, age=40)   # the code's own map plus the predicted change
 
-Never imports bpy. Heavy modules (torch) load on first use of `DetailModel`, `DetailCode`, `ModelConfig`.
+Never imports bpy. Inference runs on torch or, with no torch installed, on ONNX Runtime (`DetailModel.load`'s
+`backend`); torch loads only for the torch backend, training and evaluation.
 """
 
-from .errors import CheckpointError, DetailMapError, InputError, SEMMError
+from .errors import BackendError, CheckpointError, DetailMapError, InputError, SEMMError
 
 __version__ = "0.1.0"
-__all__ = ["DetailModel", "DetailCode", "ModelConfig", "SEMMError", "CheckpointError", "DetailMapError",
-           "InputError"]
+__all__ = ["DetailModel", "DetailCode", "ModelConfig", "SEMMError", "BackendError", "CheckpointError",
+           "DetailMapError", "InputError"]
 
 
 def __getattr__(name: str):

@@ -15,3 +15,7 @@ class DetailMapError(SEMMError):
 
 class InputError(SEMMError):
     """An expression vector, age or other argument is malformed."""
+
+
+class BackendError(SEMMError):
+    """The backend a call needs (torch, or ONNX Runtime) is not installed, or cannot do that call."""

@@ -5,6 +5,10 @@ map it was made from, its line map and age. Encoding runs once per identity; eac
 `frame(code, expression, age)`: that map plus the predicted change (the model file's `ChangeModel` where it
 has one, else the networks' `decode(edit(...)) - decode(code)`), so a face keeps every pore of its own map
 at rest. The generator's noise is fixed per model (seeded), so equal inputs give equal maps every time.
+
+The networks run on torch, or on ONNX Runtime from graphs exported by `scripts/export_onnx.py`
+(`load(..., backend="onnx")`, the default where torch is not installed; see `onnx_graphs`). torch is
+imported only for the torch backend, so the ONNX path, `frame` and `change` run on numpy alone.
 """
 
 from __future__ import annotations
@@ -18,24 +22,45 @@ import zlib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
-import torch
 
 from . import vocabulary
 from .change_model import PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, line_weight
-from .checkpoints import load_checkpoint, save_checkpoint, select_weights
 from .config import ModelConfig, get_config
 from .detail_maps import check_line_map, check_map
 from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
-from .errors import CheckpointError, DetailMapError, InputError
-from .networks import SEMM
+from .errors import BackendError, CheckpointError, DetailMapError, InputError
+from .onnx_graphs import OnnxNetworks, folder_for
+
+if TYPE_CHECKING:
+    from .networks import SEMM
 
 DEFAULT_WEIGHTS = "default.safetensors"
 NOISE_PREFIX = "noise."
 
 Expression = Mapping[str, float] | Sequence[float] | np.ndarray
+BACKENDS = ("torch", "onnx")
+
+
+def _torch():
+    """torch, or a BackendError saying to use the onnx backend."""
+    try:
+        import torch
+    except ImportError:
+        raise BackendError("torch is not installed: load the model with backend='onnx' (ONNX Runtime), or "
+                           "install torch==2.13.0") from None
+    return torch
+
+
+def default_backend() -> str:
+    """'torch' where torch imports, else 'onnx'."""
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return "onnx"
+    return "torch"
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,27 +143,60 @@ class DetailCode:
 class DetailModel:
     """A SEMM detail model ready for inference; `DetailModel.load()` gives the bundled default."""
 
-    def __init__(self, net: SEMM, info: dict | None = None, noise_seed: int = 0,
+    def __init__(self, net: "SEMM | OnnxNetworks", info: dict | None = None, noise_seed: int = 0,
                  change_model: ChangeModel | None = None):
-        self.net = net.eval().requires_grad_(False)
-        self.config: ModelConfig = net.cfg
+        if isinstance(net, OnnxNetworks):
+            self._nets, self.net = net, None
+        else:
+            from .networks import Inference
+            self._nets = Inference(net)
+            self.net = self._nets.net  # the torch SEMM (None on the onnx backend)
+        self.config: ModelConfig = self._nets.cfg
         self.info = dict(info or {})
         self.change_model = change_model
         self._warned_range = False
-        self._noise_layers = net.G.noise_layers()
-        self.set_noise(self.default_noise(noise_seed))
+        self.set_noise(net.noise if self.backend == "onnx" else self.default_noise(noise_seed))
+
+    @property
+    def backend(self) -> str:
+        """'torch' or 'onnx': what runs the networks."""
+        return self._nets.backend
 
     # ------------------------------------------------------------------ construction and files
     @classmethod
-    def load(cls, path: str | os.PathLike | None = None) -> "DetailModel":
+    def load(cls, path: str | os.PathLike | None = None, backend: str | None = None,
+             threads: int | None = None) -> "DetailModel":
         """Load a model file: None -> the bundled default; `.safetensors` (+ JSON) -> our own format;
-        anything else is read as an official SEMM `.pth` state dict (recognised by its keys)."""
+        anything else is read as an official SEMM `.pth` state dict (recognised by its keys).
+
+        `backend` "torch" (the default where torch imports) or "onnx": ONNX Runtime on the graphs that
+        `scripts/export_onnx.py` wrote to `<stem>.onnx/` beside the file, or to the folder `path` names.
+        `threads` caps ONNX Runtime's threads per call (torch's are `torch.set_num_threads`)."""
+        backend = default_backend() if backend is None else backend
+        if backend not in BACKENDS:
+            raise InputError(f"unknown backend {backend!r}; choose one of {list(BACKENDS)}")
         if path is None:
             path = Path(str(resources.files("semm_model") / "weights" / DEFAULT_WEIGHTS))
             if not path.is_file():
                 raise CheckpointError(
                     f"the bundled default model is missing ({path}); reinstall the package, or train one "
                     "with `python -m semm_model.train` and pass its path")
+        path = Path(path)
+        if backend == "onnx":
+            source = None if path.is_dir() else path
+            if source is not None and not source.is_file():
+                raise CheckpointError(f"model file not found: {source}")
+            nets = OnnxNetworks(folder_for(path), source=source, threads=threads)
+            try:
+                change = ChangeModel.from_tensors(nets.change)
+            except InputError as exc:
+                raise CheckpointError(f"{folder_for(path)}: {exc}") from None
+            return cls(nets, info={**nets.info, "path": str(path)}, change_model=change)
+        if path.is_dir():
+            raise CheckpointError(f"{path} is a folder, not a model file: load ONNX graphs with backend='onnx'")
+        torch = _torch()
+        from .checkpoints import load_checkpoint, select_weights
+        from .networks import SEMM
         config, state, meta = load_checkpoint(path)
         net = SEMM(config)
         weights = select_weights(state, with_discriminator=False)
@@ -171,14 +229,19 @@ class DetailModel:
     @classmethod
     def random(cls, config: str | ModelConfig = "small", seed: int = 0) -> "DetailModel":
         """An untrained model with seeded random weights (for tests, and for rigging before training)."""
+        _torch().manual_seed(seed)
+        from .networks import SEMM
         cfg = get_config(config) if isinstance(config, str) else config
-        torch.manual_seed(seed)
         return cls(SEMM(cfg), info={"training": "none (random initialisation)", "seed": seed}, noise_seed=seed)
 
     def save(self, path: str | os.PathLike, info: dict | None = None) -> Path:
-        """Save as safetensors (weights and the fixed noise) plus a JSON config beside it."""
+        """Save as safetensors (weights and the fixed noise) plus a JSON config beside it (torch backend)."""
+        if self.net is None:
+            raise BackendError("saving a model file needs the torch networks; load the model with backend='torch'")
+        torch = _torch()
+        from .checkpoints import save_checkpoint
         state = {k: v for k, v in self.net.state_dict().items() if not k.startswith("D.")}
-        state.update({f"{NOISE_PREFIX}{i:02d}": n.fixed_noise for i, n in enumerate(self._noise_layers)})
+        state.update({f"{NOISE_PREFIX}{i:02d}": torch.from_numpy(n) for i, n in enumerate(self.noise_maps)})
         if self.change_model is not None:
             state.update({k: torch.from_numpy(v) for k, v in self.change_model.to_tensors().items()})
         keep = {k: v for k, v in self.info.items() if k not in ("path", "config", "format", "format_version")}
@@ -197,23 +260,27 @@ class DetailModel:
         sizes += [self.config.structure_size * 2 ** (j + 1) for j in range(len(self.config.generator_up_channels))]
         return [(1, 1, r, r) for r in sizes for _ in range(2)]
 
-    def default_noise(self, seed: int) -> list[torch.Tensor]:
+    def default_noise(self, seed: int) -> list[np.ndarray]:
+        """The seeded noise maps a model without stored noise uses (torch's generator, so it needs torch)."""
+        torch = _torch()
         g = torch.Generator().manual_seed(seed)
-        return [torch.randn(s, generator=g) for s in self.noise_shapes()]
+        return [torch.randn(s, generator=g).numpy() for s in self.noise_shapes()]
 
     def set_noise(self, maps: Sequence) -> None:
         """Fix the generator's noise maps (module order, as the official list `noise_00`..)."""
         shapes = self.noise_shapes()
         if len(maps) != len(shapes):
             raise InputError(f"expected {len(shapes)} noise maps, got {len(maps)}")
-        for i, (layer, m, shape) in enumerate(zip(self._noise_layers, maps, shapes)):
-            t = torch.as_tensor(np.asarray(m, dtype=np.float32)).reshape(-1)
-            if t.numel() != int(np.prod(shape)) or not torch.isfinite(t).all():
+        fixed = []
+        for i, (m, shape) in enumerate(zip(maps, shapes)):
+            a = np.array(m, dtype=np.float32).reshape(-1)
+            if a.size != int(np.prod(shape)) or not np.isfinite(a).all():
                 raise InputError(f"noise map {i} must be {shape} finite floats, got {tuple(np.shape(m))}")
-            layer.fixed_noise = t.reshape(shape)
+            fixed.append(a.reshape(shape))
+        self.noise_maps = fixed
+        self._nets.set_noise(fixed)
 
     # ------------------------------------------------------------------ inference
-    @torch.inference_mode()
     def encode(self, displacement, lines=None, distance_field=None, age: float | None = None) -> DetailCode:
         """Encode a displacement map (model units) with its wrinkle lines: a binary line map, or a ready
         distance-field channel; with neither, lines are extracted from the displacement. The code remembers
@@ -234,9 +301,8 @@ class DetailModel:
             df = make_distance_field(lines)
         if lines is None:  # a ready distance field: its line pixels
             lines = lines_from_distance_field(df)
-        x = torch.from_numpy(np.stack([df, d])[None]).float()
-        structure, texture = self.net.E(x)
-        return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy(), d.copy(), np.asarray(lines, bool),
+        structure, texture = self._nets.encode(np.stack([df, d])[None].astype(np.float32))
+        return DetailCode(structure[0], texture[0], d.copy(), np.asarray(lines, bool),
                           REFERENCE_AGE if age is None else float(age))
 
     def encode_line_edit(self, displacement, lines_before, lines_after, age: float | None = None) -> DetailCode:
@@ -246,17 +312,16 @@ class DetailModel:
         from .line_edit import edited_map
         return self.encode(edited_map(displacement, lines_before, lines_after), lines=lines_after, age=age)
 
-    @torch.inference_mode()
     def edit(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> DetailCode:
         """Move a code to an expression (the 51-vector in FaceScape order, or a dict of channel names)
         and/or an age in years: expression alone applies T_exp, age alone T_age, both T_exp then T_age."""
-        structure, texture = self._code_tensors(code)  # the result is latent only: no remembered map
+        structure, texture = self._code_arrays(code)  # the result is latent only: no remembered map
         if expression is not None:
-            structure = self.net.TExp(structure, torch.from_numpy(self.expression_condition(expression))[None])
+            structure = self._nets.expression(structure, self.expression_condition(expression)[None])
         if age is not None:
-            value = torch.tensor([vocabulary.age_to_network(age)], dtype=torch.float32)
-            structure, texture = self.net.TAge(structure, texture, value)
-        return DetailCode(structure[0].numpy().copy(), texture[0].numpy().copy())
+            value = np.array([vocabulary.age_to_network(age)], np.float32)
+            structure, texture = self._nets.age(structure, texture, value)
+        return DetailCode(structure[0], texture[0])
 
     def frame(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> np.ndarray:
         """The map the rig shows (256, 256) float32: the code's own map (its `decode` when it remembers none),
@@ -282,15 +347,13 @@ class DetailModel:
         years = 0.0 if age is None else float(age) - code.age
         return self.change_model.predict(e, years, code.displacement, code.line_weight)
 
-    @torch.inference_mode()
     def decode(self, code: DetailCode) -> np.ndarray:
         """The displacement map (256, 256) float32 in model units."""
         return self.generate(code)[1]
 
-    @torch.inference_mode()
     def generate(self, code: DetailCode) -> tuple[np.ndarray, np.ndarray]:
         """Both output channels: (distance field in [-0.1, 0], displacement)."""
-        out = self.net.G(*self._code_tensors(code))[0].numpy()
+        out = self._nets.generate(*self._code_arrays(code))
         return out[0].copy(), out[1].copy()
 
     def expression_condition(self, expression: Expression) -> np.ndarray:
@@ -303,7 +366,7 @@ class DetailModel:
         raise InputError(f"this model reads {self.config.num_expression} expression columns, which fits no "
                          "known vocabulary (29 official or 51 FaceScape channels)")
 
-    def _code_tensors(self, code: DetailCode) -> tuple[torch.Tensor, torch.Tensor]:
+    def _code_arrays(self, code: DetailCode) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(code, DetailCode):
             raise InputError(f"expected a DetailCode (from model.encode), got {type(code).__name__}")
         cfg = self.config
@@ -311,5 +374,5 @@ class DetailModel:
         if code.structure.shape != s_shape or code.texture.shape != (cfg.texture_dim,):
             raise InputError(f"this code has shapes {code.structure.shape} + {code.texture.shape}, but the model "
                              f"expects {s_shape} + ({cfg.texture_dim},): was it made by another model?")
-        return (torch.from_numpy(np.asarray(code.structure, np.float32))[None],
-                torch.from_numpy(np.asarray(code.texture, np.float32))[None])
+        return (np.ascontiguousarray(code.structure, np.float32)[None],
+                np.ascontiguousarray(code.texture, np.float32)[None])

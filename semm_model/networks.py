@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -427,3 +428,36 @@ class SEMM(nn.Module):
         self.TAge = AgeTransform(cfg)
         if with_discriminator:
             self.D = Discriminator(cfg)
+
+
+class Inference:
+    """A SEMM's E, G, T_exp and T_age on numpy arrays (batch 1), without autograd: `DetailModel`'s torch
+    backend. `onnx_graphs.OnnxNetworks` is the ONNX Runtime one, with the same methods."""
+
+    backend = "torch"
+
+    def __init__(self, net: SEMM):
+        self.net, self.cfg = net.eval().requires_grad_(False), net.cfg
+        self._noise_layers = net.G.noise_layers()
+
+    def set_noise(self, maps: list[np.ndarray]) -> None:
+        for layer, m in zip(self._noise_layers, maps):
+            layer.fixed_noise = torch.from_numpy(m)
+
+    @torch.inference_mode()
+    def encode(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        structure, texture = self.net.E(torch.from_numpy(x))
+        return structure.numpy(), texture.numpy()
+
+    @torch.inference_mode()
+    def expression(self, structure: np.ndarray, condition: np.ndarray) -> np.ndarray:
+        return self.net.TExp(torch.from_numpy(structure), torch.from_numpy(condition)).numpy()
+
+    @torch.inference_mode()
+    def age(self, structure: np.ndarray, texture: np.ndarray, age: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s, t = self.net.TAge(torch.from_numpy(structure), torch.from_numpy(texture), torch.from_numpy(age))
+        return s.numpy(), t.numpy()
+
+    @torch.inference_mode()
+    def generate(self, structure: np.ndarray, texture: np.ndarray) -> np.ndarray:
+        return self.net.G(torch.from_numpy(structure), torch.from_numpy(texture))[0].numpy()
