@@ -2,8 +2,9 @@
 
     .venv/bin/python scripts/build_extension.py [--out dist]
 
-The zip holds the add-on (`semm_blender`), the library and bundled model (`semm_model`); Blender's Python
-also needs torch, scipy, opencv-python-headless, safetensors and OpenEXR (see README).
+The zip holds the add-on (`semm_blender`), the library and bundled model (`semm_model`) with the model's
+ONNX graphs, exported first; Blender's Python also needs onnxruntime (or torch and safetensors), scipy,
+opencv-python-headless and OpenEXR (see README).
 """
 
 from __future__ import annotations
@@ -28,6 +29,11 @@ def blender_ext_tool() -> Path:
 
 def build(out: Path) -> Path:
     tool = blender_ext_tool()
+    # semm_model/weights/default.onnx/: the bundled model's graphs, so that it runs without torch
+    export = subprocess.run([sys.executable, str(ROOT / "scripts" / "export_onnx.py")],
+                            capture_output=True, text=True)
+    if export.returncode != 0:
+        raise SystemExit(f"build_extension: exporting the ONNX graphs failed:\n{export.stdout}{export.stderr}")
     for cmd in (["validate", str(ROOT)], ["build", "--source-dir", str(ROOT), "--output-dir", str(out)]):
         result = subprocess.run([sys.executable, str(tool), *cmd], capture_output=True, text=True)
         if result.returncode != 0:

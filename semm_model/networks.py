@@ -53,7 +53,8 @@ class Blur(nn.Module):
 
     The kernel is separable: rows, then columns. For inference that runs as weighted sums of shifted
     views, much faster on a CPU than a depthwise convolution; with autograd on, as depthwise
-    convolutions, whose backward pass is cheap.
+    convolutions, whose backward pass is cheap. Traced for ONNX, as one depthwise convolution with the
+    2-D kernel, which ONNX Runtime runs faster than the shifted sums.
     """
 
     def __init__(self, taps, pad: tuple[int, int], gain: float = 1.0, reflect: bool = False):
@@ -65,6 +66,9 @@ class Blur(nn.Module):
     def forward(self, x):
         p0, p1 = self.pad
         x = F.pad(x, (p0, p1, p0, p1), mode="reflect" if self.reflect else "constant")
+        if torch.jit.is_tracing():
+            c, n, k = int(x.shape[1]), len(self.taps), torch.tensor(self.taps, dtype=x.dtype)
+            return F.conv2d(x, (k[:, None] * k[None, :] * self.gain).expand(c, 1, n, n), groups=c)
         if torch.is_grad_enabled():
             c, k = x.shape[1], torch.tensor(self.taps, dtype=x.dtype, device=x.device)
             x = F.conv2d(x, (k * self.gain).view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
@@ -172,7 +176,8 @@ class ModulatedConv2d(nn.Module):
         if self.demodulate:
             s = s * torch.rsqrt(s.pow(2).mean(1, keepdim=True) + 1e-8)
         w = self.conv_weight()
-        if x.shape[0] == 1:  # one face: scale the weight's input channels instead of the whole input
+        if x.shape[0] == 1 and not torch.jit.is_tracing():  # one face: scale the weight's input channels
+            # instead of the whole input (traced for ONNX, the weight stays a constant that it prepacks)
             w = w * s.view(1, -1, 1, 1)
         else:
             x = x * s[:, :, None, None]
