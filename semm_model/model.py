@@ -57,8 +57,8 @@ def _torch():
 def default_backend() -> str:
     """'torch' where torch imports, else 'onnx'."""
     try:
-        import torch  # noqa: F401
-    except ImportError:
+        _torch()
+    except BackendError:
         return "onnx"
     return "torch"
 
@@ -267,7 +267,8 @@ class DetailModel:
         return [torch.randn(s, generator=g).numpy() for s in self.noise_shapes()]
 
     def set_noise(self, maps: Sequence) -> None:
-        """Fix the generator's noise maps (module order, as the official list `noise_00`..)."""
+        """Fix the generator's noise maps (module order, as the official list `noise_00`..); `noise_maps`
+        holds them, float32."""
         shapes = self.noise_shapes()
         if len(maps) != len(shapes):
             raise InputError(f"expected {len(shapes)} noise maps, got {len(maps)}")
