@@ -44,7 +44,8 @@ def read_array(collection, attr: str, dtype, width: int) -> np.ndarray:
 
 
 def interactive_threads() -> int:
-    """Torch threads for a host someone works in: half the cores, at most 4 (`SEMM_THREADS` overrides). Blender,
+    """Threads (torch or ONNX Runtime) for a host someone works in: half the cores, at most 4 (`SEMM_THREADS`
+    overrides). Blender,
     its renders and other tools share the cores, and torch's default of every core runs many times slower as
     soon as one of them is busy (its threads wait on each other)."""
     try:
@@ -54,10 +55,11 @@ def interactive_threads() -> int:
 
 
 def model():
-    """The detail model every rig uses: the bundled default, loaded once per session, unless `set_model` chose."""
+    """The detail model every rig uses: the bundled default, loaded once per session (on torch when it is
+    installed, else on ONNX Runtime), unless `set_model` chose."""
     if _model is None:
         from semm_model import DetailModel
-        set_model(DetailModel.load())
+        set_model(DetailModel.load(threads=interactive_threads()))
     return _model
 
 
@@ -70,8 +72,9 @@ def set_model(detail_model) -> None:
     """Make `detail_model` (a DetailModel; None: the bundled default, on next use) the one every rig uses, with
     `interactive_threads()`; cached maps of the previous model are dropped."""
     global _model
-    import torch
-    torch.set_num_threads(interactive_threads())
+    if detail_model is not None and detail_model.backend == "torch":
+        import torch
+        torch.set_num_threads(interactive_threads())
     _model = detail_model
     CACHE.clear()
     _DECODED.clear()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -52,7 +53,8 @@ class Blur(nn.Module):
 
     The kernel is separable: rows, then columns. For inference that runs as weighted sums of shifted
     views, much faster on a CPU than a depthwise convolution; with autograd on, as depthwise
-    convolutions, whose backward pass is cheap.
+    convolutions, whose backward pass is cheap. Traced for ONNX, as one depthwise convolution with the
+    2-D kernel, which ONNX Runtime runs faster than the shifted sums.
     """
 
     def __init__(self, taps, pad: tuple[int, int], gain: float = 1.0, reflect: bool = False):
@@ -64,6 +66,9 @@ class Blur(nn.Module):
     def forward(self, x):
         p0, p1 = self.pad
         x = F.pad(x, (p0, p1, p0, p1), mode="reflect" if self.reflect else "constant")
+        if torch.jit.is_tracing():
+            c, n, k = int(x.shape[1]), len(self.taps), torch.tensor(self.taps, dtype=x.dtype)
+            return F.conv2d(x, (k[:, None] * k[None, :] * self.gain).expand(c, 1, n, n), groups=c)
         if torch.is_grad_enabled():
             c, k = x.shape[1], torch.tensor(self.taps, dtype=x.dtype, device=x.device)
             x = F.conv2d(x, (k * self.gain).view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
@@ -171,7 +176,8 @@ class ModulatedConv2d(nn.Module):
         if self.demodulate:
             s = s * torch.rsqrt(s.pow(2).mean(1, keepdim=True) + 1e-8)
         w = self.conv_weight()
-        if x.shape[0] == 1:  # one face: scale the weight's input channels instead of the whole input
+        if x.shape[0] == 1 and not torch.jit.is_tracing():  # one face: scale the weight's input channels
+            # instead of the whole input (traced for ONNX, the weight stays a constant that it prepacks)
             w = w * s.view(1, -1, 1, 1)
         else:
             x = x * s[:, :, None, None]
@@ -427,3 +433,36 @@ class SEMM(nn.Module):
         self.TAge = AgeTransform(cfg)
         if with_discriminator:
             self.D = Discriminator(cfg)
+
+
+class Inference:
+    """A SEMM's E, G, T_exp and T_age on numpy arrays (batch 1), without autograd: `DetailModel`'s torch
+    backend. `onnx_graphs.OnnxNetworks` is the ONNX Runtime one, with the same methods."""
+
+    backend = "torch"
+
+    def __init__(self, net: SEMM):
+        self.net, self.cfg = net.eval().requires_grad_(False), net.cfg
+        self._noise_layers = net.G.noise_layers()
+
+    def set_noise(self, maps: list[np.ndarray]) -> None:
+        for layer, m in zip(self._noise_layers, maps):
+            layer.fixed_noise = torch.from_numpy(m)
+
+    @torch.inference_mode()
+    def encode(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        structure, texture = self.net.E(torch.from_numpy(x))
+        return structure.numpy(), texture.numpy()
+
+    @torch.inference_mode()
+    def expression(self, structure: np.ndarray, condition: np.ndarray) -> np.ndarray:
+        return self.net.TExp(torch.from_numpy(structure), torch.from_numpy(condition)).numpy()
+
+    @torch.inference_mode()
+    def age(self, structure: np.ndarray, texture: np.ndarray, age: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s, t = self.net.TAge(torch.from_numpy(structure), torch.from_numpy(texture), torch.from_numpy(age))
+        return s.numpy(), t.numpy()
+
+    @torch.inference_mode()
+    def generate(self, structure: np.ndarray, texture: np.ndarray) -> np.ndarray:
+        return self.net.G(torch.from_numpy(structure), torch.from_numpy(texture))[0].numpy()
