@@ -11,6 +11,13 @@ import argparse
 import sys
 from pathlib import Path
 
+import bpy
+
+from . import register, rig
+from .bake import bake_rig
+from .capture import import_capture
+from .rig import RigError
+
 FORMAT_NAMES = {"exr": "OPEN_EXR", "png16": "PNG16"}
 
 
@@ -54,9 +61,6 @@ def run(argv: list[str]) -> int:
             report = run_demo(Path(args.out), args.size, args.samples)
             print(f"semm demo: wrote {report['contact_sheet']} and {report['blend']} in {report['seconds']} s")
             return 0
-        import bpy
-        from . import rig
-        from .bake import bake_rig
 
         if args.command == "import-capture":
             return _import_capture(args)
@@ -91,10 +95,7 @@ def run(argv: list[str]) -> int:
 
 
 def _import_capture(args) -> int:
-    import bpy
 
-    from .capture import import_capture
-    from .rig import RigError
 
     path = Path(args.file)
     if not path.is_file():
@@ -120,7 +121,5 @@ def _import_capture(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m semm_blender ...`: register the add-on in this process, then run."""
-    import bpy  # noqa: F401  (bpy as a module)
-    from . import register
     register()
     return run(sys.argv[1:] if argv is None else argv)

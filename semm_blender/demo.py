@@ -13,6 +13,20 @@ import math
 import time
 from pathlib import Path
 
+import bpy
+import cv2
+import numpy as np
+from mathutils import Vector
+
+from semm_model.bake_files import frame_path
+from semm_model.detail_maps import read_exr
+from semm_model.preview import grid, shade, write_png
+from semm_model.template_face import template
+
+from . import rig
+from .bake import bake_rig
+from .sketch import add_stroke, points_on_face
+
 FRAMES = 48
 RENDER_FRAMES = (6, 18, 30, 42)
 # (first frame, last frame, {shape key: peak value}): each expression rises and falls within its span
@@ -57,8 +71,6 @@ def animate(ob) -> None:
 
 def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
     """Camera, key light and Cycles settings for a head-and-shoulders portrait of `ob`."""
-    import bpy
-    from mathutils import Vector
 
     corners = [ob.matrix_world @ Vector(c) for c in ob.bound_box]
     lo = Vector([min(c[i] for c in corners) for i in range(3)])
@@ -91,10 +103,7 @@ def stage(scene, ob, size: int = 320, samples: int = 16) -> None:
 def add_eyes(ob) -> None:
     """Eyeballs behind the template's lids (its mesh has eye openings, not eyes): a sclera and an iris each,
     placed from the eye-corner landmarks, parented to the face."""
-    import bpy
-    from mathutils import Vector
 
-    from semm_model.template_face import template
 
     materials = {}
     for name, colour, roughness in (("SEMM sclera", (0.85, 0.82, 0.78, 1.0), 0.2),
@@ -137,9 +146,6 @@ def use_cycles_cpu(scene, size: int, samples: int) -> None:
 
 
 def run(out: Path, size: int = 320, samples: int = 16) -> dict:
-    import bpy
-    from . import rig
-    from .bake import bake_rig
 
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -178,10 +184,7 @@ def run(out: Path, size: int = 320, samples: int = 16) -> dict:
 
 def sketch_wrinkles(ob) -> None:
     """Draw `SKETCH` on the face's Grease Pencil sketch and apply it, as a user would (strokes on the skin)."""
-    import bpy
-    import numpy as np
 
-    from .sketch import add_stroke, points_on_face
     bpy.ops.semm.sketch_start()
     depsgraph = bpy.context.evaluated_depsgraph_get()
     for layer, corners in SKETCH:
@@ -195,10 +198,6 @@ def sketch_wrinkles(ob) -> None:
 
 def contact_sheet(out: Path) -> Path:
     """One row per rendered frame: with wrinkles, without, and the baked map as shaded relief."""
-    import cv2
-    from semm_model.detail_maps import read_exr
-    from semm_model.preview import grid, shade, write_png
-    from semm_model.bake_files import frame_path
 
     tiles, labels = [], []
     for frame in RENDER_FRAMES:

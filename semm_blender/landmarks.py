@@ -7,13 +7,13 @@ Landmarks live on the object as the ID property `semm_landmarks` (name -> vertex
 
 from __future__ import annotations
 
-
 import bmesh
 import bpy
 import numpy as np
 
-from semm_model.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame,
-                                        fit_canonical_uv, plausibility_problems)
+from semm_model import template_face
+from semm_model.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame, fit_canonical_uv,
+                                        plausibility_problems)
 
 from .rig import UV_LAYER, read_array
 
@@ -42,7 +42,6 @@ def preset(ob: bpy.types.Object) -> tuple[str, dict[str, int] | None] | None:
     n = len(me.vertices)
     if n == FACESCAPE_VERTICES and me.uv_layers and any(layer.name != UV_LAYER for layer in me.uv_layers):
         return "facescape", None
-    from semm_model import template_face
     if n != template_face.VERTEX_COUNT:
         return None
     try:

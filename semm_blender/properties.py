@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
-                       PointerProperty, StringProperty)
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
+                       StringProperty)
 
 from semm_model.detail_maps import MM_PER_MODEL_UNIT
+
+from . import rig
 
 METRES = 0.001  # mesh units per millimetre assumed for a rig whose face was never measured (older files)
 
@@ -17,7 +19,6 @@ def strength(s: "SEMMSettings") -> float:
 
 
 def _depth_changed(s, context) -> None:
-    from . import rig
     rig.apply_strength(s.id_data)
 
 

@@ -45,9 +45,8 @@ def read_array(collection, attr: str, dtype, width: int) -> np.ndarray:
 
 def interactive_threads() -> int:
     """Threads (torch or ONNX Runtime) for a host someone works in: half the cores, at most 4 (`SEMM_THREADS`
-    overrides). Blender,
-    its renders and other tools share the cores, and torch's default of every core runs many times slower as
-    soon as one of them is busy (its threads wait on each other)."""
+    overrides). Blender, its renders and other tools share the cores, and torch's default of every core runs
+    many times slower as soon as one of them is busy (its threads wait on each other)."""
     try:
         return max(1, int(os.environ["SEMM_THREADS"]))
     except (KeyError, ValueError):

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import bpy
+
+from semm_model.canonical_frame import read_landmark_file
+from semm_model.detail_maps import write_map
 
 from . import rig
 from .reporting import ReportingOperator, needs_rig
@@ -56,10 +61,7 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context, ob):
-        from pathlib import Path
 
-        from semm_model.canonical_frame import read_landmark_file
-        from semm_model.detail_maps import write_map
         from semm_model.scan import scan_to_displacement
         scan = Path(bpy.path.abspath(self.filepath))
         out = Path(bpy.path.abspath(self.output)) if self.output else scan.with_name(scan.stem + "_detail.exr")

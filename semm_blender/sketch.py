@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import bpy
 import numpy as np
+from mathutils import Vector
+from mathutils.bvhtree import BVHTree
 
 from semm_model.canonical_frame import surface_points
 from semm_model.detail_maps import MAP_SIZE
@@ -114,7 +116,6 @@ class FaceSurface:
     """The evaluated face as a BVH over its loop triangles, with the `SEMM` UVs of their corners."""
 
     def __init__(self, face: bpy.types.Object, depsgraph):
-        from mathutils.bvhtree import BVHTree
 
         co, tv, corner_uv = evaluated_triangles(face, depsgraph)
         if not len(tv):
@@ -127,7 +128,6 @@ class FaceSurface:
 
     def place(self, points_world: np.ndarray, radii_world: np.ndarray) -> tuple[list[SurfaceStroke], int]:
         """One stroke -> its runs of points on the face as `SurfaceStroke`s, and how many points missed."""
-        from mathutils import Vector
 
         local = points_world @ self.to_local[:3, :3].T + self.to_local[:3, 3]
         found = [self.bvh.find_nearest(Vector(p)) for p in local]

@@ -8,7 +8,10 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from . import sketch
+from semm_model.detail_maps import atomic_write
+from semm_model.line_maps import lines_from_gray
+
+from . import rig, sketch
 from .reporting import ReportingOperator
 from .rig import RigError, identity_lines
 
@@ -66,7 +69,6 @@ class SEMM_OT_sketch_undo(_SketchOperator, bpy.types.Operator):
     bl_label = "Undo Sketch"
 
     def run(self, context, face):
-        from . import rig
         rig.restore_previous_identity(face)
         rig.update(face)
         return {"FINISHED"}
@@ -88,7 +90,6 @@ class SEMM_OT_export_line_map(_SketchOperator, bpy.types.Operator):
     def run(self, context, face):
         import cv2
 
-        from semm_model.detail_maps import atomic_write
         if not self.filepath:
             raise RigError("give a file path for the line map (.png)")
         path = Path(bpy.path.abspath(self.filepath)).with_suffix(".png")
@@ -133,7 +134,6 @@ class SEMM_OT_import_line_map(_SketchOperator, bpy.types.Operator):
 def read_line_file(path: str) -> np.ndarray:
     import cv2
 
-    from semm_model.line_maps import lines_from_gray
     if not path or not Path(path).is_file():
         raise RigError(f"line-map image not found: {path or '(none set)'}")
     image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
