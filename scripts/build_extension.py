@@ -2,8 +2,9 @@
 
     .venv/bin/python scripts/build_extension.py [--out dist]
 
-The zip holds the add-on (`semm_blender`), the library and bundled model (`semm_model`) with the model's
-ONNX graphs, exported first; Blender's Python also needs onnxruntime (or torch and safetensors), scipy,
+The zip holds the entry point and one wheel, built first, with the add-on (`semm_blender`), the library and
+the bundled model (`semm_model`) with the model's ONNX graphs, exported first; Blender installs the wheel.
+Blender's Python also needs onnxruntime (or torch and safetensors), scipy, scikit-image,
 opencv-python-headless and OpenEXR (see README).
 """
 
@@ -34,6 +35,14 @@ def build(out: Path) -> Path:
                             capture_output=True, text=True)
     if export.returncode != 0:
         raise SystemExit(f"build_extension: exporting the ONNX graphs failed:\n{export.stdout}{export.stderr}")
+    # wheels/semm_wrinkle_rig-*.whl: the add-on and the library with the model, which the manifest lists
+    wheels = ROOT / "wheels"
+    for old in wheels.glob("semm_wrinkle_rig-*.whl"):
+        old.unlink()
+    wheel = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                            "-w", str(wheels), str(ROOT)], capture_output=True, text=True)
+    if wheel.returncode != 0:
+        raise SystemExit(f"build_extension: building the wheel failed:\n{wheel.stdout}{wheel.stderr}")
     for cmd in (["validate", str(ROOT)], ["build", "--source-dir", str(ROOT), "--output-dir", str(out)]):
         result = subprocess.run([sys.executable, str(tool), *cmd], capture_output=True, text=True)
         if result.returncode != 0:

@@ -13,12 +13,16 @@ _MODULES = ("properties", "rig_ops", "bake_ops", "bake_uv_ops", "capture_ops", "
 _cli_handle = None
 
 
-def register() -> None:
+def register(assets=None) -> None:
+    """Register everything; `assets`: the template head's asset folder (the installed extension's
+    `assets/anny`; default: `$SEMM_ASSETS/anny` or the checkout's `assets/anny`)."""
     import importlib
 
     import bpy
 
+    from . import template
     global _cli_handle
+    template.ASSETS = assets
     for name in _MODULES:
         importlib.import_module(f"{__name__}.{name}").register()
     from .cli import run

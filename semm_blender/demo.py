@@ -21,11 +21,11 @@ from mathutils import Vector
 from semm_model.bake_files import frame_path
 from semm_model.detail_maps import read_exr
 from semm_model.preview import grid, shade, write_png
-from semm_model.template_face import template
 
 from . import rig
 from .bake import bake_rig
 from .sketch import add_stroke, points_on_face
+from .template import template_head
 
 FRAMES = 48
 RENDER_FRAMES = (6, 18, 30, 42)
@@ -114,7 +114,7 @@ def add_eyes(ob) -> None:
         bsdf = mat.node_tree.nodes["Principled BSDF"]
         bsdf.inputs["Base Color"].default_value, bsdf.inputs["Roughness"].default_value = colour, roughness
         materials[name] = mat
-    world, verts, landmarks = ob.matrix_world, ob.data.vertices, template().landmarks
+    world, verts, landmarks = ob.matrix_world, ob.data.vertices, template_head().landmarks
     for side, (a, b) in (("R", ("36", "39")), ("L", ("42", "45"))):
         p, q = world @ verts[landmarks[a]].co, world @ verts[landmarks[b]].co
         r = (p - q).length * 0.6

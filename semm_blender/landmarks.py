@@ -16,6 +16,7 @@ from semm_model.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canon
                                         plausibility_problems)
 
 from .rig import UV_LAYER, read_array
+from .template import template_head
 
 PROPERTY = "semm_landmarks"
 FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology: its own UVs are the canonical frame
@@ -45,7 +46,7 @@ def preset(ob: bpy.types.Object) -> tuple[str, dict[str, int] | None] | None:
     if n != template_face.VERTEX_COUNT:
         return None
     try:
-        face = template_face.template()
+        face = template_head()
     except template_face.TemplateAssetsMissing:
         return None
     v = _vertices(me)

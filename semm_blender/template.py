@@ -3,22 +3,30 @@ with 52 ARKit shape keys and both UV layers. Its operator is in `template_ops`."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import bpy
 import numpy as np
 
-
 from semm_model import template_face
+
 from .rig import UV_LAYER
 
 OBJECT_NAME = "SEMM Template Face"
+ASSETS: Path | None = None  # where the installed extension keeps the template's assets (set by `register`)
 MESH_UV = "UVMap"
+
+
+def template_head() -> template_face.TemplateFace:
+    """The template head from the extension's own assets when installed, else the checkout's (`assets/`)."""
+    return template_face.template(ASSETS)
 
 
 def add_template_face(context: bpy.types.Context) -> bpy.types.Object:
     """Build the template head object at the 3D cursor, select it and make it active.
 
     Raises `template_face.TemplateAssetsMissing` (naming the fetch command) when the assets are not there."""
-    face = template_face.template()
+    face = template_head()
     n, nf = len(face.vertices), len(face.faces)
     me = bpy.data.meshes.new(OBJECT_NAME)
     me.vertices.add(n)

@@ -27,11 +27,16 @@ INSTALL = textwrap.dedent("""
         except (KeyError, AttributeError):
             return False
 
+    import semm_model
+    bpy.ops.wm.read_homefile(use_empty=True)
+    added = bpy.ops.semm.add_template_face()  # the installed extension's own assets
+    rigged = bpy.ops.semm.setup_rig()  # and its wheel's library and model
     print("RESULT " + json.dumps({
         "result": sorted(result),
         "operators": [name for name in ("setup_rig", "bake", "update", "no_such_op") if registered(name)],
-        "module": semm_blender.__file__,
+        "modules": [semm_blender.__file__, semm_model.__file__],
         "has_settings": hasattr(bpy.types.Object, "semm"),
+        "template": sorted(added) + sorted(rigged),
     }))
 """)
 
@@ -45,12 +50,20 @@ def extension_zip(tmp_path_factory):
     return Path(r.stdout.strip().splitlines()[-1])
 
 
-def test_zip_holds_the_addon_library_and_manifest_only(extension_zip):
+def test_zip_holds_the_entry_point_one_wheel_and_the_assets_only(extension_zip):
+    import io
     import zipfile
-    names = zipfile.ZipFile(extension_zip).namelist()
+    zf = zipfile.ZipFile(extension_zip)
+    names = zf.namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert any(n.startswith("semm_blender/") for n in names) and any(n.startswith("semm_model/") for n in names)
-    assert not any(n.startswith(("tests/", "scripts/", ".venv/", "out/")) or "__pycache__" in n for n in names)
+    assert any(n.startswith("assets/anny/") for n in names)
+    wheels = [n for n in names if n.startswith("wheels/") and n.endswith(".whl")]
+    assert len(wheels) == 1
+    inside = zipfile.ZipFile(io.BytesIO(zf.read(wheels[0]))).namelist()
+    assert "semm_blender/rig.py" in inside and "semm_model/model.py" in inside
+    assert any(n.startswith("semm_model/weights/default.onnx/") for n in inside)
+    assert not any(n.startswith(("tests/", "scripts/", ".venv/", "out/", "semm_model/", "semm_blender/"))
+                   or "__pycache__" in n for n in names)  # the packages come only through the wheel
 
 
 def test_zip_installs_into_a_fresh_user_folder_and_registers_operators(extension_zip, tmp_path):
@@ -62,7 +75,8 @@ def test_zip_installs_into_a_fresh_user_folder_and_registers_operators(extension
     result = json.loads(next(line for line in r.stdout.splitlines() if line.startswith("RESULT "))[7:])
     assert result["result"] == ["FINISHED"]
     assert result["operators"] == ["setup_rig", "bake", "update"] and result["has_settings"]
-    assert result["module"].startswith(str(user))  # the installed copy, not this checkout
+    assert all(m.startswith(str(user)) for m in result["modules"])  # the installed copies, not this checkout
+    assert result["template"] == ["FINISHED", "FINISHED"]
 
 
 def test_blender_tests_script_runs_pytest_in_the_current_python(tmp_path):
