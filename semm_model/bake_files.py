@@ -13,13 +13,13 @@ import json
 import os
 from pathlib import Path
 
-import cv2
 import numpy as np
 import OpenEXR
 
 from .canonical_frame import frame_mm
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map, write_exr_channels, write_map
 from .errors import InputError, SEMMError
+from .optional import cv2
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"

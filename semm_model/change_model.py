@@ -22,13 +22,12 @@ import sys
 import time
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-from scipy import ndimage
 
 from .data import procedural as P
 from .data.procedural import _mirror_channels
 from .errors import InputError
+from .optional import cv2, ndimage
 from .vocabulary import N_CHANNELS
 
 SIZE = 256

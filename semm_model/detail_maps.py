@@ -10,11 +10,11 @@ import os
 import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
 import OpenEXR
 
 from .errors import DetailMapError
+from .optional import cv2
 
 MAP_SIZE = 256
 PNG_NEUTRAL = 32768

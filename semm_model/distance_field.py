@@ -7,9 +7,9 @@ by 0.05, then (x - 1) / 10: line pixels are -0.1 and pixels 13 or more pixels aw
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from .detail_maps import MAP_SIZE, check_line_map
+from .optional import ndimage
 
 TRUNCATION = 0.05
 LINE_VALUE = -0.1

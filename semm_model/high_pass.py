@@ -6,10 +6,10 @@ then a Gaussian blur with sigma 10 (the low frequencies) is subtracted.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from .detail_maps import check_map
+from .optional import cv2
 
 GAUSSIAN_SIGMA = 10.0
 

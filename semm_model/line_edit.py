@@ -8,12 +8,11 @@ region in from it: a drawn line becomes a valley, an erased one flattens.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
-from scipy import ndimage
 
 from .change_model import line_weight
 from .detail_maps import check_line_map, check_map
+from .optional import cv2, ndimage
 
 EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
 EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, narrower than the face's folds

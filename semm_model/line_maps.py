@@ -11,13 +11,11 @@ from __future__ import annotations
 import base64
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-from scipy import ndimage
-from skimage.morphology import skeletonize
 
 from .detail_maps import MAP_SIZE
 from .errors import DetailMapError
+from .optional import cv2, morphology, ndimage
 
 # A segment whose length in the map exceeds its length on the surface by this factor (plus SEAM_SLACK_PX)
 # crosses a UV seam or leaves the face region: it is dropped rather than drawn across the frame.
@@ -174,4 +172,4 @@ def lines_from_gray(gray: np.ndarray) -> np.ndarray:
     mask = g > (lo + hi) / 2
     square = np.ones((3, 3), bool)
     thick = ndimage.binary_dilation(ndimage.binary_opening(mask, square), square)
-    return np.where(thick, skeletonize(mask), mask)
+    return np.where(thick, morphology.skeletonize(mask), mask)

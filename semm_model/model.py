@@ -180,12 +180,14 @@ class DetailModel:
         `backend` "torch" (the default where torch imports) or "onnx": ONNX Runtime on the graphs that
         `scripts/export_onnx.py` wrote to `<stem>.onnx/` beside the file, or to the folder `path` names.
         `threads` caps ONNX Runtime's threads per call (torch's are `torch.set_num_threads`)."""
-        backend = default_backend() if backend is None else backend
+        requested, backend = backend, default_backend() if backend is None else backend
         if backend not in BACKENDS:
             raise InputError(f"unknown backend {backend!r}; choose one of {list(BACKENDS)}")
         if path is None:
             path = Path(str(resources.files("semm_model") / "weights" / DEFAULT_WEIGHTS))
-            if not path.is_file():
+            if requested != "torch" and not path.is_file() and folder_for(path).is_dir():
+                path, backend = folder_for(path), "onnx"  # an install with only the graphs (the extension)
+            elif not path.is_file():
                 raise CheckpointError(
                     f"the bundled default model is missing ({path}); reinstall the package, or train one "
                     "with `python -m semm_model.train` and pass its path")

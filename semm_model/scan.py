@@ -18,15 +18,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import trimesh
-from scipy import ndimage
-from scipy.spatial import cKDTree
 
 from .canonical_frame import (EYE_CORNERS_MM, LandmarkError, face_region, fit_canonical_uv, read_landmark_file,
                               require_landmarks)
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_map
 from .errors import SEMMError
 from .high_pass import high_pass
+from .optional import ndimage, spatial, trimesh
 
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
 GRAZING = 0.25  # surfaces seen more edge-on than this cosine (ears, the sides of the neck) smear into streaks
@@ -52,6 +50,8 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
                             "decode; export it again without compression (or as OBJ or PLY)")
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
+    except SEMMError:
+        raise
     except Exception as exc:  # trimesh raises many kinds for unreadable files
         raise ScanError(f"cannot read {path} as a mesh ({type(exc).__name__}: {exc}); use OBJ, PLY or GLB") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
@@ -79,7 +79,7 @@ def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
                 raise LandmarkError(f"landmark {name}: vertex {value} is not in the scan ({len(mesh.vertices)})")
             out[name] = int(value)
         else:
-            tree = tree or cKDTree(mesh.vertices)
+            tree = tree or spatial.cKDTree(mesh.vertices)
             distance, out[name] = tree.query(np.asarray(value, np.float64))
             if distance > SNAP_TOLERANCE * size:
                 raise LandmarkError(f"landmark {name} is {distance:.4g} units from the nearest point of the scan, "

@@ -4,15 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import cv2
 import numpy as np
-from scipy import ndimage
-from skimage.filters import apply_hysteresis_threshold
-from skimage.morphology import skeletonize
 
 from .detail_maps import check_line_map, check_map
 from .errors import InputError
 from .high_pass import high_pass
+from .optional import cv2, filters, morphology, ndimage
 
 # Fitted on the FaceScape sample (8 subjects x 20 expressions, 2-px tolerance); see scripts/eval_lines.py.
 SIGMAS = (1.0, 2.0)
@@ -65,8 +62,8 @@ def extract_lines(displacement, *, roi=None, apply_high_pass: bool = True, sigma
     q_low, q_high = np.quantile(strength[region], [low_quantile, high_quantile])
     high = max(float(q_high), min_strength)
     low = min(max(float(q_low), 0.5 * min_strength), high)
-    mask = apply_hysteresis_threshold(np.where(region, strength, 0), low, high)
-    lines = skeletonize(mask)
+    mask = filters.apply_hysteresis_threshold(np.where(region, strength, 0), low, high)
+    lines = morphology.skeletonize(mask)
     labels, count = ndimage.label(lines, structure=np.ones((3, 3), bool))
     if count:
         keep = np.bincount(labels.ravel()) >= min_length

@@ -29,12 +29,11 @@ import dataclasses
 import functools
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
-from skimage.morphology import skeletonize
 
 from ..high_pass import GAUSSIAN_SIGMA
 from ..landmarks import LANDMARKS_RC
+from ..optional import cv2, morphology
 from ..vocabulary import AGE_MIN, CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
 from . import procedural_fit as fit
 
@@ -831,7 +830,7 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
         for copies in _anatomy_copies():  # per base curve, the copy along its deepest valley
             pix = min((templates[i][3] for i in copies), key=lambda p: flat[p].mean() if p.size else 0.0)
             features[pix[flat[pix] <= -ANATOMY_LINE_DEPTH]] = True
-        lines |= skeletonize(features.reshape(SIZE, SIZE)).ravel()  # neighbouring valleys: 1-px centrelines
+        lines |= morphology.skeletonize(features.reshape(SIZE, SIZE)).ravel()  # neighbouring valleys: 1-px centrelines
         d += layer
     mask = c["mask"]
     d = d * mask
