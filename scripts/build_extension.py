@@ -8,7 +8,8 @@ Blender installs with the extension:
   graphs (exported first; the torch weights stay out, as the extension runs on ONNX Runtime);
 - onnxruntime and OpenEXR for the platform, fetched through pip (Python 3.11, what Blender 4.2+ runs).
 The manifest written into the zip lists them all; Blender's tool validates it and splits the build by
-platform (`--split-platforms`). Blender's Python still needs scipy, scikit-image and OpenCV (see README).
+platform (`--split-platforms`). The image work runs on numpy, which Blender ships; only turning a scan
+into a map needs more (SciPy, trimesh), and says so.
 """
 
 from __future__ import annotations

@@ -14,13 +14,11 @@ import time
 from pathlib import Path
 
 import bpy
-import cv2
 import numpy as np
 from mathutils import Vector
 
 from semm_model.bake_files import frame_path
 from semm_model.detail_maps import read_exr
-from semm_model.preview import grid, shade, write_png
 
 from . import rig
 from .bake import bake_rig
@@ -198,6 +196,9 @@ def sketch_wrinkles(ob) -> None:
 
 def contact_sheet(out: Path) -> Path:
     """One row per rendered frame: with wrinkles, without, and the baked map as shaded relief."""
+    import cv2  # the picture's labels need OpenCV: loaded here, so the rest of the demo runs in any Blender
+
+    from semm_model.preview import grid, shade, write_png
 
     tiles, labels = [], []
     for frame in RENDER_FRAMES:

@@ -8,8 +8,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from semm_model import png
 from semm_model.detail_maps import atomic_write
-from semm_model.line_maps import lines_from_gray
+from semm_model.line_maps import read_line_image
 
 from . import rig, sketch
 from .reporting import ReportingOperator
@@ -88,15 +89,13 @@ class SEMM_OT_export_line_map(_SketchOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context, face):
-        import cv2
-
         if not self.filepath:
             raise RigError("give a file path for the line map (.png)")
         path = Path(bpy.path.abspath(self.filepath)).with_suffix(".png")
         lines = identity_lines(face)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(path, cv2.imencode(".png", lines.astype(np.uint8) * 255)[1].tobytes())
+            atomic_write(path, png.encode(lines.astype(np.uint8) * 255))
         except OSError as exc:
             raise RigError(f"cannot write {path}: {exc.strerror or exc}") from None
         self.report({"INFO"}, f"line map written to {path}")
@@ -125,23 +124,10 @@ class SEMM_OT_import_line_map(_SketchOperator, bpy.types.Operator):
                 raise RigError(f"no image named {self.image!r} in this file")
             lines = sketch.read_line_image(image)
         else:
-            lines = read_line_file(bpy.path.abspath(self.filepath))
+            lines = read_line_image(bpy.path.abspath(self.filepath))
         if not sketch.set_line_map(face, lines):
             self.report({"WARNING"}, "the line map equals the current one; nothing changed")
         return {"FINISHED"}
-
-
-def read_line_file(path: str) -> np.ndarray:
-    import cv2
-
-    if not path or not Path(path).is_file():
-        raise RigError(f"line-map image not found: {path or '(none set)'}")
-    image = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise RigError(f"{path} is not an image OpenCV can read; save the line map as PNG")
-    if image.ndim == 3:
-        image = image[..., [2, 1, 0] + ([3] if image.shape[2] == 4 else [])]
-    return lines_from_gray(image)
 
 
 CLASSES = (SEMM_OT_sketch_start, SEMM_OT_sketch_apply, SEMM_OT_sketch_clear, SEMM_OT_sketch_undo,

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+from . import png
 from .canonical_frame import frame_mm
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map, write_exr_channels, write_map
 from .errors import InputError, SEMMError
-from .optional import cv2
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
@@ -49,8 +49,7 @@ def readable(path: Path) -> bool:
             with OpenEXR.File(str(path)) as f:
                 f.channels()
         else:
-            if cv2.imread(str(path), cv2.IMREAD_UNCHANGED) is None:
-                return False
+            png.decode(path.read_bytes(), str(path))
     except (SEMMError, OSError, RuntimeError, ValueError):
         return False
     return True
@@ -115,10 +114,7 @@ def write_frame(directory, frame: int, displacement: np.ndarray, file_format: st
 
 def _write_rgb(path: Path, rgb: np.ndarray, file_format: str) -> None:
     if file_format == "PNG16":
-        ok, data = cv2.imencode(".png", np.rint(rgb[..., ::-1] * 65535).astype(np.uint16))
-        if not ok:
-            raise OSError(f"{path}: PNG encoding failed")
-        atomic_write(path, data.tobytes())
+        atomic_write(path, png.encode(np.rint(rgb * 65535).astype(np.uint16)))
         return
     write_exr_channels(path, {"RGB": rgb})
 

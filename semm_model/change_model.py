@@ -27,7 +27,7 @@ import numpy as np
 from .data import procedural as P
 from .data.procedural import _mirror_channels
 from .errors import InputError
-from .optional import cv2, ndimage
+from .image_ops import distance_to, resize_linear
 from .vocabulary import N_CHANNELS
 
 SIZE = 256
@@ -41,7 +41,7 @@ def line_weight(lines: np.ndarray | None) -> np.ndarray:
     """1 on line pixels, exp(-d^2 / 2 sigma^2) at d px from the nearest; zeros without lines."""
     if lines is None or not np.any(lines):
         return np.zeros((SIZE, SIZE), np.float32)
-    d = ndimage.distance_transform_edt(~np.asarray(lines, bool))
+    d = distance_to(np.asarray(lines, bool))
     return np.exp(-0.5 * (d / LINE_SIGMA) ** 2).astype(np.float32)
 
 
@@ -111,7 +111,7 @@ def _down(x: np.ndarray) -> np.ndarray:
 
 
 def _upsample(cells: np.ndarray) -> np.ndarray:
-    return cv2.resize(np.asarray(cells, np.float32), (SIZE, SIZE), interpolation=cv2.INTER_LINEAR)
+    return resize_linear(cells, SIZE)
 
 
 def _fit_cells(inputs: list[tuple[np.ndarray, np.ndarray]], residuals: list[np.ndarray]) -> np.ndarray:

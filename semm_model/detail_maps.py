@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+from . import png
 from .errors import DetailMapError
-from .optional import cv2
 
 MAP_SIZE = 256
 PNG_NEUTRAL = 32768
@@ -70,9 +70,10 @@ def read_png16(path: str | os.PathLike) -> np.ndarray:
     """Read a 16-bit greyscale PNG displacement map (neutral 32768) into model units."""
 
     path = _require_file(Path(path), "displacement map")
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise DetailMapError(f"{path}: not a readable PNG image (truncated or another format?)")
+    try:
+        raw = png.decode(path.read_bytes(), str(path))
+    except DetailMapError as exc:
+        raise DetailMapError(f"{exc}: not a readable PNG image (truncated or another format?)") from None
     if raw.dtype != np.uint16:
         raise DetailMapError(
             f"{path}: is {raw.dtype} but displacement maps are 16-bit PNG (neutral 32768); "
@@ -90,10 +91,7 @@ def write_png16(path: str | os.PathLike, displacement) -> None:
 
     d = check_map(displacement)
     raw = np.clip(np.rint(d * PNG_NEUTRAL + PNG_NEUTRAL), 0, 65535).astype(np.uint16)
-    ok, data = cv2.imencode(".png", raw)
-    if not ok:
-        raise DetailMapError(f"{path}: PNG encoding failed")
-    atomic_write(Path(path), data.tobytes())
+    atomic_write(Path(path), png.encode(raw))
 
 
 def read_exr(path: str | os.PathLike) -> np.ndarray:
@@ -163,9 +161,7 @@ def read_line_map(path: str | os.PathLike) -> np.ndarray:
     """Read a wrinkle-line mask image (lines = 255, or any non-zero) as bool (256, 256)."""
 
     path = _require_file(Path(path), "line map")
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise DetailMapError(f"{path}: not a readable image")
+    raw = png.decode(path.read_bytes(), str(path))
     if raw.ndim == 3:
         raw = raw[..., :3].max(axis=-1)
     return check_line_map(raw > 0, str(path))

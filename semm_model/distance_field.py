@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .detail_maps import MAP_SIZE, check_line_map
-from .optional import ndimage
+from .image_ops import distance_to
 
 TRUNCATION = 0.05
 LINE_VALUE = -0.1
@@ -20,7 +20,7 @@ def distance_field(lines) -> np.ndarray:
     lines = check_line_map(lines)
     if not lines.any():
         return np.zeros((MAP_SIZE, MAP_SIZE), np.float32)
-    dist = ndimage.distance_transform_edt(~lines) / MAP_SIZE
+    dist = distance_to(lines) / MAP_SIZE
     x = np.minimum(dist, TRUNCATION) / TRUNCATION
     return ((x - 1.0) / 10.0).astype(np.float32)
 

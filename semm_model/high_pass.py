@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .detail_maps import check_map
-from .optional import cv2
+from .image_ops import bilateral, gaussian_blur
 
 GAUSSIAN_SIGMA = 10.0
 
@@ -26,9 +26,10 @@ def high_pass(displacement, sigma: float = GAUSSIAN_SIGMA, bilateral_diameter: i
 
     d = check_map(displacement)
     if bilateral_sigma_value > 0 and bilateral_diameter > 0:
-        d = cv2.bilateralFilter(d, bilateral_diameter, bilateral_sigma_value, bilateral_sigma_space)
+        d = bilateral(d, bilateral_diameter, bilateral_sigma_value, bilateral_sigma_space)
+
     def blur(x):
-        return cv2.GaussianBlur(x, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT)
+        return gaussian_blur(x, sigma, border="reflect")
     if mask is None:
         return (d - blur(d)).astype(np.float32)
     m = np.asarray(mask, np.float32)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .change_model import line_weight
 from .detail_maps import check_line_map, check_map
-from .optional import cv2, ndimage
+from .image_ops import distance_to, gaussian_blur
 
 EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
 EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, narrower than the face's folds
@@ -23,7 +23,7 @@ def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.nd
     changed = check_line_map(lines_before, "lines before") ^ check_line_map(lines_after, "lines after")
     if not changed.any():
         return np.zeros(changed.shape, np.float32)
-    dist = ndimage.distance_transform_edt(~changed)
+    dist = distance_to(changed)
     return np.clip(2.0 - dist / radius, 0.0, 1.0).astype(np.float32)
 
 
@@ -33,7 +33,7 @@ def smooth_edited(displacement, lines_before, lines_after) -> np.ndarray:
     w = edit_region(lines_before, lines_after)
     if not w.any():
         return d.copy()
-    blurred = cv2.GaussianBlur(d, (0, 0), EDIT_SIGMA, borderType=cv2.BORDER_REFLECT)
+    blurred = gaussian_blur(d, EDIT_SIGMA, border="reflect")
     return (d * (1.0 - w) + blurred * w).astype(np.float32)
 
 

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import base64
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from . import png
 from .detail_maps import MAP_SIZE
 from .errors import DetailMapError
-from .optional import cv2, morphology, ndimage
+from .image_ops import dilate, draw_line, open_, resize_area, resize_linear, thin
 
 # A segment whose length in the map exceeds its length on the surface by this factor (plus SEAM_SLACK_PX)
 # crosses a UV seam or leaves the face region: it is dropped rather than drawn across the frame.
@@ -94,11 +96,11 @@ def draw_lines(lines: np.ndarray, strokes: list[SurfaceStroke]) -> np.ndarray:
             if 0 <= x < MAP_SIZE and 0 <= y < MAP_SIZE:
                 canvas[y, x] = 1
             continue
-        fixed = np.round(xy * 16).astype(np.int64)  # cv2's sub-pixel precision: 4 fractional bits
+        fixed = np.round(xy * 16).astype(np.int64)  # 1/16 px: 4 fractional bits
         for i in np.flatnonzero(kept_segments(stroke)):
             p, q = fixed[i], fixed[i + 1]
             if np.abs(np.concatenate([p, q])).max() < 2 ** 28:  # skip absurd coordinates off the frame
-                cv2.line(canvas, (int(p[0]), int(p[1])), (int(q[0]), int(q[1])), 1, 1, cv2.LINE_8, shift=4)
+                draw_line(canvas, p, q)
     return np.asarray(lines, bool) | (canvas > 0)
 
 
@@ -165,11 +167,21 @@ def lines_from_gray(gray: np.ndarray) -> np.ndarray:
     if g.ndim != 2 or g.size == 0:
         raise DetailMapError(f"a line-map image must be a 2-D grey or colour image, not shape {np.shape(gray)}")
     if g.shape != (MAP_SIZE, MAP_SIZE):
-        g = cv2.resize(g, (MAP_SIZE, MAP_SIZE), interpolation=cv2.INTER_AREA)
+        g = resize_area(g, MAP_SIZE) if min(g.shape) >= MAP_SIZE else resize_linear(g, MAP_SIZE)
     lo, hi = float(g.min()), float(g.max())
     if hi - lo < 1e-6:
         return np.zeros((MAP_SIZE, MAP_SIZE), bool)
     mask = g > (lo + hi) / 2
-    square = np.ones((3, 3), bool)
-    thick = ndimage.binary_dilation(ndimage.binary_opening(mask, square), square)
-    return np.where(thick, morphology.skeletonize(mask), mask)
+    thick = dilate(open_(mask))
+    return np.where(thick, thin(mask), mask)
+
+
+def read_line_image(path) -> np.ndarray:
+    """A painted line-map PNG file (any size, grey or colour, white lines on black) as a line map."""
+    path = Path(path)
+    if not path.is_file():
+        raise DetailMapError(f"line-map image not found: {path}")
+    try:
+        return lines_from_gray(png.decode(path.read_bytes(), str(path)))
+    except DetailMapError as exc:
+        raise DetailMapError(f"{exc}; save the line map as a PNG") from None

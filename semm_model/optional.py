@@ -1,5 +1,6 @@
-"""Libraries a runtime may lack (a stock Blender's Python has numpy only): each is imported on first use,
-and a missing one stops the step with one sentence naming what to install, never an ImportError."""
+"""Libraries a step outside the everyday runtime needs (turning a scan into a map: SciPy, trimesh), which a
+stock Blender's Python lacks: each is imported on first use, and a missing one stops the step with one
+sentence naming what to install, never an ImportError. Everything else runs on numpy (`image_ops`, `png`)."""
 
 from __future__ import annotations
 
@@ -29,9 +30,6 @@ class OptionalModule:
         return getattr(self._module, attr)
 
 
-cv2 = OptionalModule("cv2", "opencv-python-headless<4.12", "OpenCV")
 ndimage = OptionalModule("scipy.ndimage", "scipy", "SciPy")
 spatial = OptionalModule("scipy.spatial", "scipy", "SciPy")
-morphology = OptionalModule("skimage.morphology", "scikit-image", "scikit-image")
-filters = OptionalModule("skimage.filters", "scikit-image", "scikit-image")
 trimesh = OptionalModule("trimesh", "trimesh", "trimesh")

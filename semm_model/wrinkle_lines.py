@@ -9,7 +9,7 @@ import numpy as np
 from .detail_maps import check_line_map, check_map
 from .errors import InputError
 from .high_pass import high_pass
-from .optional import cv2, filters, morphology, ndimage
+from .image_ops import components, distance_to, gaussian_blur, hysteresis, second_derivatives, thin
 
 # Fitted on the FaceScape sample (8 subjects x 20 expressions, 2-px tolerance); see scripts/eval_lines.py.
 SIGMAS = (1.0, 2.0)
@@ -30,10 +30,7 @@ def valley_strength(surface, sigmas: Sequence[float] = SIGMAS, gamma: float = GA
     h = check_map(surface, "surface")
     best = np.zeros_like(h)
     for s in sigmas:
-        g = cv2.GaussianBlur(h, (0, 0), sigmaX=s, sigmaY=s, borderType=cv2.BORDER_REFLECT)
-        hxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3) / 4  # 3x3 Sobel kernels carry a factor 4
-        hyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3) / 4
-        hxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3) / 4
+        hxx, hyy, hxy = (k / 4 for k in second_derivatives(gaussian_blur(h, s, border="reflect")))  # 3x3 Sobel: x4
         largest = 0.5 * (hxx + hyy + np.sqrt((hxx - hyy) ** 2 + 4 * hxy**2))
         np.maximum(best, s**gamma * np.maximum(largest, 0), out=best)
     return best
@@ -62,9 +59,9 @@ def extract_lines(displacement, *, roi=None, apply_high_pass: bool = True, sigma
     q_low, q_high = np.quantile(strength[region], [low_quantile, high_quantile])
     high = max(float(q_high), min_strength)
     low = min(max(float(q_low), 0.5 * min_strength), high)
-    mask = filters.apply_hysteresis_threshold(np.where(region, strength, 0), low, high)
-    lines = morphology.skeletonize(mask)
-    labels, count = ndimage.label(lines, structure=np.ones((3, 3), bool))
+    mask = hysteresis(np.where(region, strength, 0), low, high)
+    lines = thin(mask)
+    labels, count = components(lines)
     if count:
         keep = np.bincount(labels.ravel()) >= min_length
         keep[0] = False
@@ -86,8 +83,8 @@ def line_scores(predicted, target, tolerance: float = 2) -> dict:
     if n_pred == 0 or n_targ == 0:
         score = 1.0 if n_pred == n_targ else 0.0
         return {"precision": score, "recall": score, "f1": score, **counts}
-    counts["predicted_matched"] = int((ndimage.distance_transform_edt(~targ)[pred] <= tolerance).sum())
-    counts["target_matched"] = int((ndimage.distance_transform_edt(~pred)[targ] <= tolerance).sum())
+    counts["predicted_matched"] = int((distance_to(targ)[pred] <= tolerance).sum())
+    counts["target_matched"] = int((distance_to(pred)[targ] <= tolerance).sum())
     return {**scores_from_counts(**counts), **counts}
 
 

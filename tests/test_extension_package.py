@@ -110,12 +110,15 @@ def test_blender_tests_script_runs_pytest_in_the_current_python(tmp_path):
 
 
 # A user's session: add the template face, rig it, play, sketch a line, bake 3 frames; prints the maps' folder.
-# `installed`: from the extension zip, in a fresh profile, with torch blocked from import; else the checkout.
-SESSION = textwrap.dedent("""
+# `installed`: from the extension zip, in a fresh profile, with what a stock Blender's Python lacks blocked
+# from import (torch, OpenCV, SciPy, scikit-image, trimesh); else the checkout, on torch.
+STOCK_BLENDER_LACKS = ("torch", "cv2", "scipy", "skimage", "trimesh")
+SESSION = textwrap.dedent(f"""
     import json, sys
     installed = sys.argv[1] == "installed"
     if installed:
-        sys.modules["torch"] = None  # what a stock Blender has: no torch
+        for name in {STOCK_BLENDER_LACKS!r}:
+            sys.modules[name] = None
     import bpy
     if installed:
         bpy.ops.extensions.package_install_files(filepath=sys.argv[3], repo="user_default", enable_on_install=True)
@@ -139,9 +142,9 @@ SESSION = textwrap.dedent("""
         bpy.context.scene.frame_set(frame)
     sketch_wrinkles(ob)
     bpy.ops.semm.bake(directory=sys.argv[2], frame_start=1, frame_end=3, use_baked=False)
-    print("SESSION " + json.dumps({"backend": rig.model().backend, "torch": "torch" in sys.modules and
-                                   sys.modules["torch"] is not None,
-                                   "modules": [semm_blender.__file__, semm_model.__file__]}))
+    print("SESSION " + json.dumps({{"backend": rig.model().backend,
+                                    "loaded": [m for m in {STOCK_BLENDER_LACKS!r} if sys.modules.get(m)],
+                                    "modules": [semm_blender.__file__, semm_model.__file__]}}))
 """)
 
 
@@ -155,11 +158,11 @@ def _session(mode: str, out: Path, cwd: Path, zip_path: Path | None = None) -> d
     return {**result, "user": str(user)}
 
 
-def test_the_linux_zip_works_as_a_user_installs_it_without_torch(extension_zip, tmp_path):
+def test_the_linux_zip_works_in_a_stock_blender_as_the_torch_path_does(extension_zip, tmp_path):
     from semm_model.bake_files import frame_path
     from semm_model.detail_maps import read_map
     installed = _session("installed", tmp_path / "installed", tmp_path, extension_zip)
-    assert installed["backend"] == "onnx" and not installed["torch"]
+    assert installed["backend"] == "onnx" and installed["loaded"] == []
     assert all(m.startswith(installed["user"]) for m in installed["modules"])  # the zip's copies
     checkout = _session("checkout", tmp_path / "checkout", tmp_path)
     assert checkout["backend"] == "torch"
@@ -169,28 +172,29 @@ def test_the_linux_zip_works_as_a_user_installs_it_without_torch(extension_zip, 
         assert np.abs(a).max() > 0.01 and np.abs(a - b).max() <= 1e-4, (frame, np.abs(a - b).max())
 
 
-BARE = textwrap.dedent("""
+SCAN = textwrap.dedent(f"""
     import sys
-    for name in ("torch", "cv2", "scipy", "skimage", "trimesh"):  # a stock Blender's Python has numpy only
+    for name in {STOCK_BLENDER_LACKS!r}:
         sys.modules[name] = None
     import bpy
     bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default", enable_on_install=True)
     bpy.ops.wm.read_homefile(use_empty=True)
-    print("ADDED", bpy.ops.semm.add_template_face())
+    bpy.ops.semm.add_template_face()
+    bpy.ops.semm.setup_rig()
     try:
-        bpy.ops.semm.setup_rig()
+        bpy.ops.semm.identity_from_scan(filepath=sys.argv[2], landmarks=sys.argv[3])
     except RuntimeError as exc:
-        print("SETUP", str(exc).strip())
+        print("SCAN", str(exc).strip())
 """)
 
 
-def test_without_the_libraries_it_does_not_ship_the_extension_enables_and_says_what_to_install(extension_zip,
-                                                                                                tmp_path):
+def test_in_a_stock_blender_only_scans_need_more_and_say_what_to_install(extension_zip, tmp_path):
+    (tmp_path / "head.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "marks.txt").write_text("30 0\n")
     env = {**os.environ, "BLENDER_USER_RESOURCES": str(tmp_path / "user"), "OMP_NUM_THREADS": "1"}
-    r = subprocess.run([sys.executable, "-c", BARE, str(extension_zip)], capture_output=True, text=True, env=env,
-                       cwd=tmp_path, timeout=300)
+    r = subprocess.run([sys.executable, "-c", SCAN, str(extension_zip), str(tmp_path / "head.obj"),
+                        str(tmp_path / "marks.txt")], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    assert "ADDED {'FINISHED'}" in r.stdout
-    setup = next(line for line in r.stdout.splitlines() if line.startswith("SETUP "))
-    assert "OpenCV is not installed in this Python" in setup and "pip install" in setup
+    scan = next(line for line in r.stdout.splitlines() if line.startswith("SCAN "))
+    assert "is not installed in this Python" in scan and "pip install" in scan
     assert "Traceback" not in r.stdout + r.stderr

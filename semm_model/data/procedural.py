@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..high_pass import GAUSSIAN_SIGMA
+from ..image_ops import distance_to, draw_polyline, gaussian_blur, thin
 from ..landmarks import LANDMARKS_RC
-from ..optional import cv2, morphology
 from ..vocabulary import AGE_MIN, CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
 from . import procedural_fit as fit
 
@@ -253,7 +253,7 @@ def _build_template(e: Element) -> tuple:
     w = int(np.ceil(pts[:, 1].max())) + margin - c0 + 1
     canvas = np.zeros((h, w), np.uint8)
     xy = np.round((pts[:, ::-1] - [c0, r0]) * 16).astype(np.int32)
-    cv2.polylines(canvas, [xy], False, 1, thickness=1, lineType=cv2.LINE_8, shift=4)
+    draw_polyline(canvas, xy)
     rows, cols = np.nonzero(canvas)
     # arc-length parameter of each centreline pixel from the nearest densified polyline sample
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
@@ -263,11 +263,10 @@ def _build_template(e: Element) -> tuple:
     near = np.argmin((rows[:, None] - dense[None, :, 0]) ** 2 + (cols[:, None] - dense[None, :, 1]) ** 2, axis=1)
     t_pix = dense_s[near] / max(s[-1], 1e-6)
     taper_pix = np.clip(np.sin(np.pi * t_pix), 0, 1) ** e.taper_power
-    dist, labels = cv2.distanceTransformWithLabels((1 - canvas) * 255, cv2.DIST_L2, 5,
-                                                   labelType=cv2.DIST_LABEL_PIXEL)
-    lut = np.zeros(labels.max() + 1, np.float32)
-    lut[labels[rows, cols]] = taper_pix
-    taper = lut[labels]
+    dist, nearest = distance_to(canvas > 0, with_nearest=True)
+    along = np.zeros(canvas.size, np.float32)
+    along[rows * w + cols] = taper_pix
+    taper = along[nearest]  # each pixel takes the taper of its nearest centreline pixel
     sig = e.width
     profile = np.exp(-0.5 * (dist / sig) ** 2) - e.shoulder * np.exp(-0.5 * ((dist - 2.4 * sig) / sig) ** 2)
     patch = (profile * taper).astype(np.float32)
@@ -510,8 +509,8 @@ def _textures(ident: Identity) -> dict[str, np.ndarray]:
     regions = _region_fields()
     fine = _spectral_noise(rng, ident.noise_slope, kmin=SKIN_KMIN)
     fine = fine * (1 + TEXTURE_KURTOSIS * fine * fine)
-    fine /= (fine - cv2.GaussianBlur(fine, (0, 0), 1.5)).std() + 1e-9
-    inside = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    fine /= (fine - gaussian_blur(fine, 1.5)).std() + 1e-9
+    inside = distance_to(~mask.astype(bool)).astype(np.float32)
     edge = np.interp(inside, TEXTURE_EDGE_PX, TEXTURE_EDGE_STD)
     strength = np.where(inside < TEXTURE_EDGE_PX[2], edge, np.maximum(edge, regions["texture"]))
     n = int(ident.pore_density * mask.sum())
@@ -521,12 +520,12 @@ def _textures(ident: Identity) -> dict[str, np.ndarray]:
     np.add.at(imp, (pr, pc), -depths.astype(np.float32))
     pores = {}
     for key, s in (("young", ident.pore_size), ("old", ident.pore_size * 1.2)):
-        pores[key] = cv2.GaussianBlur(imp, (0, 0), s) * (2 * np.pi * s * s)
+        pores[key] = gaussian_blur(imp, s) * (2 * np.pi * s * s)
     hair = _spectral_noise(rng, 0.6, kmin=20.0)
     c["mask"] = mask
     fam = [f for _, f, _, _ in anatomy_curves()]
     c["anatomy_gain"] = np.array([ident.anatomy_gains.get(f, 1.0) for f in fam], np.float32)
-    c["norm"] = cv2.GaussianBlur(mf, (0, 0), GAUSSIAN_SIGMA) + 1e-6
+    c["norm"] = gaussian_blur(mf, GAUSSIAN_SIGMA) + 1e-6
     texture = ident.noise_amp * TEXTURE_GAIN * strength * fine
     c["young"] = (texture + pores["young"] * regions["pores"]).astype(np.float32)
     c["old"] = (1.15 * texture + 1.2 * pores["old"] * regions["pores"]).astype(np.float32)  # no blotches: finer, deeper
@@ -830,11 +829,11 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
         for copies in _anatomy_copies():  # per base curve, the copy along its deepest valley
             pix = min((templates[i][3] for i in copies), key=lambda p: flat[p].mean() if p.size else 0.0)
             features[pix[flat[pix] <= -ANATOMY_LINE_DEPTH]] = True
-        lines |= morphology.skeletonize(features.reshape(SIZE, SIZE)).ravel()  # neighbouring valleys: 1-px centrelines
+        lines |= thin(features.reshape(SIZE, SIZE)).ravel()  # neighbouring valleys: 1-px centrelines
         d += layer
     mask = c["mask"]
     d = d * mask
-    d = d - cv2.GaussianBlur(d, (0, 0), GAUSSIAN_SIGMA) / c["norm"]
+    d = d - gaussian_blur(d, GAUSSIAN_SIGMA) / c["norm"]
     d = np.where(mask, d, 0.0).astype(np.float32)
     return d, lines.reshape(SIZE, SIZE) & mask
 

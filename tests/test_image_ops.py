@@ -1,0 +1,115 @@
+"""The numpy image operations and PNG files the runtime uses instead of OpenCV, SciPy and scikit-image:
+each against the library call it replaces (which the development install still has)."""
+
+import numpy as np
+import pytest
+
+from semm_model import image_ops as ops, png
+from semm_model.errors import DetailMapError
+
+cv2 = pytest.importorskip("cv2")
+ndimage = pytest.importorskip("scipy.ndimage")
+skimage_morphology = pytest.importorskip("skimage.morphology")
+skimage_filters = pytest.importorskip("skimage.filters")
+
+RNG = np.random.default_rng(7)
+NOISE = RNG.normal(size=(256, 256)).astype(np.float32)
+BORDERS = {"reflect": cv2.BORDER_REFLECT, "reflect101": cv2.BORDER_REFLECT_101}
+
+
+@pytest.mark.parametrize("sigma", [0.5, 1.2, 3.0, 10.0])
+@pytest.mark.parametrize("border", sorted(BORDERS))
+def test_gaussian_blur_is_opencvs(sigma, border):
+    expected = cv2.GaussianBlur(NOISE, (0, 0), sigma, borderType=BORDERS[border])
+    assert np.abs(ops.gaussian_blur(NOISE, sigma, border) - expected).max() < 1e-6
+
+
+def test_second_derivatives_are_opencvs_sobel():
+    g = cv2.GaussianBlur(NOISE, (0, 0), 2.0)
+    for mine, (dx, dy) in zip(ops.second_derivatives(g), ((2, 0), (0, 2), (1, 1))):
+        assert np.abs(mine - cv2.Sobel(g, cv2.CV_32F, dx, dy, ksize=3)).max() < 1e-5
+
+
+def test_bilateral_is_opencvs():
+    x = (NOISE * 0.05).astype(np.float32)
+    x[100:110, 40:200] -= 0.3  # an edge the filter must keep
+    expected = cv2.bilateralFilter(x, 5, 0.05, 2.0)
+    assert np.abs(ops.bilateral(x, 5, 0.05, 2.0) - expected).max() < 1e-5
+
+
+@pytest.mark.parametrize("density", [0.0005, 0.02, 0.3])
+def test_distances_are_exact_and_point_at_a_nearest_feature(density):
+    features = RNG.random((256, 256)) < density
+    dist, nearest = ops.distance_to(features, with_nearest=True)
+    assert np.array_equal(dist, ndimage.distance_transform_edt(~features))
+    rows, cols = np.divmod(nearest, 256)
+    yy, xx = np.mgrid[0:256, 0:256]
+    assert features.ravel()[nearest.ravel()].all()
+    assert np.allclose(np.hypot(rows - yy, cols - xx), dist)
+
+
+def test_morphology_components_and_hysteresis_are_scipys_and_skimages():
+    mask = RNG.random((256, 256)) < 0.5
+    square = np.ones((3, 3), bool)
+    assert np.array_equal(ops.dilate(mask), ndimage.binary_dilation(mask, square))
+    assert np.array_equal(ops.erode(mask), ndimage.binary_erosion(mask, square))
+    assert np.array_equal(ops.open_(mask), ndimage.binary_opening(mask, square))
+    v = cv2.GaussianBlur(RNG.random((256, 256)).astype(np.float32), (0, 0), 2)
+    assert np.array_equal(ops.hysteresis(v, 0.5, 0.55), skimage_filters.apply_hysteresis_threshold(v, 0.5, 0.55))
+    lines = skimage_morphology.skeletonize(v > 0.5)
+    labels, count = ops.components(lines)
+    expected, n = ndimage.label(lines, square)
+    assert count == n and np.array_equal(np.bincount(labels.ravel()), np.bincount(expected.ravel()))
+
+
+def test_thinning_gives_1_px_centrelines_where_skimages_are():
+    blobs = ndimage.binary_dilation(RNG.random((256, 256)) < 0.004, iterations=3)
+    mine, theirs = ops.thin(blobs), skimage_morphology.skeletonize(blobs)
+    assert (mine <= blobs).all() and mine.sum() > 0.5 * theirs.sum()
+    assert not (ops.erode(mine) & mine).any()  # nowhere 3 px thick
+    to_theirs, to_mine = ndimage.distance_transform_edt(~theirs)[mine], ndimage.distance_transform_edt(~mine)[theirs]
+    assert to_theirs.max() <= 1.5 and to_mine.max() <= 3  # the ends of a branch may stop a pixel or two apart
+    assert (to_mine <= 1.5).mean() > 0.97
+    line = np.zeros((40, 40), bool)
+    line[20, 5:35] = True
+    assert np.array_equal(ops.thin(line), line)  # a centreline stays as it is
+
+
+def test_lines_are_opencvs_with_sub_pixel_points():
+    for _ in range(200):
+        p, q = np.round(RNG.uniform(-20, 270, (2, 2)) * 16).astype(int)
+        mine, theirs = np.zeros((256, 256), np.uint8), np.zeros((256, 256), np.uint8)
+        ops.draw_line(mine, p, q)
+        cv2.line(theirs, tuple(map(int, p)), tuple(map(int, q)), 1, 1, cv2.LINE_8, shift=4)
+        inside = ((p >= 0) & (p < 256 * 16)).all() and ((q >= 0) & (q < 256 * 16)).all()
+        if inside:  # OpenCV clips a line leaving the image first, which can move its pixels inside
+            assert np.array_equal(mine, theirs)
+
+
+def test_resizing_is_opencvs():
+    small = RNG.random((64, 64)).astype(np.float32)
+    assert np.abs(ops.resize_linear(small, 256) - cv2.resize(small, (256, 256),
+                                                             interpolation=cv2.INTER_LINEAR)).max() < 1e-6
+    big = RNG.random((700, 513))
+    assert np.abs(ops.resize_area(big, 256) - cv2.resize(big, (256, 256), interpolation=cv2.INTER_AREA)).max() < 1e-6
+
+
+@pytest.mark.parametrize("image", [
+    RNG.integers(0, 65536, (256, 256), dtype=np.uint16),
+    RNG.integers(0, 65536, (31, 17, 3), dtype=np.uint16),
+    RNG.integers(0, 256, (40, 33, 4), dtype=np.uint8),
+    RNG.integers(0, 256, (9, 64), dtype=np.uint8),
+])
+def test_png_files_round_trip_with_opencv_both_ways(image):
+    rgb_to_bgr = (lambda a: a) if image.ndim == 2 else (lambda a: a[..., [2, 1, 0, 3][:a.shape[2]]])
+    ok, theirs = cv2.imencode(".png", rgb_to_bgr(image))  # libpng's adaptive row filters
+    assert np.array_equal(png.decode(theirs.tobytes()), image)
+    assert np.array_equal(rgb_to_bgr(cv2.imdecode(np.frombuffer(png.encode(image), np.uint8), cv2.IMREAD_UNCHANGED)),
+                          image)
+
+
+def test_broken_pngs_are_one_sentence():
+    data = png.encode(np.zeros((8, 8), np.uint16))
+    for bad in (b"GIF89a", data[:40], data[:-20]):
+        with pytest.raises(DetailMapError):
+            png.decode(bad, "map.png")
