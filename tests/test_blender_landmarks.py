@@ -9,7 +9,7 @@ from conftest import make_face, shared
 bpy = pytest.importorskip("bpy")
 import bmesh  # noqa: E402
 
-from semm_blender import landmarks as face_landmarks  # noqa: E402
+from semm_blender import landmarks as mesh_landmarks  # noqa: E402  (`landmarks` names the dicts here)
 from semm_model.canonical_frame import (REQUIRED_LANDMARKS, canonical_uv, front_visible,  # noqa: E402
                                         read_landmark_file, signed_area)
 
@@ -46,8 +46,8 @@ def folded_in_face(ob, uv, landmarks):
     """Face-region triangles whose SEMM orientation differs from the frontal view's."""
     from semm_model.canonical_frame import face_frame
     me = ob.data
-    tv, _ = face_landmarks._triangles(me)
-    v = face_landmarks._vertices(me)
+    tv, _ = mesh_landmarks._triangles(me)
+    v = mesh_landmarks._vertices(me)
     rot, origin, unit = face_frame({k: v[i] for k, i in landmarks.items()})
     local = (v - origin) @ rot.T / unit
     region = front_visible(local, tv) & ((uv[tv] >= 0) & (uv[tv] <= 1)).all((1, 2))
@@ -61,7 +61,7 @@ def test_the_ict_face_gets_a_semm_layer_with_its_landmarks_in_place_and_no_folds
     assert bpy.ops.semm.make_semm_uv() == {"FINISHED"}
     assert ob.data.uv_layers.active.name == "UVMap"  # the mesh's own layout stays active and untouched
     uv = semm_uv_per_vertex(ob)
-    landmarks = face_landmarks.assigned(ob)
+    landmarks = mesh_landmarks.assigned(ob)
     errors = [np.linalg.norm(uv[i] - canonical_uv(k)) * 256 for k, i in landmarks.items()]
     assert len(errors) >= 50 and max(errors) <= 1.0
     folded, region = folded_in_face(ob, uv, landmarks)
@@ -96,16 +96,16 @@ def test_missing_wrong_or_collinear_landmarks_give_clear_errors(tmp_path):
     ids = read_landmark_file(marks)
     with pytest.raises(RuntimeError, match="matches no preset topology; assign at least"):
         bpy.ops.semm.make_semm_uv()
-    ob[face_landmarks.PROPERTY] = {k: ids[k] for k in ("36", "39", "42", "45", "30")}
+    ob[mesh_landmarks.PROPERTY] = {k: ids[k] for k in ("36", "39", "42", "45", "30")}
     with pytest.raises(RuntimeError, match=r"missing landmarks: 48 \(mouth, right corner\)"):
         bpy.ops.semm.make_semm_uv()
     swapped = {k: ids[k] for k in REQUIRED_LANDMARKS}
     swapped["8"], swapped["19"] = swapped["19"], swapped["8"]  # chin and brow mixed up
-    ob[face_landmarks.PROPERTY] = swapped
+    ob[mesh_landmarks.PROPERTY] = swapped
     with pytest.raises(RuntimeError, match="look wrong: .*brow middles are not above"):
         bpy.ops.semm.make_semm_uv()
     grid = make_face("Flat", keys=())  # a flat grid: put the landmarks on one row of vertices
-    grid[face_landmarks.PROPERTY] = {k: 33 * 16 + i for i, k in enumerate(REQUIRED_LANDMARKS)}
+    grid[mesh_landmarks.PROPERTY] = {k: 33 * 16 + i for i, k in enumerate(REQUIRED_LANDMARKS)}
     bpy.context.view_layer.objects.active = grid
     with pytest.raises(RuntimeError, match="collinear"):
         bpy.ops.semm.make_semm_uv()
@@ -132,17 +132,17 @@ def test_the_template_face_is_a_preset():
     bpy.ops.semm.add_template_face()
     ob = bpy.context.active_object
     ob.data.uv_layers.remove(ob.data.uv_layers["SEMM"])
-    assert face_landmarks.preset(ob)[0] == "template"
+    assert mesh_landmarks.preset(ob)[0] == "template"
     assert bpy.ops.semm.make_semm_uv() == {"FINISHED"}
     uv = semm_uv_per_vertex(ob)
-    landmarks = face_landmarks.preset(ob)[1]
+    landmarks = mesh_landmarks.preset(ob)[1]
     assert max(np.linalg.norm(uv[i] - canonical_uv(k)) * 256 for k, i in landmarks.items()) <= 1.0
     assert folded_in_face(ob, uv, landmarks)[0] == 0
 
 
 def test_the_facescape_topology_keeps_its_own_canonical_uvs():
     ob = mesh_from_obj(shared("facescape_topology", "convert_vt.obj"), "FaceScape")
-    assert face_landmarks.preset(ob)[0] == "facescape"
+    assert mesh_landmarks.preset(ob)[0] == "facescape"
     assert bpy.ops.semm.make_semm_uv() == {"FINISHED"}
     own, semm = (np.empty(len(ob.data.loops) * 2, np.float32) for _ in range(2))
     ob.data.uv_layers["UVMap"].uv.foreach_get("vector", own)

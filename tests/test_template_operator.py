@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig, template as template_operator
+from semm_blender import rig, template
 from semm_model import template_face  # noqa: E402
 
 
@@ -42,7 +42,7 @@ def test_adds_the_template_with_arkit_keys_and_both_uv_layers(face):
     assert time.perf_counter() - t < 5.0
     ob = bpy.context.active_object
     me = ob.data
-    assert ob.name == template_operator.OBJECT_NAME and ob.select_get()
+    assert ob.name == template.OBJECT_NAME and ob.select_get()
     assert len(me.vertices) == len(face.vertices) and len(me.polygons) == len(face.faces)
     keys = me.shape_keys.key_blocks
     assert [k.name for k in keys] == ["Basis", *template_face.ARKIT_NAMES] and len(keys) == 53
@@ -92,4 +92,4 @@ def test_missing_assets_raise_and_name_the_fetch_command(tmp_path, monkeypatch):
     monkeypatch.setenv(template_face.ASSETS_ENV, str(tmp_path))
     with pytest.raises(RuntimeError, match="scripts/fetch_assets.py"):
         bpy.ops.semm.add_template_face()
-    assert template_operator.OBJECT_NAME not in bpy.data.objects
+    assert template.OBJECT_NAME not in bpy.data.objects
