@@ -1,6 +1,7 @@
 """Benchmark the live rig: one frame change that misses the cache (the frame's map + image write), in Blender.
 
-    .venv/bin/python scripts/bench_rig.py [--frames 40] [--model PATH] [--load N] [--threads T] [--json OUT]
+    .venv/bin/python scripts/bench_rig.py [--frames 40] [--model PATH] [--backend torch|onnx] [--load N]
+                                          [--threads T] [--json OUT]
 
 Targets on the 2-core dev machine: <= 20 ms per frame with the default model; <= 25 ms with one other busy
 process beside it (`--load 1` starts N processes that spin on a CPU core while it measures). Each timed frame has a new
@@ -49,6 +50,7 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--model", help="model file (default: the bundled model)")
     p.add_argument("--load", type=int, default=0, metavar="N", help="busy processes beside the benchmark")
+    p.add_argument("--backend", choices=["torch", "onnx"], help="what runs the networks (default: torch if installed)")
     p.add_argument("--threads", type=int, help="torch threads (default: the rig's choice for an interactive host)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
@@ -71,7 +73,7 @@ def _bench(args) -> int:
     from semm_model import DetailModel
 
     semm_blender.register()
-    rig.set_model(DetailModel.load(args.model))
+    rig.set_model(DetailModel.load(args.model, backend=args.backend, threads=rig.interactive_threads()))
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=64, y_subdivisions=64, size=0.2, calc_uvs=True)
     ob = bpy.context.active_object
@@ -98,13 +100,14 @@ def _bench(args) -> int:
     hits = timed_pass()
     sketch = timed_sketches(bpy, ob, repeats=7)
     import torch
-    result = {"model": rig.model().config.name, "frames": args.frames, "load": args.load,
+    result = {"model": rig.model().config.name, "backend": rig.model().backend, "frames": args.frames,
+              "load": args.load,
               "torch_threads": torch.get_num_threads(),
               "miss_ms_median": statistics.median(misses), "hit_ms_median": statistics.median(hits),
               "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits,
               "sketch_apply_ms_median": statistics.median(sketch)}
-    print(f"live rig ({result['model']} model, {args.load} busy processes beside, {result['torch_threads']} torch "
-          f"threads): cache miss {result['miss_ms_median']:.1f} ms, "
+    print(f"live rig ({result['model']} model on {result['backend']}, {args.load} busy processes beside, "
+          f"{result['torch_threads']} torch threads): cache miss {result['miss_ms_median']:.1f} ms, "
           f"hit {result['hit_ms_median']:.2f} ms per frame (median of {args.frames}); "
           f"sketch apply {result['sketch_apply_ms_median']:.0f} ms (median of {len(sketch)})")
     if args.json:

@@ -6,6 +6,7 @@ file such as a scan's (`semm_model.scan`). `DetailModel.encode_identity` turns o
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,10 +35,9 @@ class IdentityMaps:
 
     @classmethod
     def generated(cls, seed: int, age: float = 30.0) -> "IdentityMaps":
-        """A generated person (the procedural teacher's), the same for the same seed and age."""
-        displacement, lines = render(sample_identity(np.random.default_rng(seed)), np.zeros(N_CHANNELS, np.float32),
-                                     age)
-        return cls(displacement, lines, float(age))
+        """A generated person (the procedural teacher's), the same for the same seed and age; the few in use
+        are kept, so each sketch on a face does not render it again."""
+        return _generated(int(seed), float(age))
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> "IdentityMaps":
@@ -47,3 +47,11 @@ class IdentityMaps:
             raise InputError(f"identity map not found: {path}; choose a 16-bit PNG or EXR file")
         displacement = read_map(path)
         return cls(displacement, extract_lines(displacement))
+
+
+@functools.lru_cache(maxsize=8)
+def _generated(seed: int, age: float) -> IdentityMaps:
+    displacement, lines = render(sample_identity(np.random.default_rng(seed)), np.zeros(N_CHANNELS, np.float32), age)
+    maps = IdentityMaps(displacement, lines, age)
+    maps.displacement.flags.writeable = maps.lines.flags.writeable = False  # shared: nobody may change them
+    return maps

@@ -130,29 +130,23 @@ def distance_to(features: np.ndarray, with_nearest: bool = False):
     return dist, np.where(np.isfinite(dist), nearest_row * w + arg, -1)
 
 
-def dilate(mask: np.ndarray, iterations: int = 1) -> np.ndarray:
-    """`scipy.ndimage.binary_dilation` with a 3 x 3 square (outside the image counts as False)."""
+def _neighbourhoods(mask: np.ndarray, reduce, iterations: int) -> np.ndarray:
+    """`reduce` (logical or / and) over each pixel's 3 x 3 square, `iterations` times; outside counts as False."""
     m = np.asarray(mask, bool)
     for _ in range(iterations):
         p = np.pad(m, 1)
-        m = np.zeros_like(m)
-        for dr in range(3):
-            for dc in range(3):
-                m |= p[dr:dr + m.shape[0], dc:dc + m.shape[1]]
+        m = reduce.reduce([p[dr:dr + m.shape[0], dc:dc + m.shape[1]] for dr in range(3) for dc in range(3)])
     return m
+
+
+def dilate(mask: np.ndarray, iterations: int = 1) -> np.ndarray:
+    """`scipy.ndimage.binary_dilation` with a 3 x 3 square."""
+    return _neighbourhoods(mask, np.logical_or, iterations)
 
 
 def erode(mask: np.ndarray, iterations: int = 1) -> np.ndarray:
     """`scipy.ndimage.binary_erosion` with a 3 x 3 square (outside the image counts as False)."""
-    m = np.asarray(mask, bool)
-    for _ in range(iterations):
-        p = np.pad(m, 1)
-        out = np.ones_like(m)
-        for dr in range(3):
-            for dc in range(3):
-                out &= p[dr:dr + m.shape[0], dc:dc + m.shape[1]]
-        m = out
-    return m
+    return _neighbourhoods(mask, np.logical_and, iterations)
 
 
 def open_(mask: np.ndarray) -> np.ndarray:
