@@ -7,7 +7,7 @@ Targets on the 2-core dev machine: <= 20 ms per frame with the default model; <=
 process beside it (`--load 1` starts N processes that spin on a CPU core while it measures). Each timed frame has a new
 expression (a keyed ramp), so every frame misses the cache; a second pass over the same frames times hits.
 It also times `semm.sketch_apply` with one 40-point Draw stroke (surface lookup, rasterising, re-encoding,
-the new frame), which has no target but should feel immediate. `--threads` sets torch's threads (default: the
+the new frame), which has no target but should feel immediate. `--threads` sets the backend's threads (default: the
 rig's `interactive_threads()`, half the cores).
 """
 
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     p.add_argument("--model", help="model file (default: the bundled model)")
     p.add_argument("--load", type=int, default=0, metavar="N", help="busy processes beside the benchmark")
     p.add_argument("--backend", choices=["torch", "onnx"], help="what runs the networks (default: torch if installed)")
-    p.add_argument("--threads", type=int, help="torch threads (default: the rig's choice for an interactive host)")
+    p.add_argument("--threads", type=int, help="threads (default: the rig's choice for an interactive host)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
     if args.threads:
@@ -99,15 +99,14 @@ def _bench(args) -> int:
     misses = timed_pass()
     hits = timed_pass()
     sketch = timed_sketches(bpy, ob, repeats=7)
-    import torch
     result = {"model": rig.model().config.name, "backend": rig.model().backend, "frames": args.frames,
               "load": args.load,
-              "torch_threads": torch.get_num_threads(),
+              "threads": rig.interactive_threads(),
               "miss_ms_median": statistics.median(misses), "hit_ms_median": statistics.median(hits),
               "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits,
               "sketch_apply_ms_median": statistics.median(sketch)}
     print(f"live rig ({result['model']} model on {result['backend']}, {args.load} busy processes beside, "
-          f"{result['torch_threads']} torch threads): cache miss {result['miss_ms_median']:.1f} ms, "
+          f"{result['threads']} threads): cache miss {result['miss_ms_median']:.1f} ms, "
           f"hit {result['hit_ms_median']:.2f} ms per frame (median of {args.frames}); "
           f"sketch apply {result['sketch_apply_ms_median']:.0f} ms (median of {len(sketch)})")
     if args.json:

@@ -41,7 +41,7 @@ def line_weight(lines: np.ndarray | None) -> np.ndarray:
     """1 on line pixels, exp(-d^2 / 2 sigma^2) at d px from the nearest; zeros without lines."""
     if lines is None or not np.any(lines):
         return np.zeros((SIZE, SIZE), np.float32)
-    d = distance_to(np.asarray(lines, bool))
+    d = distance_to(np.asarray(lines, bool), limit=10 * LINE_SIGMA)  # the weight is 0 to float32 beyond
     return np.exp(-0.5 * (d / LINE_SIGMA) ** 2).astype(np.float32)
 
 

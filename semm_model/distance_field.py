@@ -20,7 +20,7 @@ def distance_field(lines) -> np.ndarray:
     lines = check_line_map(lines)
     if not lines.any():
         return np.zeros((MAP_SIZE, MAP_SIZE), np.float32)
-    dist = distance_to(lines) / MAP_SIZE
+    dist = distance_to(lines, limit=TRUNCATION * MAP_SIZE) / MAP_SIZE
     x = np.minimum(dist, TRUNCATION) / TRUNCATION
     return ((x - 1.0) / 10.0).astype(np.float32)
 

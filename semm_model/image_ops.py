@@ -109,21 +109,30 @@ def _along_columns(features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(up, down), np.where(up <= down, above, below)
 
 
-def distance_to(features: np.ndarray, with_nearest: bool = False):
+def distance_to(features: np.ndarray, with_nearest: bool = False, limit: float | None = None):
     """Exact Euclidean distance (float64) from every pixel to the nearest True pixel of `features`, as
     `scipy.ndimage.distance_transform_edt(~features)`; with `with_nearest`, also the flat index of a nearest
-    such pixel. No features: all inf (and -1). Per row, the minimum over columns of the in-column distance."""
+    such pixel. No features: all inf (and -1). Per row, the minimum over columns of the in-column distance;
+    with a `limit` only columns that near are searched, so distances beyond it come out as some value
+    above it (exact up to it)."""
     features = np.asarray(features, bool)
     h, w = features.shape
     g, feature_row = _along_columns(features)
-    cols = np.arange(w)
-    best = np.empty((h, w))
+    g2 = (g * g).astype(np.float32)  # squared distances are integers below 2^24: exact in float32
+    reach = w if limit is None else min(w, int(np.ceil(limit)) + 1)
+    full = 2 * reach - 1 >= w
+    # the columns searched for each column: all of them, or a band around it clamped at the edges
+    cols = np.arange(w)[None, :] if full else np.clip(np.arange(w)[:, None] + np.arange(1 - reach, reach), 0, w - 1)
+    step = ((np.arange(w)[:, None] - np.broadcast_to(cols, (w, cols.shape[1]))) ** 2).astype(np.float32)
+    best = np.empty((h, w), np.float32)
     arg = np.empty((h, w), np.int64)
-    for r0 in range(0, h, 32):  # per row: min over columns k of g[k]^2 + (j - k)^2
-        total = (g[r0:r0 + 32] ** 2)[:, None, :] + ((cols[:, None] - cols[None, :]) ** 2)[None]
-        arg[r0:r0 + 32] = np.argmin(total, axis=2)
-        best[r0:r0 + 32] = np.take_along_axis(total, arg[r0:r0 + 32, :, None], axis=2)[..., 0]
-    dist = np.sqrt(best)
+    for r0 in range(0, h, 32):
+        rows = g2[r0:r0 + 32]
+        total = (rows[:, None, :] if full else rows[:, cols]) + step[None]  # g[k]^2 + (j - k)^2 over k
+        pick = np.argmin(total, axis=2)
+        best[r0:r0 + 32] = np.take_along_axis(total, pick[..., None], axis=2)[..., 0]
+        arg[r0:r0 + 32] = pick if full else cols[np.arange(w)[None, :], pick]
+    dist = np.sqrt(best.astype(np.float64))
     if not with_nearest:
         return dist
     nearest_row = np.take_along_axis(feature_row, arg, axis=1)
@@ -267,23 +276,23 @@ def draw_polyline(canvas: np.ndarray, points, value=1) -> None:
         draw_line(canvas, a, b, value)
 
 
+@functools.lru_cache(maxsize=8)
+def _linear_matrix(n_in: int, size: int) -> np.ndarray:
+    """(size, n_in): OpenCV's linear interpolation weights along one axis (pixel centres aligned, clamped)."""
+    src = (np.arange(size) + 0.5) * n_in / size - 0.5
+    i0 = np.floor(src).astype(np.int64)
+    f = np.where(src < 0, 0.0, src - i0)
+    m = np.zeros((size, n_in))
+    np.add.at(m, (np.arange(size), np.clip(i0, 0, n_in - 1)), 1 - f)
+    np.add.at(m, (np.arange(size), np.clip(i0 + 1, 0, n_in - 1)), f)
+    return m
+
+
 def resize_linear(image: np.ndarray, size: int) -> np.ndarray:
     """`cv2.resize(image, (size, size), interpolation=INTER_LINEAR)`: pixel centres aligned, edges clamped."""
     image = np.asarray(image, np.float64)
-
-    def axis(n_in):
-        src = (np.arange(size) + 0.5) * n_in / size - 0.5
-        i0 = np.clip(np.floor(src).astype(np.int64), 0, n_in - 1)
-        i1 = np.clip(i0 + 1, 0, n_in - 1)
-        f = np.clip(src - np.floor(src), 0, 1)
-        f = np.where(src < 0, 0.0, f)
-        return i0, i1, f
-
-    r0, r1, fr = axis(image.shape[0])
-    c0, c1, fc = axis(image.shape[1])
-    top = image[r0][:, c0] * (1 - fc) + image[r0][:, c1] * fc
-    bottom = image[r1][:, c0] * (1 - fc) + image[r1][:, c1] * fc
-    return (top * (1 - fr)[:, None] + bottom * fr[:, None]).astype(np.float32)
+    rows, cols = _linear_matrix(image.shape[0], size), _linear_matrix(image.shape[1], size)
+    return (rows @ image @ cols.T).astype(np.float32)
 
 
 def resize_area(image: np.ndarray, size: int) -> np.ndarray:

@@ -23,7 +23,7 @@ def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.nd
     changed = check_line_map(lines_before, "lines before") ^ check_line_map(lines_after, "lines after")
     if not changed.any():
         return np.zeros(changed.shape, np.float32)
-    dist = distance_to(changed)
+    dist = distance_to(changed, limit=2 * radius)
     return np.clip(2.0 - dist / radius, 0.0, 1.0).astype(np.float32)
 
 

@@ -83,8 +83,8 @@ def line_scores(predicted, target, tolerance: float = 2) -> dict:
     if n_pred == 0 or n_targ == 0:
         score = 1.0 if n_pred == n_targ else 0.0
         return {"precision": score, "recall": score, "f1": score, **counts}
-    counts["predicted_matched"] = int((distance_to(targ)[pred] <= tolerance).sum())
-    counts["target_matched"] = int((distance_to(pred)[targ] <= tolerance).sum())
+    counts["predicted_matched"] = int((distance_to(targ, limit=tolerance)[pred] <= tolerance).sum())
+    counts["target_matched"] = int((distance_to(pred, limit=tolerance)[targ] <= tolerance).sum())
     return {**scores_from_counts(**counts), **counts}
 
 

@@ -510,7 +510,7 @@ def _textures(ident: Identity) -> dict[str, np.ndarray]:
     fine = _spectral_noise(rng, ident.noise_slope, kmin=SKIN_KMIN)
     fine = fine * (1 + TEXTURE_KURTOSIS * fine * fine)
     fine /= (fine - gaussian_blur(fine, 1.5)).std() + 1e-9
-    inside = distance_to(~mask.astype(bool)).astype(np.float32)
+    inside = distance_to(~mask.astype(bool), limit=TEXTURE_EDGE_PX[-1]).astype(np.float32)
     edge = np.interp(inside, TEXTURE_EDGE_PX, TEXTURE_EDGE_STD)
     strength = np.where(inside < TEXTURE_EDGE_PX[2], edge, np.maximum(edge, regions["texture"]))
     n = int(ident.pore_density * mask.sum())
