@@ -11,10 +11,10 @@ import time
 
 import bpy
 
+from semm_model.bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest,
+                                   remove_stale_temporaries, write_frame)
 
 from . import rig
-from semm_model.bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest, remove_stale_temporaries,
-                         write_frame)
 
 
 def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: int,
@@ -87,7 +87,8 @@ def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, fil
             continue
         tex.image = image
         user = tex.image_user
-        user.frame_start, user.frame_duration, user.frame_offset = frame_start, frame_end - frame_start + 1, frame_start - 1
+        user.frame_start, user.frame_duration = frame_start, frame_end - frame_start + 1
+        user.frame_offset = frame_start - 1
         user.use_auto_refresh = True
     ob.semm.live = False
 

@@ -7,6 +7,7 @@ import bpy
 from .bake import bake_rig
 from .reporting import ReportingOperator, needs_rig
 
+
 class SEMM_OT_bake(ReportingOperator, bpy.types.Operator):
     """Bake the wrinkle animation to an image sequence (resumes an interrupted bake)"""
 

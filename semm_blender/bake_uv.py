@@ -1,5 +1,6 @@
-"""Baking to the mesh's own UVs (operator `semm.bake_to_uv` in `bake_uv_ops`): the detail map (live or a baked sequence) moved into the mesh's own UV layout with
-Blender's bake, for game engines and tools that know nothing of the canonical frame.
+"""Baking to the mesh's own UVs (operator `semm.bake_to_uv` in `bake_uv_ops`): the detail map (live or a baked
+sequence) moved into the mesh's own UV layout with Blender's bake, for game engines and tools that know
+nothing of the canonical frame.
 
 Cycles bakes an Emission shader that shows the detail image through the `SEMM` UVs into a float image laid
 out on the chosen UV map; values stay in model units (negative ones included). The material is restored.
@@ -13,11 +14,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from semm_model.bake_files import check_writable
 from semm_model.detail_maps import write_exr_channels
 
 from . import rig
 from .bake import bake_folder
-from semm_model.bake_files import check_writable
 
 EMISSION, TARGET = rig.MATERIAL_NODE_PREFIX + "UV bake emission", rig.MATERIAL_NODE_PREFIX + "UV bake target"
 

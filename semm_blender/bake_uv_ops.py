@@ -8,6 +8,7 @@ from . import rig
 from .bake_uv import bake_to_uv
 from .reporting import ReportingOperator, needs_rig
 
+
 class SEMM_OT_bake_to_uv(ReportingOperator, bpy.types.Operator):
     """Bake the wrinkle map into one of the mesh's own UV layouts (EXR per frame), for game engines"""
 

@@ -11,10 +11,10 @@ from typing import Mapping
 import bpy
 import numpy as np
 
-from semm_model.vocabulary import channel_index
-
 from semm_model.capture import read_capture
 from semm_model.channel_mapping import auto_mapping
+from semm_model.vocabulary import channel_index
+
 from .rig import RigError, mapping
 
 

@@ -7,6 +7,7 @@ import bpy
 from .capture import import_capture
 from .reporting import ReportingOperator
 
+
 class SEMM_OT_import_capture(ReportingOperator, bpy.types.Operator):
     """Import a FaceShift stream or a Live Link Face CSV as shape-key keyframes on the active face"""
 

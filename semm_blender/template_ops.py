@@ -7,6 +7,7 @@ import bpy
 from .reporting import ReportingOperator
 from .template import add_template_face
 
+
 class SEMM_OT_add_template_face(ReportingOperator, bpy.types.Operator):
     """Add a CC0 template head (MakeHuman base mesh, Face Units ARKit shape keys) with a SEMM UV layer"""
 
