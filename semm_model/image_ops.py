@@ -2,9 +2,9 @@
 SciPy or scikit-image: Gaussian blur, second derivatives, distance transforms, binary morphology,
 connected components, hysteresis, thinning, line drawing and resizing.
 
-Each follows the library call it replaces (named in its docstring) on our 256 x 256 maps: the blur, the
-derivatives, the distances and the morphology match to float rounding; `thin` and `draw_line` are our own
-and may differ from scikit-image's and OpenCV's by a pixel here and there.
+Each follows the library call it replaces (named in its docstring), and `tests/test_image_ops.py` holds it
+to that call: to float rounding or exactly, except `thin`, which is textbook Zhang-Suen and may end a
+branch a pixel or two from where scikit-image's does.
 """
 
 from __future__ import annotations
