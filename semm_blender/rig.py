@@ -89,10 +89,7 @@ def identity_source(ob: bpy.types.Object):
     if s.identity_source == "FILE":
         if not s.identity_file:
             raise RigError("no identity map file is set; choose a 16-bit PNG or EXR file")
-        try:
-            return IdentityMaps.from_file(bpy.path.abspath(s.identity_file))
-        except InputError as exc:
-            raise RigError(str(exc)) from None
+        return IdentityMaps.from_file(bpy.path.abspath(s.identity_file))
     return IdentityMaps.generated(s.identity_seed, s.identity_age)
 
 
@@ -277,16 +274,23 @@ def map_image(name: str, float_buffer: bool) -> bpy.types.Image:
     return image
 
 
+def mesh_triangles(me: bpy.types.Mesh, uv_layer: str = UV_LAYER) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mesh as vertices (V, 3), its loop triangles' vertex ids (T, 3) and their corners' UVs on `uv_layer`
+    (T, 3, 2), float64, in the object's local space."""
+    me.calc_loop_triangles()
+    co = read_array(me.vertices, "co", np.float32, 3).astype(np.float64)
+    tv = read_array(me.loop_triangles, "vertices", np.int32, 3)
+    tl = read_array(me.loop_triangles, "loops", np.int32, 3)
+    uv = read_array(me.uv_layers[uv_layer].uv, "vector", np.float32, 2).astype(np.float64)
+    return co, tv, uv[tl]
+
+
 def measure_face(ob: bpy.types.Object) -> float:
     """The face's mesh units per millimetre, from where its SEMM layout puts the eye corners (see
     `canonical_frame.units_per_mm`)."""
     from semm_model.canonical_frame import units_per_mm
-    me = ob.data
-    me.calc_loop_triangles()
-    loops = read_array(me.loop_triangles, "loops", np.int32, 3)
-    uv = read_array(me.uv_layers[UV_LAYER].uv, "vector", np.float32, 2)
-    corner = read_array(me.loops, "vertex_index", np.int32, 1)[:, 0]
-    return units_per_mm(uv[loops], read_array(me.vertices, "co", np.float32, 3)[corner[loops]])
+    co, tv, corner_uv = mesh_triangles(ob.data)
+    return units_per_mm(corner_uv, co[tv])
 
 
 def apply_strength(ob: bpy.types.Object, strength: float | None = None) -> None:

@@ -18,7 +18,7 @@ from semm_model.detail_maps import MAP_SIZE
 from semm_model.line_maps import SurfaceStroke, apply_sketch, lines_from_gray, stroke_on_surface
 
 from . import rig
-from .rig import RigError, read_array
+from .rig import RigError
 
 LAYERS = {"Draw": (0.85, 0.1, 0.05), "Erase": (0.1, 0.75, 0.95)}  # layer name -> tint (and material colour)
 MISS_FRACTION = 0.02  # a point farther from the face than this share of its size missed it
@@ -179,16 +179,10 @@ def evaluated_triangles(face: bpy.types.Object, depsgraph) -> tuple[np.ndarray, 
     """The evaluated face (shape keys and modifiers applied) as vertices (V, 3), loop triangles' vertex ids
     (T, 3) and their corners' `SEMM` UVs (T, 3, 2), in the object's local space."""
     evaluated = face.evaluated_get(depsgraph)
-    me = evaluated.to_mesh()
     try:
-        me.calc_loop_triangles()
-        co = read_array(me.vertices, "co", np.float32, 3).astype(np.float64)
-        tv = read_array(me.loop_triangles, "vertices", np.int32, 3)
-        tl = read_array(me.loop_triangles, "loops", np.int32, 3)
-        uv = read_array(me.uv_layers[rig.UV_LAYER].uv, "vector", np.float32, 2).astype(np.float64)
+        return rig.mesh_triangles(evaluated.to_mesh())
     finally:
         evaluated.to_mesh_clear()
-    return co, tv, uv[tl]
 
 
 # ----------------------------------------------------------------------------- applying
