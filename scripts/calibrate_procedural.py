@@ -7,13 +7,16 @@ identities with fixed seeds at age 30:
 
 - nearest-neighbour LPIPS: for each real neutral, the smallest LPIPS to a procedural neutral; beside it
   the smallest LPIPS to another real neutral;
-- teacher change correlation: per subject and key expression, `evaluate.change_correlation` of the
-  teacher's mean change over the identities (p - p0) against the real change; beside it the mean real
-  change of the other subjects (leave one out).
+- teacher contrast correlation (`evaluate.contrast_correlation`): per subject, the teacher's mean change
+  over the identities at each key expression minus its mean over them, against the subject's real maps minus
+  theirs; overall, on the feature band and on the skin, per expression; beside it the other subjects' real
+  mean (leave one out), and with `--held-out` the teacher fitted without the subject;
+- the old change correlation (p - p0 against target - neutral), kept as a label.
 
 `--fit` first refits the anatomy library (`procedural.anatomy_curves()`): least squares, per curve, of its
 rest depth against the real mean neutral and of its depth change per key expression against the real mean
-signed, smoothed change, given what the rest of the teacher contributes on average; the numbers go to
+signed, smoothed change, given what the rest of the teacher contributes on average, skin first (see
+`fit_anatomy`); the numbers go to
 `semm_model/data/procedural_fit.py`, one per curve and key expression. No real pixels are stored.
 Writes DIR/realism.json and DIR/realism.png (real mean change | teacher mean change per key expression;
 real neutrals | their nearest procedural neutrals) and times `render`.
@@ -22,6 +25,7 @@ real neutrals | their nearest procedural neutrals) and times `render`.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
 import sys
@@ -35,8 +39,9 @@ sys.path.insert(0, str(REPO))
 
 from semm_model.data import procedural as P  # noqa: E402
 from semm_model.data.facescape import FaceScapeFolder  # noqa: E402
-from semm_model.evaluate import (CHANGE_SIGMA, change_correlation, leave_one_out_change_correlation,  # noqa: E402
-                                 smoothed_change)
+from semm_model.evaluate import (CHANGE_SIGMA, change_correlation, contrast_correlation,  # noqa: E402
+                                 leave_one_out_change_correlation, leave_one_out_contrast, smoothed_change)
+from semm_model.regions import BAND_PX, feature_band  # noqa: E402
 from semm_model.vocabulary import KEY_EXPRESSIONS  # noqa: E402
 
 SHARED = REPO.parent / "shared" / "data"
@@ -45,6 +50,9 @@ FIT_FILE = REPO / "semm_model" / "data" / "procedural_fit.py"
 FIT_IDENTITIES = 24
 FIT_AGE = 30.0
 RIDGE = 1e-3
+SKIN_FIT_MARGIN_PX = 8.0  # the skin layer is fitted this far from the features: their residue's high-pass
+# halo reaches past the band, and fitted into the skin it would ring the eyes
+SKIN_RIDGE = 0.1  # the skin basis (curves and overlapping pads) is fitted a little smoother
 
 
 def fixed_identities(n: int = FIT_IDENTITIES) -> list:
@@ -72,10 +80,17 @@ def load_real(data: Path) -> dict:
 
 # ---------------------------------------------------------------------------------------------- fitting
 
-def _ridge(basis: np.ndarray, target: np.ndarray, ridge: float = RIDGE) -> np.ndarray:
-    """Least-squares weights of `basis` (n, pixels) for `target` (pixels,), with a small relative ridge."""
-    gram = basis.astype(np.float64) @ basis.T
-    return np.linalg.solve(gram + ridge * np.trace(gram) / len(gram) * np.eye(len(gram)), basis @ target)
+class _Ridge:
+    """Least-squares weights of a basis (n, pixels) for targets (pixels,), with a relative ridge; the basis's
+    Gram matrix is factored once for all the targets fitted to it."""
+
+    def __init__(self, basis: np.ndarray, ridge: float = RIDGE):
+        self.basis = basis.astype(np.float64)
+        gram = self.basis @ self.basis.T
+        self.inverse = np.linalg.inv(gram + ridge * np.trace(gram) / len(gram) * np.eye(len(gram)))
+
+    def __call__(self, target: np.ndarray) -> np.ndarray:
+        return self.inverse @ (self.basis @ target)
 
 
 def anatomy_bases() -> np.ndarray:
@@ -83,60 +98,136 @@ def anatomy_bases() -> np.ndarray:
     import cv2
 
     mask = P.face_mask()
-    norm = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), P.HIGH_PASS_SIGMA) + 1e-6
+    norm = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), P.GAUSSIAN_SIGMA) + 1e-6
+    fade = P.edge_fade(mask)
     out = np.zeros((len(P.anatomy_curves()), 256, 256), np.float32)
     for i, (r0, c0, patch, _, _) in enumerate(P._anatomy_templates()):
         if patch.size:
             out[i, r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] = patch
         x = out[i] * mask
-        out[i] = np.where(mask, x - cv2.GaussianBlur(x, (0, 0), P.HIGH_PASS_SIGMA) / norm, 0)
+        out[i] = np.where(mask, x - cv2.GaussianBlur(x, (0, 0), P.GAUSSIAN_SIGMA) / norm, 0) * fade
     return out
+
+
+@functools.lru_cache(maxsize=1)
+def _teacher_parts() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The teacher without its anatomy, mean over the fixed identities per key expression; the anatomy bases,
+    and the same smoothed (what every fit of the library needs, computed once)."""
+    people = fixed_identities()
+    rest_of_teacher = np.mean([[P.render(p, KEY_EXPRESSIONS[e], FIT_AGE, anatomy=False)[0] for e in KEY_EXPRESSIONS]
+                               for p in people], 0)
+    bases = anatomy_bases()
+    return rest_of_teacher, bases, np.stack([smooth(b) for b in bases])
 
 
 def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
     """Rest depths and key-expression responses of the anatomy library, fitted so the teacher's mean
     neutral and mean smoothed change per key expression match the real sample's, given what the rest of
-    the teacher (wrinkle families, texture) already contributes on average."""
+    the teacher (wrinkle families, texture) already contributes on average.
+
+    Skin first: the skin curves and tissue pads are fitted on the skin alone (the face SKIN_FIT_MARGIN_PX
+    clear of the features), so the band's strong base-mesh residue cannot trade the skin away; the residue curves
+    (`procedural.residue_curves`) then fit what is left, over the whole face."""
     subjects = sorted({s for s, _ in real}) if subjects is None else subjects
     names = list(KEY_EXPRESSIONS)
-    people = fixed_identities()
-    rest_of_teacher = np.mean([[P.render(p, KEY_EXPRESSIONS[e], FIT_AGE, anatomy=False)[0] for e in names]
-                               for p in people], 0)
-    bases = anatomy_bases()
-    smooth_bases = np.stack([smooth(b) for b in bases])
+    rest_of_teacher, bases, smooth_bases = _teacher_parts()
     neutrals = np.stack([real[(s, NEUTRAL)] for s in subjects])
     face = (neutrals != 0).all(0) & P.face_mask()
+    skin = face & ~feature_band(SKIN_FIT_MARGIN_PX)
+    residue = P.residue_curves()
+    tissue = np.array([family == "tissue" for _, family, _, _ in P.anatomy_curves()])
+
+    def two_layers(basis: np.ndarray):
+        on_skin, on_face = _Ridge(basis[~residue][:, skin], SKIN_RIDGE), _Ridge(basis[residue][:, face])
+
+        def fit(target: np.ndarray) -> np.ndarray:
+            weights = np.zeros(len(basis))
+            weights[~residue] = on_skin(target[skin])
+            left = target - np.tensordot(weights[~residue], basis[~residue], 1)
+            weights[residue] = on_face(left[face])
+            return weights
+        return fit
+
     # rendered, the anatomy is ANATOMY_SHARPNESS x these depths (a person's features are sharper than the
     # sample mean): fit so that the teacher's mean is the sharpened real mean, the rest of the teacher included
     sharp = P.ANATOMY_SHARPNESS
-    rest = _ridge(bases[:, face], (neutrals.mean(0) - rest_of_teacher[0] / sharp)[face])
-    response = []
+    rest = two_layers(bases)(neutrals.mean(0) - rest_of_teacher[0] / sharp)
+    rest[tissue] = 0.0  # pads only move with expressions: at rest they would read as spots
+    response, fit_change = [], two_layers(smooth_bases)
     for k, e in enumerate(names[1:], 1):
         real_change = real_mean_change(real, e, subjects)
         own = smooth(rest_of_teacher[k] - rest_of_teacher[0]) / sharp
-        response.append(_ridge(smooth_bases[:, face], (real_change - own)[face]))
+        response.append(fit_change(real_change - own))
     return {"names": [n for n, *_ in P.anatomy_curves()], "expressions": names[1:], "rest": rest,
             "response": np.stack(response, 1), "rest_of_teacher": rest_of_teacher, "bases": bases}
 
 
-def held_out_change_correlation(real: dict) -> dict:
-    """The teacher change correlation when each subject is left out of the fit and scored on its own: what
-    the fit knows about people it never saw (its in-sample figure can flatter). The teacher's mean change is
-    linear in the channel responses (mean family gain = ANATOMY_SHARPNESS), so no re-rendering is needed."""
+def _summary(scores: dict) -> dict:
+    """{subject: {region: [r per expression]}} -> {region: mean over subjects and expressions}."""
+    return {k: float(np.mean([np.mean(v[k]) for v in scores.values()])) for k in ("overall", "feature_band", "skin")}
+
+
+def _per_expression(scores: dict, names: list[str]) -> dict:
+    return {e: {k: float(np.mean([v[k][i] for v in scores.values()])) for k in ("overall", "feature_band", "skin")}
+            for i, e in enumerate(names)}
+
+
+def held_out_contrast(real: dict) -> dict:
+    """The teacher's contrast correlation when each subject is left out of the fit and scored on its own: what
+    the fit knows about people it never saw (its in-sample figure flatters). The teacher's mean change is
+    linear in the channel responses (mean family gain = ANATOMY_SHARPNESS), so no re-rendering is needed;
+    beside it the leave-one-out real mean, and the old change correlation."""
     subjects = sorted({s for s, _ in real})
     names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
-    scores = {e: [] for e in names}
+    contrast, old = {}, []
     for s in subjects:
         fit = fit_anatomy(real, [t for t in subjects if t != s])
         own = fit["rest_of_teacher"]
         per_channel = P.channel_response(fit["response"], fit["expressions"])
-        for k, e in enumerate(names):
-            weights = per_channel @ KEY_EXPRESSIONS[e]
-            change = own[k + 1] - own[0] + P.ANATOMY_SHARPNESS * np.tensordot(weights, fit["bases"], 1)
-            n = real[(s, NEUTRAL)]
-            scores[e].append(change_correlation(change, np.zeros_like(n), real[(s, e)], n))
-    return {"held_out_change_correlation": float(np.mean([v for vs in scores.values() for v in vs])),
-            "held_out_per_expression": {e: float(np.mean(v)) for e, v in scores.items()}}
+        changes = np.stack([own[k + 1] - own[0] + P.ANATOMY_SHARPNESS
+                            * np.tensordot(per_channel @ KEY_EXPRESSIONS[e], fit["bases"], 1)
+                            for k, e in enumerate(names)])
+        targets = np.stack([real[(s, e)] for e in names])
+        contrast[s] = contrast_correlation(changes, targets)
+        n = real[(s, NEUTRAL)]
+        old += [change_correlation(c, np.zeros_like(n), y, n) for c, y in zip(changes, targets)]
+    reference = leave_one_out_contrast(real, subjects, names)
+    return {"held_out_contrast": _summary(contrast), "held_out_contrast_per_expression": _per_expression(contrast, names),
+            "reference_contrast": _summary(reference),
+            "reference_contrast_per_expression": _per_expression(reference, names),
+            "held_out_change_correlation_old": float(np.mean(old))}
+
+
+def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, log=print) -> dict:
+    """The bundled model's contrast correlation on people it never saw: per subject, the anatomy refitted
+    without them, a change model fitted to that teacher (`pairs` teacher pairs: fewer than the bundled
+    model's 1,200, to keep 8 fits to minutes), and that model's frames from the subject's neutral at its key
+    expressions, on FaceScape's topology (the residue layer at full strength)."""
+    from semm_model import change_model
+    from semm_model.data import procedural_fit
+    from semm_model.model import DetailModel
+
+    subjects = sorted({s for s, _ in real})
+    names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
+    networks = DetailModel.load()
+    saved = procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE
+    scores = {}
+    try:
+        for s in subjects:
+            fit = fit_anatomy(real, [t for t in subjects if t != s])
+            procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE = tuple(fit["rest"]), tuple(fit["response"])
+            P.anatomy_response.cache_clear()
+            model = networks.with_change_model(change_model.fit(pairs, identities, log=None))
+            code = model.encode(real[(s, NEUTRAL)], age=FIT_AGE)
+            frames = np.stack([model.frame(code, KEY_EXPRESSIONS[e]) for e in names])
+            scores[s] = contrast_correlation(frames, np.stack([real[(s, e)] for e in names]))
+            if log:
+                log(f"held-out model: subject {s}: {_summary({s: scores[s]})}")
+    finally:
+        procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE = saved
+        P.anatomy_response.cache_clear()
+    return {"held_out_model_contrast": _summary(scores),
+            "held_out_model_contrast_per_expression": _per_expression(scores, names), "held_out_model_pairs": pairs}
 
 
 def write_fit(path: Path, fit: dict) -> None:
@@ -181,7 +272,12 @@ def teacher_realism(real: dict, lpips) -> tuple[dict, dict]:
     ref = {e: {s: by_subject[s][e] for s in subjects if e in by_subject[s]} for e in names}
     per_expression = {e: {"teacher": float(np.mean(list(corr[e].values()))),
                           "others_mean": float(np.mean(list(ref[e].values())))} for e in names}
+    contrast = {s: contrast_correlation(mean_change, np.stack([real[(s, e)] for e in names])) for s in subjects}
+    reference = leave_one_out_contrast(real, subjects, names)
     figures = {
+        "teacher_contrast": _summary(contrast), "teacher_contrast_per_expression": _per_expression(contrast, names),
+        "reference_contrast": _summary(reference),
+        "reference_contrast_per_expression": _per_expression(reference, names),
         "nearest_lpips": float(to_teacher.min(1).mean()),
         "nearest_lpips_per_subject": dict(zip(subjects, to_teacher.min(1).round(4).tolist())),
         "nearest_real_lpips": float(to_real.min(1).mean()),
@@ -236,7 +332,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fit", action="store_true", help="refit the anatomy library into procedural_fit.py first")
     ap.add_argument("--held-out", action="store_true",
-                    help="also score fits that left each subject out (8 fits, about 2 minutes)")
+                    help="also score teacher fits that left each subject out (8 fits, about a minute)")
+    ap.add_argument("--held-out-model", action="store_true",
+                    help="also score the model with each subject left out of the teacher it is fitted to "
+                         "(8 change-model fits, about 15 minutes)")
     ap.add_argument("--out", type=Path, default=Path("out/calibration"))
     ap.add_argument("--data", type=Path, default=SHARED / "facescape_sample")
     ap.add_argument("--lpips-weights", type=Path, default=SHARED / "lpips" / "lpips_alex_v0.1.npz")
@@ -260,21 +359,32 @@ def main(argv=None) -> int:
     figures, pictures = teacher_realism(real, LPIPS.from_npz(args.lpips_weights))
     figures["timing"] = render_timing()
     if args.held_out:
-        figures.update(held_out_change_correlation(real))
+        figures.update(held_out_contrast(real))
+    if args.held_out_model:
+        figures.update(held_out_model_contrast(real))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "realism.json").write_text(json.dumps(figures, indent=1) + "\n")
     old = P.render(fixed_identities(1)[0], np.zeros(51, np.float32), 70)[0]
     picture(args.out / "realism.png", pictures, old)
-    print(f"{'figure':44s} {'teacher':>8s} {'reference':>9s}")
-    print(f"{'nearest-neighbour LPIPS (real neutral)':44s} {figures['nearest_lpips']:8.3f} "
+    held = "held_out_contrast" in figures
+    print(f"contrast correlation (mean over 19 key expressions x {len(set(s for s, _ in real))} subjects); "
+          "teacher in sample" + (", teacher with the subject left out of the fit" if held else "")
+          + ", the other subjects' real mean")
+    rows = [("all", figures["teacher_contrast"], figures.get("held_out_contrast"), figures["reference_contrast"])]
+    rows += [(e, r, figures.get("held_out_contrast_per_expression", {}).get(e),
+              figures["reference_contrast_per_expression"][e]) for e, r in figures["teacher_contrast_per_expression"].items()]
+    print(f"  {'':22s}" + "".join(f"{region:>27s}" for region in ("overall", "feature band", "skin")))
+    for name, teacher, held_out, reference in rows:
+        cells = [f"{teacher[k]:7.3f} {held_out[k] if held_out else float('nan'):7.3f} {reference[k]:7.3f}     "
+                 for k in ("overall", "feature_band", "skin")]
+        print(f"  {name:22s}" + "".join(f"{c:>27s}" for c in cells))
+    if "held_out_model_contrast" in figures:
+        m = figures["held_out_model_contrast"]
+        print(f"  {'model, subject held out':22s}" + "".join(f"{m[k]:7.3f}{'':20s}" for k in ("overall", "feature_band", "skin")))
+    print(f"{'nearest-neighbour LPIPS (a guard, not a target)':48s} {figures['nearest_lpips']:8.3f} "
           f"{figures['nearest_real_lpips']:9.3f}")
-    print(f"{'change correlation (mean over 19 x subjects)':44s} {figures['teacher_change_correlation']:8.3f} "
+    print(f"{'change correlation (old measure)':48s} {figures['teacher_change_correlation']:8.3f} "
           f"{figures['others_mean_change_correlation']:9.3f}")
-    held = figures.get("held_out_per_expression", {})
-    if held:
-        print(f"{'  the same, each subject left out of the fit':44s} {figures['held_out_change_correlation']:8.3f}")
-    for e, r in figures["per_expression"].items():
-        print(f"  {e:42s} {r['teacher']:8.3f} {r['others_mean']:9.3f}" + (f" {held[e]:9.3f}" if held else ""))
     timing = figures["timing"]
     print(f"render: median {timing['render_ms_median']:.2f} ms, p95 {timing['render_ms_p95']:.2f} ms")
     print(f"wrote {args.out / 'realism.json'} and {args.out / 'realism.png'}")

@@ -2,7 +2,7 @@
 
 Template face, a few sketched wrinkles (Grease Pencil, applied as a user would), a 48-frame animation
 (smile, brow raise, frown, squint; age 25 -> 70), all frames baked, a few frames rendered with Cycles on the
-CPU with and without wrinkles, a contact sheet, and a .blend that reopens and plays (it reads the baked
+CPU with and without wrinkles, 3x close-ups of the eye and cheek, a contact sheet, and a .blend that reopens and plays (it reads the baked
 frames, so it needs no model).
 """
 
@@ -27,6 +27,8 @@ from .template import template_head
 
 FRAMES = 48
 RENDER_FRAMES = (6, 18, 30, 42)
+CLOSEUP_FRAMES = (6, 18)  # the smile and the brow raise, 3x closer on the sketched eye and its cheek
+CLOSEUP_ZOOM = 3.0
 # (first frame, last frame, {shape key: peak value}): each expression rises and falls within its span
 ACTS = [
     (1, 12, "smile", {"mouthSmileLeft": 0.9, "mouthSmileRight": 0.9, "cheekSquintLeft": 0.4, "cheekSquintRight": 0.4}),
@@ -171,13 +173,43 @@ def run(out: Path, size: int = 320, samples: int = 16) -> dict:
             bpy.ops.render.render(write_still=True)
             renders.append(scene.render.filepath)
         rig.apply_strength(ob)
+    renders += closeups(scene, ob, out)
     sheet = contact_sheet(out)
+    closeup_sheet(out)
     bpy.ops.wm.save_as_mainfile(filepath=str(out / "demo.blend"))
     report = {"frames": FRAMES, "bake": bake, "renders": renders, "contact_sheet": str(sheet),
               "blend": str(out / "demo.blend"), "model": rig.model().config.name,
               "seconds": round(time.perf_counter() - t0, 1)}
     (out / "demo.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
+
+
+def closeups(scene, ob, out: Path) -> list[str]:
+    """Renders CLOSEUP_ZOOM x closer on the subject's right eye and the cheek below it (where the sketched
+    crow's feet are), at CLOSEUP_FRAMES, with and without the detail; the camera moves back after."""
+    main = scene.camera
+    world, verts, marks = ob.matrix_world, ob.data.vertices, template_head().landmarks
+    eye, mouth = (world @ verts[marks[k]].co for k in ("36", "48"))
+    target = eye.lerp(mouth, 0.3)  # the outer eye corner and the cheek below it
+    cam = bpy.data.objects.new("SEMM Close-up", main.data.copy())
+    cam.data.lens = main.data.lens * CLOSEUP_ZOOM
+    cam.location = Vector((target.x, main.location.y, target.z))
+    cam.rotation_euler = main.rotation_euler
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    paths = []
+    try:
+        for frame in CLOSEUP_FRAMES:
+            scene.frame_set(frame)
+            for label, strength in (("with", None), ("without", 0.0)):
+                rig.apply_strength(ob, strength)
+                scene.render.filepath = str(out / f"closeup_{frame:02d}_{label}.png")
+                bpy.ops.render.render(write_still=True)
+                paths.append(scene.render.filepath)
+            rig.apply_strength(ob)
+    finally:
+        scene.camera = main
+    return paths
 
 
 def sketch_wrinkles(ob) -> None:
@@ -209,3 +241,16 @@ def contact_sheet(out: Path) -> Path:
         age = AGES[0] + (AGES[1] - AGES[0]) * (frame - 1) / (FRAMES - 1)
         labels.append([f"frame {frame}: {act_at(frame)}, age {age:.0f}", "without wrinkles", "detail map"])
     return write_png(out / "contact_sheet.png", grid(tiles, labels))
+
+
+def closeup_sheet(out: Path) -> Path:
+    """The close-ups side by side: one row per frame, with the detail and without."""
+    import cv2
+
+    from semm_model.preview import grid, write_png
+
+    tiles = [[cv2.imread(str(out / f"closeup_{f:02d}_{k}.png"), cv2.IMREAD_GRAYSCALE) for k in ("with", "without")]
+             for f in CLOSEUP_FRAMES]
+    labels = [[f"frame {f}: {act_at(f)}, {CLOSEUP_ZOOM:g}x, right eye and cheek", "without wrinkles"]
+              for f in CLOSEUP_FRAMES]
+    return write_png(out / "closeup.png", grid(tiles, labels))

@@ -15,11 +15,10 @@ from semm_model import template_face
 from semm_model.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame, fit_canonical_uv,
                                         plausibility_problems)
 
-from .rig import UV_LAYER, read_array
+from .rig import FACESCAPE_VERTICES, UV_LAYER, read_array
 from .template import template_head
 
 PROPERTY = "semm_landmarks"
-FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology: its own UVs are the canonical frame
 
 
 def _vertices(me: bpy.types.Mesh) -> np.ndarray:

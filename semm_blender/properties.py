@@ -22,6 +22,10 @@ def _depth_changed(s, context) -> None:
     rig.apply_strength(s.id_data)
 
 
+def _features_changed(s, context) -> None:
+    rig.features_changed(s.id_data)
+
+
 class SEMMChannel(bpy.types.PropertyGroup):
     """One of the 51 expression channels: which shape keys drive it, and a gain."""
 
@@ -40,6 +44,10 @@ class SEMMSettings(bpy.types.PropertyGroup):
                             update=_depth_changed,
                             description="Millimetres of displacement per model unit (a deep wrinkle is about 0.2 "
                                         "units), the same on any head whatever its units or scale")
+    features: FloatProperty(name="Feature outlines", default=0.0, min=0.0, max=1.0, update=_features_changed,
+                            description="Outlines of the lids, lips and nostrils and their changes, as FaceScape's "
+                                        "scans show them (residue of its smooth base mesh): 1 on FaceScape's "
+                                        "topology, 0 for a mesh that models its own features")
     units_per_mm: FloatProperty(name="Mesh units per mm", default=0.0, min=0.0, options={"HIDDEN"},
                                 description="The face's size measured at setup between its eye corners (0: unknown)")
     strength: FloatProperty(name="Strength", get=strength, precision=6,

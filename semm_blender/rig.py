@@ -23,6 +23,7 @@ from semm_model.frame_cache import MapCache, cache_key
 UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
 EDGE_FADE = 12 / 256  # the detail fades out over the canonical frame's outer 12 pixels
+FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology (its own UVs are the canonical frame)
 _model = None
 CACHE = MapCache()
 
@@ -90,7 +91,7 @@ def identity_source(ob: bpy.types.Object):
         if not s.identity_file:
             raise RigError("no identity map file is set; choose a 16-bit PNG or EXR file")
         return IdentityMaps.from_file(bpy.path.abspath(s.identity_file))
-    return IdentityMaps.generated(s.identity_seed, s.identity_age)
+    return IdentityMaps.generated(s.identity_seed, s.identity_age, s.features)
 
 
 def identity_lines(ob: bpy.types.Object) -> np.ndarray:
@@ -124,6 +125,18 @@ def set_identity_lines(ob: bpy.types.Object, lines: np.ndarray, before: np.ndarr
     encode_identity(ob, lines=lines)
     update(ob)
     return True
+
+
+def features_changed(ob: bpy.types.Object) -> None:
+    """After the Feature outlines slider moved: a generated identity is rendered again at the new strength
+    (its sketched lines kept), and the map updates."""
+    from semm_model.line_maps import unpack_lines
+    s = ob.semm
+    if not s.is_rig:
+        return
+    if s.identity_source == "GENERATED":
+        encode_identity(ob, lines=unpack_lines(s.identity_lines) if s.identity_lines else None)
+    update(ob)
 
 
 def restore_previous_identity(ob: bpy.types.Object) -> None:
@@ -181,7 +194,7 @@ def frame_inputs(ob: bpy.types.Object) -> tuple[tuple, np.ndarray]:
     """What the current frame's map depends on besides the model: (a hashable key of the identity code's
     digest, the rounded expression and age; the expression itself)."""
     expression = expression_from_keys(mapping(ob), shape_key_values(ob))
-    return cache_key(code_digest(ob), expression, ob.semm.age), expression
+    return cache_key(code_digest(ob), expression, ob.semm.age, ob.semm.features), expression
 
 
 def model_id() -> str:
@@ -199,7 +212,8 @@ def current_map(ob: bpy.types.Object, inputs: tuple[tuple, np.ndarray] | None = 
     `inputs`: `frame_inputs(ob)` when the caller has them already."""
     key, expression = frame_inputs(ob) if inputs is None else inputs
     m = model()
-    return CACHE.get(key, lambda: m.frame(identity(ob, key[0]), expression=expression, age=ob.semm.age))
+    return CACHE.get(key, lambda: m.frame(identity(ob, key[0]), expression=expression, age=ob.semm.age,
+                                          features=key[3]))
 
 
 def write_image(image: bpy.types.Image, displacement: np.ndarray) -> None:
@@ -246,6 +260,9 @@ def setup(ob: bpy.types.Object) -> list[str]:
     matched = sum(1 for c in s.channels if c.shape_keys)
     if names and matched == 0:
         warnings.append("no shape key name matched an expression channel; map them by hand in the panel")
+    # FaceScape's own topology shows its base-mesh residue (lid, lip, nostril outlines) as its scans do;
+    # a mesh that models its own features would get them engraved
+    s.features = 1.0 if len(me.vertices) == FACESCAPE_VERTICES else 0.0
     try:
         s.units_per_mm = measure_face(ob)
     except SEMMError as exc:

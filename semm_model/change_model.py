@@ -8,11 +8,15 @@ this channel put wrinkles, on average" is nearly linear and cheap to fit. So a m
            + line_weight(own lines) * sum_c e_c * person_c  how much this face's own lines deepen there
            + map * sum_c e_c * detail_c                     how much this face's own detail grows there
            + dt * (age_population + age_detail * map + age_lines * line_weight)
+           + features * sum_c e_c * features_c                   FaceScape's base-mesh residue (lids, lips, nose)
 
 with `e` the 51 channels, `dt` the years from the code's age, `map` the face's own detail map and
 `line_weight` 1 on the face's wrinkle lines falling off over LINE_SIGMA px. The person part follows the
-lines a code carries, so a sketched line deepens with the channels that drive its region. Fitted by least
-squares on exact pairs from the procedural teacher (`fit`, `python -m semm_model.change_model`).
+lines a code carries, so a sketched line deepens with the channels that drive its region. The residue
+layer is apart from the rest: 1 on FaceScape's own topology, 0 for a mesh that models its own lids, lips
+and nostrils (which would otherwise get their outlines engraved). The change fades out over the outer
+FADE_PX of the face's map (`regions.edge_fade`), so it ends softly. Fitted by least squares on exact pairs
+from the procedural teacher (`fit`, `python -m semm_model.change_model`).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from .data import procedural as P
 from .data.procedural import _mirror_channels
 from .errors import InputError
 from .image_ops import distance_to, resize_linear
+from .regions import edge_fade
 from .vocabulary import N_CHANNELS
 
 SIZE = 256
@@ -55,30 +60,37 @@ class ChangeModel:
     age_population: np.ndarray  # (256, 256): change per year
     age_detail: float  # per year, the fraction by which the face's own map deepens
     age_lines: float  # per year, change per unit of line weight
+    features: np.ndarray | None = None  # (51, 256, 256): the base-mesh residue's change per unit of each channel
 
     def __post_init__(self) -> None:
+        if self.features is None:  # a model file from before the residue layer: it has none apart
+            object.__setattr__(self, "features", np.zeros((N_CHANNELS, SIZE, SIZE), np.float32))
         shapes = {"population": (N_CHANNELS, SIZE, SIZE), "person": (N_CHANNELS, PERSON_SIZE, PERSON_SIZE),
-                  "detail": (N_CHANNELS, PERSON_SIZE, PERSON_SIZE), "age_population": (SIZE, SIZE)}
+                  "detail": (N_CHANNELS, PERSON_SIZE, PERSON_SIZE), "age_population": (SIZE, SIZE),
+                  "features": (N_CHANNELS, SIZE, SIZE)}
         for name, shape in shapes.items():
             value = getattr(self, name)
             if value.shape != shape or not np.isfinite(value).all():
                 raise InputError(f"change model: {name} must be finite {shape}, got {value.shape}")
 
     def predict(self, expression: np.ndarray, years: float, displacement: np.ndarray,
-                weight: np.ndarray) -> np.ndarray:
+                weight: np.ndarray, fade: np.ndarray | None = None, features: float = 1.0) -> np.ndarray:
         """The change (256, 256) float32 for the 51-vector `expression`, `years` from the code's age, the
-        code's own map and its `line_weight`."""
+        code's own map, its `line_weight` and its `regions.edge_fade` (computed when not given), with the
+        base-mesh residue layer at `features` (0..1)."""
         e = np.asarray(expression, np.float32).reshape(N_CHANNELS)
         active = np.flatnonzero(e)
         out = np.zeros((SIZE, SIZE), np.float32)
         if active.size:
             out += np.tensordot(e[active], self.population[active], 1)
+            if features:
+                out += np.float32(features) * np.tensordot(e[active], self.features[active], 1)
             person = np.tensordot(e[active], self.person[active], 1)
             detail = np.tensordot(e[active], self.detail[active], 1)
             out += _upsample(person) * weight + _upsample(detail) * displacement
         if years:
             out += years * (self.age_population + self.age_detail * displacement + self.age_lines * weight)
-        return out * (displacement != 0)
+        return out * (edge_fade(displacement != 0) if fade is None else fade)
 
     def to_tensors(self) -> dict[str, np.ndarray]:
         """Arrays for the model file (float16 maps; the two age gains as float32)."""
@@ -86,6 +98,7 @@ class ChangeModel:
                 PREFIX + "person": self.person.astype(np.float16),
                 PREFIX + "detail": self.detail.astype(np.float16),
                 PREFIX + "age_population": self.age_population.astype(np.float16),
+                PREFIX + "features": self.features.astype(np.float16),
                 PREFIX + "age_gains": np.array([self.age_detail, self.age_lines], np.float32)}
 
     @classmethod
@@ -98,7 +111,9 @@ class ChangeModel:
             return cls(np.asarray(tensors[PREFIX + "population"], np.float32),
                        np.asarray(tensors[PREFIX + "person"], np.float32),
                        np.asarray(tensors[PREFIX + "detail"], np.float32),
-                       np.asarray(tensors[PREFIX + "age_population"], np.float32), *map(float, gains[:2]))
+                       np.asarray(tensors[PREFIX + "age_population"], np.float32), *map(float, gains[:2]),
+                       features=None if PREFIX + "features" not in tensors
+                       else np.asarray(tensors[PREFIX + "features"], np.float32))
         except (KeyError, IndexError) as exc:
             raise InputError(f"the model file's change model is incomplete ({exc})") from None
 
@@ -141,7 +156,8 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     """Least squares on exact teacher pairs (same person, neutral and another expression, or another age).
 
     Half the expression pairs move one channel (or a mirrored pair), half are `random_expression` blends.
-    Population: the per-channel maps that best predict the change over all pairs. Person: per 64 x 64 cell,
+    Population: the per-channel maps that best predict the change over all pairs, from renders without the
+    base-mesh residue; features: the same for the residue layer's own change. Person: per 64 x 64 cell,
     the per-channel gains of the face's own line weight, then of its own map, that best predict what the
     population part leaves.
     Age: see `fit_age`.
@@ -151,19 +167,22 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     people = [P.sample_identity(np.random.default_rng(seed * 100_003 + i)) for i in range(identities)]
     zero = np.zeros(N_CHANNELS, np.float32)
     start = time.perf_counter()
-    samples = []
+    samples, residue = [], []
     for k in range(pairs):
         person, age = people[k % identities], float(rng.uniform(20, 70))
-        neutral, lines = P.render(person, zero, age)
+        neutral = P.render(person, zero, age, features=0.0)[0]
         e = P.random_expression(rng) if k % 2 else _single_channel(rng)
-        samples.append((e, P.render(person, e, age)[0] - neutral, line_weight(lines), neutral))
+        skin = P.render(person, e, age, features=0.0)[0] - neutral
+        samples.append((e, skin, line_weight(P.lifetime_lines(person, age)), neutral))
+        residue.append((P.render(person, e, age)[0] - P.render(person, zero, age)[0] - skin).ravel())
         if log and (k + 1) % 200 == 0:
             log(f"change model: {k + 1}/{pairs} expression pairs ({time.perf_counter() - start:.0f} s)")
     E = np.stack([s[0] for s in samples]).astype(np.float64)
-    D = np.stack([s[1].ravel() for s in samples])
     gram = E.T @ E
-    population = np.linalg.solve(gram + ridge * np.trace(gram) / N_CHANNELS * np.eye(N_CHANNELS), E.T @ D)
-    population = population.astype(np.float32)
+    solve = np.linalg.inv(gram + ridge * np.trace(gram) / N_CHANNELS * np.eye(N_CHANNELS)) @ E.T
+    features = (solve @ np.stack(residue)).astype(np.float32).reshape(N_CHANNELS, SIZE, SIZE)
+    del residue
+    population = (solve @ np.stack([s[1].ravel() for s in samples])).astype(np.float32)
     predicted = E.astype(np.float32) @ population
     residuals = [change - pred.reshape(SIZE, SIZE) for (_, change, _, _), pred in zip(samples, predicted)]
     person = _fit_cells([(e, w) for e, _, w, _ in samples], residuals)
@@ -173,12 +192,13 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     if log:
         log(f"change model: fitted in {time.perf_counter() - start:.0f} s (age gains per year: map "
             f"{age['age_detail']:.4f}, lines {age['age_lines']:.4f})")
-    return ChangeModel(population.reshape(N_CHANNELS, SIZE, SIZE), person, detail, **age)
+    return ChangeModel(population.reshape(N_CHANNELS, SIZE, SIZE), person, detail, **age, features=features)
 
 
 def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
     """The age part, from one person at rest at REFERENCE_AGE and at another age: the mean change per year,
-    and by least squares the per-year gain on the person's own lines. The gain on the person's own map is
+    and by least squares the per-year gain on the person's own lines (`procedural.lifetime_lines`, as a
+    generated identity's line map holds them). The gain on the person's own map is
     set so that the map's energy grows from 20 to 70 as the teacher's does: new wrinkles appear at places
     no one can predict from a young face, so a least-squares fit would regress that growth to the mean."""
 
@@ -186,12 +206,13 @@ def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
     ages, energy = [], {20.0: [], 70.0: []}
     for k in range(pairs):
         p = people[k % len(people)]
-        base, lines = P.render(p, zero, REFERENCE_AGE)
+        base = P.render(p, zero, REFERENCE_AGE, features=0.0)[0]
         years = float(rng.uniform(16, 75)) - REFERENCE_AGE
-        ages.append((years, P.render(p, zero, REFERENCE_AGE + years)[0] - base, line_weight(lines)))
+        ages.append((years, P.render(p, zero, REFERENCE_AGE + years, features=0.0)[0] - base,
+                     line_weight(P.lifetime_lines(p, REFERENCE_AGE))))
         if k < len(people):
             for a in energy:
-                d = P.render(p, zero, a)[0]
+                d = P.render(p, zero, a, features=0.0)[0]
                 energy[a].append(float((d[base != 0] ** 2).mean()))
     t = np.array([a[0] for a in ages])
     change = np.stack([a[1] for a in ages])

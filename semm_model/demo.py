@@ -1,7 +1,7 @@
 """Model demo: `python -m semm_model.demo --out DIR` animates a face's wrinkles with the bundled model.
 
-A procedural face (no scan data needed) is encoded once; the code is then edited to key expressions and
-ages and decoded. Writes `DIR/demo.png` (shaded relief, the way wrinkles read on a render), the maps as
+A generated face (no scan data needed), as the rig makes one for a head that is not FaceScape's, is encoded
+once; its frames at key expressions and ages follow. Writes `DIR/demo.png` (shaded relief, the way wrinkles read on a render), the maps as
 16-bit PNG, and `DIR/demo.json` (timings and what was run).
 """
 
@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.procedural import render, sample_identity
 from .detail_maps import write_png16
 from .errors import SEMMError
+from .identity import IdentityMaps
 from .model import DetailModel
 from .preview import grid, shade, write_png
 from .vocabulary import key_expression
@@ -29,10 +29,10 @@ AGES = (25, 45, 70)
 def run(out: Path, model_path: str | None = None, seed: int = 7) -> dict:
 
     model = DetailModel.load(model_path)
-    face = sample_identity(np.random.default_rng(seed))
-    neutral, lines = render(face, np.zeros(51, np.float32), 30.0)
+    face = IdentityMaps.generated(seed, 30.0, features=0.0)  # as the rig makes it for a head not FaceScape's
+    neutral = face.displacement
     t0 = time.perf_counter()
-    code = model.encode(neutral, lines=lines)
+    code = model.encode_identity(face)
     encode_ms = (time.perf_counter() - t0) * 1000
     out.mkdir(parents=True, exist_ok=True)
     tiles, labels, decode_ms = [], [], []
@@ -40,7 +40,7 @@ def run(out: Path, model_path: str | None = None, seed: int = 7) -> dict:
         row, row_labels = [], []
         for name in SHOTS:
             t0 = time.perf_counter()
-            d = model.frame(code, expression=key_expression(name), age=age)
+            d = model.frame(code, expression=key_expression(name), age=age, features=0.0)
             decode_ms.append((time.perf_counter() - t0) * 1000)
             write_png16(out / f"{name.split('_', 1)[1]}_age{age}.png", d)
             row.append(shade(d))

@@ -5,11 +5,15 @@
 
 Per subject and overall:
 
+- contrast correlation (the measure to read): from the neutral's code, the model's frames at the 19 other
+  key expressions, each minus their mean, against the real maps each minus theirs (`contrast_correlation`);
+  overall, on the feature band (FaceScape's base-mesh residue at the lids, lips and nostrils) and on the
+  skin, per expression, beside the leave-one-out reference (the other subjects' mean contrast);
 - reconstruction: encode each map with its line mask, decode; LPIPS and L1;
 - expression editing (expression only, T_age is not applied): from `1_neutral` to each other key expression,
   and all-to-all (every expression to every other, 20 x 19 per subject; `--quick` skips it), against the
   real map; the static-copy baseline (the input map as the prediction) beside every figure; the change
-  correlation (`change_correlation`: signed, smoothed changes, the model's change measured from its own map
+  correlation, the old measure (`change_correlation`: signed, smoothed changes, the model's change measured from its own map
   at the input's expression, so forgetting the input earns nothing), overall and per expression, beside
   the leave-one-out reference: the mean real change of the other subjects scored the same way;
 - age: encode neutral, edit to 20, 30, ..., 70 years; the wrinkle energy (mean squared high-pass
@@ -53,6 +57,8 @@ from .high_pass import high_pass
 from .landmarks import LANDMARKS_RC
 from .lpips import LPIPS
 from .model import DetailModel
+from .image_ops import distance_to, gaussian_blur
+from .regions import BAND_PX, cheeks_and_chin, feature_band, skin_ring
 from .vocabulary import KEY_EXPRESSIONS, key_expression
 from .wrinkle_lines import extract_lines, line_scores
 
@@ -60,11 +66,13 @@ NEUTRAL = "1_neutral"
 AGES = (20, 30, 40, 50, 60, 70)
 GRID_EXPRESSIONS = ("2_smile", "4_anger", "19_brow_raiser")
 LINE_TOLERANCE = 2.0
-CHANGE_SIGMA = 3.0  # px, the smoothing of the change correlation
+CHANGE_SIGMA = 3.0  # px, the smoothing of the change and contrast correlations
+CONTRAST_REGIONS = ("overall", "feature_band", "skin")
 SUMMARY_KEYS = (
     "recon_lpips", "recon_l1",
     "edit_lpips_from_neutral", "edit_l1_from_neutral", "static_lpips_from_neutral", "static_l1_from_neutral",
     "edit_lpips_all", "edit_l1_all", "static_lpips_all", "static_l1_all",
+    *(f"{kind}contrast_{region}" for region in CONTRAST_REGIONS for kind in ("", "reference_")),
     "change_correlation", "reference_change_correlation", "change_correlation_all",
     "age_monotonic", "line_f1", "line_f1_distance_field", "line_f1_static", "added_line_recall",
     "removed_line_residual",
@@ -101,6 +109,45 @@ def change_correlation(prediction: np.ndarray, prediction_neutral: np.ndarray, t
     face = (neutral != 0) & (target != 0)
     real = smoothed_change(target, neutral, face)
     return pearson(real, smoothed_change(prediction, prediction_neutral, face), face)
+
+
+def contrasts(maps: np.ndarray) -> np.ndarray:
+    """Each map (E, H, W) minus the mean of all E: what one expression adds to the subject's own mean
+    expression. A neutral scan's noise, in every `target - neutral`, cancels here."""
+    maps = np.asarray(maps, np.float64)  # exact for equal maps: their contrasts are exactly 0
+    return maps - maps.mean(0, keepdims=True)
+
+
+def contrast_regions(face: np.ndarray) -> dict[str, np.ndarray]:
+    """The measure's pixel sets: the face, its feature band (FaceScape's base-mesh residue) and its skin."""
+    band = feature_band(BAND_PX)
+    return {"overall": face, "feature_band": face & band, "skin": face & ~band}
+
+
+def contrast_correlation(predictions: np.ndarray, targets: np.ndarray, face: np.ndarray | None = None
+                         ) -> dict[str, list[float]]:
+    """Per region (`contrast_regions`), per expression: Pearson r of the smoothed contrasts (gauss
+    CHANGE_SIGMA px of `contrasts` times the face) of the predicted and the real maps (E, H, W) of one
+    subject's key expressions. `face`: the pixels non-zero in every real map (default)."""
+    face = (np.asarray(targets) != 0).all(0) if face is None else face
+    smooth = lambda c: np.stack([cv2.GaussianBlur((x * face).astype(np.float32), (0, 0), CHANGE_SIGMA)  # noqa: E731
+                                 for x in c])
+    real, pred = smooth(contrasts(targets)), smooth(contrasts(predictions))
+    return {name: [pearson(p, r, where) for p, r in zip(pred, real)]
+            for name, where in contrast_regions(face).items()}
+
+
+def leave_one_out_contrast(maps: dict, ids: list[str], expressions: list[str]) -> dict[str, dict[str, list[float]]]:
+    """Per subject, `contrast_correlation` of the other subjects' mean contrast as the prediction: what
+    knowing only "where this expression changes faces, against their mean" scores. `maps`: {(s, e): map}."""
+    faces = {s: np.all([maps[(s, e)] != 0 for e in expressions], 0) for s in ids}
+    own = {s: contrasts(np.stack([maps[(s, e)] for e in expressions])) * faces[s] for s in ids}
+    out = {}
+    for s in ids:
+        others = [own[t] for t in ids if t != s]
+        if others:
+            out[s] = contrast_correlation(np.mean(others, 0), np.stack([maps[(s, e)] for e in expressions]), faces[s])
+    return out
 
 
 def wrinkle_energy(displacement: np.ndarray, face: np.ndarray) -> float:
@@ -259,6 +306,7 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
                                           for r in from_neutral}
     tiles: list[tuple[str, np.ndarray]] = []
     if n is not None:
+        res.update(subject_contrast(model, codes[n], names, maps))
         neutral = maps[n]
         energies = [wrinkle_energy(model.frame(codes[n], age=a), neutral != 0) for a in AGES]
         res["age_energy"] = dict(zip(map(str, AGES), energies))
@@ -274,6 +322,56 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
     if progress is not None:
         progress.update(1)
     return res, tiles
+
+
+def subject_contrast(model, code, names: list[str], maps: np.ndarray) -> dict:
+    """The contrast correlation of the model's frames from one subject's neutral `code` at its key expressions
+    against the subject's real maps: per region, overall and per expression."""
+    keys = [i for i, e in enumerate(names) if e != NEUTRAL and e in KEY_EXPRESSIONS]
+    if len(keys) < 2:
+        return {}
+    frames = np.stack([model.frame(code, expression=key_expression(names[i])) for i in keys])
+    scores = contrast_correlation(frames, maps[keys])
+    out = {f"contrast_{region}": _mean(values) for region, values in scores.items()}
+    out["per_expression_contrast"] = {names[i]: {region: scores[region][k] for region in scores}
+                                      for k, i in enumerate(keys)}
+    return out
+
+
+def reference_contrast(data: FaceScapeFolder, ids: list[str]) -> dict[str, dict[str, list[float]]]:
+    """`leave_one_out_contrast` over the key expressions every subject has (needs two subjects or more)."""
+    names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL and all(e in data.expressions(s) for s in ids)]
+    if len(ids) < 2 or len(names) < 2:
+        return {}
+    maps = {(s, e): data.displacement(s, e) for s in ids for e in names}
+    return {s: dict(r, expressions=names) for s, r in leave_one_out_contrast(maps, ids, names).items()}
+
+
+def look_figures(model, code, expression="2_smile", features: float = 0.0) -> dict:
+    """What an animator sees, as numbers, for a code made from a map (256 px, model units), with the change's
+    base-mesh residue layer at `features` (0: a mesh that is not FaceScape's, as the rig sets it up):
+
+    - `band_detail`: high-pass detail (map minus its Gaussian sigma 4 px, mean |.|) in the feature polygons
+      dilated 4 px, over that of the skin 4-14 px around them (residue of a base mesh reads above 1);
+    - `lip_change`: mean |change| of `expression` in the outer-lip polygon dilated 4 px, over that of the skin
+      4-14 px around it;
+    - `edge`: mean |map| in the outer 3 px of the map's region over that more than 12 px inside;
+    - `roughness`, `change_roughness`: std of the map (and of the change) minus its Gaussian sigma 1 px on the
+      cheeks and chin: gravel at 256 px."""
+    d = code.displacement
+    face = d != 0
+    change = model.change(code, key_expression(expression) if isinstance(expression, str) else expression,
+                          features=features)
+    hp = d - gaussian_blur(d, 4.0)
+    lips, near_lips = feature_band(4.0, ("lips",)) & face, skin_ring(4.0, 14.0, ("lips",)) & face
+    inside = distance_to(~np.pad(face, 1))[1:-1, 1:-1]
+    cheeks = cheeks_and_chin() & face
+    fine = lambda x: float((x - gaussian_blur(x, 1.0))[cheeks].std())  # noqa: E731
+    ratio = lambda x, a, b: float(np.abs(x[a]).mean() / max(np.abs(x[b]).mean(), 1e-12))  # noqa: E731
+    return {"band_detail": ratio(hp, feature_band(4.0) & face, skin_ring(4.0, 14.0) & face),
+            "lip_change": ratio(change, lips, near_lips),
+            "edge": ratio(d, face & (inside <= 3.5), face & (inside > 12)),
+            "roughness": fine(d), "change_roughness": fine(change)}
 
 
 PROCEDURAL_SEED = 90_000  # unseen procedural identities: seeds no training or fit uses
@@ -295,7 +393,7 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
     for i in range(identities):
         person = P.sample_identity(np.random.default_rng(PROCEDURAL_SEED + i))
         neutral, lines = P.render(person, zero, age)
-        code = model.encode(neutral, lines=lines, age=age)
+        code = model.encode(neutral, lines=lines | P.lifetime_lines(person, age), age=age)  # as a generated face
         for name, e in KEY_EXPRESSIONS.items():
             if name == NEUTRAL:
                 continue
@@ -340,6 +438,13 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
             bar.set_postfix_str(f"subject {s}")
             per_subject[s], tiles = evaluate_subject(model, lpips, data, s, all_to_all, bar)
             grid.append(tiles)
+    for s, scores in reference_contrast(data, ids).items():
+        names = scores.pop("expressions")
+        for region, values in scores.items():
+            per_subject[s][f"reference_contrast_{region}"] = _mean(values)
+            for name, v in zip(names, values):
+                per_subject[s].setdefault("per_expression_contrast", {}).setdefault(name, {})[
+                    f"reference_{region}"] = v
     reference = reference_change_correlation(data, ids)
     for s in ids:
         per_subject[s]["reference_change_correlation"] = _mean(reference[s].values())
@@ -356,7 +461,15 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
             "l1": "mean |prediction - target| in model units over pixels where the real target map != 0",
             "editing": "expression only (T_exp); age unchanged (T_age not applied)",
             "static": "the input map itself as the prediction",
-            "change_correlation": f"Pearson r over the face of gauss({CHANGE_SIGMA:g} px) of the real change "
+            "contrast": f"contrast correlation: per subject, each key expression's map minus the mean of its "
+                        f"{len(KEY_EXPRESSIONS) - 1} key expressions, real against the model's frames from the "
+                        f"neutral's code (minus their mean); gauss({CHANGE_SIGMA:g} px), Pearson r over the pixels "
+                        "non-zero in every real map, mean over expressions and subjects; overall, on the feature "
+                        f"band (iBUG eye, outer-lip and lower-nose polygons dilated {BAND_PX:g} px: FaceScape's "
+                        "base-mesh residue) and on the skin (the rest); reference_contrast_*: the other subjects' "
+                        "mean contrast as the prediction (leave one out)",
+            "change_correlation": f"the old measure (the neutral scan's noise is in every target - input): "
+                                  f"Pearson r over the face of gauss({CHANGE_SIGMA:g} px) of the real change "
                                   "(target - input) and of the model's change (its map for the target "
                                   "expression minus its map at the input's expression, one code); "
                                   "reference_change_correlation scores the mean real change of the other "
@@ -373,10 +486,13 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
 # ---------------------------------------------------------------------------------------------- reports
 
 _COLUMNS = (
+    ("contrast", "contrast_overall"), ("contrast (others' mean)", "reference_contrast_overall"),
+    ("contrast band", "contrast_feature_band"), ("band (others' mean)", "reference_contrast_feature_band"),
+    ("contrast skin", "contrast_skin"), ("skin (others' mean)", "reference_contrast_skin"),
     ("recon LPIPS", "recon_lpips"), ("recon L1", "recon_l1"),
     ("edit LPIPS (neutral)", "edit_lpips_from_neutral"), ("static LPIPS (neutral)", "static_lpips_from_neutral"),
     ("edit L1 (neutral)", "edit_l1_from_neutral"), ("static L1 (neutral)", "static_l1_from_neutral"),
-    ("change corr", "change_correlation"), ("change corr (others' mean)", "reference_change_correlation"),
+    ("change corr (old)", "change_correlation"), ("change corr (old, others' mean)", "reference_change_correlation"),
     ("edit LPIPS (all)", "edit_lpips_all"), ("static LPIPS (all)", "static_lpips_all"),
     ("age monotonic", "age_monotonic"), ("line F1", "line_f1"), ("line F1 (DF)", "line_f1_distance_field"),
     ("line F1 (static)", "line_f1_static"),
@@ -397,13 +513,16 @@ def markdown_table(result: dict) -> str:
     for s, r in result["per_subject"].items():
         lines.append(f"| {s} | " + " | ".join(_cell(r.get(k)) for _, k in _COLUMNS) + " |")
     lines.append("| **overall** | " + " | ".join(_cell(result.get(k)) for _, k in _COLUMNS) + " |")
-    per = {}
+    per: dict[str, list[dict]] = {}
     for r in result["per_subject"].values():
         for e, v in r.get("per_expression_from_neutral", {}).items():
-            per.setdefault(e, []).append((v.get("change_correlation"), v.get("reference_change_correlation")))
+            per.setdefault(e, []).append({**v, **r.get("per_expression_contrast", {}).get(e, {})})
     if per:
-        lines += ["", "| expression | change corr | others' mean |", "|---|---:|---:|"]
-        lines += [f"| {e} | {_cell(_mean(a for a, _ in v))} | {_cell(_mean(b for _, b in v))} |"
+        keys = [k for region in CONTRAST_REGIONS for k in (region, f"reference_{region}")]
+        keys += ["change_correlation", "reference_change_correlation"]
+        lines += ["", "| expression | contrast | others' mean | band | others' mean | skin | others' mean "
+                  "| change corr (old) | others' mean |", "|---" + "|---:" * len(keys) + "|"]
+        lines += [f"| {e} | " + " | ".join(_cell(_mean(x.get(k) for x in v)) for k in keys) + " |"
                   for e, v in per.items()]
     procedural = [k for k in ("procedural_change_correlation", "procedural_population_change_correlation")
                   if k in result]

@@ -13,10 +13,11 @@ from typing import Callable
 import numpy as np
 
 
-def cache_key(identity: bytes, expression: np.ndarray, age: float) -> tuple:
+def cache_key(identity: bytes, expression: np.ndarray, age: float, features: float = 1.0) -> tuple:
     """Hashable key of one frame's inputs: the identity (its code's bytes or their digest), the rounded
-    expression and age."""
-    return identity, tuple(np.round(np.asarray(expression, np.float64), 3).tolist()), round(float(age), 2)
+    expression, age and base-mesh residue strength."""
+    return (identity, tuple(np.round(np.asarray(expression, np.float64), 3).tolist()), round(float(age), 2),
+            round(float(features), 3))
 
 
 class MapCache:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.procedural import render, sample_identity
+from .data.procedural import lifetime_lines, render, sample_identity
 from .detail_maps import check_line_map, check_map, read_map
 from .errors import InputError
 from .vocabulary import N_CHANNELS
@@ -34,10 +34,15 @@ class IdentityMaps:
         object.__setattr__(self, "lines", check_line_map(self.lines))
 
     @classmethod
-    def generated(cls, seed: int, age: float = 30.0) -> "IdentityMaps":
-        """A generated person (the procedural teacher's), the same for the same seed and age; the few in use
-        are kept, so each sketch on a face does not render it again."""
-        return _generated(int(seed), float(age))
+    def generated(cls, seed: int, age: float = 30.0, features: float = 1.0) -> "IdentityMaps":
+        """A generated person (the procedural teacher's), the same for the same seed, age and `features` (the
+        strength of FaceScape's base-mesh residue at the lids, lips and nostrils, 0..1; 0 for a mesh that
+        models its own features). Its skin is the clean display texture, with nothing finer than about 2 px
+        (`procedural.render`'s `fine`). The few in use are kept, so a sketch does not render it again."""
+        features = float(features)
+        if not 0.0 <= features <= 1.0:
+            raise InputError(f"features must be between 0 and 1, got {features}")
+        return _generated(int(seed), float(age), features)
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> "IdentityMaps":
@@ -50,8 +55,10 @@ class IdentityMaps:
 
 
 @functools.lru_cache(maxsize=8)
-def _generated(seed: int, age: float) -> IdentityMaps:
-    displacement, lines = render(sample_identity(np.random.default_rng(seed)), np.zeros(N_CHANNELS, np.float32), age)
+def _generated(seed: int, age: float, features: float) -> IdentityMaps:
+    person = sample_identity(np.random.default_rng(seed))
+    displacement, lines = render(person, np.zeros(N_CHANNELS, np.float32), age, features=features, fine=0.0)
+    lines = lines | lifetime_lines(person, age)  # so age deepens where this face's lines will come
     maps = IdentityMaps(displacement, lines, age)
     maps.displacement.flags.writeable = maps.lines.flags.writeable = False  # shared: nobody may change them
     return maps

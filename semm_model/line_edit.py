@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .change_model import line_weight
 from .detail_maps import check_line_map, check_map
 from .image_ops import distance_to, gaussian_blur
+from .regions import wrinkle_valley
 
 EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
 EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, narrower than the face's folds
@@ -41,9 +41,10 @@ SKETCH_DEPTH = 0.12  # model units: a drawn line's valley at rest (a clear wrink
 
 
 def edited_map(displacement, lines_before, lines_after, depth: float = SKETCH_DEPTH) -> np.ndarray:
-    """The map a line edit shows at rest: `smooth_edited`, with a valley `depth` deep along every drawn line
-    (profile `change_model.line_weight`); erased lines are left smoothed flat. 0 stays 0 outside the face."""
+    """The map a line edit shows at rest: `smooth_edited`, with a wrinkle `depth` deep along every drawn line,
+    as wide as a real one of its region, the tissue beside it raised (`regions.wrinkle_valley`); erased
+    lines are left smoothed flat. 0 stays 0 outside the face."""
     before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")
     d = smooth_edited(displacement, before, after)
     drawn = after & ~before
-    return np.where(d != 0, d - depth * line_weight(drawn), 0.0).astype(np.float32)
+    return np.where(d != 0, d - depth * wrinkle_valley(drawn), 0.0).astype(np.float32)

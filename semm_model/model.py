@@ -34,6 +34,7 @@ from .distance_field import LINE_VALUE, distance_field as make_distance_field, l
 from .errors import BackendError, CheckpointError, DetailMapError, InputError
 from .line_edit import edited_map
 from .onnx_graphs import OnnxNetworks, folder_for
+from .regions import edge_fade
 from .wrinkle_lines import extract_lines
 
 if TYPE_CHECKING:
@@ -85,6 +86,11 @@ class DetailCode:
     def line_weight(self) -> np.ndarray:
         """`change_model.line_weight` of the code's lines (computed once)."""
         return line_weight(self.lines)
+
+    @functools.cached_property
+    def fade(self) -> np.ndarray:
+        """`regions.edge_fade` of the map's support: where the change fades out (computed once)."""
+        return edge_fade(self.displacement != 0)
 
     def to_bytes(self) -> bytes:
         """Compact binary form: the code as float16 (4.2 kB for `realtime`), then, for a code that remembers
@@ -339,17 +345,22 @@ class DetailModel:
             structure, texture = self._nets.age(structure, texture, value)
         return DetailCode(structure[0], texture[0])
 
-    def frame(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> np.ndarray:
+    def frame(self, code: DetailCode, expression: Expression | None = None, age: float | None = None,
+              features: float = 1.0) -> np.ndarray:
         """The map the rig shows (256, 256) float32: the code's own map (its `decode` when it remembers none),
-        plus, for an expression and/or an age in years, the predicted `change` from it."""
+        plus, for an expression and/or an age in years, the predicted `change` from it; `features` (0..1)
+        scales the change's base-mesh residue layer (lid, lip and nostril outlines: 1 for FaceScape's
+        topology, 0 for a mesh that models its own features)."""
         base = code.displacement if code.displacement is not None else self.decode(code)
         if expression is None and age is None:
             return np.array(base, np.float32)
-        return (base + self.change(code, expression, age)).astype(np.float32)
+        return (base + self.change(code, expression, age, features)).astype(np.float32)
 
-    def change(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> np.ndarray:
-        """The predicted change (256, 256) of the code's map for an expression and/or an age in years: the
-        model file's `ChangeModel` where it has one, else `decode(edit(code, ...)) - decode(code)`."""
+    def change(self, code: DetailCode, expression: Expression | None = None, age: float | None = None,
+               features: float = 1.0) -> np.ndarray:
+        """The predicted change (256, 256) of the code's map for an expression and/or an age in years, with
+        the base-mesh residue layer at `features`: the model file's `ChangeModel` where it has one, else
+        `decode(edit(code, ...)) - decode(code)` (whose residue is not apart: `features` does not apply)."""
         if self.change_model is None or code.displacement is None:
             return self.decode(self.edit(code, expression, age)) - self.decode(code)
         e = (np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None
@@ -361,7 +372,10 @@ class DetailModel:
                 self._warned_range = True
             e = np.clip(e, 0.0, 1.0)
         years = 0.0 if age is None else float(age) - code.age
-        return self.change_model.predict(e, years, code.displacement, code.line_weight)
+        features = float(features)
+        if not 0.0 <= features <= 1.0:  # also refuses NaN
+            raise InputError(f"features must be between 0 and 1, got {features}")
+        return self.change_model.predict(e, years, code.displacement, code.line_weight, code.fade, features)
 
     def decode(self, code: DetailCode) -> np.ndarray:
         """The displacement map (256, 256) float32 in model units."""

@@ -70,9 +70,9 @@ def test_brow_raise_hits_forehead_not_chin(people):
 
 
 def test_smile_deepens_nasolabial(people):
-    for ident in people:
-        d0, _ = P.render(ident, NEUTRAL, 30)
-        d1, _ = P.render(ident, key_expression("smile"), 30)
+    for ident in people:  # the fold is skin: measured without the lips' base-mesh residue beside it
+        d0, _ = P.render(ident, NEUTRAL, 30, features=0.0)
+        d1, _ = P.render(ident, key_expression("smile"), 30, features=0.0)
         assert (d1 - d0)[NASOLABIAL].min() < -0.05  # a fold deepens
         assert _energy(d1, NASOLABIAL) > 1.2 * _energy(d0, NASOLABIAL)
 

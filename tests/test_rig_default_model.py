@@ -117,3 +117,20 @@ def test_erasing_a_forehead_line_flattens_it(template):
     assert not (rig.identity_lines(ob) & biggest).any()
     after = rig.current_map(ob)
     assert after[biggest].mean() > before[biggest].mean() + 0.5 * abs(before[biggest].mean())
+
+
+def test_feature_outlines_are_off_on_the_template_face_and_a_slider_brings_them_back(template):
+    from semm_model import regions
+    ob = template
+    assert ob.semm.features == 0.0  # not FaceScape's topology: its lids, lips and nostrils are modelled
+    keys = ob.data.shape_keys.key_blocks
+    for name in ("mouthSmileLeft", "mouthSmileRight"):
+        keys[name].value = 1.0
+    rig.update(ob)
+    off = detail(ob).copy()
+    ob.semm.features = 1.0  # the slider: the residue layer at full strength, at rest and in the smile
+    on = detail(ob).copy()
+    lips, far = regions.feature_band(4.0), regions.skin_ring(14.0, 40.0)
+    assert np.abs(on - off)[lips].mean() > 3 * np.abs(on - off)[far].mean()
+    ob.semm.features = 0.0
+    np.testing.assert_allclose(detail(ob), off, atol=1e-6)  # and back, exactly

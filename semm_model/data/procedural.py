@@ -34,6 +34,7 @@ import numpy as np
 from ..high_pass import GAUSSIAN_SIGMA
 from ..image_ops import distance_to, draw_polyline, gaussian_blur, thin
 from ..landmarks import LANDMARKS_RC
+from ..regions import edge_fade
 from ..vocabulary import AGE_MIN, CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
 from . import procedural_fit as fit
 
@@ -63,6 +64,7 @@ TEXTURE_EDGE_STD = (0.004, 0.02, 0.052, 0.056, 0.045, 0.0)
 TEXTURE_REGION_STD = {"forehead": 0.038, "cheeks": 0.019, "nose": 0.022, "chin": 0.030, "other": 0.025}
 TEXTURE_GAIN = 0.6  # the real texture's strength reads as noise in LPIPS when drawn as random noise: 0.6 x
 TEXTURE_KURTOSIS = 0.35  # g * (1 + k g^2): real fine texture is heavy-tailed (kurtosis 4-7)
+SMOOTH_TEXTURE_PX = 1.5  # the display texture (`render(..., fine=0)`) is the scan texture blurred this much
 
 OLDEST = 80.0  # the teacher's lines stop deepening here: FaceScape's oldest, past the network's vocabulary.AGE_MAX
 
@@ -232,8 +234,9 @@ def _arc(center, direction_deg: float, start: float, length: float, bend: float,
     return np.asarray(center, float) + d * (start + length * s) + nrm * (bend * length * (s * (1 - s)) * 4)
 
 
-def _build_template(e: Element) -> tuple:
-    """(r0, c0, patch float32 unit-depth, centreline flat indices, centreline taper) for an element."""
+def _build_template(e: Element, exact: bool = True) -> tuple:
+    """(r0, c0, patch float32 unit-depth, centreline flat indices, centreline taper) for an element; `exact`:
+    the valley from the exact distance to its polyline, else from the distance to its drawn 1-px centreline."""
 
     pts = np.asarray(e.points, np.float64)
     if not e.is_line:
@@ -263,17 +266,38 @@ def _build_template(e: Element) -> tuple:
     near = np.argmin((rows[:, None] - dense[None, :, 0]) ** 2 + (cols[:, None] - dense[None, :, 1]) ** 2, axis=1)
     t_pix = dense_s[near] / max(s[-1], 1e-6)
     taper_pix = np.clip(np.sin(np.pi * t_pix), 0, 1) ** e.taper_power
-    dist, nearest = distance_to(canvas > 0, with_nearest=True)
-    along = np.zeros(canvas.size, np.float32)
-    along[rows * w + cols] = taper_pix
-    taper = along[nearest]  # each pixel takes the taper of its nearest centreline pixel
+    if exact:
+        dist, t_near = _polyline_distance(np.mgrid[0:h, 0:w].astype(np.float64), pts - [r0, c0])
+        taper = np.clip(np.sin(np.pi * t_near), 0, 1) ** e.taper_power  # the valley is smooth along its length
+    else:  # the distance to the drawn centreline, as the anatomy library was fitted with
+        dist, nearest = distance_to(canvas > 0, with_nearest=True)
+        along = np.zeros(canvas.size, np.float32)
+        along[rows * w + cols] = taper_pix
+        taper = along[nearest]  # each pixel takes the taper of its nearest centreline pixel
     sig = e.width
     profile = np.exp(-0.5 * (dist / sig) ** 2) - e.shoulder * np.exp(-0.5 * ((dist - 2.4 * sig) / sig) ** 2)
     patch = (profile * taper).astype(np.float32)
+    if not exact:  # the drawn centreline's pixel steps would bead the valley's floor
+        patch = gaussian_blur(patch, DRAWN_LINE_BLUR)
     r0c, c0c, patch_c = _clip_patch(r0, c0, patch)
     rr, cc = rows + r0, cols + c0
     ok = (rr >= 0) & (rr < SIZE) & (cc >= 0) & (cc < SIZE)
     return r0c, c0c, patch_c, (rr[ok] * SIZE + cc[ok]).astype(np.int64), taper_pix[ok].astype(np.float32)
+
+
+def _polyline_distance(grid: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact distance from each (row, col) of `grid` (2, H, W) to the polyline `pts`, and the arc-length
+    fraction (0..1) of its nearest point: a valley drawn from it has no pixel steps along its floor."""
+    p = np.moveaxis(grid, 0, -1)
+    lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    start = np.concatenate([[0.0], np.cumsum(lengths)])
+    best, where = np.full(grid.shape[1:], np.inf), np.zeros(grid.shape[1:])
+    for a, b, s0, length in zip(pts[:-1], pts[1:], start, lengths):
+        t = np.clip(((p - a) @ (b - a)) / max(length * length, 1e-12), 0.0, 1.0)
+        d2 = ((p - (a + t[..., None] * (b - a))) ** 2).sum(-1)
+        closer = d2 < best
+        best, where = np.where(closer, d2, best), np.where(closer, s0 + t * length, where)
+    return np.sqrt(best), where / max(start[-1], 1e-12)
 
 
 def _clip_patch(r0: int, c0: int, patch: np.ndarray) -> tuple[int, int, np.ndarray]:
@@ -298,9 +322,14 @@ def _template(e: Element) -> tuple:
 
 ANATOMY_OFFSETS = (-6.0, -3.0, 0.0, 3.0, 6.0)
 ANATOMY_WIDTHS = (1.2, 2.5)
+DRAWN_LINE_BLUR = 0.7  # px: the anatomy's templates (drawn centrelines, as fitted) are smoothed this much
 ANATOMY_LINE_DEPTH = 0.08  # a centreline pixel of the anatomy layer this deep (or more) counts as a line
 ANATOMY_GAIN_SIGMA = 0.25  # per person and family, lognormal spread of the anatomy's depths
 ANATOMY_SHARPNESS = 2.0  # a person's features are deeper than the sample mean, which misalignment blurs (LPIPS)
+# FaceScape's base mesh is smooth at the lids, lips and nostrils, so its maps carry those outlines (and their
+# changes): residue of that mesh, not skin. These families are that layer (`render(..., features=)`).
+RESIDUE_FAMILIES = ("eye_R", "eye_L", "nose", "lip", "mouth")
+TISSUE_RADII = (5.0, 8.0)  # px: each tissue pad of the library at these two sizes
 
 
 def _polyline(points, n: int = 40) -> np.ndarray:
@@ -372,15 +401,48 @@ def _anatomy_paths() -> dict[str, tuple[str, np.ndarray, bool]]:
     return p
 
 
+def _tissue_pads() -> dict[str, np.ndarray]:
+    """Centres (row, col) of the soft-tissue pads that bulge or flatten as the face moves: the cheek beside
+    the nasolabial fold, the malar pad, the lower-lid bag and the upper-lid fold, the chin, the upper lip, the brows, the forehead
+    between its lines, the glabella and the temples; subject-right ones mirrored to the left."""
+    right = {
+        "cheek_fold": _L(31) + [8, -20], "cheek_apple": _L(41) + [22, -6], "malar": _L(36) + [18, -14],
+        "cheek_low": _L(48) + [-2, -24], "jowl": _L(48) + [20, -16], "lid_bag": _L(40) + [12, 0],
+        "upper_lip": _L(33) + [7, -11], "chin_side": _L(57) + [16, -16], "brow_pad": _L(19) + [-7, 0],
+        "forehead_side": _L(19) + [-26, -10], "temple": _L(36) + [-14, -18], "crow_pad": _L(36) + [4, -16],
+        "nose_wing_cheek": _L(31) + [-8, -14], "cheek_mid": _L(31) + [-4, -34], "cheek_outer": _L(36) + [40, -8],
+        "zygoma": _L(36) + [26, -26], "cheek_lower_outer": _L(48) + [4, -42], "mouth_corner": _L(48) + [0, -9],
+        "lower_lip_side": _L(57) + [4, -14], "jaw": _L(48) + [34, -30], "brow_outer": _L(17) + [-6, 4],
+        "brow_inner": _L(21) + [-6, 0], "forehead_lateral": _L(17) + [-24, 8], "forehead_high": _L(19) + [-44, 0],
+        "nose_side": _L(29) + [0, -11], "lid_fold": _L(37) + [-10, 4]}
+    pads = {f"{k}_R": v for k, v in right.items()}
+    pads.update({f"{k}_L": _mirror(v) for k, v in right.items()})
+    pads.update({"chin": _L(8) + [-22, 0], "mentalis": _L(57) + [14, 0], "glabella_pad": _L(27) + [-8, 0],
+                 "forehead_mid": np.array([24.0, MID_COL]), "forehead_low": np.array([40.0, MID_COL]),
+                 "philtrum_pad": _L(33) + [7, 0], "forehead_top": np.array([10.0, MID_COL]),
+                 "chin_low": _L(8) + [-10, 0], "nose_root": _L(27) + [4, 0]})
+    return pads
+
+
 @functools.lru_cache(maxsize=1)
 def anatomy_curves() -> tuple[tuple[str, str, np.ndarray, float], ...]:
-    """The anatomy library: (name, family, points, width) per curve, in the order procedural_fit.py uses."""
+    """The anatomy library: (name, family, points, width) per curve, in the order procedural_fit.py uses;
+    then the tissue pads, as (name, "tissue", centre (1, 2), radius)."""
     out = []
     for name, (family, pts, offsets) in _anatomy_paths().items():
         for o in (ANATOMY_OFFSETS if offsets else (0.0,)):
             for w in ANATOMY_WIDTHS:
                 out.append((f"{name}{o:+g}/{w:g}", family, _offset(pts, o) if o else pts, w))
+    for name, centre in _tissue_pads().items():
+        for r in TISSUE_RADII:
+            out.append((f"pad_{name}/{r:g}", "tissue", np.asarray(centre, np.float64)[None], r))
     return tuple(out)
+
+
+@functools.lru_cache(maxsize=1)
+def residue_curves() -> np.ndarray:
+    """Bool per anatomy curve: part of FaceScape's base-mesh residue (RESIDUE_FAMILIES)."""
+    return np.array([family in RESIDUE_FAMILIES for _, family, _, _ in anatomy_curves()])
 
 
 @functools.lru_cache(maxsize=1)
@@ -398,8 +460,9 @@ def _anatomy_copies() -> tuple[tuple[int, ...], ...]:
 @functools.lru_cache(maxsize=1)
 def _anatomy_templates() -> tuple:
     """Per anatomy curve: its unit-depth template (r0, c0, patch, centreline pixels, taper), built once."""
-    return tuple(_build_template(Element("static", fam, "none", pts, width=w, depth=1.0, shoulder=0.0,
-                                         taper_power=0.3)) for _, fam, pts, w in anatomy_curves())
+    return tuple(_build_template(Element("blob", fam, "none", pts, depth=1.0, radius=(w, w, 0.0)) if len(pts) == 1
+                                 else Element("static", fam, "none", pts, width=w, depth=1.0, shoulder=0.0,
+                                              taper_power=0.3), exact=False) for _, fam, pts, w in anatomy_curves())
 
 
 @functools.lru_cache(maxsize=1)
@@ -530,6 +593,9 @@ def _textures(ident: Identity) -> dict[str, np.ndarray]:
     c["young"] = (texture + pores["young"] * regions["pores"]).astype(np.float32)
     c["old"] = (1.15 * texture + 1.2 * pores["old"] * regions["pores"]).astype(np.float32)  # no blotches: finer, deeper
     c["hair"] = (hair * (ident.brow_hair * regions["brows"] + ident.beard * regions["beard"])).astype(np.float32)
+    for key in ("young", "old"):  # the display texture: nothing finer than about 2 px (see render's `fine`)
+        c[key + "_smooth"] = gaussian_blur(c[key] + c["hair"], SMOOTH_TEXTURE_PX).astype(np.float32)
+    c["fade"] = edge_fade(mask)
     c["rim"] = (ident.rim * np.exp(-0.5 * ((inside - 2.0) / 1.5) ** 2) * mask).astype(np.float32)
     return c
 
@@ -756,8 +822,8 @@ def sample_identity(rng: np.random.Generator) -> Identity:
     gains = {f: float(g.lognormal(0, 0.3)) for f in sorted(families)}
     sigma = ANATOMY_GAIN_SIGMA
     anatomy_gains = {f: float(ANATOMY_SHARPNESS * g.lognormal(-0.5 * sigma * sigma, sigma))
-                     for f in sorted({f for _, f, _, _ in anatomy_curves()})}
-    return Identity(
+                     for f in sorted({f for _, f, _, _ in anatomy_curves()} - {"tissue"})}
+    identity = Identity(
         seed=seed, elements=tuple(els), gains=gains, texture_seed=int(g.integers(2**63)),
         noise_amp=float(g.uniform(*SKIN_NOISE_AMP)), noise_slope=float(g.uniform(*SKIN_SLOPE)),
         pore_density=float(g.uniform(*PORE_DENSITY)), pore_depth=float(g.uniform(*PORE_DEPTH)),
@@ -765,6 +831,9 @@ def sample_identity(rng: np.random.Generator) -> Identity:
         beard=float(g.uniform(0.02, 0.06)) if g.uniform() < 0.35 else 0.0, rim=float(g.uniform(*RIM_AMP)),
         edge_jitter=tuple(float(x) for x in g.normal(0, 2.5, 12)), asymmetry=float(asym),
         anatomy_gains=anatomy_gains)
+    # drawn last, so the pads (added after the rest) leave every earlier draw of a seed as it was
+    identity.anatomy_gains["tissue"] = float(ANATOMY_SHARPNESS * g.lognormal(-0.5 * sigma * sigma, sigma))
+    return identity
 
 
 # ---- rendering -----------------------------------------------------------------------------------------------
@@ -787,27 +856,36 @@ def amplitudes(identity: Identity, expression: np.ndarray, age: float) -> np.nda
     return (c["depth"] * (rest + dyn) * aging * stretch).astype(np.float32)
 
 
-def anatomy_amplitudes(identity: Identity, expression: np.ndarray) -> np.ndarray:
-    """Signed depth (model units) of every anatomy curve of `identity` under `expression`."""
+def anatomy_amplitudes(identity: Identity, expression: np.ndarray, features: float = 1.0) -> np.ndarray:
+    """Signed depth (model units) of every anatomy curve of `identity` under `expression`; the base-mesh
+    residue curves (`residue_curves`) times `features`."""
     rest, per_channel = anatomy_response()
     e = np.clip(np.asarray(expression, np.float32).reshape(N_CHANNELS), 0.0, 1.0)
-    return ((rest + per_channel @ e) * _textures(identity)["anatomy_gain"]).astype(np.float32)
+    scale = np.where(residue_curves(), np.float32(features), np.float32(1.0))
+    return ((rest + per_channel @ e) * _textures(identity)["anatomy_gain"] * scale).astype(np.float32)
 
 
-def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool = True
-           ) -> tuple[np.ndarray, np.ndarray]:
+def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool = True, features: float = 1.0,
+           fine: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Render (displacement float32 (256, 256) model units, lines bool (256, 256)) for one expression and age.
 
-    The displacement is high-passed (Gaussian sigma 10 inside the face) and exactly 0 outside the face
-    mask; `lines` holds the 1-px centrelines of the wrinkles and creases whose valley is at least
-    VISIBLE_DEPTH deep. Deterministic: equal inputs give equal outputs. `anatomy=False` leaves the fitted
-    anatomy library out (the calibration fits it to what the rest of the face leaves over).
+    The displacement is high-passed (Gaussian sigma 10 inside the face), fades to 0 over the outer FADE_PX
+    of the face mask and is exactly 0 outside it; `lines` holds the 1-px centrelines of the wrinkles and
+    creases whose valley is at least VISIBLE_DEPTH deep. Deterministic: equal inputs give equal outputs.
+    `anatomy=False` leaves the fitted anatomy library out (the calibration fits it to what the rest of the
+    face leaves over); `features` scales its base-mesh residue layer (lids, lips, nose: 1 as in FaceScape's
+    maps, 0 for a mesh that models its own features); `fine` is the share of the skin texture finer than
+    2 px (1: the fitted scan texture the model trains on; 0: a clean map for display, where pores and
+    texture finer than a pixel belong to a higher-resolution layer).
     """
 
     c = _textures(identity)
     a = float(np.clip(age, AGE_MIN, OLDEST))
     w_old = (a - AGE_MIN) / (OLDEST - AGE_MIN)
-    d = (1 - w_old) * c["young"] + w_old * c["old"] + c["hair"] + c["rim"]
+    skin = (1 - w_old) * c["young"] + w_old * c["old"] + c["hair"]
+    if fine != 1.0:
+        skin = fine * skin + (1.0 - fine) * ((1 - w_old) * c["young_smooth"] + w_old * c["old_smooth"])
+    d = skin + c["rim"]
     amps = amplitudes(identity, expression, a)
     lines = np.zeros(SIZE * SIZE, bool)
     for e, amp in zip(identity.elements, amps):
@@ -821,7 +899,7 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
     if anatomy:
         layer = np.zeros((SIZE, SIZE), np.float32)
         templates = _anatomy_templates()
-        for (r0, c0, patch, _, _), amp in zip(templates, anatomy_amplitudes(identity, expression)):
+        for (r0, c0, patch, _, _), amp in zip(templates, anatomy_amplitudes(identity, expression, features)):
             if patch.size:
                 layer[r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] += amp * patch
         flat = layer.ravel()
@@ -834,8 +912,19 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
     mask = c["mask"]
     d = d * mask
     d = d - gaussian_blur(d, GAUSSIAN_SIGMA) / c["norm"]
-    d = np.where(mask, d, 0.0).astype(np.float32)
+    d = (np.where(mask, d, 0.0) * c["fade"]).astype(np.float32)
     return d, lines.reshape(SIZE, SIZE) & mask
+
+
+LINES_TO_COME_AGE = 70.0  # a generated face's line map also holds the lines it will show by this age
+
+
+def lifetime_lines(identity: Identity, age: float) -> np.ndarray:
+    """Bool (256, 256): the wrinkle lines `identity` shows at rest at `age`, and those it will show by
+    LINES_TO_COME_AGE: where its own lines will deepen and new ones appear as it ages (its line map)."""
+    zero = np.zeros(N_CHANNELS, np.float32)
+    lines = render(identity, zero, age, features=0.0)[1]
+    return lines | render(identity, zero, max(age, LINES_TO_COME_AGE), features=0.0)[1]
 
 
 # ---- line edits and expressions ------------------------------------------------------------------------------
@@ -871,7 +960,8 @@ def with_line_edit(identity: Identity, rng: np.random.Generator, age: float | No
         new.depth = WRINKLE_DEPTH * rng.uniform(0.7, 1.1)
         els.append(new)
     cache = {k: v for k, v in identity._cache.items() if k in ("mask", "norm", "young", "old", "hair", "rim",
-                                                                "anatomy_gain")}
+                                                                "anatomy_gain", "young_smooth", "old_smooth",
+                                                                "fade")}
     return dataclasses.replace(identity, elements=tuple(els), _cache=cache)
 
 
