@@ -11,7 +11,8 @@ this channel put wrinkles, on average" is nearly linear and cheap to fit. So a m
            + features * sum_c e_c * features_c                   FaceScape's base-mesh residue (lids, lips, nose)
 
 with `e` the 51 channels, `dt` the years from the code's age, `map` the face's own detail map and
-`line_weight` 1 on the face's wrinkle lines falling off over LINE_SIGMA px. The person part follows the
+`line_weight` 1 on the face's wrinkle lines, falling off as a real wrinkle of the region does, the tissue
+beside it raised (`regions.wrinkle_valley`). The person part follows the
 lines a code carries, so a sketched line deepens with the channels that drive its region. The residue
 layer is apart from the rest: 1 on FaceScape's own topology, 0 for a mesh that models its own lids, lips
 and nostrils (which would otherwise get their outlines engraved). The change fades out over the outer
@@ -31,23 +32,22 @@ import numpy as np
 from .data import procedural as P
 from .data.procedural import _mirror_channels
 from .errors import InputError
-from .image_ops import distance_to, resize_linear
-from .regions import edge_fade
+from .image_ops import resize_linear
+from .regions import edge_fade, feature_band, wrinkle_valley
 from .vocabulary import N_CHANNELS
 
 SIZE = 256
 PERSON_SIZE = 64  # the person part varies smoothly: stored at 64 x 64, upsampled bilinearly
-LINE_SIGMA = 1.2  # px: how far a line's deepening reaches (a wrinkle valley's half width)
 REFERENCE_AGE = 30.0  # the age a code is taken to show when nobody says (FaceScape's sample: 22 to 35)
 PREFIX = "change."
 
 
 def line_weight(lines: np.ndarray | None) -> np.ndarray:
-    """1 on line pixels, exp(-d^2 / 2 sigma^2) at d px from the nearest; zeros without lines."""
+    """1 on line pixels, falling off as a wrinkle of the region does, the tissue beside it raised
+    (`regions.wrinkle_valley`); zeros without lines."""
     if lines is None or not np.any(lines):
         return np.zeros((SIZE, SIZE), np.float32)
-    d = distance_to(np.asarray(lines, bool), limit=10 * LINE_SIGMA)  # the weight is 0 to float32 beyond
-    return np.exp(-0.5 * (d / LINE_SIGMA) ** 2).astype(np.float32)
+    return wrinkle_valley(lines)
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,7 +98,7 @@ class ChangeModel:
                 PREFIX + "person": self.person.astype(np.float16),
                 PREFIX + "detail": self.detail.astype(np.float16),
                 PREFIX + "age_population": self.age_population.astype(np.float16),
-                PREFIX + "features": self.features.astype(np.float16),
+                **_cropped(self.features),
                 PREFIX + "age_gains": np.array([self.age_detail, self.age_lines], np.float32)}
 
     @classmethod
@@ -112,10 +112,37 @@ class ChangeModel:
                        np.asarray(tensors[PREFIX + "person"], np.float32),
                        np.asarray(tensors[PREFIX + "detail"], np.float32),
                        np.asarray(tensors[PREFIX + "age_population"], np.float32), *map(float, gains[:2]),
-                       features=None if PREFIX + "features" not in tensors
-                       else np.asarray(tensors[PREFIX + "features"], np.float32))
+                       features=_uncropped(tensors))
         except (KeyError, IndexError) as exc:
             raise InputError(f"the model file's change model is incomplete ({exc})") from None
+
+
+FEATURES_REACH = 30.0  # px: the residue layer's change lies this near the features (its high-pass halo)
+
+
+def _cropped(features: np.ndarray) -> dict[str, np.ndarray]:
+    """The residue layer's maps cut to the box FEATURES_REACH around the features (outside it they are below
+    0.002), float16, and where the box starts: a model file 2.8 MB larger instead of 6.7."""
+    near = feature_band(FEATURES_REACH)
+    rows, cols = np.flatnonzero(near.any(1)), np.flatnonzero(near.any(0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    return {PREFIX + "features": features[:, r0:r1, c0:c1].astype(np.float16),
+            PREFIX + "features_origin": np.array([r0, c0], np.int32)}
+
+
+def _uncropped(tensors: dict[str, np.ndarray]) -> np.ndarray | None:
+    """The residue layer's maps (51, 256, 256) from a model file's crop; None for a file without them."""
+    if PREFIX + "features" not in tensors:
+        return None
+    crop = np.asarray(tensors[PREFIX + "features"], np.float32)
+    r0, c0 = (int(v) for v in np.asarray(tensors.get(PREFIX + "features_origin", (0, 0))).ravel()[:2])
+    out = np.zeros((N_CHANNELS, SIZE, SIZE), np.float32)
+    if crop.ndim != 3 or crop.shape[0] != N_CHANNELS or not (0 <= r0 <= SIZE - crop.shape[1]
+                                                             and 0 <= c0 <= SIZE - crop.shape[2]):
+        raise InputError(f"the model file's change model has a residue layer of shape {crop.shape} at "
+                         f"({r0}, {c0}), which does not fit the 256 x 256 frame")
+    out[:, r0:r0 + crop.shape[1], c0:c0 + crop.shape[2]] = crop
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- fitting

@@ -378,9 +378,10 @@ PROCEDURAL_SEED = 90_000  # unseen procedural identities: seeds no training or f
 
 
 def procedural_change_correlation(model, identities: int = 12, age: float = 30.0) -> dict:
-    """On unseen procedural identities at `age`: the change correlation of the model's frames against the
-    teacher's exact change per key expression, and the same with the population part alone (the change
-    model's person parts zeroed) where the model has a change model."""
+    """On unseen procedural identities at `age`, on the skin layer (the base-mesh residue off, in the teacher
+    and the frames): the change correlation of the model's frames against the teacher's exact change per key
+    expression, and the same with the population part alone (the change model's person parts zeroed) where
+    the model has a change model. (The teacher's change is exact, so the old measure is sound here.)"""
 
     variants = {"procedural_change_correlation": model}
     if model.change_model is not None:
@@ -392,14 +393,15 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
     zero = np.zeros(51, np.float32)
     for i in range(identities):
         person = P.sample_identity(np.random.default_rng(PROCEDURAL_SEED + i))
-        neutral, lines = P.render(person, zero, age)
+        neutral, lines = P.render(person, zero, age, features=0.0)
         code = model.encode(neutral, lines=lines | P.lifetime_lines(person, age), age=age)  # as a generated face
         for name, e in KEY_EXPRESSIONS.items():
             if name == NEUTRAL:
                 continue
-            target = P.render(person, e, age)[0]
+            target = P.render(person, e, age, features=0.0)[0]
             for key, m in variants.items():
-                scores[key].append(change_correlation(m.frame(code, e, age), m.frame(code, zero, age), target, neutral))
+                scores[key].append(change_correlation(m.frame(code, e, age, features=0.0),
+                                                      m.frame(code, zero, age, features=0.0), target, neutral))
     return {k: float(np.mean(v)) for k, v in scores.items()}
 
 

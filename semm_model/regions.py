@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 
-from .image_ops import distance_to
+from .image_ops import distance_to, gaussian_blur
 from .landmarks import LANDMARKS_RC
 
 SIZE = 256
@@ -95,6 +95,7 @@ def edge_fade(support: np.ndarray, width: float = FADE_PX) -> np.ndarray:
 WRINKLE_SIGMA_MM = {"forehead": 1.4, "glabella": 1.3, "crow": 1.1, "undereye": 1.0, "nasolabial": 1.7,
                     "perioral": 0.9, "chin": 1.5, "cheek": 1.0}
 WRINKLE_SHOULDER = 0.3  # the tissue beside a valley is raised: this fraction of its depth, 2.4 sigma out
+LINE_BLUR_PX = 0.7  # a drawn line's valley is smoothed this much along and across it
 
 
 def _zones() -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
@@ -137,6 +138,11 @@ def wrinkle_valley(lines: np.ndarray) -> np.ndarray:
     sigma_map = wrinkle_sigma_px()
     dist, nearest = distance_to(lines, with_nearest=True, limit=6 * float(sigma_map.max()))
     sigma = sigma_map.ravel()[np.maximum(nearest, 0)].reshape(lines.shape)
-    profile = (np.exp(-0.5 * (dist / sigma) ** 2)
-               - WRINKLE_SHOULDER * np.exp(-0.5 * ((dist - 2.4 * sigma) / sigma) ** 2))
-    return np.where(dist < 6 * sigma, profile, 0.0).astype(np.float32)
+    shoulder = lambda x: WRINKLE_SHOULDER * np.exp(-0.5 * ((x - 2.4 * sigma) / sigma) ** 2)  # noqa: E731
+    profile = (np.exp(-0.5 * (dist / sigma) ** 2) - shoulder(dist)) / (1.0 - shoulder(0.0))  # 1 on the line
+    profile = np.where(dist < 6 * sigma, profile, 0.0)
+    # the 1-px line's steps would bead the valley's floor and shoulders: smoothed, then scaled back to 1 on
+    # the line (each pixel by the smoothed value of its nearest line pixel)
+    smooth = gaussian_blur(profile.astype(np.float32), LINE_BLUR_PX)
+    scale = np.where(nearest >= 0, smooth.ravel()[np.maximum(nearest, 0)], 1.0).reshape(lines.shape)
+    return np.where(scale > 1e-6, smooth / np.maximum(scale, 1e-6), 0.0).astype(np.float32)

@@ -49,7 +49,7 @@ def energy(d, mask):
 def test_default_loads_with_no_arguments_and_is_small(model):
     assert model.config.name == "realtime"
     size = (WEIGHTS / "default.safetensors").stat().st_size
-    assert size <= 25 * 2 ** 20
+    assert size <= 27 * 2 ** 20  # 26.0 MiB: 23.2 before the base-mesh residue layer got its own 2.8 MB
     meta = json.loads((WEIGHTS / "default.json").read_text())
     assert meta["training"].startswith("procedural")
 

@@ -87,7 +87,8 @@ def test_a_sketched_cheek_line_becomes_a_valley_that_animates(template):
     draw(ob, "Draw", cheek_stroke())
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
     stroke = rig.identity_lines(ob) & ~lines0
-    assert stroke.sum() >= 35 and ndimage.distance_transform_edt(~lines0)[stroke].min() > 5  # a new place
+    # a new place (a generated face's line map also holds the lines it will show by 70: 4 px away here)
+    assert stroke.sum() >= 35 and ndimage.distance_transform_edt(~lines0)[stroke].min() > 3
     after = rig.current_map(ob)
     band = ndimage.binary_dilation(stroke, iterations=8)
     assert after[stroke].mean() < before[stroke].mean() - 0.5 * before[band].std()  # clearly deeper
@@ -106,11 +107,14 @@ def test_erasing_a_forehead_line_flattens_it(template):
     from scipy import ndimage
     ob = template
     lines0 = rig.identity_lines(ob)
+    before = rig.current_map(ob).copy()
     labels, n = ndimage.label(lines0 & FOREHEAD, np.ones((3, 3)))
-    biggest = labels == 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
+    sizes = np.bincount(labels.ravel())[1:]
+    depths = ndimage.mean(before, labels, np.arange(1, n + 1))
+    # the deepest line of some length that shows at rest (the line map also holds lines still to come)
+    biggest = labels == 1 + int(np.argmin(np.where(sizes >= 15, depths, np.inf)))
     ys, xs = np.nonzero(biggest)
     order = np.argsort(xs)
-    before = rig.current_map(ob).copy()
     bpy.ops.semm.sketch_start()
     draw(ob, "Erase", list(zip(xs[order][::3], ys[order][::3])))
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}

@@ -120,12 +120,14 @@ def test_a_sketched_line_has_its_regions_width_and_raised_shoulders():
 
 def test_age_adds_lines_and_deepens_folds(bundled, template_code):
     young, old = bundled.frame(template_code, age=30.0), bundled.frame(template_code, age=70.0)
-    change = old - young
-    on_lines = template_code.line_weight > 0.5
-    assert change[on_lines].mean() < -0.01  # the face's own lines deepen
-    assert change[on_lines].mean() < 3 * change[~on_lines & (young != 0)].mean()
-    face = young != 0
-    assert extract_lines(old, roi=face).sum() > 1.2 * extract_lines(young, roi=face).sum()  # more lines show
+    change, face = old - young, young != 0
+    shown = P.render(P.sample_identity(np.random.default_rng(0)), np.zeros(51, np.float32), 30.0, features=0.0)[1]
+    to_come = template_code.lines & ~shown  # lines this face will have, not yet visible at 30
+    assert change[shown].mean() < -0.05  # its lines and folds deepen
+    assert change[to_come].mean() < -0.04  # and new ones appear where it will have them
+    assert abs(change[face & (template_code.line_weight < 0.1)].mean()) < 0.01  # not roughness everywhere
+    valleys = lambda d: int(((d - gaussian_blur(d, 2.0)) < -0.04).sum())  # noqa: E731
+    assert valleys(old) > 3 * valleys(young)
 
 
 def test_the_rig_identity_shows_no_crease_down_the_nose_bridge():
