@@ -202,7 +202,8 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
     """The bundled model's contrast correlation on people it never saw: per subject, the anatomy refitted
     without them, a change model fitted to that teacher (`pairs` teacher pairs: fewer than the bundled
     model's 1,200, to keep 8 fits to minutes), and that model's frames from the subject's neutral at its key
-    expressions, on FaceScape's topology (the residue layer at full strength)."""
+    expressions, on FaceScape's topology (the residue layer at full strength); and the same with the change
+    model's population part alone (its person parts off), which says whether they help on real faces."""
     from semm_model import change_model
     from semm_model.data import procedural_fit
     from semm_model.model import DetailModel
@@ -211,23 +212,27 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
     names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
     networks = DetailModel.load()
     saved = procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE
-    scores = {}
+    scores, population_only = {}, {}
     try:
         for s in subjects:
             fit = fit_anatomy(real, [t for t in subjects if t != s])
             procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE = tuple(fit["rest"]), tuple(fit["response"])
             P.anatomy_response.cache_clear()
-            model = networks.with_change_model(change_model.fit(pairs, identities, log=None))
-            code = model.encode(real[(s, NEUTRAL)], age=FIT_AGE)
-            frames = np.stack([model.frame(code, KEY_EXPRESSIONS[e]) for e in names])
-            scores[s] = contrast_correlation(frames, np.stack([real[(s, e)] for e in names]))
+            change = change_model.fit(pairs, identities, log=None)
+            targets = np.stack([real[(s, e)] for e in names])
+            for out, c in ((scores, change), (population_only, change.population_only())):
+                model = networks.with_change_model(c)
+                code = model.encode(real[(s, NEUTRAL)], age=FIT_AGE)
+                out[s] = contrast_correlation(np.stack([model.frame(code, KEY_EXPRESSIONS[e]) for e in names]), targets)
             if log:
-                log(f"held-out model: subject {s}: {_summary({s: scores[s]})}")
+                log(f"held-out model: subject {s}: {_summary({s: scores[s]})}, population part alone: "
+                    f"{_summary({s: population_only[s]})}")
     finally:
         procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE = saved
         P.anatomy_response.cache_clear()
     return {"held_out_model_contrast": _summary(scores),
-            "held_out_model_contrast_per_expression": _per_expression(scores, names), "held_out_model_pairs": pairs}
+            "held_out_model_contrast_per_expression": _per_expression(scores, names),
+            "held_out_population_contrast": _summary(population_only), "held_out_model_pairs": pairs}
 
 
 def write_fit(path: Path, fit: dict) -> None:

@@ -23,6 +23,7 @@ from the procedural teacher (`fit`, `python -m semm_model.change_model`).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -91,6 +92,11 @@ class ChangeModel:
         if years:
             out += years * (self.age_population + self.age_detail * displacement + self.age_lines * weight)
         return out * (edge_fade(displacement != 0) if fade is None else fade)
+
+    def population_only(self) -> "ChangeModel":
+        """The same model without its person parts (own lines and own detail): "where faces change" alone."""
+        return dataclasses.replace(self, person=np.zeros_like(self.person), detail=np.zeros_like(self.detail),
+                                   age_detail=0.0, age_lines=0.0)
 
     def to_tensors(self) -> dict[str, np.ndarray]:
         """Arrays for the model file (float16 maps; the two age gains as float32)."""

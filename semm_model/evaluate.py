@@ -37,7 +37,6 @@ is many times faster than torch's default thread count.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -385,10 +384,8 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
 
     variants = {"procedural_change_correlation": model}
     if model.change_model is not None:
-        c = model.change_model
-        population_only = dataclasses.replace(c, person=np.zeros_like(c.person), detail=np.zeros_like(c.detail),
-                                              age_lines=0.0)
-        variants["procedural_population_change_correlation"] = model.with_change_model(population_only)
+        variants["procedural_population_change_correlation"] = model.with_change_model(
+            model.change_model.population_only())
     scores: dict[str, list[float]] = {k: [] for k in variants}
     zero = np.zeros(51, np.float32)
     for i in range(identities):

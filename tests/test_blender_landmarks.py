@@ -148,6 +148,8 @@ def test_the_facescape_topology_keeps_its_own_canonical_uvs():
     ob.data.uv_layers["UVMap"].uv.foreach_get("vector", own)
     ob.data.uv_layers["SEMM"].uv.foreach_get("vector", semm)
     assert np.array_equal(own, semm)
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    assert ob.semm.features == 1.0  # FaceScape's own topology shows its base-mesh residue, as its scans do
 
 
 def test_identity_from_a_scan(tmp_path):
