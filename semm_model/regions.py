@@ -1,5 +1,5 @@
-"""Named regions of the canonical 256 x 256 frame: the feature band, the skin, cheeks and chin, and the edge
-fade.
+"""Named regions of the canonical 256 x 256 frame: the feature band, the skin, cheeks and chin, the edge
+fade, and the width of a wrinkle by region.
 
 Why: FaceScape's maps carry the residue of its smooth base mesh at the lid, lip and nostril outlines (the
 *feature band*); wrinkles live on the rest, the *skin*. Measures split the face this way, and the rig keeps
@@ -50,7 +50,7 @@ def _distance_to_features(names: tuple[str, ...]) -> np.ndarray:
 
 
 def distance_to_features(names=tuple(FEATURE_POLYGONS)) -> np.ndarray:
-    """Float32 (256, 256): px from each pixel to the nearest of the named feature polygons (0 inside)."""
+    """(256, 256), read-only: px from each pixel to the nearest of the named feature polygons (0 inside)."""
     return _distance_to_features(tuple(names))
 
 
@@ -82,12 +82,21 @@ def cheeks_and_chin() -> np.ndarray:
 
 def edge_fade(support: np.ndarray, width: float = FADE_PX) -> np.ndarray:
     """Float32 weights 0..1: a smoothstep from 0 at the edge of `support` (bool; the frame's border counts as
-    an edge) to 1 at `width` px inside it, 0 outside. Detail times this ends softly instead of in a line."""
+    an edge) to 1 at `width` px inside it, 0 outside. Detail times this ends softly instead of in a line.
+    The few supports in use are kept (a sketch keeps its face's support), read-only."""
     support = np.asarray(support, bool)
+    return _edge_fade(np.packbits(support).tobytes(), support.shape, float(width))
+
+
+@functools.lru_cache(maxsize=8)
+def _edge_fade(bits: bytes, shape: tuple[int, int], width: float) -> np.ndarray:
+    support = np.unpackbits(np.frombuffer(bits, np.uint8), count=shape[0] * shape[1]).reshape(shape).astype(bool)
     padded = np.pad(support, 1, constant_values=False)
     inside = distance_to(~padded, limit=width + 1)[1:-1, 1:-1] - 0.5
     t = np.clip(inside / width, 0.0, 1.0)
-    return np.where(support, t * t * (3 - 2 * t), 0.0).astype(np.float32)
+    out = np.where(support, t * t * (3 - 2 * t), 0.0).astype(np.float32)
+    out.flags.writeable = False
+    return out
 
 
 # A wrinkle's valley (Gaussian sigma, mm) by region: the widths of the procedural teacher's wrinkle families

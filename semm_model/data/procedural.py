@@ -458,6 +458,19 @@ def _anatomy_copies() -> tuple[tuple[int, ...], ...]:
 
 
 @functools.lru_cache(maxsize=1)
+def _copy_pixels() -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The copies of `_anatomy_copies` in one list, for one vectorised mean per copy: (template index per copy,
+    their centreline pixels end to end, the copy of each, pixels per copy, where each base curve's copies
+    start and end)."""
+    copies = _anatomy_copies()
+    order = [i for group in copies for i in group]
+    pixels = [_anatomy_templates()[i][3] for i in order]
+    sizes = np.array([p.size for p in pixels])
+    bounds = np.concatenate([[0], np.cumsum([len(group) for group in copies])])
+    return order, np.concatenate(pixels), np.repeat(np.arange(len(order)), sizes), sizes, bounds
+
+
+@functools.lru_cache(maxsize=1)
 def _anatomy_templates() -> tuple:
     """Per anatomy curve: its unit-depth template (r0, c0, patch, centreline pixels, taper), built once."""
     return tuple(_build_template(Element("blob", fam, "none", pts, depth=1.0, radius=(w, w, 0.0)) if len(pts) == 1
@@ -904,8 +917,10 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
                 layer[r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] += amp * patch
         flat = layer.ravel()
         features = np.zeros(SIZE * SIZE, bool)
-        for copies in _anatomy_copies():  # per base curve, the copy along its deepest valley
-            pix = min((templates[i][3] for i in copies), key=lambda p: flat[p].mean() if p.size else 0.0)
+        order, pixels, segment, sizes, bounds = _copy_pixels()
+        means = np.bincount(segment, weights=flat[pixels], minlength=len(order)) / np.maximum(sizes, 1)
+        for a, b in zip(bounds[:-1], bounds[1:]):  # per base curve, the copy along its deepest valley
+            pix = templates[order[a + int(np.argmin(means[a:b]))]][3]
             features[pix[flat[pix] <= -ANATOMY_LINE_DEPTH]] = True
         lines |= thin(features.reshape(SIZE, SIZE)).ravel()  # neighbouring valleys: 1-px centrelines
         d += layer
