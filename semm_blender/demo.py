@@ -164,16 +164,7 @@ def run(out: Path, size: int = 320, samples: int = 16) -> dict:
     add_eyes(ob)
     stage(scene, ob, size, samples)
     bake = bake_rig(ob, str(out / "maps"), 1, FRAMES, "OPEN_EXR", normals=False, overwrite=True)
-    renders = []
-    for frame in RENDER_FRAMES:
-        scene.frame_set(frame)
-        for label, strength in (("with", None), ("without", 0.0)):
-            rig.apply_strength(ob, strength)
-            scene.render.filepath = str(out / f"render_{frame:02d}_{label}.png")
-            bpy.ops.render.render(write_still=True)
-            renders.append(scene.render.filepath)
-        rig.apply_strength(ob)
-    renders += closeups(scene, ob, out)
+    renders = render_pairs(scene, ob, out, "render", RENDER_FRAMES) + closeups(scene, ob, out)
     sheet = contact_sheet(out)
     closeup_sheet(out)
     bpy.ops.wm.save_as_mainfile(filepath=str(out / "demo.blend"))
@@ -197,18 +188,23 @@ def closeups(scene, ob, out: Path) -> list[str]:
     cam.rotation_euler = main.rotation_euler
     scene.collection.objects.link(cam)
     scene.camera = cam
-    paths = []
     try:
-        for frame in CLOSEUP_FRAMES:
-            scene.frame_set(frame)
-            for label, strength in (("with", None), ("without", 0.0)):
-                rig.apply_strength(ob, strength)
-                scene.render.filepath = str(out / f"closeup_{frame:02d}_{label}.png")
-                bpy.ops.render.render(write_still=True)
-                paths.append(scene.render.filepath)
-            rig.apply_strength(ob)
+        return render_pairs(scene, ob, out, "closeup", CLOSEUP_FRAMES)
     finally:
         scene.camera = main
+
+
+def render_pairs(scene, ob, out: Path, name: str, frames) -> list[str]:
+    """Render each of `frames` with the detail and without, as OUT/NAME_FF_with.png and _without.png."""
+    paths = []
+    for frame in frames:
+        scene.frame_set(frame)
+        for label, strength in (("with", None), ("without", 0.0)):
+            rig.apply_strength(ob, strength)
+            scene.render.filepath = str(out / f"{name}_{frame:02d}_{label}.png")
+            bpy.ops.render.render(write_still=True)
+            paths.append(scene.render.filepath)
+        rig.apply_strength(ob)
     return paths
 
 
