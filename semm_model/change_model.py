@@ -30,8 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .data import procedural as P
-from .data.procedural import _mirror_channels
 from .errors import InputError
 from .image_ops import resize_linear
 from .regions import edge_fade, feature_band, wrinkle_valley
@@ -153,6 +151,12 @@ def _uncropped(tensors: dict[str, np.ndarray]) -> np.ndarray | None:
 
 # ---------------------------------------------------------------------------------------------- fitting
 
+def _teacher():
+    """The procedural teacher, which only fitting needs: imported here, so the runtime never loads it."""
+    from .data import procedural
+    return procedural
+
+
 def _down(x: np.ndarray) -> np.ndarray:
     f = SIZE // PERSON_SIZE
     return x.reshape(PERSON_SIZE, f, PERSON_SIZE, f).mean((1, 3)).ravel()
@@ -182,7 +186,7 @@ def _single_channel(rng: np.random.Generator) -> np.ndarray:
 
     e = np.zeros(N_CHANNELS, np.float32)
     e[int(rng.integers(N_CHANNELS))] = rng.uniform(0.3, 1.0)
-    return np.maximum(e, _mirror_channels(e)) if rng.uniform() < 0.5 else e
+    return np.maximum(e, _teacher()._mirror_channels(e)) if rng.uniform() < 0.5 else e
 
 
 def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 1e-2, log=print) -> ChangeModel:
@@ -196,6 +200,7 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     Age: see `fit_age`.
     """
 
+    P = _teacher()
     rng = np.random.default_rng(seed)
     people = [P.sample_identity(np.random.default_rng(seed * 100_003 + i)) for i in range(identities)]
     zero = np.zeros(N_CHANNELS, np.float32)
@@ -235,6 +240,7 @@ def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
     set so that the map's energy grows from 20 to 70 as the teacher's does: new wrinkles appear at places
     no one can predict from a young face, so a least-squares fit would regress that growth to the mean."""
 
+    P = _teacher()
     zero = np.zeros(N_CHANNELS, np.float32)
     ages, energy = [], {20.0: [], 70.0: []}
     for k in range(pairs):
