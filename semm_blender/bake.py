@@ -11,8 +11,8 @@ import time
 
 import bpy
 
-from semm_model.bake_files import (FORMATS, BakeManifest, check_writable, frame_path, inputs_digest,
-                                   remove_stale_temporaries, write_frame)
+from semm_model.bake_files import (FORMATS, BakeFolder, BakeManifest, check_frame_range, frame_bytes, frame_path,
+                                   inputs_digest, remove_stale_temporaries, write_frame)
 
 from . import rig
 
@@ -21,17 +21,26 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
              file_format: str = "OPEN_EXR", normals: bool = False, overwrite: bool = False,
              use_baked: bool = True, progress=None) -> dict:
     """Write one map per frame; returns counts. Resuming, a frame is skipped when its files decode and the
-    manifest says they were made from this frame's current inputs (unless `overwrite`)."""
+    manifest says they were made from this frame's current inputs (unless `overwrite`). The folder is held
+    while baking (`BakeFolder`): a second bake into it is refused."""
     if not ob.semm.is_rig:
         raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
+    rig.require_local(ob, "bake it")
     if file_format not in FORMATS:
         raise rig.RigError(f"unknown file format {file_format!r}; use OPEN_EXR or PNG16")
-    if frame_end < frame_start:
-        raise rig.RigError(f"frame_end {frame_end} is before frame_start {frame_start}")
-    directory = str(check_writable(bake_folder(directory)))
+    with BakeFolder(bake_folder(directory)) as folder:
+        check_frame_range(frame_start, frame_end, frame_bytes(file_format, normals), folder.path)
+        remove_stale_temporaries(folder.path)
+        counts = _bake_frames(ob, str(folder.path), range(frame_start, frame_end + 1), file_format, normals,
+                              overwrite, progress)
+    if use_baked:
+        use_baked_sequence(ob, str(folder.path), frame_start, frame_end, file_format)
+    return counts
+
+
+def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: bool, overwrite: bool,
+                 progress) -> dict:
     scene = bpy.context.scene
-    frames = list(range(frame_start, frame_end + 1))
-    remove_stale_temporaries(directory)
     manifest = BakeManifest(directory)
     model = rig.model_id()
     was_live, current = ob.semm.live, scene.frame_current
@@ -42,31 +51,26 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
         for i, frame in enumerate(frames):
             scene.frame_set(frame)
             inputs = rig.frame_inputs(ob)
-            digest = inputs_digest(model, inputs[0], file_format, normals, ob.semm.depth_mm if normals else None)
+            depth = rig.setting(ob, "depth_mm")
+            digest = inputs_digest(model, inputs[0], file_format, normals, depth if normals else None)
             if overwrite or not manifest.is_current(frame, digest, file_format, normals):
-                write_frame(directory, frame, rig.current_map(ob, inputs), file_format, normals, ob.semm.depth_mm)
+                write_frame(directory, frame, rig.current_map(ob, inputs), file_format, normals, depth)
                 manifest.record(frame, digest)
                 written += 1
                 print(f"SEMM bake {ob.name}: frame {frame} ({i + 1}/{len(frames)})", file=sys.stderr)
             if progress:
                 progress(i + 1, len(frames))
     finally:
+        manifest.save()
         ob.semm.live = was_live
         scene.frame_set(current)
-    if use_baked:
-        use_baked_sequence(ob, directory, frame_start, frame_end, file_format)
     return {"written": written, "skipped": len(frames) - written, "seconds": time.perf_counter() - t0}
 
 
 def bake_folder(directory: str) -> str:
     """The absolute bake folder: `//` paths relative to the saved .blend; never the working directory by
     accident (an empty path, or `//` in a file never saved, is refused)."""
-    if not directory or not directory.strip():
-        raise rig.RigError("choose a folder to bake the frames into")
-    if directory.startswith("//") and not bpy.data.filepath:
-        raise rig.RigError(f"{directory} is relative to the .blend, which is not saved yet; save it first or "
-                           "choose an absolute folder")
-    return bpy.path.abspath(directory)
+    return rig.blend_path(directory, "a folder to bake the frames into")
 
 
 def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, file_format: str) -> None:

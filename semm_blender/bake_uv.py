@@ -9,18 +9,21 @@ out on the chosen UV map; values stay in model units (negative ones included). T
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import bpy
 import numpy as np
 
-from semm_model.bake_files import check_writable
+from semm_model.bake_files import check_frame_range, check_writable
 from semm_model.detail_maps import write_exr_channels
+from semm_model.numbers import checked
 
 from . import rig
 from .bake import bake_folder
 
 EMISSION, TARGET = rig.MATERIAL_NODE_PREFIX + "UV bake emission", rig.MATERIAL_NODE_PREFIX + "UV bake target"
+MAX_SIZE = 4096  # Blender's bake allocates the whole float image at once: 8192 has crashed it
 
 
 def uv_bake_path(directory, ob_name: str, uv_map: str, frame: int) -> Path:
@@ -28,11 +31,13 @@ def uv_bake_path(directory, ob_name: str, uv_map: str, frame: int) -> Path:
     return Path(directory) / f"{safe}_{frame:04d}.exr"
 
 
-def bake_to_uv(ob: bpy.types.Object, uv_map: str, directory: str, frames: list[int], size: int = 1024,
+def bake_to_uv(ob: bpy.types.Object, uv_map: str, directory: str, frames: Sequence[int], size: int = 1024,
                margin: int = 8, progress=None) -> list[Path]:
     """Bake each of `frames` into `uv_map`'s layout at `size` x `size`; returns the EXR paths (one channel Y)."""
     if not ob.semm.is_rig:
         raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
+    size = checked(size, "the UV bake size", 16, MAX_SIZE, integer=True)
+    margin = checked(margin, "the UV bake margin", 0, 64, integer=True)
     me = ob.data
     if uv_map not in me.uv_layers or uv_map == rig.UV_LAYER:
         own = [layer.name for layer in me.uv_layers if layer.name != rig.UV_LAYER]
@@ -42,6 +47,8 @@ def bake_to_uv(ob: bpy.types.Object, uv_map: str, directory: str, frames: list[i
     if not mats:
         raise rig.RigError(f"{ob.name}'s materials have no SEMM detail node; run semm.setup_rig again")
     directory = check_writable(bake_folder(directory))
+    if frames:
+        check_frame_range(frames[0], frames[-1], size * size * 4, directory)  # frames ascend
     scene = bpy.context.scene
     target = bpy.data.images.new(f"SEMM {uv_map} bake", size, size, alpha=False, float_buffer=True)
     target.colorspace_settings.name = "Non-Color"
@@ -74,7 +81,7 @@ def _prepare(scene, ob, uv_map: str, mats, target) -> dict:
     scene.render.engine, scene.cycles.samples, scene.cycles.device = "CYCLES", 1, "CPU"
     for mat in mats:
         nt = mat.node_tree
-        out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+        out = rig.output_node(nt)
         link = out.inputs["Surface"].links[0] if out.inputs["Surface"].is_linked else None
         saved["surface"][mat.name] = (link.from_node.name, link.from_socket.identifier) if link else None
         emission = nt.nodes.new("ShaderNodeEmission")
@@ -100,7 +107,7 @@ def _restore(scene, ob, mats, saved: dict) -> None:
                 nt.nodes.remove(nt.nodes[name])
         source = saved["surface"][mat.name]
         if source:
-            out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+            out = rig.output_node(nt)
             node = nt.nodes[source[0]]
             socket = next(s for s in node.outputs if s.identifier == source[1])
             nt.links.new(socket, out.inputs["Surface"])

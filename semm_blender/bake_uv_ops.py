@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 
 from . import rig
-from .bake_uv import bake_to_uv
+from .bake_uv import MAX_SIZE, bake_to_uv
 from .reporting import ReportingOperator, needs_rig
 
 
@@ -19,7 +19,7 @@ class SEMM_OT_bake_to_uv(ReportingOperator, bpy.types.Operator):
     uv_map: bpy.props.StringProperty(name="UV map", default="UVMap")
     directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", default="//semm_uv_bake/",
                                         options={"PATH_SUPPORTS_BLEND_RELATIVE"})
-    size: bpy.props.IntProperty(name="Size", default=1024, min=16, max=16384)
+    size: bpy.props.IntProperty(name="Size", default=1024, min=16, max=MAX_SIZE)
     margin: bpy.props.IntProperty(name="Margin", default=8, min=0, max=64, description="Pixels of padding")
     frame_start: bpy.props.IntProperty(name="Start", default=0, description="0 with End 0: the current frame")
     frame_end: bpy.props.IntProperty(name="End", default=0)
@@ -33,7 +33,7 @@ class SEMM_OT_bake_to_uv(ReportingOperator, bpy.types.Operator):
         elif self.frame_end < self.frame_start:
             raise rig.RigError(f"End {self.frame_end} is before Start {self.frame_start}; swap them")
         else:
-            frames = list(range(self.frame_start, self.frame_end + 1))
+            frames = range(self.frame_start, self.frame_end + 1)
         wm.progress_begin(0, 100)
         try:
             paths = bake_to_uv(ob, self.uv_map, self.directory, frames, self.size, self.margin,

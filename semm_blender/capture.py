@@ -13,9 +13,12 @@ import numpy as np
 
 from semm_model.capture import read_capture
 from semm_model.channel_mapping import auto_mapping
+from semm_model.numbers import checked
 from semm_model.vocabulary import channel_index
 
-from .rig import RigError, mapping
+from .rig import RigError, blend_path, mapping, require_local
+
+MAX_GAIN = 10.0  # a capture's values are clipped to 0..1 after the gain: more than this only saturates
 
 
 def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = None, gain: float = 1.0,
@@ -23,22 +26,24 @@ def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = 
     """Key the capture onto `ob`'s shape keys; returns counts and the problems found in the file.
 
     `gain` scales every channel; `channel_gains` ({channel name in any spelling: gain}) scales single ones
-    on top, for captures that over- or under-drive some channels."""
+    on top, for captures that over- or under-drive some channels. The whole file and every setting are
+    checked before the first key is written, so a bad file leaves the curves as they were."""
     if ob is None or ob.type != "MESH" or ob.data.shape_keys is None:
         raise RigError("select a mesh with shape keys (the face) to import a capture onto")
+    require_local(ob, "key a capture onto it")
     key = ob.data.shape_keys
     sources = mapping(ob) if ob.semm.is_rig else auto_mapping(kb.name for kb in key.key_blocks[1:])
     sources = [s for s in sources if s.keys]
     if not sources:
         raise RigError(f"no shape key of {ob.name} matches an expression channel; nothing to key")
-    per_channel = np.full(51, gain, np.float32)
+    per_channel = np.full(51, checked(gain, "the capture's gain", 0.0, MAX_GAIN), np.float32)
     for name, value in (channel_gains or {}).items():
         index = channel_index(name)
         if index is None:
             raise RigError(f"--channel-gain: {name!r} names no expression channel")
-        per_channel[index] *= value
+        per_channel[index] *= checked(value, f"the gain of {name}", 0.0, MAX_GAIN)
     scene = bpy.context.scene
-    capture = read_capture(bpy.path.abspath(filepath), timecode_fps=fps or scene.render.fps)
+    capture = read_capture(blend_path(filepath, "a capture file"), timecode_fps=fps or scene.render.fps)
     frames = capture.frames(frame_start, scene.render.fps / scene.render.fps_base, fps)
     sources = [s for s in sources if capture.channels[s.index]]  # only what the file carries: keep the rest
     if not sources:

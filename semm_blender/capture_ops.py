@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .capture import import_capture
+from .capture import MAX_GAIN, import_capture
 from .reporting import ReportingOperator
 
 
@@ -14,12 +14,12 @@ class SEMM_OT_import_capture(ReportingOperator, bpy.types.Operator):
     bl_idname = "semm.import_capture"
     bl_label = "Import Facial Capture"
 
-    filepath: bpy.props.StringProperty(subtype="FILE_PATH")
+    filepath: bpy.props.StringProperty(subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     filter_glob: bpy.props.StringProperty(default="*.txt;*.csv;*.fs", options={"HIDDEN"})
     frame_start: bpy.props.IntProperty(name="Start frame", default=1)
-    fps: bpy.props.FloatProperty(name="Capture fps", default=0.0, min=0.0,
+    fps: bpy.props.FloatProperty(name="Capture fps", default=0.0, min=0.0, max=1000.0,
                                  description="Rate of the capture's frames or time codes; 0 = the scene's")
-    gain: bpy.props.FloatProperty(name="Gain", default=1.0, min=0.0, soft_max=2.0,
+    gain: bpy.props.FloatProperty(name="Gain", default=1.0, min=0.0, max=MAX_GAIN, soft_max=2.0,
                                   description="Scale every value (captures are often over- or under-driven)")
 
     def invoke(self, context, event):

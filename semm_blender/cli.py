@@ -13,12 +13,15 @@ from pathlib import Path
 
 import bpy
 
+from semm_model.numbers import FRAME_LIMIT, argument
+
 from . import register, rig
 from .bake import bake_rig
-from .capture import import_capture
+from .capture import MAX_GAIN, import_capture
 from .rig import RigError
 
 FORMAT_NAMES = {"exr": "OPEN_EXR", "png16": "PNG16"}
+FRAME = argument("frame", -FRAME_LIMIT, FRAME_LIMIT, integer=True)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -26,8 +29,8 @@ def parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     bake = sub.add_parser("bake", help="bake every wrinkle rig of a .blend to image sequences")
     bake.add_argument("file", nargs="?", help="the .blend (optional inside Blender, where -b loads it)")
-    bake.add_argument("--start", type=int, help="first frame (default: the scene's)")
-    bake.add_argument("--end", type=int, help="last frame (default: the scene's)")
+    bake.add_argument("--start", type=FRAME, help="first frame (default: the scene's)")
+    bake.add_argument("--end", type=FRAME, help="last frame (default: the scene's)")
     bake.add_argument("--out", required=True, help="output folder (one subfolder per rig when several)")
     bake.add_argument("--format", choices=sorted(FORMAT_NAMES), default="exr")
     bake.add_argument("--normals", action="store_true", help="also write tangent-space normal maps")
@@ -40,15 +43,17 @@ def parser() -> argparse.ArgumentParser:
     cap.add_argument("capture", help="FaceShift .txt stream or Live Link Face .csv")
     cap.add_argument("--out", required=True, help="where to save the keyed .blend")
     cap.add_argument("--object", help="the face object (default: the only rig, or the only mesh with shape keys)")
-    cap.add_argument("--frame-start", type=int, default=1)
-    cap.add_argument("--fps", type=float, help="the capture's rate (default: the scene's)")
-    cap.add_argument("--gain", type=float, default=1.0, help="scale every channel")
+    cap.add_argument("--frame-start", type=FRAME, default=1)
+    cap.add_argument("--fps", type=argument("--fps", hi=1000, positive=True), help="the capture's rate (default: the scene's)")
+    cap.add_argument("--gain", type=argument("--gain", 0, MAX_GAIN), default=1.0, help="scale every channel")
     cap.add_argument("--channel-gain", action="append", default=[], metavar="NAME=GAIN",
                      help="scale one channel, e.g. jawOpen=0.8 (repeatable)")
     demo = sub.add_parser("demo", help="template face, animation, bake, Cycles renders and a contact sheet")
     demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
-    demo.add_argument("--size", type=int, default=320, help="render size in pixels")
-    demo.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
+    demo.add_argument("--size", type=argument("--size", 16, 4096, integer=True), default=320,
+                      help="render size in pixels")
+    demo.add_argument("--samples", type=argument("--samples", 1, 4096, integer=True), default=16,
+                      help="Cycles samples per pixel")
     return p
 
 
@@ -79,6 +84,8 @@ def run(argv: list[str]) -> int:
                                f"in {bpy.data.filepath or 'the open file'}")
         start = scene.frame_start if args.start is None else args.start
         end = scene.frame_end if args.end is None else args.end
+        if not args.out.strip():
+            raise rig.RigError("--out is empty; name the folder to bake into")
         for ob in rigs:
             out = Path(args.out).resolve()  # the shell's folder, not wherever the .blend is opened next
             out = out / ob.name if len(rigs) > 1 else out
@@ -89,7 +96,7 @@ def run(argv: list[str]) -> int:
         if args.save:
             bpy.ops.wm.save_mainfile()
     except Exception as exc:  # the boundary: one line, no traceback
-        print(f"semm {args.command}: error: {exc}", file=sys.stderr)
+        print(f"semm {args.command}: error: {exc or type(exc).__name__}", file=sys.stderr)
         return 1
     return 0
 
@@ -111,7 +118,10 @@ def _import_capture(args) -> int:
     gains = {}
     for item in args.channel_gain:
         name, _, value = item.partition("=")
-        gains[name] = float(value)
+        try:
+            gains[name] = float(value)  # its range is checked with the others in import_capture
+        except ValueError:
+            raise RigError(f"--channel-gain {item!r}: give NAME=GAIN, e.g. jawOpen=0.8") from None
     r = import_capture(faces[0], args.capture, args.frame_start, args.fps, args.gain, gains)
     bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.out).resolve()))
     print(f"semm import-capture: {faces[0].name}: {r['frames']} frames on {r['curves']} shape keys, "

@@ -9,6 +9,7 @@ import bpy
 from semm_model.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv, read_landmark_file
 
 from .landmarks import PROPERTY, assign, assigned, make_semm_uv, selected_vertex
+from .rig import blend_path
 from .reporting import ReportingOperator
 
 # ----------------------------------------------------------------------------- operators
@@ -38,7 +39,7 @@ class SEMM_OT_import_landmarks(ReportingOperator, bpy.types.Operator):
     bl_idname = "semm.import_landmarks"
     bl_label = "Import Landmarks"
 
-    filepath: bpy.props.StringProperty(subtype="FILE_PATH")
+    filepath: bpy.props.StringProperty(subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -47,7 +48,7 @@ class SEMM_OT_import_landmarks(ReportingOperator, bpy.types.Operator):
     def run(self, context, ob):
         if ob is None or ob.type != "MESH":
             raise LandmarkError("select the face mesh first")
-        path = Path(bpy.path.abspath(self.filepath))
+        path = Path(blend_path(self.filepath, "a landmark file (`NAME VERTEX_ID` per line)"))
         if not path.is_file():
             raise LandmarkError(f"landmark file not found: {path}")
         marks = read_landmark_file(path)

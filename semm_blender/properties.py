@@ -10,12 +10,9 @@ from semm_model.detail_maps import MM_PER_MODEL_UNIT
 
 from . import rig
 
-METRES = 0.001  # mesh units per millimetre assumed for a rig whose face was never measured (older files)
-
-
 def strength(s: "SEMMSettings") -> float:
     """Mesh units of displacement per model unit: Depth times the face's measured mesh units per millimetre."""
-    return s.depth_mm * (s.units_per_mm or METRES)
+    return s.depth_mm * (s.units_per_mm or rig.METRES)
 
 
 def _depth_changed(s, context) -> None:
@@ -40,8 +37,8 @@ class SEMMSettings(bpy.types.PropertyGroup):
     live: BoolProperty(name="Live", default=True, description="Update the wrinkle map on every frame change")
     age: FloatProperty(name="Age", default=30.0, min=0.0, max=120.0, soft_min=16.0, soft_max=80.0,
                        description="Age in years; keyframe it to age the face over a shot")
-    depth_mm: FloatProperty(name="Depth", default=MM_PER_MODEL_UNIT, min=0.0, soft_max=10.0, precision=2,
-                            update=_depth_changed,
+    depth_mm: FloatProperty(name="Depth", default=MM_PER_MODEL_UNIT, min=0.0, max=100.0, soft_max=10.0,
+                            precision=2, update=_depth_changed,
                             description="Millimetres of displacement per model unit (a deep wrinkle is about 0.2 "
                                         "units), the same on any head whatever its units or scale")
     features: FloatProperty(name="Feature outlines", default=0.0, min=0.0, max=1.0, update=_features_changed,

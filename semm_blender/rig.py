@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
+import math
 import os
 from collections import OrderedDict
 from pathlib import Path
@@ -24,12 +25,33 @@ UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
 EDGE_FADE = 12 / 256  # the detail fades out over the canonical frame's outer 12 pixels
 FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology (its own UVs are the canonical frame)
+METRES = 0.001  # mesh units per millimetre assumed for a rig whose face was never measured (older files)
 _model = None
 CACHE = MapCache()
 
 
 class RigError(SEMMError):
     """Something about the scene stops the rig; the message says what to do."""
+
+
+def blend_path(path: str, what: str) -> str:
+    """The absolute path a path setting names: `//` relative to the saved .blend, and refused (not resolved
+    against the process's working folder) in a file never saved; an empty setting is refused."""
+    if not path or not path.strip():
+        raise RigError(f"choose {what}")
+    if path.startswith("//") and not bpy.data.filepath:
+        raise RigError(f"{path} is relative to the .blend, which is not saved yet; save the file first or "
+                       f"choose an absolute path for {what}")
+    return bpy.path.abspath(path)
+
+
+def require_local(ob, doing: str) -> None:
+    """Refuse to change an object linked from a library .blend: Blender would not save the change, and the
+    linked data in memory would be lost on reload."""
+    for block in (ob, ob.data, getattr(ob.data, "shape_keys", None)):
+        if block is not None and block.library is not None:
+            raise RigError(f"{ob.name} is linked from {block.library.filepath}; make it local first "
+                           f"(Object > Relations > Make Local) to {doing}")
 
 
 def is_rig(ob) -> bool:
@@ -88,9 +110,7 @@ def identity_source(ob: bpy.types.Object):
     from semm_model.identity import IdentityMaps  # scikit-image and the teacher: loaded on first use
     s = ob.semm
     if s.identity_source == "FILE":
-        if not s.identity_file:
-            raise RigError("no identity map file is set; choose a 16-bit PNG or EXR file")
-        return IdentityMaps.from_file(bpy.path.abspath(s.identity_file))
+        return IdentityMaps.from_file(blend_path(s.identity_file, "an identity map file (16-bit PNG or EXR)"))
     return IdentityMaps.generated(s.identity_seed, s.identity_age, s.features)
 
 
@@ -148,7 +168,7 @@ def restore_previous_identity(ob: bpy.types.Object) -> None:
     s.identity_lines, s.identity_lines_previous = s.identity_lines_previous, s.identity_lines
 
 
-_DECODED: OrderedDict[bytes, object] = OrderedDict()  # code digest -> DetailCode, the few faces in use
+_DECODED: OrderedDict[bytes, object] = OrderedDict()  # code digest -> DetailCode (or its RigError), the few in use
 
 
 def code_digest(ob: bpy.types.Object) -> bytes:
@@ -158,7 +178,7 @@ def code_digest(ob: bpy.types.Object) -> bytes:
 
 def identity(ob: bpy.types.Object, digest: bytes | None = None):
     """The object's DetailCode, decoded once per stored code (base64, zlib and its line weight are not
-    redone on every frame)."""
+    redone on every frame; nor is a failed decode: its error is remembered)."""
     from semm_model.model import DetailCode  # torch: loaded on first use, not when Blender starts
     if not ob.semm.identity_code:
         raise RigError(f"{ob.name} has no identity code; run Setup Rig (semm.setup_rig) again")
@@ -167,10 +187,13 @@ def identity(ob: bpy.types.Object, digest: bytes | None = None):
         try:
             _remember(digest, DetailCode.from_bytes(base64.b64decode(ob.semm.identity_code, validate=True)))
         except (binascii.Error, ValueError, InputError) as exc:  # UnicodeEncodeError is a ValueError
-            raise RigError(f"{ob.name}'s stored identity code is corrupt ({exc}); run Setup Rig "
-                           "(semm.setup_rig) again") from None
+            _remember(digest, RigError(f"{ob.name}'s stored identity code is corrupt ({exc}); run Setup Rig "
+                                       "(semm.setup_rig) again"))
     _DECODED.move_to_end(digest)
-    return _DECODED[digest]
+    found = _DECODED[digest]
+    if isinstance(found, RigError):
+        raise RigError(str(found))
+    return found
 
 
 def _remember(digest: bytes, code) -> None:
@@ -190,11 +213,21 @@ def shape_key_values(ob: bpy.types.Object) -> dict[str, float]:
     return {kb.name: kb.value for kb in keys.key_blocks[1:]} if keys else {}
 
 
+def setting(ob: bpy.types.Object, name: str) -> float:
+    """A number setting of the rig as the rig uses it: clamped to its property's limits, as the panel clamps
+    (an F-curve key or a script can set anything), and refused when it is not a number."""
+    value, prop = getattr(ob.semm, name), ob.semm.bl_rna.properties[name]
+    if not math.isfinite(value):
+        raise RigError(f"{ob.name}'s {prop.name} is {value} (set by an F-curve key or a script); key a number "
+                       f"between {prop.hard_min:g} and {prop.hard_max:g}")
+    return min(max(value, prop.hard_min), prop.hard_max)
+
+
 def frame_inputs(ob: bpy.types.Object) -> tuple[tuple, np.ndarray]:
     """What the current frame's map depends on besides the model: (a hashable key of the identity code's
     digest, the rounded expression and age; the expression itself)."""
     expression = expression_from_keys(mapping(ob), shape_key_values(ob))
-    return cache_key(code_digest(ob), expression, ob.semm.age, ob.semm.features), expression
+    return cache_key(code_digest(ob), expression, setting(ob, "age"), setting(ob, "features")), expression
 
 
 def model_id() -> str:
@@ -212,7 +245,7 @@ def current_map(ob: bpy.types.Object, inputs: tuple[tuple, np.ndarray] | None = 
     `inputs`: `frame_inputs(ob)` when the caller has them already."""
     key, expression = frame_inputs(ob) if inputs is None else inputs
     m = model()
-    return CACHE.get(key, lambda: m.frame(identity(ob, key[0]), expression=expression, age=ob.semm.age,
+    return CACHE.get(key, lambda: m.frame(identity(ob, key[0]), expression=expression, age=setting(ob, "age"),
                                           features=key[3]))
 
 
@@ -231,6 +264,8 @@ def write_image(image: bpy.types.Image, displacement: np.ndarray) -> None:
 def update(ob: bpy.types.Object) -> None:
     """Recompute and write the object's map now. Shader image nodes read the new pixels without any
     depsgraph tag (only a Displace modifier would need `ob.update_tag()`), so none is sent."""
+    if ob.semm.image is None:
+        raise RigError(f"{ob.name}'s detail image was deleted; run Setup Wrinkle Rig again to recreate it")
     write_image(ob.semm.image, current_map(ob))
 
 
@@ -240,6 +275,7 @@ def setup(ob: bpy.types.Object) -> list[str]:
     """Make `ob` a wrinkle rig: image, material nodes, channel mapping, identity code. Returns warnings."""
     if ob is None or ob.type != "MESH":
         raise RigError("select a mesh object (the face) first")
+    require_local(ob, "set it up as a wrinkle rig")
     me = ob.data
     if not me.uv_layers:
         raise RigError(f"{ob.name} has no UV map; the rig needs a '{UV_LAYER}' UV layer in the canonical frame: "
@@ -313,7 +349,7 @@ def measure_face(ob: bpy.types.Object) -> float:
 def apply_strength(ob: bpy.types.Object, strength: float | None = None) -> None:
     """Set the material's displacement (object space) and bump (world space) to `strength` mesh units per
     model unit (default: the rig's own), so the wrinkles keep their depth in millimetres at any object scale."""
-    strength = ob.semm.strength if strength is None else strength
+    strength = setting(ob, "depth_mm") * (ob.semm.units_per_mm or METRES) if strength is None else strength
     world = float(np.mean([abs(x) for x in ob.matrix_world.to_scale()]))
     for mat in {m for m in ob.data.materials if m is not None}:
         nodes = mat.node_tree.nodes
@@ -324,14 +360,23 @@ def apply_strength(ob: bpy.types.Object, strength: float | None = None) -> None:
 
 
 def _material(ob, image) -> None:
-    """Image Texture on the SEMM UV -> Displacement (Cycles) and Bump (EEVEE, viewport), in every slot."""
-    if not ob.data.materials:
-        ob.data.materials.append(bpy.data.materials.new(f"{ob.name} skin"))
-    for mat in {m for m in ob.data.materials if m is not None}:
+    """Image Texture on the SEMM UV -> Displacement (Cycles) and Bump (EEVEE, viewport), in every slot (an empty
+    slot gets a new material, a material without an output node gets one)."""
+    materials = ob.data.materials
+    if not materials or None in list(materials):
+        skin = bpy.data.materials.new(f"{ob.name} skin")
+        if not materials:
+            materials.append(skin)
+        for i, mat in enumerate(list(materials)):
+            if mat is None:
+                materials[i] = skin
+    for mat in set(materials):
+        if mat.node_tree is None:
+            mat.use_nodes = True
         nt = mat.node_tree
         for node in [n for n in nt.nodes if n.name.startswith(MATERIAL_NODE_PREFIX)]:
             nt.nodes.remove(node)
-        out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
+        out = output_node(nt)
         bsdf = next((n for n in nt.nodes if n.type == "BSDF_PRINCIPLED"), None)
         uv = _node(nt, "ShaderNodeUVMap", "UV", (-900, -300))
         uv.uv_map = UV_LAYER
@@ -349,6 +394,16 @@ def _material(ob, image) -> None:
             nt.links.new(height, bump.inputs["Height"])
             nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
         mat.displacement_method = "BOTH"
+
+
+def output_node(nt) -> bpy.types.Node:
+    """The material's output node (its active one where several), made when it has none."""
+    outputs = [n for n in nt.nodes if n.type == "OUTPUT_MATERIAL"]
+    if not outputs:
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        out.location = (300, 0)
+        return out
+    return next((n for n in outputs if n.is_active_output), outputs[0])
 
 
 def _edge_fade(nt, uv, tex):

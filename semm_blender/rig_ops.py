@@ -46,10 +46,13 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
     bl_idname = "semm.identity_from_scan"
     bl_label = "Identity from Scan"
 
-    filepath: bpy.props.StringProperty(name="Scan", subtype="FILE_PATH", description="OBJ, PLY or GLB")
+    filepath: bpy.props.StringProperty(name="Scan", subtype="FILE_PATH", description="OBJ, PLY or GLB",
+                                        options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     landmarks: bpy.props.StringProperty(name="Landmarks", subtype="FILE_PATH",
+                                        options={"PATH_SUPPORTS_BLEND_RELATIVE"},
                                         description="`NAME X Y Z` (scan units) or `NAME VERTEX_ID` per line")
     output: bpy.props.StringProperty(name="Map file", subtype="FILE_PATH", default="",
+                                     options={"PATH_SUPPORTS_BLEND_RELATIVE"},
                                      description="Where to write the map (default: beside the scan, .exr)")
     mm_per_unit: bpy.props.FloatProperty(name="mm per scan unit", default=0.0, min=0.0,
                                          description="0: from the eye-corner distance")
@@ -63,9 +66,9 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
     def run(self, context, ob):
 
         from semm_model.scan import scan_to_displacement
-        scan = Path(bpy.path.abspath(self.filepath))
-        out = Path(bpy.path.abspath(self.output)) if self.output else scan.with_name(scan.stem + "_detail.exr")
-        marks = read_landmark_file(bpy.path.abspath(self.landmarks))
+        scan = Path(rig.blend_path(self.filepath, "a scan file (OBJ, PLY or GLB)"))
+        out = Path(rig.blend_path(self.output, "a map file")) if self.output else scan.with_name(scan.stem + "_detail.exr")
+        marks = read_landmark_file(rig.blend_path(self.landmarks, "a landmark file (`NAME X Y Z` per line)"))
         write_map(out, scan_to_displacement(scan, marks, self.mm_per_unit or None))
         ob.semm.identity_source, ob.semm.identity_file = "FILE", str(out)
         rig.encode_identity(ob)

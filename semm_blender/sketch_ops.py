@@ -14,7 +14,7 @@ from semm_model.line_maps import read_line_image
 
 from . import rig, sketch
 from .reporting import ReportingOperator
-from .rig import RigError, identity_lines
+from .rig import RigError, blend_path, identity_lines
 
 
 class _SketchOperator(ReportingOperator):
@@ -81,7 +81,7 @@ class SEMM_OT_export_line_map(_SketchOperator, bpy.types.Operator):
     bl_idname = "semm.export_line_map"
     bl_label = "Export Line Map"
 
-    filepath: bpy.props.StringProperty(subtype="FILE_PATH")
+    filepath: bpy.props.StringProperty(subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     filter_glob: bpy.props.StringProperty(default="*.png", options={"HIDDEN"})
 
     def invoke(self, context, event):
@@ -89,9 +89,12 @@ class SEMM_OT_export_line_map(_SketchOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context, face):
-        if not self.filepath:
-            raise RigError("give a file path for the line map (.png)")
-        path = Path(bpy.path.abspath(self.filepath)).with_suffix(".png")
+        path = Path(blend_path(self.filepath, "a file path for the line map (.png)"))
+        if path.is_dir() or self.filepath.endswith(("/", "\\")):
+            raise RigError(f"{path} is a folder; give a file name for the line map, such as {path / 'lines.png'}")
+        if path.suffix.lower() != ".png":  # never write another file than the one named
+            raise RigError(f"the line map is written as a PNG: name the file {path.with_suffix('.png').name}, "
+                           f"not {path.name}")
         lines = identity_lines(face)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -108,7 +111,7 @@ class SEMM_OT_import_line_map(_SketchOperator, bpy.types.Operator):
     bl_idname = "semm.import_line_map"
     bl_label = "Import Line Map"
 
-    filepath: bpy.props.StringProperty(subtype="FILE_PATH")
+    filepath: bpy.props.StringProperty(subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     image: bpy.props.StringProperty(name="Image", description="An image datablock to read instead of a file")
 
     def invoke(self, context, event):
@@ -124,7 +127,7 @@ class SEMM_OT_import_line_map(_SketchOperator, bpy.types.Operator):
                 raise RigError(f"no image named {self.image!r} in this file")
             lines = sketch.read_line_image(image)
         else:
-            lines = read_line_image(bpy.path.abspath(self.filepath))
+            lines = read_line_image(blend_path(self.filepath, "a line-map image file"))
         if not sketch.set_line_map(face, lines):
             self.report({"WARNING"}, "the line map equals the current one; nothing changed")
         return {"FINISHED"}

@@ -3,7 +3,8 @@
 Plain Python (no bpy). Every file is written to a temporary name and renamed, so a file with the final name
 is always complete. A manifest beside the frames (`semm_bake.json`) records a digest of the inputs that
 made each frame (model, identity, expression, age, settings), so a resumed bake skips exactly the frames
-that are readable and still current, and redoes stale, missing or unreadable ones.
+that are readable and still current, and redoes stale, missing or unreadable ones. A bake holds the folder
+(`BakeFolder`): a second bake into it is refused, and only this tool's own temporaries are ever deleted.
 """
 
 from __future__ import annotations
@@ -11,6 +12,10 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
+import shutil
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +25,20 @@ from . import png
 from .canonical_frame import frame_mm
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, read_map, write_exr_channels, write_map
 from .errors import InputError, SEMMError
+from .numbers import FRAME_LIMIT
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
 NORMAL_PREFIX = "semm_normal_"
 MANIFEST = "semm_bake.json"
+LOCK = ".semm_bake.lock"
+MANIFEST_SAVE_SECONDS = 2.0  # the manifest is saved at most this often while baking (and at the end)
+# the temporaries `atomic_write` and `write_exr_channels` leave when a bake is killed, and nothing else
+_TEMPORARY = re.compile(r"\.(?:(?:semm_disp_|semm_normal_)-?\d+\.(?:exr|png)|semm_bake\.json|semm_write_test)\.[a-z0-9_]{8}(?:\.exr)?")
+
+
+class BakeFolderError(InputError):
+    """The bake folder cannot be used: another bake holds it, or a link stands where the bake writes."""
 
 
 def frame_path(directory: str | os.PathLike, frame: int, file_format: str, normal: bool = False) -> Path:
@@ -56,13 +70,18 @@ def readable(path: Path) -> bool:
 
 
 class BakeManifest:
-    """The digest of the inputs that made each baked frame, read from and written to `DIR/semm_bake.json`."""
+    """The digest of the inputs that made each baked frame, read from and written to `DIR/semm_bake.json`.
+    Saved every MANIFEST_SAVE_SECONDS and by `save` (a 100k-frame manifest costs tens of ms to write): a
+    frame whose entry a kill lost is only redone."""
 
     def __init__(self, directory: str | os.PathLike):
         self.path = Path(directory) / MANIFEST
+        self._saved = time.monotonic()
+        self._dirty = False
         try:
-            self.frames: dict[str, str] = dict(json.loads(self.path.read_text())["frames"])
-        except (OSError, ValueError, KeyError, TypeError):  # none yet, or unreadable: every frame is redone
+            self.frames: dict[str, str] = {str(k): str(v) for k, v in
+                                           dict(json.loads(self.path.read_text())["frames"]).items()}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):  # none yet, or unreadable: all redone
             self.frames = {}
 
     def is_current(self, frame: int, digest: str, file_format: str, normals: bool) -> bool:
@@ -73,17 +92,111 @@ class BakeManifest:
         return self.frames.get(str(frame)) == digest and all(readable(p) for p in paths)
 
     def record(self, frame: int, digest: str) -> None:
-        """Note a frame as made from `digest` and save the manifest (atomically, so a kill keeps it whole)."""
+        """Note a frame as made from `digest`; saved when MANIFEST_SAVE_SECONDS have passed since the last save."""
         self.frames[str(frame)] = digest
-        atomic_write(self.path, json.dumps({"version": 1, "frames": self.frames}, indent=0).encode())
+        self._dirty = True
+        if time.monotonic() - self._saved >= MANIFEST_SAVE_SECONDS:
+            self.save()
+
+    def save(self) -> None:
+        """Write the manifest now if anything changed (atomically, so a kill keeps it whole)."""
+        if self._dirty:
+            atomic_write(self.path, json.dumps({"version": 1, "frames": self.frames}, indent=0).encode())
+            self._dirty, self._saved = False, time.monotonic()
 
 
 def remove_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
-    """Delete the temporary files a killed bake left (`.semm_disp_0004.exr.x1b2.exr` and the like)."""
-    stale = [p for p in Path(directory).glob(".semm_*") if p.is_file()]
+    """Delete the temporary files a killed bake left (`.semm_disp_0004.exr.x1b2.exr` and the like): only
+    regular files named as this tool names its temporaries. Call it only while holding the folder
+    (`BakeFolder`), so no other bake's files in flight are among them."""
+    stale = []
+    with os.scandir(directory) as entries:
+        for entry in entries:
+            if _TEMPORARY.fullmatch(entry.name) and entry.is_file(follow_symlinks=False):
+                stale.append(Path(entry.path))
     for p in stale:
         p.unlink()
     return stale
+
+
+class BakeFolder:
+    """Hold a bake folder for one bake (a context manager): creates it, proves it writable without following
+    links, and takes `DIR/.semm_bake.lock`, an OS lock the system drops when the process dies (kill -9
+    included). A second bake into the same folder, from this or another process, is refused."""
+
+    def __init__(self, directory: str | os.PathLike):
+        self.path = check_writable(directory)
+        self._fd = None
+
+    def __enter__(self) -> "BakeFolder":
+        lock = self.path / LOCK
+        for _ in range(3):  # the lock file may be removed by the bake before us between open and lock
+            try:
+                fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+            except OSError as exc:
+                if os.path.islink(lock):
+                    raise BakeFolderError(f"{lock} is a link, not this tool's lock file; remove it and bake "
+                                          "again") from None
+                raise OSError(f"cannot write to the bake folder {self.path}: {exc.strerror or exc}") from None
+            if not _try_lock(fd):
+                os.close(fd)
+                raise BakeFolderError(f"another bake is writing into {self.path}; wait for it to finish or bake "
+                                      "into another folder")
+            try:
+                current = os.stat(lock, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                current = False
+            if current:
+                self._fd = fd
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n".encode())
+                return self
+            os.close(fd)
+        raise BakeFolderError(f"the bake folder {self.path} keeps changing under this bake; try again")
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:  # remove the lock file, then drop the lock (a bake that opened it meanwhile
+            try:                  # finds it gone and tries again)
+                os.unlink(self.path / LOCK)
+            except OSError:
+                pass
+            os.close(self._fd)
+            self._fd = None
+
+
+def _try_lock(fd: int) -> bool:
+    """An exclusive, non-blocking lock on an open file: flock (POSIX), or msvcrt's byte lock (Windows)."""
+    try:
+        import fcntl
+    except ImportError:  # Windows
+        import msvcrt
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        except OSError:
+            return False
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
+def check_frame_range(frame_start: int, frame_end: int, bytes_per_frame: int, directory: Path) -> int:
+    """The number of frames from `frame_start` to `frame_end`; an error, before anything is written, for a
+    range Blender cannot play or more frames than the disk has room for."""
+    for name, frame in (("start", frame_start), ("end", frame_end)):
+        if not -FRAME_LIMIT <= frame <= FRAME_LIMIT:
+            raise InputError(f"the {name} frame {frame} is outside Blender's frames "
+                             f"(-{FRAME_LIMIT} to {FRAME_LIMIT}); bake a shorter range")
+    if frame_end < frame_start:
+        raise InputError(f"the end frame {frame_end} is before the start frame {frame_start}")
+    count = frame_end - frame_start + 1
+    free = shutil.disk_usage(directory).free
+    if count * bytes_per_frame > free:
+        raise InputError(f"{count} frames need about {count * bytes_per_frame / 2**30:.1f} GiB, but {directory} "
+                         f"has {free / 2**30:.1f} GiB free; bake a shorter range or free some space")
+    return count
 
 
 def normal_map(displacement: np.ndarray, depth_mm: float = MM_PER_MODEL_UNIT) -> np.ndarray:
@@ -120,13 +233,20 @@ def _write_rgb(path: Path, rgb: np.ndarray, file_format: str) -> None:
 
 
 def check_writable(directory: str | os.PathLike) -> Path:
-    """Create the bake folder if needed and prove it writable; raise OSError saying which folder failed."""
+    """Create the bake folder if needed and prove it writable (with a new file of a fresh random name, so no
+    user's file or link is touched); raise OSError saying which folder failed."""
     directory = Path(directory)
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        probe = directory / ".semm_write_test"
-        probe.write_bytes(b"")
-        probe.unlink()
+        fd, probe = tempfile.mkstemp(dir=directory, prefix=".semm_write_test.")  # O_EXCL: never follows a link
+        os.close(fd)
+        os.unlink(probe)
     except OSError as exc:
         raise OSError(f"cannot write to the bake folder {directory}: {exc.strerror or exc}") from None
     return directory
+
+
+def frame_bytes(file_format: str, normals: bool) -> int:
+    """An upper bound of one baked frame's size on disk (uncompressed: float32 EXR or 16-bit PNG)."""
+    per_value = 4 if file_format == "OPEN_EXR" else 2
+    return MAP_SIZE * MAP_SIZE * per_value * (4 if normals else 1)

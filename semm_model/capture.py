@@ -6,12 +6,14 @@ Plain Python (no bpy). A malformed line is reported with its line number and ski
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
+from .numbers import FRAME_LIMIT, checked
 from .vocabulary import N_CHANNELS, channel_index
 
 
@@ -32,10 +34,17 @@ class Capture:
         sample to one frame, or resamples from `capture_fps` when given."""
         if capture_fps is not None and not (np.isfinite(capture_fps) and capture_fps > 0):
             raise InputError(f"the capture's frame rate must be a positive number, not {capture_fps}")
+        checked(frame_start, "the start frame", -FRAME_LIMIT, FRAME_LIMIT, integer=True)
+        checked(scene_fps, "the scene's frame rate", positive=True)
         if self.times is not None:
-            return frame_start + (self.times - self.times[0]) * scene_fps
-        step = 1.0 if not capture_fps else scene_fps / capture_fps
-        return frame_start + np.arange(len(self.expressions)) * step
+            frames = frame_start + (self.times - self.times[0]) * scene_fps
+        else:
+            step = 1.0 if not capture_fps else scene_fps / capture_fps
+            frames = frame_start + np.arange(len(self.expressions)) * step
+        if not np.isfinite(frames).all() or np.abs(frames).max() > FRAME_LIMIT:
+            raise InputError(f"{self.source or 'the capture'} runs to frame {frames.max():.6g}, past Blender's "
+                             f"last frame ({FRAME_LIMIT}); check its time codes and frame rate")
+        return frames
 
 
 def read_capture(path: str | Path, timecode_fps: float = 60.0) -> Capture:
@@ -86,9 +95,19 @@ def read_faceshift(text: str) -> Capture:
 
 
 def parse_timecode(code: str, fps: float) -> float:
-    """`HH:MM:SS:FF[.sub]` (Live Link Face) in seconds, frames counted at `fps`."""
-    h, m, s, f = code.strip().split(":")
-    return int(h) * 3600 + int(m) * 60 + int(s) + float(f) / fps
+    """`HH:MM:SS:FF[.sub]` (Live Link Face) in seconds, frames counted at `fps`; ValueError, saying what is
+    wrong, for anything that is not a time of day (negative, hour 24 on, frame `fps` on, `inf`, `nan`)."""
+    parts = code.strip().split(":")
+    if len(parts) != 4 or not all(p.isdigit() for p in parts[:3]):
+        raise ValueError(f"time code {code.strip()!r} is not HH:MM:SS:FF")
+    h, m, s = (int(p) for p in parts[:3])
+    if not re.fullmatch(r"\d+(\.\d*)?", parts[3]):
+        raise ValueError(f"time code {code.strip()!r} has no frame number")
+    f = float(parts[3])
+    if h > 23 or m > 59 or s > 59 or f >= fps:
+        raise ValueError(f"time code {code.strip()!r} is not a time of day at {fps:g} fps "
+                         f"(hours 0-23, minutes and seconds 0-59, frames below {fps:g}: is the capture's frame rate right?)")
+    return h * 3600 + m * 60 + s + f / fps
 
 
 def read_live_link_csv(text: str, timecode_fps: float = 60.0) -> Capture:
@@ -99,6 +118,12 @@ def read_live_link_csv(text: str, timecode_fps: float = 60.0) -> Capture:
     columns = [(i, c) for i, c in columns if c is not None]
     if not columns:
         raise InputError("the CSV header names no ARKit blend shape")
+    seen: dict[int, str] = {}
+    for i, c in columns:
+        if c in seen:
+            raise InputError(f"the CSV header names one channel twice ({seen[c]!r} and {header[i]!r}); "
+                             "remove one of the columns")
+        seen[c] = header[i]
     present = np.zeros(N_CHANNELS, bool)
     present[[c for _, c in columns]] = True
     rows, times, problems, day = [], [], [], 0.0

@@ -32,6 +32,7 @@ from .config import ModelConfig, get_config
 from .detail_maps import check_line_map, check_map
 from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
 from .errors import BackendError, CheckpointError, DetailMapError, InputError
+from .numbers import checked
 from .line_edit import edited_map
 from .onnx_graphs import OnnxNetworks, folder_for
 from .regions import edge_fade
@@ -82,6 +83,9 @@ class DetailCode:
     _MAP = struct.Struct("<fI")  # version 2: age, length of the zlib block (map float32 + packed lines)
     _CHECK = struct.Struct("<I")  # version 3: version 2, then a CRC-32 of everything before it
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "age", vocabulary.check_age(self.age, "the code's age"))
+
     @functools.cached_property
     def line_weight(self) -> np.ndarray:
         """`change_model.line_weight` of the code's lines (computed once)."""
@@ -124,18 +128,24 @@ class DetailCode:
         values = np.frombuffer(data[n:end], dtype="<f2").astype(np.float32)
         if values.size != c * h * w + t:
             raise InputError(f"DetailCode data is truncated: {values.size} of {c * h * w + t} values")
+        if version == 1 and len(data) != end:  # e.g. a version 3 code whose version byte flipped to 1
+            raise InputError("DetailCode data is corrupt: it is longer than its version says")
         if not np.isfinite(values).all():
             raise InputError("DetailCode data is corrupt: it holds NaN or infinite values")
         structure, texture = values[: c * h * w].reshape(c, h, w), values[c * h * w:]
         if version == 1:
             return cls(structure, texture)
+        size = 256 * 256
+        expected = 4 * size + size // 8
         try:
             age, length = cls._MAP.unpack(data[end:end + cls._MAP.size])
-            block = zlib.decompress(data[end + cls._MAP.size:end + cls._MAP.size + length])
+            if len(data) != end + cls._MAP.size + length:  # version 2 has nothing after its map
+                raise InputError("DetailCode data is corrupt: its length does not match its map's")
+            inflate = zlib.decompressobj()  # bounded: a map that inflates past its size is refused unread
+            block = inflate.decompress(data[end + cls._MAP.size:], expected + 1)
         except (struct.error, zlib.error):
             raise InputError("DetailCode data is truncated or corrupt: its map cannot be read") from None
-        size = 256 * 256
-        if len(block) != 4 * size + size // 8:
+        if len(block) != expected or not inflate.eof:
             raise InputError("DetailCode data is corrupt: its map has the wrong size")
         displacement = np.frombuffer(block[:4 * size], "<f4").reshape(256, 256).astype(np.float32)
         if not np.isfinite(displacement).all():
@@ -371,10 +381,8 @@ class DetailModel:
                               "to 0..1; check the shape keys and channel gains", stacklevel=2)
                 self._warned_range = True
             e = np.clip(e, 0.0, 1.0)
-        years = 0.0 if age is None else float(age) - code.age
-        features = float(features)
-        if not 0.0 <= features <= 1.0:  # also refuses NaN
-            raise InputError(f"features must be between 0 and 1, got {features}")
+        years = 0.0 if age is None else vocabulary.check_age(age) - code.age
+        features = checked(features, "features", 0.0, 1.0)
         return self.change_model.predict(e, years, code.displacement, code.line_weight, code.fade, features)
 
     def decode(self, code: DetailCode) -> np.ndarray:

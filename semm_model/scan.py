@@ -23,10 +23,13 @@ from .canonical_frame import (EYE_CORNERS_MM, LandmarkError, face_region, fit_ca
                               require_landmarks)
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_map
 from .errors import SEMMError
+from .numbers import argument, checked
 from .high_pass import high_pass
 from .optional import ndimage, spatial, trimesh
 
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
+MAX_SMOOTHING = 1000
+MM_PER_UNIT_LIMITS = (1e-6, 1e7)  # nanometre to 10-kilometre units: anything else is a typo
 GRAZING = 0.25  # surfaces seen more edge-on than this cosine (ears, the sides of the neck) smear into streaks
 SNAP_TOLERANCE = 0.05  # a landmark point farther from the scan than this share of its size is in other units
 COMPRESSIONS = {"EXT_meshopt_compression": "meshopt", "KHR_draco_mesh_compression": "Draco",
@@ -137,7 +140,14 @@ def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.nd
 def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None,
                          smoothing: int = SMOOTHING_ITERATIONS) -> np.ndarray:
     """A scan (path or trimesh) and its landmarks -> float32 (256, 256) displacement in model units."""
+    if mm_per_unit is not None:
+        mm_per_unit = checked(mm_per_unit, "millimetres per scan unit", MM_PER_UNIT_LIMITS[0], MM_PER_UNIT_LIMITS[1])
+    smoothing = checked(smoothing, "the smoothing iterations", 0, MAX_SMOOTHING, integer=True)
     mesh = load_scan(scan) if isinstance(scan, (str, Path)) else scan
+    bad = int((~np.isfinite(np.asarray(mesh.vertices))).any(axis=1).sum())
+    if bad:
+        raise ScanError(f"{bad} of the scan's {len(mesh.vertices)} vertices are not numbers (NaN or infinite); "
+                        "repair the mesh (e.g. delete loose or broken vertices) and try again")
     ids = landmark_vertices(mesh, landmarks)
     fit = fit_canonical_uv(mesh.vertices, mesh.faces, ids, fix_folds=False)
     if mm_per_unit is None:
@@ -161,9 +171,10 @@ def main(argv=None) -> int:
     p.add_argument("scan", help="OBJ, PLY or GLB head scan")
     p.add_argument("--landmarks", required=True, help="`NAME X Y Z` or `NAME VERTEX_ID` per line (iBUG numbers)")
     p.add_argument("--out", required=True, help="displacement map to write (.exr or 16-bit .png)")
-    p.add_argument("--mm-per-unit", type=float, default=None,
+    p.add_argument("--mm-per-unit", type=argument("--mm-per-unit", *MM_PER_UNIT_LIMITS), default=None,
                    help="millimetres per scan unit (default: from the eye-corner distance, about 90 mm)")
-    p.add_argument("--smoothing", type=int, default=SMOOTHING_ITERATIONS, help="Taubin smoothing iterations")
+    p.add_argument("--smoothing", type=argument("--smoothing", 0, MAX_SMOOTHING, integer=True),
+                   default=SMOOTHING_ITERATIONS, help="Taubin smoothing iterations")
     args = p.parse_args(argv)
     try:
         d = scan_to_displacement(args.scan, read_landmark_file(args.landmarks), args.mm_per_unit, args.smoothing)

@@ -32,6 +32,7 @@ from .data import procedural
 from .data.facescape import FaceScapeFolder
 from .distance_field import distance_field
 from .errors import SEMMError
+from .numbers import checked
 from .line_edit import smooth_edited
 from .model import DetailModel
 from .networks import SEMM
@@ -63,6 +64,23 @@ class TrainConfig:
     save_every: int = 250
     time_limit_min: float = 0.0  # stop (and save) after this many minutes; 0 = no limit
     threads: int = 0  # CPU threads for torch; 0 = torch's default (all cores)
+
+    def __post_init__(self) -> None:
+        """Every number checked before anything is built (`numbers.checked`): --batch 0 or --steps -5 is one
+        sentence, not a traceback from deep inside torch."""
+        limits = {"steps": (1, 10**9), "batch": (1, 4096), "save_every": (1, 10**9), "threads": (0, 1024),
+                  "seed": (0, 2**32 - 1)}
+        shares = {"beta1": 0.999, "extracted_lines": 1.0, "smoothed_line_edits": 1.0}
+        for f in dataclasses.fields(self):
+            value, flag = getattr(self, f.name), "--" + f.name.replace("_", "-")
+            if f.name in limits:
+                setattr(self, f.name, checked(value, flag, *limits[f.name], integer=True))
+            elif f.name in shares:
+                setattr(self, f.name, checked(value, flag, 0.0, shares[f.name]))
+            elif f.name == "lr":
+                self.lr = checked(value, flag, hi=1.0, positive=True)
+            elif isinstance(f.default, float):
+                setattr(self, f.name, checked(value, flag, 0.0, 1e6))
 
 
 # ----------------------------------------------------------------------------- data
@@ -363,8 +381,8 @@ def parse_args(argv=None) -> tuple[TrainConfig, bool]:
 
 
 def main(argv=None) -> int:
-    cfg, resume = parse_args(argv)
     try:
+        cfg, resume = parse_args(argv)
         get_config(cfg.config)
         trainer = Trainer(cfg)
         trainer.out.mkdir(parents=True, exist_ok=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -11,6 +10,7 @@ from types import MappingProxyType
 import numpy as np
 
 from .errors import InputError
+from .numbers import checked
 
 N_CHANNELS = 51
 
@@ -321,34 +321,23 @@ AGE_GROUPS: tuple[tuple[float, float], ...] = tuple(
     (AGE_MIN + AGE_SPAN * i / N_AGE_GROUPS, AGE_MIN + AGE_SPAN * (i + 1) / N_AGE_GROUPS) for i in range(N_AGE_GROUPS))
 
 
-def _number(value, what: str) -> float:
-    if isinstance(value, (bool, np.bool_)):
-        raise InputError(f"{what} must be a number, got {value!r}")
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{what} must be a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise InputError(f"{what} must be finite, got {x}")
-    return x
-
-
-def _check_years(years: float, what: str) -> float:
+def check_age(years, what: str = "age") -> float:
+    """`years` as a float when it is a finite number of years in AGE_LIMITS; else InputError."""
     lo, hi = AGE_LIMITS
-    if not lo <= years <= hi:
-        raise InputError(f"{what} must be between {lo:g} and {hi:g} years, got {years:g} "
-                         f"(the model was trained on {AGE_MIN}..{AGE_MAX})")
-    return years
+    try:
+        return checked(years, what, lo, hi)
+    except InputError as exc:
+        raise InputError(f"{exc} (years; the model was trained on {AGE_MIN}..{AGE_MAX})") from None
 
 
 def age_to_network(years: float) -> float:
     """Years -> the network's age label, (years - 16) / 52; 16 -> 0.0, 68 -> 1.0 (0..120 years accepted)."""
-    return (_check_years(_number(years, "age"), "age") - AGE_MIN) / AGE_SPAN
+    return (check_age(years) - AGE_MIN) / AGE_SPAN
 
 
 def network_to_age(value: float) -> float:
     """The network's age label -> years, 16 + 52 * value; the result must lie in 0..120 years."""
-    return _check_years(AGE_MIN + AGE_SPAN * _number(value, "network age"), "age from network value")
+    return check_age(AGE_MIN + AGE_SPAN * checked(value, "network age"), "age from network value")
 
 
 def age_group(years: float) -> int:

@@ -49,7 +49,7 @@ def test_bake_writes_one_exact_map_per_frame(animated_face, tmp_path):
 def test_an_interrupted_bake_resumes_without_rewriting_finished_frames(animated_face, tmp_path):
     bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=3, use_baked=False)
     stamps = {p: p.stat().st_mtime_ns for p in tmp_path.glob("semm_disp_*")}
-    partial = tmp_path / ".semm_disp_0004.exr.partial.exr"
+    partial = tmp_path / ".semm_disp_0004.exr.q3x_k9za.exr"  # as `write_exr_channels` names its temporaries
     partial.write_bytes(b"half a file")  # a crash mid-write
     bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=6, use_baked=False)
     assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())
@@ -104,7 +104,7 @@ def test_bake_errors(animated_face, tmp_path):
     blocked.write_text("not a folder")
     with pytest.raises(RuntimeError, match="cannot write to the bake folder"):
         bpy.ops.semm.bake(directory=str(blocked / "sub"), frame_start=1, frame_end=2)
-    with pytest.raises(RuntimeError, match="before frame_start"):
+    with pytest.raises(RuntimeError, match="before the start frame"):
         bpy.ops.semm.bake(directory=str(tmp_path), frame_start=5, frame_end=2)
 
 
@@ -261,3 +261,29 @@ def test_no_bake_lands_in_the_working_directory_by_accident(animated_face, tmp_p
     with pytest.raises(RuntimeError, match="not saved yet"):
         bpy.ops.semm.bake(directory="//maps", frame_start=1, frame_end=2)
     assert not list(tmp_path.iterdir())
+
+
+def test_a_second_bake_into_a_busy_folder_is_refused(animated_face, tmp_path):
+    from semm_model.bake_files import BakeFolder
+    with BakeFolder(tmp_path):  # another bake, in this process or another, holds the folder
+        with pytest.raises(RuntimeError, match="another bake is writing into"):
+            bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=2)
+    assert not list(tmp_path.glob("semm_disp_*"))
+    assert bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=2) == {"FINISHED"}
+    assert len(list(tmp_path.glob("semm_disp_*"))) == 2
+
+
+def test_command_line_bake_refuses_an_empty_out_and_absurd_ranges(animated_face, tmp_path, monkeypatch, capsys):
+    from semm_blender.cli import run
+    path = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    work = tmp_path / "shell"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert run(["bake", str(path), "--out", ""]) == 1
+    assert "--out is empty" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:  # argparse's usage error, before the file is even opened
+        run(["bake", str(path), "--out", str(tmp_path / "o"), "--end", "2000000000"])
+    assert stop.value.code == 2
+    assert "--end: frame must be between -1048574 and 1048574, not 2000000000" in capsys.readouterr().err
+    assert not list(work.iterdir()) and not (tmp_path / "o").exists()

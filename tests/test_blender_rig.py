@@ -179,3 +179,57 @@ def test_every_operator_reports_through_the_one_mixin():
     assert len(ops) >= 17
     assert [c.__name__ for c in ops if not issubclass(c, ReportingOperator)] == []
     assert [c.__name__ for c in ops if "execute" in vars(c)] == []  # errors become reports in one place
+
+
+def test_a_nan_age_or_depth_never_reaches_the_image():
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    good = pixels(ob)
+    ob.semm.age = float("nan")  # what an F-curve key or a script can set: the property's limits do not stop it
+    bpy.context.scene.frame_set(2)
+    assert "Age is nan" in ob.semm.last_error and "between 0 and 120" in ob.semm.last_error
+    assert np.isfinite(pixels(ob)).all() and np.array_equal(pixels(ob), good)
+    with pytest.raises(RuntimeError, match="Age is nan"):
+        bpy.ops.semm.update()
+    ob.semm.age = 30.0
+    ob.semm.depth_mm = float("nan")
+    with pytest.raises(RuntimeError, match="Depth is nan"):
+        bpy.ops.semm.bake(directory=str(__import__("tempfile").mkdtemp()), frame_start=1, frame_end=1, normals=True)
+
+
+def test_setup_copes_with_odd_materials_and_a_deleted_image():
+    ob = make_face()
+    bare = bpy.data.materials.new("no output")
+    nodes = bare.node_tree.nodes
+    for node in [n for n in nodes if n.type == "OUTPUT_MATERIAL"]:
+        nodes.remove(node)
+    ob.data.materials.append(bare)
+    ob.data.materials.append(None)  # an empty slot
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    for mat in ob.data.materials:
+        assert mat is not None and mat.node_tree.nodes.get("SEMM Detail") is not None
+        out = next(n for n in mat.node_tree.nodes if n.type == "OUTPUT_MATERIAL")
+        assert out.inputs["Displacement"].is_linked
+    bpy.data.images.remove(ob.semm.image)
+    with pytest.raises(RuntimeError, match="detail image was deleted; run Setup Wrinkle Rig again"):
+        bpy.ops.semm.update()
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"} and ob.semm.image is not None
+
+
+def test_a_linked_rig_is_refused_with_what_to_do(tmp_path):
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    library = tmp_path / "character.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(library))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    with bpy.data.libraries.load(str(library), link=True) as (src, dst):
+        dst.objects = ["Face"]
+    linked = dst.objects[0]
+    bpy.context.scene.collection.objects.link(linked)
+    bpy.context.view_layer.objects.active = linked
+    code = linked.semm.identity_code
+    for op, kwargs in ((bpy.ops.semm.setup_rig, {}), (bpy.ops.semm.bake, {"directory": str(tmp_path / "b")}),
+                       (bpy.ops.semm.import_capture, {"filepath": str(tmp_path / "x.csv")})):
+        with pytest.raises(RuntimeError, match="is linked from .*make it local first"):
+            op(**kwargs)
+    assert linked.semm.identity_code == code and not (tmp_path / "b").exists()

@@ -226,3 +226,23 @@ def test_scripted_strokes_on_the_template_face_land_on_their_pixels():
     added = rig.identity_lines(face) & ~lines0
     assert added.sum() > 150
     assert ndimage.distance_transform_edt(~wanted)[added].max() <= 1.5  # nothing lands anywhere else
+
+
+def test_exporting_a_line_map_writes_only_the_file_named(tmp_path, monkeypatch):
+    rigged_face()
+    folder = tmp_path / "maps"
+    folder.mkdir()
+    beside = tmp_path / "maps.png"
+    beside.write_bytes(b"a user's own picture")
+    notes_png = tmp_path / "notes.png"
+    notes_png.write_bytes(b"another picture")
+    with pytest.raises(RuntimeError, match="is a folder"):
+        bpy.ops.semm.export_line_map(filepath=str(folder))
+    with pytest.raises(RuntimeError, match="name the file notes.png, not notes.txt"):
+        bpy.ops.semm.export_line_map(filepath=str(tmp_path / "notes.txt"))
+    monkeypatch.chdir(tmp_path)  # a file never saved: `//` must not mean the working folder
+    for op, what in ((bpy.ops.semm.export_line_map, "lines.png"), (bpy.ops.semm.import_line_map, "lines.png")):
+        with pytest.raises(RuntimeError, match="not saved yet"):
+            op(filepath="//" + what)
+    assert beside.read_bytes() == b"a user's own picture" and notes_png.read_bytes() == b"another picture"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["maps", "maps.png", "notes.png"]

@@ -162,3 +162,56 @@ def test_a_capture_rate_that_is_not_positive_is_refused(tmp_path, fps):
     path = small_live_link_csv(tmp_path / "take.csv")
     with pytest.raises(InputError, match="positive number"):
         read_capture(path, timecode_fps=fps)
+
+
+@pytest.mark.parametrize("code, why", [("99999999:00:00:00.000", "not a time of day"),
+                                       ("10:20:30:inf", "no frame number"), ("10:20:30:nan", "no frame number"),
+                                       ("10:20:30:75", "frames below 60"), ("-1:20:30:00", "not HH:MM:SS:FF")])
+def test_time_codes_that_are_no_time_of_day_are_named_and_skipped(tmp_path, code, why):
+    codes = ["10:20:30:00.000", "10:20:30:02.000", code, "10:20:30:04.000"]
+    cap = read_capture(small_live_link_csv(tmp_path / "take.csv", codes=codes), timecode_fps=60)
+    assert len(cap.expressions) == 3 and len(cap.problems) == 1
+    assert cap.problems[0].startswith("line 4:") and why in cap.problems[0]
+    assert np.allclose(cap.frames(1, scene_fps=60), [1, 3, 5])
+
+
+def test_duplicate_csv_columns_are_refused(tmp_path):
+    path = small_live_link_csv(tmp_path / "take.csv", columns=("JawOpen", "EyeBlinkLeft", "jawOpen"))
+    with pytest.raises(InputError, match="names one channel twice"):
+        read_capture(path, timecode_fps=60)
+
+
+def keyed(fc):
+    return [tuple(round(v, 4) for v in k.co) for k in fc.keyframe_points]
+
+
+@pytest.mark.parametrize("case", ["past the last frame", "nan gain", "nan channel gain", "huge gain"])
+def test_a_failing_import_leaves_the_curves_as_they_were(blender, tmp_path, case):
+    bpy = blender
+    from semm_blender.capture import import_capture
+    bpy.ops.wm.read_homefile(use_empty=True)
+    ob = make_face(keys=("jawOpen", "browInnerUp"))
+    kb = ob.data.shape_keys.key_blocks["browInnerUp"]
+    for frame, value in ((1, 0.0), (6, 1.0), (12, 0.0)):
+        kb.value = value
+        kb.keyframe_insert("value", frame=frame)
+    fc = next(c for c in iter_fcurves(ob) if "browInnerUp" in c.data_path)
+    before = keyed(fc)
+    codes = ["00:00:00:00.000", "23:00:00:00.000"]  # valid time codes, 23 hours apart: 5 million frames
+    path = small_live_link_csv(tmp_path / "take.csv", columns=("JawOpen", "BrowInnerUp"),
+                               codes=codes if case == "past the last frame" else None)
+    gain, gains = {"nan gain": (float("nan"), None), "nan channel gain": (1.0, {"jawOpen": float("nan")}),
+                   "huge gain": (1e30, None)}.get(case, (1.0, None))
+    with pytest.raises(InputError, match="Blender's last frame|finite number|between 0 and 10"):
+        import_capture(ob, str(path), gain=gain, channel_gains=gains, fps=60)
+    assert keyed(fc) == before
+    assert bpy.context.scene.frame_end == 250
+
+
+def iter_fcurves(ob):
+    """The shape keys' F-curves (Blender 5 keeps them in the action's layered channelbags)."""
+    action = ob.data.shape_keys.animation_data.action
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                yield from bag.fcurves

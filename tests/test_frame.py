@@ -134,3 +134,42 @@ def test_expressions_outside_0_to_1_are_clamped_once_with_a_warning(face):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         model.frame(code, {"jawOpen": 5.0})  # once is enough
+
+
+def test_a_flipped_version_byte_or_an_inflating_map_is_refused(bundled, face):
+    import struct
+    import zlib
+    d, lines = face
+    data = bytearray(bundled.encode(d, lines=lines).to_bytes())
+    for version in (1, 2):  # 3 -> 1 would drop the map and its checksum; 3 -> 2 the checksum
+        flipped = bytearray(data)
+        flipped[8] = version
+        with pytest.raises(InputError, match="corrupt"):
+            DetailCode.from_bytes(bytes(flipped))
+    code = bundled.encode(d, lines=lines)
+    latent = DetailCode(code.structure, code.texture).to_bytes()
+    bomb = zlib.compress(b"\0" * (256 << 20), 9)  # 256 MiB of zeros in a few hundred kB
+    body = bytearray(latent)
+    body[8] = 3
+    body += struct.pack("<fI", 30.0, len(bomb)) + bomb
+    body += struct.pack("<I", zlib.crc32(bytes(body)))  # a valid checksum: only the size bound can stop it
+    with pytest.raises(InputError, match="map has the wrong size"):
+        DetailCode.from_bytes(bytes(body))
+
+
+@pytest.mark.parametrize("age", [float("nan"), 1e30, -1e9])
+def test_ages_that_are_no_age_are_refused_wherever_they_enter(bundled, face, age):
+    import struct
+    import zlib
+    d, lines = face
+    code = bundled.encode(d, lines=lines)
+    with pytest.raises(InputError, match="age"):
+        bundled.frame(code, ZERO, age=age)
+    with pytest.raises(InputError, match="age"):
+        bundled.encode(d, lines=lines, age=age)
+    data = bytearray(code.to_bytes()[:-4])
+    at = len(DetailCode(code.structure, code.texture).to_bytes())
+    data[at:at + 4] = struct.pack("<f", age)
+    data += struct.pack("<I", zlib.crc32(bytes(data)))  # stored with a valid checksum
+    with pytest.raises(InputError, match="the code's age must be"):
+        DetailCode.from_bytes(bytes(data))

@@ -9,6 +9,7 @@ import pytest
 
 from semm_model.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv
 from semm_model.detail_maps import read_map
+from semm_model.errors import InputError
 from semm_model.scan import ScanError, scan_to_displacement
 
 trimesh = pytest.importorskip("trimesh")
@@ -159,3 +160,20 @@ def test_only_the_face_region_is_kept_and_edge_on_surfaces_leave_no_streaks(head
     d = scan_to_displacement(eared, landmarks, mm_per_unit=1000.0)
     diff = np.abs(d - plain).max()
     assert diff < 0.02, diff  # the skin behind the ear shows, not a smear of the ear
+
+
+@pytest.mark.parametrize("mm_per_unit, smoothing, message", [
+    (0.0, 100, "millimetres per scan unit must be between"), (-3.0, 100, "between"), (1e30, 100, "between"),
+    (float("nan"), 100, "finite number"), (1000.0, -5, "smoothing iterations must be between 0 and 1000")])
+def test_absurd_scan_settings_are_refused(head, mm_per_unit, smoothing, message):
+    mesh, landmarks = head
+    with pytest.raises(InputError, match=message):
+        scan_to_displacement(mesh, landmarks, mm_per_unit=mm_per_unit, smoothing=smoothing)
+
+
+def test_a_scan_with_nan_vertices_says_so(head):
+    mesh, landmarks = head
+    broken = mesh.copy()
+    broken.vertices[5] = np.nan
+    with pytest.raises(ScanError, match="1 of the scan's .* vertices are not numbers"):
+        scan_to_displacement(broken, landmarks, mm_per_unit=1000.0)

@@ -74,3 +74,12 @@ def test_the_same_command_trains_on_a_facescape_format_folder(tmp_path):
 def test_a_missing_data_folder_is_reported(tmp_path, capsys):
     assert main(ARGS + ["--out", str(tmp_path / "x"), "--steps", "1", "--data", str(tmp_path / "nowhere")]) == 2
     assert "nowhere" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, message", [(["--batch", "0"], "--batch must be between 1 and 4096, not 0"),
+                                           (["--steps", "-5"], "--steps must be between 1"),
+                                           (["--lr", "nan"], "--lr must be a finite number")])
+def test_bad_training_settings_are_one_line(tmp_path, capsys, args, message):
+    assert main(["--out", str(tmp_path / "run"), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and not (tmp_path / "run").exists()
