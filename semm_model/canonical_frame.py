@@ -200,28 +200,69 @@ def signed_area(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1]))
 
 
+OCCLUSION_PAIRS = 1 << 20  # (point, triangle) candidates tested at a time: about 150 MB of temporaries
+OCCLUSION_CELL = 1.0  # grid cells this many times a triangle's median XY extent: fewer candidates per point,
+# more cells per triangle (measured fastest from 0.6 to 1.0 on a 2.6M-vertex sphere)
+
+
 def occluded(points: np.ndarray, v: np.ndarray, tris: np.ndarray, eps: float = 1e-4) -> np.ndarray:
-    """True where a ray from each point towards +Z (the viewer of a front view) hits one of `tris`."""
-    a, b, c = v[tris[:, 0]], v[tris[:, 1]], v[tris[:, 2]]
-    lo, hi = np.minimum(np.minimum(a, b), c)[:, :2], np.maximum(np.maximum(a, b), c)[:, :2]
-    cell = 2.0 * float(np.median(hi - lo))
-    org = lo.min(0)
-    i0, i1 = np.floor((lo - org) / cell).astype(np.int64), np.floor((hi - org) / cell).astype(np.int64)
-    nx = int(i1[:, 0].max()) + 2
-    span = i1 - i0 + 1
-    count = span[:, 0] * span[:, 1]
-    tid = np.repeat(np.arange(len(tris)), count)  # (cell, triangle) pairs of a uniform grid over XY
-    k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
-    key = (i0[tid, 1] + k // span[tid, 0]) * nx + i0[tid, 0] + k % span[tid, 0]
-    order = np.argsort(key, kind="stable")
-    key, tid = key[order], tid[order]
+    """True where a ray from each point towards +Z (the viewer of a front view) hits one of `tris`. A uniform
+    grid over XY pairs each point with the triangles over its cell, OCCLUSION_PAIRS at a time: memory grows
+    linearly with the mesh, 8 bytes per (cell, triangle) entry (a 5M-vertex head stays under 2 GB)."""
+    points, v = np.asarray(points, np.float64), np.asarray(v, np.float64)
+    tris = np.asarray(tris, np.int64)
+    out = np.zeros(len(points), bool)
+    if not len(points) or not len(tris):
+        return out
+    lo, hi = np.empty((len(tris), 2), np.float32), np.empty((len(tris), 2), np.float32)
+    for s in range(0, len(tris), OCCLUSION_PAIRS):
+        corners = v[tris[s:s + OCCLUSION_PAIRS], :2]
+        lo[s:s + OCCLUSION_PAIRS], hi[s:s + OCCLUSION_PAIRS] = corners.min(1), corners.max(1)
+    org = lo.min(0).astype(np.float64)
+    cell = OCCLUSION_CELL * float(np.median(hi - lo)) or float(np.max(hi - lo)) or 1.0
+    while True:  # coarser when a few huge triangles (a ground plane) would fill millions of cells
+        i0 = np.floor((lo - org) / cell).astype(np.int64)
+        span = np.floor((hi - org) / cell).astype(np.int64) - i0 + 1
+        count = span[:, 0] * span[:, 1]
+        nx = int((i0[:, 0] + span[:, 0]).max()) + 1
+        cells = nx * (int((i0[:, 1] + span[:, 1]).max()) + 1)
+        if count.sum() <= 8 * len(tris) + OCCLUSION_PAIRS and cells < 2**31:
+            break
+        cell *= 2.0
+    del lo, hi
+    # the grid as one sorted int64 array: cell << 32 | triangle, built a run of triangles at a time
+    table = np.empty(int(count.sum()), np.int64)
+    ends = np.cumsum(count)
+    step = max(1, OCCLUSION_PAIRS // 8)
+    for a in range(0, len(tris), step):
+        b = min(a + step, len(tris))
+        c = count[a:b]
+        t = np.repeat(np.arange(a, b), c)
+        k = np.arange(int(c.sum())) - np.repeat(np.cumsum(c) - c, c)
+        key = (i0[t, 1] + k // span[t, 0]) * nx + i0[t, 0] + k % span[t, 0]
+        table[ends[a] - count[a]:ends[b - 1]] = (key << 32) | t
+    del i0, span, count, ends
+    table.sort()
     pc = np.floor((points[:, :2] - org) / cell).astype(np.int64)
-    pkey = np.where((pc >= 0).all(1), pc[:, 1] * nx + pc[:, 0], -1)
-    start, stop = np.searchsorted(key, pkey, "left"), np.searchsorted(key, pkey, "right")
+    pkey = np.where((pc >= 0).all(1) & (pc[:, 0] < nx), pc[:, 1] * nx + pc[:, 0], -1)
+    start, stop = np.searchsorted(table, pkey << 32, "left"), np.searchsorted(table, (pkey + 1) << 32, "left")
     n = np.where(pkey >= 0, stop - start, 0)
+    del pc, pkey, stop
+    cum = np.cumsum(n)
+    i = 0
+    while i < len(points):  # points in runs of at most OCCLUSION_PAIRS candidates (or one point)
+        j = max(i + 1, int(np.searchsorted(cum, (cum[i - 1] if i else 0) + OCCLUSION_PAIRS, "right")))
+        out[i:j] = _hits(points[i:j], v, tris, table, start[i:j], n[i:j], eps)
+        i = j
+    return out
+
+
+def _hits(points, v, tris, table, start, n, eps) -> np.ndarray:
+    """Whether each point lies under one of its candidate triangles (`table[start:start + n]`'s low bits)."""
+    out = np.zeros(len(points), bool)
     pid = np.repeat(np.arange(len(points)), n)
-    t = tid[np.repeat(start, n) + np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)]
-    A, B, C, Q = a[t], b[t], c[t], points[pid]
+    t = table[np.repeat(start, n) + np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)] & 0xFFFFFFFF
+    A, B, C, Q = v[tris[t, 0]], v[tris[t, 1]], v[tris[t, 2]], points[pid]
     d = (B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (C[:, 0] - A[:, 0]) * (B[:, 1] - A[:, 1])
     ok = np.abs(d) > 1e-14
     d = np.where(ok, d, 1.0)
@@ -230,7 +271,6 @@ def occluded(points: np.ndarray, v: np.ndarray, tris: np.ndarray, eps: float = 1
     w0 = 1.0 - w1 - w2
     z = w0 * A[:, 2] + w1 * B[:, 2] + w2 * C[:, 2]
     hit = ok & (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (z > Q[:, 2] + eps)
-    out = np.zeros(len(points), bool)
     out[pid[hit]] = True
     return out
 

@@ -177,3 +177,20 @@ def test_a_scan_with_nan_vertices_says_so(head):
     broken.vertices[5] = np.nan
     with pytest.raises(ScanError, match="1 of the scan's .* vertices are not numbers"):
         scan_to_displacement(broken, landmarks, mm_per_unit=1000.0)
+
+
+def test_occlusion_is_exact_and_its_memory_stays_bounded():
+    import tracemalloc
+    from semm_model.canonical_frame import occluded
+    sphere = trimesh.creation.icosphere(subdivisions=6)  # 41k vertices, a closed head-sized shell
+    v = sphere.vertices * RADII
+    centres = v[sphere.faces].mean(1)
+    tracemalloc.start()
+    try:
+        hidden = occluded(centres, v, sphere.faces)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    clear = np.abs(centres[:, 2]) > 0.005  # away from the silhouette: the back is hidden, the front is not
+    assert np.array_equal(hidden[clear], centres[clear, 2] < 0)
+    assert peak < 400 * 2**20, f"{peak / 2**20:.0f} MiB"  # it took 880 MiB here, and 10 GB on a 160k head
