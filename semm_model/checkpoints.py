@@ -17,7 +17,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from .config import CONFIGS, ModelConfig
-from .detail_maps import honour_umask
+from .detail_maps import file_sha256, honour_umask
 from .errors import CheckpointError, InputError
 
 FORMAT = "semm-detail-model"
@@ -38,11 +38,12 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, torch.Tensor], con
     if path.suffix != ".safetensors":
         raise CheckpointError(f"{path}: model files are saved as .safetensors")
     path.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), **(info or {})}
     tmp = path.with_name(f".{path.name}.tmp")
     save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp),
               metadata={"format": FORMAT})
     honour_umask(tmp)
+    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), **(info or {}),
+            "weights_sha256": file_sha256(tmp)}
     os.replace(tmp, path)
     cfg_tmp = config_path(path).with_name(f".{config_path(path).name}.tmp")
     cfg_tmp.write_text(json.dumps(meta, indent=2) + "\n")
@@ -63,11 +64,8 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[ModelConfig, dict[str, tor
 
 
 def _load_safetensors(path: Path):
-
-    try:
-        state = load_file(str(path))
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise CheckpointError(f"{path}: not a readable safetensors file, truncated or corrupt ({exc})") from None
+    """Our format: the config beside the weights, whose SHA-256 (when the config records it, as every file
+    saved since it does) must match, so a flipped bit anywhere in the weights or change model is refused."""
     cfg_file = config_path(path)
     if not cfg_file.is_file():
         raise CheckpointError(f"{path}: its config {cfg_file.name} is missing; keep the .json beside the weights")
@@ -78,6 +76,13 @@ def _load_safetensors(path: Path):
         config = ModelConfig.from_dict(meta["config"])
     except (ValueError, KeyError, TypeError, AttributeError, InputError) as exc:
         raise CheckpointError(f"{cfg_file}: not a valid model config ({exc})") from None
+    if "weights_sha256" in meta and meta["weights_sha256"] != file_sha256(path):
+        raise CheckpointError(f"{path} does not match the checksum in {cfg_file.name}: the file is truncated, "
+                              "corrupt or was changed; download, copy or train it again")
+    try:
+        state = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not a readable safetensors file, truncated or corrupt ({exc})") from None
     return config, state, meta
 
 
@@ -97,6 +102,10 @@ def _load_official(path: Path):
         state = state["state_dict"]
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise CheckpointError(f"{path}: expected a flat state dict of tensors (an official SEMM checkpoint)")
+    expanded = [k for k, v in state.items() if v.untyped_storage().nbytes() < v.numel() * v.element_size()]
+    if expanded:  # a 4-byte storage viewed as 40000 x 541: copying it would allocate what it only pretends to hold
+        raise CheckpointError(f"{path}: tensors such as {expanded[0]} are views larger than their storage; "
+                              "this is no saved model (corrupt or hostile), ask for a plain state dict")
     missing = [p for p in INFERENCE_PREFIXES if not any(k.startswith(p) for k in state)]
     if missing:
         raise CheckpointError(

@@ -6,6 +6,10 @@ from dataclasses import asdict, dataclass, fields
 
 from .errors import InputError
 
+MAX_WIDTH = 4096  # channels, code sizes, mapping width, map size: far past any SEMM, short of a memory bomb
+MAX_STAGES = 16  # entries of a channel list, mapping layers
+MAX_PARAMETERS = 400_000_000  # about 1.6 GB of float32: refused before a single tensor is allocated
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -44,9 +48,35 @@ class ModelConfig:
             if not ok:
                 raise InputError(f"model config {f.name} = {value!r} is not valid: sizes are positive whole "
                                  "numbers (lists of them for the channel lists)")
+            sizes = value if isinstance(value, tuple) else (value,) if isinstance(value, int) else ()
+            if len(sizes) > MAX_STAGES or any(v > MAX_WIDTH for v in sizes) or (
+                    f.name == "mapping_layers" and value > MAX_STAGES):
+                raise InputError(f"model config {f.name} = {value!r} is too large (at most {MAX_WIDTH} wide and "
+                                 f"{MAX_STAGES} deep): a file asking for this is corrupt or hostile")
         if self.size >> (len(self.encoder_channels) - 1) < 1:
             raise InputError(f"model config: a {self.size} px map cannot go through {len(self.encoder_channels)} "
                              "encoder stages")
+
+        if self.parameters() > MAX_PARAMETERS:
+            raise InputError(f"model config: about {self.parameters() / 1e6:.0f}M parameters, more than the "
+                             f"{MAX_PARAMETERS / 1e6:.0f}M this library builds; a file asking for this is corrupt")
+
+    def parameters(self) -> int:
+        """An upper estimate of the weights the networks hold (3 x 3 convolutions, two per block; the mappings),
+        to refuse absurd sizes before allocating them."""
+        def convs(channels, c_in):
+            total = 0
+            for c in channels:
+                total, c_in = total + 2 * 9 * c_in * c + c * c, c
+            return total, c_in
+        e, c = convs(self.encoder_channels, self.image_channels)
+        e += convs(self.encoder_global_channels, c)[0] + 4 * (c + self.texture_dim) * max(self.encoder_global_channels)
+        g, c = convs(self.generator_head_channels, self.structure_channels)
+        g += convs(self.generator_up_channels, c)[0] * 2 + self.texture_dim * 4 * MAX_WIDTH
+        d = convs(self.discriminator_channels, self.image_channels)[0]
+        mapping = 2 * (self.mapping_dim * (self.structure_numel + self.num_expression + self.texture_dim + 1)
+                       + self.mapping_layers * self.mapping_dim ** 2)
+        return e + g + d + mapping
 
     @property
     def structure_size(self) -> int:

@@ -6,6 +6,7 @@ top of the face. Every reader returns float32 (256, 256) in model units and ever
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tempfile
 from pathlib import Path
@@ -165,6 +166,15 @@ def read_line_map(path: str | os.PathLike) -> np.ndarray:
     if raw.ndim == 3:
         raw = raw[..., :3].max(axis=-1)
     return check_line_map(raw > 0, str(path))
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file, read a MiB at a time (model files are checked against it when loaded)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def honour_umask(path: str | os.PathLike) -> None:

@@ -270,7 +270,8 @@ class DetailModel:
         state.update({f"{NOISE_PREFIX}{i:02d}": torch.from_numpy(n) for i, n in enumerate(self.noise_maps)})
         if self.change_model is not None:
             state.update({k: torch.from_numpy(v) for k, v in self.change_model.to_tensors().items()})
-        keep = {k: v for k, v in self.info.items() if k not in ("path", "config", "format", "format_version")}
+        keep = {k: v for k, v in self.info.items()
+                if k not in ("path", "config", "format", "format_version", "weights_sha256")}
         return save_checkpoint(path, state, self.config, {**keep, **(info or {})})
 
     def with_change_model(self, change_model: ChangeModel | None) -> "DetailModel":

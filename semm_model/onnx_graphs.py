@@ -14,21 +14,23 @@ A model's graphs live in one folder, by default `<model file stem>.onnx/` beside
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from .change_model import PREFIX as CHANGE_PREFIX
 from .config import ModelConfig
+from .detail_maps import file_sha256
 from .errors import BackendError, CheckpointError, InputError
 
 FORMAT = "semm-onnx-graphs"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: model.json holds a SHA-256 of every file it loads
+MAX_ARRAY_BYTES = 1 << 28  # arrays.npz inflates to at most 256 MiB (noise maps and change model: ~30 MB)
 OPSET = 17
 GRAPHS = {  # name -> (inputs, outputs); the generator's noise inputs are added per model
     "encoder": (["x"], ["structure", "texture"]),
@@ -43,14 +45,6 @@ def folder_for(path: str | os.PathLike) -> Path:
     """Where a model's graphs are: `path` itself when it is a folder, else `<stem>.onnx/` beside the file."""
     path = Path(path)
     return path if path.is_dir() else path.with_suffix(".onnx")
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def noise_names(count: int) -> list[str]:
@@ -114,11 +108,12 @@ def export(model, folder: str | os.PathLike | None = None) -> Path:
     if model.change_model is not None:
         arrays.update(model.change_model.to_tensors())
     np.savez(tmp / "arrays.npz", **arrays)
+    files = {f.name: file_sha256(f) for f in sorted(tmp.iterdir())}
     info = {k: v for k, v in model.info.items() if k != "path"}
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": cfg.to_dict(), "info": info,
             "source": None if source is None else Path(source).name,
             "source_sha256": None if source is None else file_sha256(source),
-            "opset": OPSET, "torch": torch.__version__}
+            "opset": OPSET, "torch": torch.__version__, "files": files}
     (tmp / "model.json").write_text(json.dumps(meta, indent=2) + "\n")
     shutil.rmtree(folder, ignore_errors=True)
     os.replace(tmp, folder)
@@ -147,9 +142,17 @@ class OnnxNetworks:
                 raise ValueError(f"format {meta.get('format')!r} version {meta.get('format_version')!r}")
             self.cfg = ModelConfig.from_dict(meta["config"])
             self.info = dict(meta["info"])
+            files = dict(meta["files"])
+            for name in [f"{g}.onnx" for g in GRAPHS] + ["arrays.npz"]:  # everything loaded is checked
+                if files.get(name) != file_sha256(folder / name):
+                    raise CheckpointError(f"{folder / name} does not match its checksum in model.json: the file is "
+                                          f"corrupt or was changed; {redo}")
+            with zipfile.ZipFile(folder / "arrays.npz") as z:
+                if sum(i.file_size for i in z.infolist()) > MAX_ARRAY_BYTES:
+                    raise ValueError(f"arrays.npz would inflate past {MAX_ARRAY_BYTES >> 20} MiB")
             with np.load(folder / "arrays.npz", allow_pickle=False) as npz:
                 arrays = {k: npz[k] for k in npz.files}
-        except (OSError, ValueError, KeyError, TypeError, AttributeError, InputError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, InputError, zipfile.BadZipFile) as exc:
             raise CheckpointError(f"{folder}: not a readable ONNX graphs folder ({exc}); {redo}") from None
         if source is not None and meta.get("source_sha256") != file_sha256(source):
             raise CheckpointError(f"the ONNX graphs in {folder} were exported from another version of {source}; "

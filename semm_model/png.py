@@ -12,6 +12,8 @@ from .errors import DetailMapError
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}  # colour type -> samples per pixel
+MAX_SIDE = 8192  # pixels: an 8K map reads; a 16k x 16k header in a 261 kB file is refused before inflating
+MAX_BYTES = 1 << 28  # the decoded rows may take at most 256 MiB
 
 
 def encode(image: np.ndarray) -> bytes:
@@ -61,12 +63,16 @@ def decode(data: bytes, name: str = "PNG") -> np.ndarray:
             raise DetailMapError(f"{name}: this PNG kind (colour type {colour}, {depth}-bit"
                                  f"{', interlaced' if interlace else ''}) is not supported; save it as a plain "
                                  "8- or 16-bit PNG")
-        raw = np.frombuffer(zlib.decompress(b"".join(idat)), np.uint8)
+        channels = CHANNELS[colour]
+        bits = depth * channels
+        stride, step = (w * bits + 7) // 8, max(1, bits // 8)
+        if not (0 < w <= MAX_SIDE and 0 < h <= MAX_SIDE) or h * (stride + 1) > MAX_BYTES:
+            raise DetailMapError(f"{name}: the image is {w} x {h} pixels; at most {MAX_SIDE} x {MAX_SIDE} "
+                                 "(and 256 MiB of pixels) is read")
+        inflate = zlib.decompressobj()  # bounded: data that inflates past the image's size is not read
+        raw = np.frombuffer(inflate.decompress(b"".join(idat), h * (stride + 1)), np.uint8)
     except (struct.error, zlib.error, ValueError) as exc:
         raise DetailMapError(f"{name}: the PNG data is corrupt ({exc})") from None
-    channels = CHANNELS[colour]
-    bits = depth * channels
-    stride, step = (w * bits + 7) // 8, max(1, bits // 8)
     if raw.size < h * (stride + 1):
         raise DetailMapError(f"{name}: the PNG data is truncated")
     rows = _unfilter(raw[:h * (stride + 1)].reshape(h, stride + 1), step, name)
@@ -93,35 +99,48 @@ def decode(data: bytes, name: str = "PNG") -> np.ndarray:
 
 def _unfilter(rows: np.ndarray, step: int, name: str) -> np.ndarray:
     """Undo the per-row PNG filters (none, sub, up, average, Paeth); `step` = bytes per pixel."""
+    kinds = rows[:, 0]
+    if kinds.max(initial=0) > 4:
+        raise DetailMapError(f"{name}: the PNG data is corrupt (unknown row filter {kinds.max()})")
+    if np.isin(kinds, (3, 4)).any():
+        return _unfilter_wavefront(rows, step)
     h, n = rows.shape[0], rows.shape[1] - 1
     out = np.zeros((h, n), np.uint8)
     prev = np.zeros(n, np.int64)
     for r in range(h):
         kind, line = rows[r, 0], rows[r, 1:].astype(np.int64)
-        if kind == 0:
-            cur = line
-        elif kind == 1:  # sub: a running sum along each byte lane
+        if kind == 1:  # sub: a running sum along each byte lane
             pad = (-n) % step
             lanes = np.concatenate([line, np.zeros(pad, np.int64)]).reshape(-1, step)
             cur = (np.cumsum(lanes, axis=0) & 255).ravel()[:n]
-        elif kind == 2:
-            cur = (line + prev) & 255
-        elif kind in (3, 4):  # average and Paeth depend on the byte to the left: one pass in plain Python
-            cur_list, up_list, vals = [0] * n, prev.tolist(), line.tolist()
-            for i in range(n):
-                left = cur_list[i - step] if i >= step else 0
-                up = up_list[i]
-                if kind == 3:
-                    pred = (left + up) >> 1
-                else:
-                    corner = up_list[i - step] if i >= step else 0
-                    p = left + up - corner
-                    pa, pb, pc = abs(p - left), abs(p - up), abs(p - corner)
-                    pred = left if pa <= pb and pa <= pc else up if pb <= pc else corner
-                cur_list[i] = (vals[i] + pred) & 255
-            cur = np.array(cur_list, np.int64)
         else:
-            raise DetailMapError(f"{name}: the PNG data is corrupt (unknown row filter {kind})")
+            cur = (line + prev) & 255 if kind == 2 else line
         out[r] = cur
         prev = cur
     return out
+
+
+def _unfilter_wavefront(rows: np.ndarray, step: int) -> np.ndarray:
+    """All five filters at once, one anti-diagonal of pixels at a time: a pixel needs only its left, upper and
+    upper-left neighbours, which lie on the two diagonals before it. Stored skewed (diagonal, row), each
+    diagonal is a slice: h + w numpy steps instead of h * w Python ones (2048 x 2048 Paeth: 2.5 s here, not 20)."""
+    h, n = rows.shape[0], rows.shape[1] - 1
+    m = -(-n // step)
+    line = np.zeros((h, m * step), np.int16)
+    line[:, :n] = rows[:, 1:]
+    r, j = np.indices((h, m))
+    skewed = np.zeros((h + m - 1, h, step), np.int16)  # [diagonal r + j, row r]
+    skewed[r + j, r] = line.reshape(h, m, step)
+    kinds = rows[:, 0, None]
+    # out[d + 2, r + 1] holds pixel (r, d - r); index 0 and 1 on either axis are the zeros off the image
+    out = np.zeros((h + m + 1, h + 1, step), np.int16)
+    for d in range(h + m - 1):
+        r0, r1 = max(0, d - m + 1), min(h - 1, d) + 1
+        left, up, corner = out[d + 1, r0 + 1:r1 + 1], out[d + 1, r0:r1], out[d, r0:r1]
+        p = left + up - corner
+        pa, pb, pc = np.abs(p - left), np.abs(p - up), np.abs(p - corner)
+        paeth = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, up, corner))
+        k = kinds[r0:r1]
+        pred = np.where(k == 4, paeth, np.where(k == 3, (left + up) >> 1, np.where(k == 2, up, (k == 1) * left)))
+        out[d + 2, r0 + 1:r1 + 1] = (skewed[d, r0:r1] + pred) & 255
+    return out[r + j + 2, r + 1].reshape(h, m * step)[:, :n].astype(np.uint8)

@@ -113,3 +113,60 @@ def test_broken_pngs_are_one_sentence():
     for bad in (b"GIF89a", data[:40], data[:-20]):
         with pytest.raises(DetailMapError):
             png.decode(bad, "map.png")
+
+
+def _png(width, height, depth, colour, raw):
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+    header = struct.pack(">IIBBBBB", width, height, depth, colour, 0, 0, 0)
+    return png.SIGNATURE + chunk(b"IHDR", header) + chunk(b"IDAT", raw) + chunk(b"IEND", b"")
+
+
+def _filtered(rows, step, kinds):
+    """PNG-filter byte rows with the given filter per row (the specification's predictors)."""
+    h, n = rows.shape
+    out, prev = np.zeros((h, n + 1), np.uint8), np.zeros(n, np.int64)
+    for r in range(h):
+        cur = rows[r].astype(np.int64)
+        left = np.concatenate([np.zeros(step, np.int64), cur[:-step]])
+        corner = np.concatenate([np.zeros(step, np.int64), prev[:-step]])
+        p = left + prev - corner
+        pa, pb, pc = np.abs(p - left), np.abs(p - prev), np.abs(p - corner)
+        paeth = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, prev, corner))
+        pred = [np.zeros(n, np.int64), left, prev, (left + prev) >> 1, paeth][kinds[r]]
+        out[r, 0], out[r, 1:] = kinds[r], (cur - pred) & 255
+        prev = cur
+    return out
+
+
+@pytest.mark.parametrize("shape", [(40, 33), (21, 17, 3), (9, 70, 4)])
+def test_every_png_row_filter_decodes_exactly(shape):
+    import zlib
+    rng = np.random.default_rng(7)
+    image = rng.integers(0, 65535, shape, dtype=np.uint16)
+    rows = image.astype(">u2").reshape(shape[0], -1).view(np.uint8)
+    step = 2 * (shape[2] if len(shape) == 3 else 1)
+    kinds = np.arange(shape[0]) % 5  # none, sub, up, average, Paeth, in turn
+    colour = {1: 0, 3: 2, 4: 6}[shape[2] if len(shape) == 3 else 1]
+    data = _png(shape[1], shape[0], 16, colour, zlib.compress(_filtered(rows, step, kinds).tobytes()))
+    assert np.array_equal(png.decode(data), image)
+
+
+def test_png_bombs_are_refused_or_read_no_further_than_the_image():
+    import tracemalloc
+    import zlib
+    with pytest.raises(png.DetailMapError, match="16384 x 16384 pixels; at most 8192"):
+        png.decode(_png(16384, 16384, 8, 0, zlib.compress(b"\0" * 1000)))
+    squeeze = zlib.compressobj(9)  # 256 x 256 grey declared, 256 MiB of zeros inside
+    block = b"\0" * (1 << 20)
+    bomb = b"".join(squeeze.compress(block) for _ in range(256)) + squeeze.flush()
+    tracemalloc.start()
+    try:
+        image = png.decode(_png(256, 256, 8, 0, bomb))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert image.shape == (256, 256) and not image.any() and peak < 8 * 2**20 + len(bomb)

@@ -1,6 +1,7 @@
 """Model files: our safetensors format round-trips, and bad or unsafe files give clear errors."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -84,7 +85,7 @@ def test_missing_empty_and_truncated_files(tmp_path, small):
     data = path.read_bytes()
     (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
     (tmp_path / "cut.json").write_text(path.with_suffix(".json").read_text())
-    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+    with pytest.raises(CheckpointError, match="checksum in cut.json: the file is truncated, corrupt"):
         DetailModel.load(tmp_path / "cut.safetensors")
     path.with_suffix(".json").unlink()
     with pytest.raises(CheckpointError, match="config m.json is missing"):
@@ -123,26 +124,35 @@ def test_keys_or_shapes_that_fit_no_architecture(tmp_path):
         DetailModel.load(tmp_path / "missing_key.pth")
 
 
+def resave(path, state):
+    """Write changed weights as a file saved so would be: its config's checksum matching them."""
+    from safetensors.torch import save_file
+    from semm_model.detail_maps import file_sha256
+    save_file(state, str(path))
+    meta = json.loads(path.with_suffix(".json").read_text())
+    path.with_suffix(".json").write_text(json.dumps({**meta, "weights_sha256": file_sha256(path)}))
+
+
 def test_weights_holding_nan_are_refused_at_load(tmp_path, small):
-    from safetensors.torch import load_file, save_file
+    from safetensors.torch import load_file
 
     path = small.save(tmp_path / "m.safetensors")
     state = load_file(str(path))
     key = next(k for k in state if k.startswith("G."))
     state[key] = state[key].clone()
     state[key].view(-1)[0] = float("nan")
-    save_file(state, str(path))
+    resave(path, state)
     with pytest.raises(CheckpointError, match="NaN"):
         DetailModel.load(path)
 
 
 def test_a_broken_change_model_is_refused_at_load(tmp_path):
-    from safetensors.torch import load_file, save_file
+    from safetensors.torch import load_file
 
     path = DetailModel.load().save(tmp_path / "m.safetensors")
     state = load_file(str(path))
     state["change.population"] = state["change.population"][:10].clone()
-    save_file(state, str(path))
+    resave(path, state)
     with pytest.raises(CheckpointError, match="population"):
         DetailModel.load(path)
 
@@ -187,3 +197,37 @@ def test_an_unknown_config_name_is_one_sentence():
         get_config("huge")
     with pytest.raises(SEMMError, match="unknown model config 'huge'"):  # what evaluate --model reports
         load_model("random:huge")
+
+
+def test_one_flipped_bit_anywhere_in_the_weights_is_refused(tmp_path):
+    import shutil
+    from semm_model.model import DEFAULT_WEIGHTS
+    from importlib import resources
+    bundled = Path(str(resources.files("semm_model") / "weights" / DEFAULT_WEIGHTS))
+    path = tmp_path / "m.safetensors"
+    shutil.copy(bundled, path)
+    shutil.copy(bundled.with_suffix(".json"), path.with_suffix(".json"))
+    data = bytearray(path.read_bytes())
+    data[-1000] ^= 0x04  # the change model's data (stored last): finite, so only the checksum can tell
+    path.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="does not match the checksum in m.json"):
+        DetailModel.load(path, backend="torch")
+
+
+@pytest.mark.parametrize("change", [{"mapping_dim": 60000}, {"encoder_channels": [4096] * 6},
+                                    {"mapping_layers": 100}])
+def test_a_config_asking_for_gigabytes_is_refused_before_allocating(tmp_path, small, change):
+    path = small.save(tmp_path / "m.safetensors")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["config"].update(change)
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="too large|more than the"):
+        DetailModel.load(path)
+
+
+def test_an_official_file_with_views_larger_than_their_storage_is_refused(tmp_path, small):
+    state = {f"{prefix}x": torch.zeros(1) for prefix in ("E.", "G.", "TExp.", "TAge.")}
+    state["TExp.mapping.layers.0.weight"] = torch.zeros(1).expand(40000, 541)  # 4 bytes pretending to be 86 MB
+    torch.save(state, tmp_path / "big.pth")
+    with pytest.raises(CheckpointError, match="views larger than their storage"):
+        DetailModel.load(tmp_path / "big.pth")

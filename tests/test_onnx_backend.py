@@ -120,7 +120,13 @@ def test_graphs_beside_the_model_file_are_found_and_stale_ones_refused(tmp_path)
         DetailModel.load(path, backend="onnx")
     export(DetailModel.load(path, backend="torch"))
     (folder / "generator.onnx").write_bytes(b"not a graph")
-    with pytest.raises(CheckpointError, match="not a readable ONNX graph"):
+    with pytest.raises(CheckpointError, match="generator.onnx does not match its checksum in model.json"):
+        DetailModel.load(path, backend="onnx")
+    export(DetailModel.load(path, backend="torch"))
+    with np.load(folder / "arrays.npz") as npz:
+        arrays = {k: npz[k] * 100 for k in npz.files}
+    np.savez(folder / "arrays.npz", **arrays)  # edited numbers, a valid file
+    with pytest.raises(CheckpointError, match="arrays.npz does not match its checksum"):
         DetailModel.load(path, backend="onnx")
     meta = json.loads((folder / "model.json").read_text())
     (folder / "model.json").write_text(json.dumps({**meta, "format_version": 99}))
