@@ -83,7 +83,8 @@ def make_semm_uv(ob: bpy.types.Object) -> list[str]:
         loops = read_array(me.loops, "vertex_index", np.int32, 1)[:, 0]
         loop_uv = fit.uv[loops].astype(np.float32).ravel()
         worst = max(fit.landmark_errors_px.values())
-        report = [f"{kind} landmarks ({len(landmarks)}): the farthest is {worst:.2f} px from its canonical place"]
+        report = [f"{kind} landmarks ({len(landmarks)}): the layout passes through each "
+                  + (f"(the farthest misses by {worst:.2f} px)" if worst >= 0.005 else "exactly")]
         if len(fit.folded):
             report.append(f"{len(fit.folded)} folded triangles in the face region: move the landmarks nearest to "
                           "them, or add landmarks between")

@@ -39,7 +39,9 @@ class SEMM_PT_rig(bpy.types.Panel):
         layout.prop(s, "age")
         layout.prop(s, "depth_mm", text="Depth (mm per unit)")
         layout.prop(s, "features", slider=True)
-        size = f"eyes {EYE_CORNERS_MM * s.units_per_mm:.4g} mesh units apart" if s.units_per_mm else "size not measured"
+        world = sum(abs(x) for x in ob.matrix_world.to_scale()) / 3  # as the viewport shows it, scale included
+        size = (f"eyes {EYE_CORNERS_MM * s.units_per_mm * world:.4g} scene units apart" if s.units_per_mm
+                else "size not measured")
         layout.label(text=f"Deep wrinkle: {0.2 * s.depth_mm:.2f} mm ({size})")
         box = layout.box()
         box.prop(s, "identity_source")

@@ -372,10 +372,22 @@ def read_landmark_file(path) -> dict[str, int] | dict[str, np.ndarray]:
                 raise LandmarkError(f"{path}: {len(rows)} vertex ids; a bare list must hold the 68 iBUG landmarks")
             return {str(i): int(r[0]) for i, r in enumerate(rows)
                     if not np.isnan(LANDMARKS_UV[i]).any() and str(i) not in INNER_LIPS}
-        if all(len(r) == 2 for r in rows):
-            return {r[0]: int(r[1]) for r in rows}
-        if all(len(r) == 4 for r in rows):
-            return {r[0]: np.array([float(x) for x in r[1:]]) for r in rows}
+        if all(len(r) in (2, 4) for r in rows) and len({len(r) for r in rows}) == 1:
+            names = [r[0] for r in rows]
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise LandmarkError(f"{path}: landmarks {twice} are given more than once; keep one line each")
+            if len(rows[0]) == 2:
+                marks = {r[0]: int(r[1]) for r in rows}
+                negative = sorted(k for k, i in marks.items() if i < 0)
+                if negative:
+                    raise LandmarkError(f"{path}: landmarks {negative} name negative vertex ids")
+                return marks
+            points = {r[0]: np.array([float(x) for x in r[1:]]) for r in rows}
+            broken = sorted(k for k, p in points.items() if not np.isfinite(p).all())
+            if broken:
+                raise LandmarkError(f"{path}: landmarks {broken} are not numbers (NaN or infinite)")
+            return points
     except ValueError as exc:
         raise LandmarkError(f"{path}: {exc}") from None
     raise LandmarkError(f"{path}: each line must be `NAME VERTEX_ID` or `NAME X Y Z` (the same on every line)")

@@ -153,19 +153,37 @@ def unpack_lines(text: str) -> np.ndarray:
     return np.unpackbits(bits).astype(bool).reshape(MAP_SIZE, MAP_SIZE)
 
 
+MIN_LINE_IMAGE = 32  # pixels a side: a smaller image cannot carry a face's lines
+
+
 def lines_from_gray(gray: np.ndarray) -> np.ndarray:
     """A painted line-map image (H x W grey or RGB(A), any range; white lines on black) -> bool line map.
 
-    Any image size is resampled to 256 x 256; lines are the pixels brighter than half the image's range.
-    Brush strokes thicker than 2 px are thinned to centrelines (a thick brush means the same as a thin one);
-    thin lines stay as they are, so an exported line map comes back unchanged.
+    Any square image of at least MIN_LINE_IMAGE px is resampled to 256 x 256; lines are the pixels brighter
+    than half the image's range, brightness counted through the alpha channel where there is one (lines
+    painted on a transparent image, or in its alpha alone, count). Brush strokes thicker than 2 px are thinned
+    to centrelines (a thick brush means the same as a thin one); thin lines stay as they are, so an exported
+    line map comes back unchanged.
     """
 
     g = np.asarray(gray, np.float64)
-    if g.ndim == 3:
+    if g.ndim == 3 and g.shape[2] in (2, 4):  # grey or colour with alpha: what shows over black
+        alpha = g[..., -1]
+        colour = g[..., :3].mean(axis=2) if g.shape[2] == 4 else g[..., 0]
+        if np.ptp(colour) < 1e-6 and colour.max() <= 0:  # black paint on a transparent image: alpha alone
+            colour = np.ones_like(colour)
+        g = colour * (alpha / alpha.max() if alpha.max() > 0 else alpha)
+    elif g.ndim == 3:
         g = g[..., :3].mean(axis=2) if g.shape[2] >= 3 else g[..., 0]
     if g.ndim != 2 or g.size == 0:
         raise DetailMapError(f"a line-map image must be a 2-D grey or colour image, not shape {np.shape(gray)}")
+    h, w = g.shape
+    if min(h, w) < MIN_LINE_IMAGE or abs(h - w) > 0.01 * max(h, w):
+        raise DetailMapError(f"the line-map image is {w} x {h} pixels; paint the lines on a square image of at "
+                             f"least {MIN_LINE_IMAGE} x {MIN_LINE_IMAGE} (the map is {MAP_SIZE} x {MAP_SIZE}) laid "
+                             "out in the canonical frame, such as one Export Line Map wrote")
+    if not np.isfinite(g).all():
+        raise DetailMapError("the line-map image holds NaN or infinite pixels")
     if g.shape != (MAP_SIZE, MAP_SIZE):
         g = resize_area(g, MAP_SIZE) if min(g.shape) >= MAP_SIZE else resize_linear(g, MAP_SIZE)
     lo, hi = float(g.min()), float(g.max())

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .canonical_frame import (EYE_CORNERS_MM, LandmarkError, face_region, fit_canonical_uv, read_landmark_file,
-                              require_landmarks)
+from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, LandmarkError, face_region, fit_canonical_uv,
+                              read_landmark_file, require_landmarks)
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_map
 from .errors import SEMMError
 from .numbers import argument, checked
@@ -75,28 +75,45 @@ def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
     point far off the scan (landmarks in other units or another frame) is refused rather than snapped."""
     require_landmarks(landmarks, LANDMARK_FILE_HELP)
     out, tree = {}, None
-    size = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+    used = np.unique(mesh.faces)  # points snap to the surface, not to loose vertices no face uses
+    size = float(np.linalg.norm(np.ptp(mesh.vertices[used], axis=0)))
     for name, value in landmarks.items():
         if np.ndim(value) == 0:
             if not 0 <= int(value) < len(mesh.vertices):
                 raise LandmarkError(f"landmark {name}: vertex {value} is not in the scan ({len(mesh.vertices)})")
             out[name] = int(value)
         else:
-            tree = tree or spatial.cKDTree(mesh.vertices)
-            distance, out[name] = tree.query(np.asarray(value, np.float64))
+            tree = tree or spatial.cKDTree(mesh.vertices[used])
+            distance, nearest = tree.query(np.asarray(value, np.float64))
+            out[name] = used[nearest]
             if distance > SNAP_TOLERANCE * size:
                 raise LandmarkError(f"landmark {name} is {distance:.4g} units from the nearest point of the scan, "
                                     f"which is {size:.4g} units across: give the landmarks in the scan's own units "
                                     "and frame (or as vertex ids)")
             out[name] = int(out[name])
+    points = np.array([v for v in landmarks.values() if np.ndim(v)], np.float64).reshape(-1, 3)
+    if len(points) >= 2 and np.linalg.norm(np.ptp(points, axis=0)) < 0.02 * size:
+        raise LandmarkError(f"the landmarks span {np.linalg.norm(np.ptp(points, axis=0)):.4g} units, the scan "
+                            f"{size:.4g}: give the landmarks in the scan's own units (or as vertex ids)")
+    shared = {}
+    for name in REQUIRED_LANDMARKS:
+        shared.setdefault(out[name], []).append(name)
+    twice = [names for names in shared.values() if len(names) > 1]
+    if twice:
+        raise LandmarkError(f"landmarks {' and '.join(twice[0])} land on the same vertex {out[twice[0][0]]}; "
+                            "give each its own point (are the landmarks in the scan's units and frame?)")
     return out
 
 
 def detail_offsets(mesh, iterations: int = SMOOTHING_ITERATIONS) -> np.ndarray:
-    """Per-vertex signed offset (scan units) from the Taubin-smoothed surface along its normal: + outwards."""
-    smooth = trimesh.Trimesh(mesh.vertices.copy(), mesh.faces.copy(), process=False)
+    """Per-vertex signed offset (scan units) from the Taubin-smoothed surface along its normal: + outwards;
+    0 for vertices no face uses (a scan may carry loose points; vertex ids stay the file's)."""
+    used, faces = np.unique(mesh.faces, return_inverse=True)
+    smooth = trimesh.Trimesh(mesh.vertices[used], faces.reshape(-1, 3), process=False)
     trimesh.smoothing.filter_taubin(smooth, lamb=0.5, nu=0.53, iterations=iterations)
-    return ((mesh.vertices - smooth.vertices) * smooth.vertex_normals).sum(axis=1)
+    offsets = np.zeros(len(mesh.vertices))
+    offsets[used] = ((mesh.vertices[used] - smooth.vertices) * smooth.vertex_normals).sum(axis=1)
+    return offsets
 
 
 def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.ndarray,

@@ -101,7 +101,7 @@ def test_bad_scans_and_landmarks_give_clear_errors(head, tmp_path):
     with pytest.raises(LandmarkError, match="missing landmarks: .*chin"):
         scan_to_displacement(mesh, {k: p for k, p in landmarks.items() if k != "8"})
     line = {k: np.array([0.001 * i, 0.0, RADII[2]]) for i, k in enumerate(REQUIRED_LANDMARKS)}  # on the skin
-    with pytest.raises(LandmarkError, match="collinear|coincide"):
+    with pytest.raises(LandmarkError, match="collinear|coincide|land on the same vertex"):
         scan_to_displacement(mesh, line)
     back = {k: p * [1, 1, -1] for k, p in landmarks.items()}  # the landmarks on the back of the head
     with pytest.raises((LandmarkError, ScanError), match="look wrong|nose tip|covers only"):
@@ -194,3 +194,20 @@ def test_occlusion_is_exact_and_its_memory_stays_bounded():
     clear = np.abs(centres[:, 2]) > 0.005  # away from the silhouette: the back is hidden, the front is not
     assert np.array_equal(hidden[clear], centres[clear, 2] < 0)
     assert peak < 400 * 2**20, f"{peak / 2**20:.0f} MiB"  # it took 880 MiB here, and 10 GB on a 160k head
+
+
+def test_loose_vertices_landmarks_in_other_units_and_duplicate_names(head, tmp_path):
+    from semm_model.canonical_frame import read_landmark_file
+    mesh, landmarks = head
+    loose = trimesh.Trimesh(np.vstack([mesh.vertices, [[5.0, 5.0, 5.0]]]), mesh.faces, process=False)
+    assert np.array_equal(scan_to_displacement(loose, landmarks, mm_per_unit=1000.0),
+                          scan_to_displacement(mesh, landmarks, mm_per_unit=1000.0))  # the loose point is ignored
+    tiny = {k: p / 1000 + mesh.vertices[0] for k, p in landmarks.items()}  # millimetres read as metres
+    with pytest.raises(LandmarkError, match="in the scan's own units"):
+        scan_to_displacement(mesh, tiny, mm_per_unit=1000.0)
+    (tmp_path / "twice.txt").write_text("36 1 2 3\n45 1 2 4\n36 1 2 5\n")
+    with pytest.raises(LandmarkError, match=r"\['36'\] are given more than once"):
+        read_landmark_file(tmp_path / "twice.txt")
+    (tmp_path / "nan.txt").write_text("36 1 2 3\n45 nan 2 4\n")
+    with pytest.raises(LandmarkError, match=r"\['45'\] are not numbers"):
+        read_landmark_file(tmp_path / "nan.txt")

@@ -104,3 +104,16 @@ def test_a_painted_image_becomes_centrelines_at_any_size_and_in_colour():
     assert not lines_from_gray(np.zeros((256, 256))).any()
     with pytest.raises(DetailMapError, match="2-D"):
         lines_from_gray(np.zeros(10))
+
+
+def test_lines_painted_in_the_alpha_channel_count_and_tiny_or_odd_images_are_refused():
+    from semm_model.errors import DetailMapError
+    rgba = np.zeros((512, 512, 4), np.uint8)
+    rgba[200:204, 100:400, 3] = 255  # black paint on a transparent image: only the alpha shows the stroke
+    lines = lines_from_gray(rgba)
+    assert lines[100:102, 60:190].any(axis=0).mean() > 0.9 and lines.sum() < 600
+    rgba[..., :3] = 255  # white paint, the stroke in the alpha alone
+    assert np.array_equal(lines_from_gray(rgba), lines)
+    for shape in [(1, 1), (16, 16), (256, 128)]:
+        with pytest.raises(DetailMapError, match="paint the lines on a square image"):
+            lines_from_gray(np.zeros(shape))

@@ -1,0 +1,132 @@
+"""Property-based tests of the parsers users feed files to: capture streams, landmark files, stored codes,
+PNG and EXR maps, model configs. Whatever the bytes, each either parses or raises its one `SEMMError`
+(a sentence), never another exception, and what it returns is finite."""
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from semm_model import png
+from semm_model.canonical_frame import LandmarkError, read_landmark_file
+from semm_model.capture import read_faceshift, read_live_link_csv
+from semm_model.config import ModelConfig
+from semm_model.detail_maps import read_exr, write_exr
+from semm_model.errors import SEMMError
+from semm_model.model import DetailCode
+
+FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+NUMBERS = st.sampled_from(["0", "1", "-1", "0.5", "nan", "inf", "-inf", "1e30", "", "x", "00:00:00:00",
+                           "23:59:59:59.9", "99999999:00:00:00", "12:00:00:75", "-1:00:00:00"])
+
+
+def mutations(seed: bytes):
+    """Bytes near a valid file: flipped bytes, cut short, or grown."""
+    return st.tuples(st.lists(st.tuples(st.integers(0, len(seed) - 1), st.integers(0, 255)), max_size=8),
+                     st.integers(0, len(seed)), st.binary(max_size=64)).map(
+        lambda m: _mutate(seed, *m))
+
+
+def _mutate(seed, flips, cut, tail):
+    data = bytearray(seed)
+    for at, value in flips:
+        data[at] = value
+    return bytes(data[:cut]) + tail if cut < len(seed) // 2 else bytes(data) + tail[:8]
+
+
+@FUZZ
+@given(st.lists(st.lists(NUMBERS, min_size=1, max_size=60), max_size=12), st.booleans())
+def test_capture_streams_parse_or_say_why(rows, live_link):
+    if live_link:
+        text = "Timecode,BlendShapeCount,JawOpen,EyeBlinkLeft,mouthSmileLeft\n" + "\n".join(",".join(r) for r in rows)
+        parse = lambda: read_live_link_csv(text, 60.0)  # noqa: E731
+    else:
+        text = "\n".join("FS 1 C 51 " + " ".join(r) for r in rows)
+        parse = lambda: read_faceshift(text)  # noqa: E731
+    try:
+        capture = parse()
+    except SEMMError:
+        return
+    assert np.isfinite(capture.expressions).all()
+    if len(capture.expressions):
+        try:
+            assert np.isfinite(capture.frames(1, 24.0)).all()
+        except SEMMError:
+            pass
+
+
+@FUZZ
+@given(st.lists(st.lists(st.one_of(NUMBERS, st.sampled_from(["36", "45", "30", "#", "8"])), max_size=5),
+                max_size=12))
+def test_landmark_files_parse_or_say_why(tmp_path_factory, rows):
+    path = tmp_path_factory.mktemp("marks") / "marks.txt"
+    path.write_text("\n".join(" ".join(r) for r in rows))
+    try:
+        marks = read_landmark_file(path)
+    except LandmarkError:
+        return
+    for value in marks.values():
+        assert np.isfinite(np.asarray(value, np.float64)).all() and (np.ndim(value) or value >= 0)
+
+
+def _valid_code() -> bytes:
+    rng = np.random.default_rng(0)
+    d = rng.normal(0, 0.05, (256, 256)).astype(np.float32)
+    return DetailCode(np.zeros((8, 8, 8), np.float32), np.zeros(64, np.float32), d, d < -0.1, 40.0).to_bytes()
+
+
+@FUZZ
+@given(st.one_of(mutations(_valid_code()), st.binary(max_size=200)))
+def test_stored_codes_parse_or_say_why(data):
+    try:
+        code = DetailCode.from_bytes(data)
+    except SEMMError:
+        return
+    assert np.isfinite(code.structure).all() and 0 <= code.age <= 120
+    assert code.displacement is None or np.isfinite(code.displacement).all()
+
+
+_PNG = png.encode(np.arange(40 * 24, dtype=np.uint16).reshape(40, 24) * 37)
+
+
+@FUZZ
+@given(st.one_of(mutations(_PNG), st.binary(max_size=300).map(lambda b: png.SIGNATURE + b)))
+def test_png_files_decode_or_say_why(data):
+    try:
+        image = png.decode(data)
+    except SEMMError:
+        return
+    assert image.ndim in (2, 3) and image.dtype in (np.uint8, np.uint16)
+
+
+@pytest.fixture(scope="module")
+def exr_bytes(tmp_path_factory):
+    path = tmp_path_factory.mktemp("exr") / "map.exr"
+    write_exr(path, np.random.default_rng(1).normal(0, 0.05, (256, 256)).astype(np.float32))
+    return path.read_bytes()
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_exr_maps_read_or_say_why(tmp_path_factory, exr_bytes, data):
+    path = tmp_path_factory.mktemp("bad") / "map.exr"
+    path.write_bytes(data.draw(mutations(exr_bytes)))
+    try:
+        d = read_exr(path)
+    except SEMMError:
+        return
+    assert d.shape == (256, 256) and np.isfinite(d).all()
+
+
+SIZES = st.one_of(st.integers(-3, 70000), st.floats(allow_nan=True), st.booleans(), st.text(max_size=3),
+                  st.none(), st.lists(st.integers(-1, 70000), max_size=20))
+
+
+@FUZZ
+@given(st.dictionaries(st.sampled_from([f.name for f in ModelConfig.__dataclass_fields__.values()] + ["bogus"]),
+                       SIZES, max_size=6))
+def test_model_configs_build_or_say_why(fields):
+    try:
+        config = ModelConfig.from_dict(fields)
+    except SEMMError:
+        return
+    assert config.parameters() <= 400_000_000
