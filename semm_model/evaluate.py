@@ -392,13 +392,14 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
         person = P.sample_identity(np.random.default_rng(PROCEDURAL_SEED + i))
         neutral, lines = P.render(person, zero, age, features=0.0)
         code = model.encode(neutral, lines=lines | P.lifetime_lines(person, age), age=age)  # as a generated face
+        rest = {key: m.frame(code, zero, age, features=0.0) for key, m in variants.items()}
         for name, e in KEY_EXPRESSIONS.items():
             if name == NEUTRAL:
                 continue
             target = P.render(person, e, age, features=0.0)[0]
             for key, m in variants.items():
-                scores[key].append(change_correlation(m.frame(code, e, age, features=0.0),
-                                                      m.frame(code, zero, age, features=0.0), target, neutral))
+                scores[key].append(change_correlation(m.frame(code, e, age, features=0.0), rest[key], target,
+                                                      neutral))
     return {k: float(np.mean(v)) for k, v in scores.items()}
 
 

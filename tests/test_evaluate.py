@@ -153,6 +153,7 @@ def test_cli_end_to_end_synthetic(tmp_path, capsys):
 def test_cli_on_shared_sample_quick(tmp_path, capsys):
     data, weights = _need(SHARED_DATA / "facescape_sample"), _need(SHARED_DATA / "lpips" / "lpips_alex_v0.1.npz")
     code, out, err = _run(["--data", str(data), "--ids", "122", "--model", "random:small", "--quick",
+                           "--procedural", "0",  # the synthetic end-to-end test covers it, on a tiny model
                            "--lpips-weights", str(weights), "--json", str(tmp_path / "r.json")], capsys)
     assert code == 0, err
     result = json.loads((tmp_path / "r.json").read_text())
