@@ -154,6 +154,17 @@ def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.nd
     return out.reshape(size, size), covered.reshape(size, size)
 
 
+def face_patch(covered: np.ndarray) -> np.ndarray:
+    """The face alone: the largest connected patch of what the scan covers, its holes (eyes, mouth) kept.
+    Ears and the neck land beside it as patches of their own, cut off by the edge-on side of the head and
+    the underside of the chin (GRAZING)."""
+    labels, count = ndimage.label(covered)
+    if count <= 1:
+        return covered
+    largest = 1 + int(np.argmax(np.bincount(labels.ravel())[1:]))
+    return labels == largest
+
+
 def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None,
                          smoothing: int = SMOOTHING_ITERATIONS) -> np.ndarray:
     """A scan (path or trimesh) and its landmarks -> float32 (256, 256) displacement in model units."""
@@ -174,7 +185,7 @@ def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None
     normal = np.cross(fit.local[tris[:, 1]] - fit.local[tris[:, 0]], fit.local[tris[:, 2]] - fit.local[tris[:, 0]])
     facing = normal[:, 2] > GRAZING * np.linalg.norm(normal, axis=1)
     value, covered = rasterise(fit.uv, offsets, fit.local[:, 2], tris[facing])
-    covered &= face_region()
+    covered = face_patch(covered & face_region())
     if covered.sum() < 0.2 * MAP_SIZE ** 2:
         raise ScanError(f"the scan covers only {covered.mean():.0%} of the canonical frame; check the landmarks "
                         "(is the face found?) and that the scan includes the front of the face")

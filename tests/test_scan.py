@@ -211,3 +211,31 @@ def test_loose_vertices_landmarks_in_other_units_and_duplicate_names(head, tmp_p
     (tmp_path / "nan.txt").write_text("36 1 2 3\n45 nan 2 4\n")
     with pytest.raises(LandmarkError, match=r"\['45'\] are not numbers"):
         read_landmark_file(tmp_path / "nan.txt")
+
+
+def test_ears_and_neck_stay_out_of_the_identity_map():
+    """A head narrower than the frame, as an adult's is, with ears at its sides and a neck below its chin: in
+    a front view each lands beside the face as a patch of its own, and none of it may reach the map."""
+    span, radii = 0.214, np.array([0.075, 0.09, 0.095])  # the frame is 214 mm across an adult face
+
+    def front(u, v):
+        x, y = (np.asarray(u) - 0.5) * span, (np.asarray(v) - 0.5) * span
+        return np.stack([x, y, radii[2] * np.sqrt(np.clip(1 - (x / radii[0]) ** 2 - (y / radii[1]) ** 2, 0, None))],
+                        -1)
+
+    head = trimesh.creation.icosphere(subdivisions=6)
+    head.vertices *= radii
+    ears = []
+    for side in (-1, 1):
+        ear = trimesh.creation.icosphere(subdivisions=4)
+        ear.vertices = ear.vertices * [0.012, 0.03, 0.02] + [side * 0.08, 0.01, -0.005]
+        ears.append(ear)
+    neck = trimesh.creation.cylinder(radius=0.05, height=0.14, sections=128).subdivide().subdivide()
+    neck.vertices += [0, -0.14, 0.0]
+    marks = {k: front(*canonical_uv(k)) for k in list(REQUIRED_LANDMARKS) + ["21", "22", "27", "33", "51", "57"]}
+    alone = scan_to_displacement(head, marks, mm_per_unit=1000.0) != 0
+    full = scan_to_displacement(trimesh.util.concatenate([head, *ears, neck]), marks, mm_per_unit=1000.0) != 0
+    extra = full & ~alone
+    assert extra[:, :128].mean() <= 0.005 and extra[:, 128:].mean() <= 0.005  # the ears, left and right
+    assert extra[200:].mean() <= 0.005  # the neck, below the chin
+    assert (full & alone).sum() >= 0.95 * alone.sum()  # the face itself is all there
