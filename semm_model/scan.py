@@ -14,6 +14,7 @@ the scan once. Landmarks are `NAME X Y Z` points (snapped to the nearest vertex)
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -22,6 +23,7 @@ import numpy as np
 from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, LandmarkError, face_region, fit_canonical_uv,
                               read_landmark_file, require_landmarks)
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_map
+from . import gltf_mesh
 from .errors import SEMMError
 from .numbers import argument, checked
 from .high_pass import high_pass
@@ -32,8 +34,7 @@ MAX_SMOOTHING = 1000
 MM_PER_UNIT_LIMITS = (1e-6, 1e7)  # nanometre to 10-kilometre units: anything else is a typo
 GRAZING = 0.25  # surfaces seen more edge-on than this cosine (ears, the sides of the neck) smear into streaks
 SNAP_TOLERANCE = 0.05  # a landmark point farther from the scan than this share of its size is in other units
-COMPRESSIONS = {"EXT_meshopt_compression": "meshopt", "KHR_draco_mesh_compression": "Draco",
-                "KHR_mesh_quantization": "quantised"}  # glTF extensions the reader (trimesh) cannot decode
+DRACO = "KHR_draco_mesh_compression"  # the one glTF mesh compression no reader here decodes
 LANDMARK_FILE_HELP = "add them to the landmark file, one `NAME X Y Z` or `NAME VERTEX_ID` line each"
 
 
@@ -47,10 +48,21 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
     if not path.is_file():
         raise ScanError(f"scan not found: {path}")
     if path.suffix.lower() in (".glb", ".gltf"):
-        used = [name for ext, name in COMPRESSIONS.items() if ext.encode() in _gltf_json(path)]
-        if used:
-            raise ScanError(f"{path.name} uses {' and '.join(used)} mesh compression, which the scan reader cannot "
-                            "decode; export it again without compression (or as OBJ or PLY)")
+        text = _gltf_json(path)
+        if DRACO.encode() in text:
+            raise ScanError(f"{path.name} uses Draco mesh compression, which the scan reader cannot decode; "
+                            "import it in Blender (its glTF importer decodes Draco) and export the head as OBJ or PLY")
+        try:
+            special = gltf_mesh.needs_this_reader(json.loads(text))
+        except ValueError:
+            special = False  # trimesh names what is wrong with the file
+        if special and path.suffix.lower() == ".glb":
+            try:
+                return trimesh.Trimesh(*gltf_mesh.triangles(path), process=False)  # meshopt or quantised
+            except gltf_mesh.GltfError as exc:
+                raise ScanError(str(exc)) from None
+        if special:
+            raise ScanError(f"{path.name} is a compressed or quantised .gltf; the scan reads those as .glb files")
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except SEMMError:

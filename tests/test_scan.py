@@ -121,23 +121,75 @@ def test_landmark_mistakes_are_named(head):
         scan_to_displacement(mesh, millimetres)
 
 
-def test_a_compressed_glb_says_so(head, tmp_path):
+def write_glb(path, doc: dict, binary: bytes) -> None:
+    """A glTF binary from its JSON and its one binary chunk."""
     import json
     import struct
-    mesh, _ = head
-    glb = tmp_path / "meshopt.glb"
-    mesh.export(glb)
-    data = glb.read_bytes()  # re-pack the file's JSON chunk with the extension a meshopt export declares
-    n = struct.unpack("<I", data[12:16])[0]
-    doc = json.loads(data[20:20 + n])
-    doc["extensionsUsed"] = doc["extensionsRequired"] = ["EXT_meshopt_compression"]
     text = json.dumps(doc).encode()
     text += b" " * (-len(text) % 4)
-    rest = data[20 + n:]
-    glb.write_bytes(b"glTF" + struct.pack("<II", 2, 12 + 8 + len(text) + len(rest))
-                    + struct.pack("<I", len(text)) + b"JSON" + text + rest)
-    with pytest.raises(ScanError, match="uses meshopt mesh compression, which the scan reader cannot decode"):
-        scan_to_displacement(glb, {})
+    binary += b"\0" * (-len(binary) % 4)
+    path.write_bytes(b"glTF" + struct.pack("<II", 2, 28 + len(text) + len(binary))
+                     + struct.pack("<I", len(text)) + b"JSON" + text + struct.pack("<I", len(binary)) + b"BIN\0"
+                     + binary)
+
+
+def test_a_meshopt_compressed_quantised_glb_reads_as_the_mesh_it_holds(head, tmp_path):
+    """As gltfpack writes a head: positions as normalised int16 with the scale and offset in the node,
+    vertex and index data meshopt-compressed, a fallback buffer with no data, a texture no one can read."""
+    meshopt = pytest.importorskip("meshopt")
+    mesh, landmarks = head
+    lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+    scale = (hi - lo).max() / 2
+    centre = (hi + lo) / 2
+    q = np.zeros((len(mesh.vertices), 4), np.int16)  # xyz and a pad: meshopt rows are multiples of 4 bytes
+    q[:, :3] = np.round((mesh.vertices - centre) / scale * 32767)
+    faces = mesh.faces.astype(np.uint32)
+    vertices_data = meshopt.encode_gltf_buffer(q, "ATTRIBUTES")
+    index_data = meshopt.encode_gltf_buffer(faces.ravel(), "TRIANGLES")
+    binary = vertices_data + b"\0" * (-len(vertices_data) % 4) + index_data
+    ext = "EXT_meshopt_compression"
+    doc = {
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "scale": [scale] * 3, "translation": centre.tolist()}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0}]}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}],
+        "textures": [{"extensions": {"KHR_texture_basisu": {"source": 0}}}], "images": [{"uri": "missing.ktx2"}],
+        "accessors": [{"bufferView": 0, "componentType": 5122, "normalized": True, "count": len(q), "type": "VEC3"},
+                      {"bufferView": 1, "componentType": 5125, "count": faces.size, "type": "SCALAR"}],
+        "bufferViews": [
+            {"buffer": 1, "byteLength": q.nbytes, "byteStride": 8, "extensions": {ext: {
+                "buffer": 0, "byteOffset": 0, "byteLength": len(vertices_data), "byteStride": 8,
+                "count": len(q), "mode": "ATTRIBUTES"}}},
+            {"buffer": 1, "byteLength": faces.nbytes, "extensions": {ext: {
+                "buffer": 0, "byteOffset": len(vertices_data) + (-len(vertices_data) % 4),
+                "byteLength": len(index_data), "byteStride": 4, "count": faces.size, "mode": "TRIANGLES"}}}],
+        "buffers": [{"byteLength": len(binary) + (-len(binary) % 4)},
+                    {"byteLength": q.nbytes + faces.nbytes, "extensions": {ext: {"fallback": True}}}],
+        "extensionsUsed": [ext, "KHR_mesh_quantization", "KHR_texture_basisu"],
+        "extensionsRequired": [ext, "KHR_mesh_quantization", "KHR_texture_basisu"]}
+    glb = tmp_path / "head.glb"
+    write_glb(glb, doc, binary)
+    from semm_model.scan import load_scan
+    read = load_scan(glb)
+    def rotated(f):  # the index codec may start a triangle at another corner (its winding kept)
+        first = np.argmin(f, axis=1)[:, None]
+        return np.take_along_axis(f, (first + np.arange(3)) % 3, axis=1)
+    assert np.array_equal(rotated(read.faces), rotated(mesh.faces))
+    assert np.abs(read.vertices - mesh.vertices).max() < 2 * scale / 32767  # one quantisation step
+    ids = {k: int(np.argmin(np.linalg.norm(mesh.vertices - p, axis=1))) for k, p in landmarks.items()}
+    assert np.corrcoef(scan_to_displacement(glb, ids, mm_per_unit=1000.0).ravel(),
+                       scan_to_displacement(mesh, ids, mm_per_unit=1000.0).ravel())[0, 1] > 0.99
+    from semm_model.gltf_mesh import main as decompress
+    assert decompress([str(glb), str(tmp_path / "plain.glb")]) == 0  # the README's command for the face import
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(tmp_path / "plain.glb"))
+    imported = [ob for ob in bpy.context.scene.objects if ob.type == "MESH"]
+    assert len(imported) == 1 and len(imported[0].data.polygons) == len(mesh.faces)
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
+    write_glb(tmp_path / "draco.glb", doc, binary)
+    with pytest.raises(ScanError, match="uses Draco mesh compression.*import it in Blender"):
+        scan_to_displacement(tmp_path / "draco.glb", {})
 
 
 def test_only_the_face_region_is_kept_and_edge_on_surfaces_leave_no_streaks(head):
