@@ -7,6 +7,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        StringProperty)
 
 from semm_model.detail_maps import MM_PER_MODEL_UNIT
+from semm_model.errors import SEMMError
 
 from . import rig
 
@@ -16,7 +17,10 @@ def strength(s: "SEMMSettings") -> float:
 
 
 def _depth_changed(s, context) -> None:
-    rig.apply_strength(s.id_data)
+    try:
+        rig.apply_strength(s.id_data)
+    except SEMMError as exc:  # a NaN set by a script: said on the panel, not as a traceback
+        s.last_error = str(exc)
 
 
 def _features_changed(s, context) -> None:
@@ -52,7 +56,8 @@ class SEMMSettings(bpy.types.PropertyGroup):
     identity_source: EnumProperty(name="Identity", default="GENERATED", items=[
         ("GENERATED", "Generated", "A procedural identity from an age and a seed"),
         ("FILE", "Map file", "A displacement map in the canonical frame (16-bit PNG or EXR)")])
-    identity_file: StringProperty(name="Map file", subtype="FILE_PATH")
+    identity_file: StringProperty(name="Map file", subtype="FILE_PATH",
+                                  options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     identity_seed: IntProperty(name="Seed", default=0, min=0)
     identity_age: FloatProperty(name="Identity age", default=30.0, min=16.0, max=90.0,
                                 description="Age of the generated identity when it is encoded")

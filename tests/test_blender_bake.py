@@ -173,6 +173,10 @@ def test_bake_to_the_meshs_own_uv_layout(animated_face, tmp_path):
     assert ob.data.uv_layers.active.name == "SEMM" and not any("UV bake" in n.name for n in nt.nodes)
     with pytest.raises(RuntimeError, match="no UV map 'Missing'"):
         bpy.ops.semm.bake_to_uv(uv_map="Missing", directory=str(tmp_path))
+    from semm_blender.bake_uv import bake_to_uv
+    from semm_model.errors import InputError
+    with pytest.raises(InputError, match="UV bake size must be between 16 and 4096, not 8192"):
+        bake_to_uv(ob, "Own", str(tmp_path), [1], size=8192)  # 8192 crashed Blender's bake
 
 
 def test_bake_to_uv_reads_a_baked_sequence_frame_by_frame(animated_face, tmp_path):
@@ -286,4 +290,10 @@ def test_command_line_bake_refuses_an_empty_out_and_absurd_ranges(animated_face,
         run(["bake", str(path), "--out", str(tmp_path / "o"), "--end", "2000000000"])
     assert stop.value.code == 2
     assert "--end: frame must be between -1048574 and 1048574, not 2000000000" in capsys.readouterr().err
+    for argv, message in ((["demo", "--size", "0"], "--size must be between 16 and 4096, not 0"),
+                          (["import-capture", "f.blend", "t.csv", "--out", "o.blend", "--gain", "nan"],
+                           "--gain must be a finite number, not nan")):
+        with pytest.raises(SystemExit):
+            run(argv)
+        assert message in capsys.readouterr().err
     assert not list(work.iterdir()) and not (tmp_path / "o").exists()

@@ -233,3 +233,19 @@ def test_a_linked_rig_is_refused_with_what_to_do(tmp_path):
         with pytest.raises(RuntimeError, match="is linked from .*make it local first"):
             op(**kwargs)
     assert linked.semm.identity_code == code and not (tmp_path / "b").exists()
+
+
+def test_blend_relative_paths_in_a_file_never_saved_are_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # `//` must not quietly mean the working folder
+    (tmp_path / "take.csv").write_text("Timecode,BlendShapeCount,JawOpen\n00:00:00:00,1,0.5\n")
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    with pytest.raises(RuntimeError, match="//take.csv is relative to the .blend, which is not saved yet"):
+        bpy.ops.semm.import_capture(filepath="//take.csv")
+    ob.semm.identity_source, ob.semm.identity_file = "FILE", "//scan.png"
+    with pytest.raises(RuntimeError, match="not saved yet"):
+        bpy.ops.semm.update(reencode=True)
+    ob.semm.depth_mm = float("nan")  # a script's NaN: the panel says so, no traceback, the material keeps its value
+    assert "Depth is nan" in ob.semm.last_error
+    node = ob.data.materials[0].node_tree.nodes["SEMM Displacement"]
+    assert np.isfinite(node.inputs["Scale"].default_value)

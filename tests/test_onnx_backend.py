@@ -128,6 +128,13 @@ def test_graphs_beside_the_model_file_are_found_and_stale_ones_refused(tmp_path)
     np.savez(folder / "arrays.npz", **arrays)  # edited numbers, a valid file
     with pytest.raises(CheckpointError, match="arrays.npz does not match its checksum"):
         DetailModel.load(path, backend="onnx")
+    from semm_model.detail_maps import file_sha256
+    np.savez_compressed(folder / "arrays.npz", **arrays, bomb=np.zeros(80_000_000, np.float32))  # 320 MB in 300 kB
+    meta = json.loads((folder / "model.json").read_text())
+    meta["files"]["arrays.npz"] = file_sha256(folder / "arrays.npz")  # its checksum made to match
+    (folder / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="would inflate past 256 MiB"):
+        DetailModel.load(path, backend="onnx")
     meta = json.loads((folder / "model.json").read_text())
     (folder / "model.json").write_text(json.dumps({**meta, "format_version": 99}))
     with pytest.raises(CheckpointError, match="not a readable ONNX graphs folder"):
