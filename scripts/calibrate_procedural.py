@@ -138,12 +138,14 @@ def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
     tissue = np.array([family == "tissue" for _, family, _, _ in P.anatomy_curves()])
 
     def two_layers(basis: np.ndarray):
-        on_skin, on_face = _Ridge(basis[~residue][:, skin], SKIN_RIDGE), _Ridge(basis[residue][:, face])
+        skin_basis = basis[~residue]  # taken apart once: each of the many fits below only multiplies
+        on_skin, on_face = _Ridge(skin_basis[:, skin], SKIN_RIDGE), _Ridge(basis[residue][:, face])
+        flat = skin_basis.reshape(len(skin_basis), -1)
 
         def fit(target: np.ndarray) -> np.ndarray:
             weights = np.zeros(len(basis))
             weights[~residue] = on_skin(target[skin])
-            left = target - np.tensordot(weights[~residue], basis[~residue], 1)
+            left = target - (weights[~residue].astype(np.float32) @ flat).reshape(target.shape)
             weights[residue] = on_face(left[face])
             return weights
         return fit

@@ -139,11 +139,13 @@ def test_cli_end_to_end_synthetic(tmp_path, capsys):
     data = make_folder(tmp_path / "data", subjects=("1",))
     weights = random_lpips_weights(tmp_path / "w.npz")
     code, out, err = _run(["--data", str(data), "--model", "random:tiny", "--lpips-weights", str(weights),
-                           "--json", str(tmp_path / "r.json"), "--out", str(tmp_path / "out")], capsys)
+                           "--procedural", "2", "--json", str(tmp_path / "r.json"), "--out", str(tmp_path / "out")],
+                          capsys)
     assert code == 0, err
     result = json.loads((tmp_path / "r.json").read_text())
     assert set(KEYS) <= set(result)
     assert result["edit_lpips_all"] is not None  # all-to-all ran: 3 x 2 pairs
+    assert -1 <= result["procedural_change_correlation"] <= 1
     assert set(result["per_subject"]["1"]["per_expression_from_neutral"]) == {"2_smile", "19_brow_raiser"}
     assert "| **overall** |" in out and (tmp_path / "out" / "evaluation.md").is_file()
     grid = cv2.imread(str(tmp_path / "out" / "grid.png"))

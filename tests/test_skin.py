@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, shared
-from semm_model import DetailModel, regions
+from semm_model import DetailModel, InputError, regions
 from semm_model.data import procedural as P
 from semm_model.evaluate import contrast_correlation, look_figures
 from semm_model.identity import IdentityMaps
@@ -74,8 +74,9 @@ def test_on_facescape_topology_the_residue_layer_is_at_full_strength(bundled):
     full, off = bundled.change(residue, smile), bundled.change(residue, smile, features=0.0)
     assert np.abs(full[lips]).mean() > 1.5 * np.abs(off[lips]).mean()
     np.testing.assert_array_equal(bundled.frame(residue, smile), bundled.frame(residue, smile, features=1.0))
-    with pytest.raises(Exception, match="between 0 and 1"):
-        bundled.frame(residue, smile, features=float("nan"))
+    for bad in (float("nan"), 1.5):
+        with pytest.raises(InputError, match="features must be"):
+            bundled.frame(residue, smile, features=bad)
 
 
 def test_the_detail_fades_out_at_the_edge_of_its_region(bundled, template_code):
