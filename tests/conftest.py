@@ -11,6 +11,10 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 # before any test imports bpy: keep Blender's user config out of ~/.config
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
+if os.environ.get("PYTEST_XDIST_WORKER"):  # one worker per core (pyproject's addopts): one thread each, set
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # before torch loads, or the workers' threads fight
+    os.environ.setdefault("MKL_NUM_THREADS", "1")
+    os.environ.setdefault("SEMM_THREADS", "1")
 
 
 def shared(*parts: str) -> Path:
