@@ -32,6 +32,7 @@ DISPLACEMENT_PREFIX = "semm_disp_"
 NORMAL_PREFIX = "semm_normal_"
 MANIFEST = "semm_bake.json"
 LOCK = ".semm_bake.lock"
+MAX_FRAMES = 100_000  # per bake: --end 1000000 is a typo far more often than a shot
 MANIFEST_SAVE_SECONDS = 2.0  # the manifest is saved at most this often while baking (and at the end)
 # the temporaries `atomic_write` and `write_exr_channels` leave when a bake is killed, and nothing else
 _TEMPORARY = re.compile(r"\.(?:(?:semm_disp_|semm_normal_)-?\d+\.(?:exr|png)|semm_bake\.json|semm_write_test)\.[a-z0-9_]{8}(?:\.exr)?")
@@ -184,7 +185,7 @@ def _try_lock(fd: int) -> bool:
 
 def check_frame_range(frame_start: int, frame_end: int, bytes_per_frame: int, directory: Path) -> int:
     """The number of frames from `frame_start` to `frame_end`; an error, before anything is written, for a
-    range Blender cannot play or more frames than the disk has room for."""
+    range Blender cannot play, more than MAX_FRAMES, or more frames than the disk has room for."""
     for name, frame in (("start", frame_start), ("end", frame_end)):
         if not -FRAME_LIMIT <= frame <= FRAME_LIMIT:
             raise InputError(f"the {name} frame {frame} is outside Blender's frames "
@@ -192,6 +193,9 @@ def check_frame_range(frame_start: int, frame_end: int, bytes_per_frame: int, di
     if frame_end < frame_start:
         raise InputError(f"the end frame {frame_end} is before the start frame {frame_start}")
     count = frame_end - frame_start + 1
+    if count > MAX_FRAMES:
+        raise InputError(f"{count} frames is more than one bake takes ({MAX_FRAMES}, over an hour of film at "
+                         "24 fps); bake the range in parts (each resumes and skips finished frames)")
     free = shutil.disk_usage(directory).free
     if count * bytes_per_frame > free:
         raise InputError(f"{count} frames need about {count * bytes_per_frame / 2**30:.1f} GiB, but {directory} "

@@ -65,8 +65,10 @@ def test_frame_ranges_blender_cannot_play_or_the_disk_cannot_hold_stop_first(tmp
         check_frame_range(1, 2_000_000_000, per_frame, tmp_path)
     with pytest.raises(InputError, match="before the start frame"):
         check_frame_range(5, 2, per_frame, tmp_path)
+    with pytest.raises(InputError, match="1000000 frames is more than one bake takes"):
+        check_frame_range(1, 1_000_000, per_frame, tmp_path)
     too_many = shutil.disk_usage(tmp_path).free // per_frame + 10
-    if too_many < 1_000_000:
+    if too_many < 100_000:
         with pytest.raises(InputError, match="GiB free"):
             check_frame_range(-too_many // 2, too_many // 2, per_frame, tmp_path)
     assert not list(tmp_path.iterdir())
