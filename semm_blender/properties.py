@@ -12,8 +12,11 @@ from semm_model.errors import SEMMError
 from . import rig
 
 def strength(s: "SEMMSettings") -> float:
-    """Mesh units of displacement per model unit: Depth times the face's measured mesh units per millimetre."""
-    return s.depth_mm * (s.units_per_mm or rig.METRES)
+    """Mesh units of displacement per model unit (`rig.displacement_scale`); 0 while Depth is not a number."""
+    try:
+        return rig.displacement_scale(s.id_data)
+    except SEMMError:
+        return 0.0
 
 
 def _depth_changed(s, context) -> None:

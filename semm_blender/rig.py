@@ -346,10 +346,15 @@ def measure_face(ob: bpy.types.Object) -> float:
     return units_per_mm(corner_uv, co[tv])
 
 
+def displacement_scale(ob: bpy.types.Object) -> float:
+    """Mesh units of displacement per model unit: Depth times the face's measured mesh units per millimetre."""
+    return setting(ob, "depth_mm") * (ob.semm.units_per_mm or METRES)
+
+
 def apply_strength(ob: bpy.types.Object, strength: float | None = None) -> None:
     """Set the material's displacement (object space) and bump (world space) to `strength` mesh units per
     model unit (default: the rig's own), so the wrinkles keep their depth in millimetres at any object scale."""
-    strength = setting(ob, "depth_mm") * (ob.semm.units_per_mm or METRES) if strength is None else strength
+    strength = displacement_scale(ob) if strength is None else strength
     world = float(np.mean([abs(x) for x in ob.matrix_world.to_scale()]))
     for mat in {m for m in ob.data.materials if m is not None}:
         nodes = mat.node_tree.nodes
