@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
+import numpy as np
+
 from .errors import InputError
 
 FRAME_LIMIT = 1_048_574  # Blender's MAXFRAME: no scene frame lies beyond +-this
@@ -15,7 +17,7 @@ def checked(value, what: str, lo: float | None = None, hi: float | None = None, 
             integer: bool = False) -> float | int:
     """`value` as a float (an int with `integer`) when it is a finite number in [lo, hi] (> 0 with
     `positive`); else InputError naming `what`: NaN, infinity, 1e30 and -5 never get further."""
-    if isinstance(value, (bool, str, bytes)) or type(value).__name__ == "bool_":
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise InputError(f"{what} must be a number, not {value!r}")
     try:
         x = float(value)
