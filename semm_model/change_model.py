@@ -16,8 +16,10 @@ beside it raised (`regions.wrinkle_valley`). The person part follows the
 lines a code carries, so a sketched line deepens with the channels that drive its region. The residue
 layer is apart from the rest: 1 on FaceScape's own topology, 0 for a mesh that models its own lids, lips
 and nostrils (which would otherwise get their outlines engraved). The change fades out over the outer
-FADE_PX of the face's map (`regions.edge_fade`), so it ends softly. Fitted by least squares on exact pairs
-from the procedural teacher (`fit`, `python -m semm_model.change_model`).
+FADE_PX of the face's map (`regions.edge_fade`), so it ends softly. Fitted to the procedural teacher (`fit`,
+`python -m semm_model.change_model`): its anatomy library's mean change exactly (it is linear in the
+channels), the rest by least squares on exact pairs. On real faces the population part is what carries:
+a scan's extracted line map is noisy, so the person parts are shrunk hard (PERSON_RIDGE) and cost little.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .image_ops import resize_linear
+from .high_pass import GAUSSIAN_SIGMA
+from .image_ops import gaussian_blur, resize_linear
 from .regions import edge_fade, feature_band, wrinkle_valley
 from .vocabulary import N_CHANNELS
 
@@ -39,6 +42,13 @@ SIZE = 256
 PERSON_SIZE = 64  # the person part varies smoothly: stored at 64 x 64, upsampled bilinearly
 REFERENCE_AGE = 30.0  # the age a code is taken to show when nobody says (FaceScape's sample: 22 to 35)
 PREFIX = "change."
+PERSON_RIDGE = 10.0  # the person parts, fitted per cell from few pairs, shrunk: on real faces, whose extracted
+# line maps are noisy, their near-unshrunk fit (1e-3) cost 0.03 of the skin contrast in sample; shrunk, 0.005.
+# Harder (30) costs 0.002 but leaves a generated face's forehead lines barely deepening with a brow raise
+EXPRESSION_AGES = (20.0, 70.0)  # the expression pairs' ages (20 to 50 scored 0.002 more on real skin in sample)
+FAMILY_PAIRS = 3  # wrinkle-family pairs per person-part pair: rendered without the anatomy, they are cheap
+FAMILIES_BLUR_PX = 2.0  # the families' mean is smooth (lines at every person's own places); a fit from a few
+# thousand pairs still holds single persons' lines, which this blur averages out
 
 
 def line_weight(lines: np.ndarray | None) -> np.ndarray:
@@ -168,14 +178,15 @@ def _upsample(cells: np.ndarray) -> np.ndarray:
 
 def _fit_cells(inputs: list[tuple[np.ndarray, np.ndarray]], residuals: list[np.ndarray]) -> np.ndarray:
     """Per 64 x 64 cell, the per-channel gains (51, 64, 64) on a feature map that best predict the
-    residuals: residual(x) ~ feature(x) * sum_c e_c gain_c(cell of x), least squares with a small ridge."""
+    residuals: residual(x) ~ feature(x) * sum_c e_c gain_c(cell of x), least squares with a ridge of
+    PERSON_RIDGE times the mean cell's."""
     cells = PERSON_SIZE * PERSON_SIZE
     M, rhs = np.zeros((cells, N_CHANNELS, N_CHANNELS)), np.zeros((cells, N_CHANNELS))
     for (e, feature), residual in zip(inputs, residuals):
         e = e.astype(np.float64)
         M += _down(feature * feature)[:, None, None] * np.outer(e, e)[None]
         rhs += _down(residual * feature)[:, None] * e[None]
-    lam = 1e-3 * np.trace(M, axis1=1, axis2=2).mean() / N_CHANNELS + 1e-12
+    lam = PERSON_RIDGE * np.trace(M, axis1=1, axis2=2).mean() / N_CHANNELS + 1e-12
     gains = np.linalg.solve(M + lam * np.eye(N_CHANNELS)[None], rhs[..., None])[..., 0]
     return gains.T.reshape(N_CHANNELS, PERSON_SIZE, PERSON_SIZE).astype(np.float32)
 
@@ -189,14 +200,39 @@ def _single_channel(rng: np.random.Generator) -> np.ndarray:
     return np.maximum(e, _teacher()._mirror_channels(e)) if rng.uniform() < 0.5 else e
 
 
+def anatomy_change() -> tuple[np.ndarray, np.ndarray]:
+    """The teacher's mean change per unit of each channel from its anatomy library, exactly: (skin layer,
+    base-mesh residue layer), each (51, 256, 256). The library is linear in the channels, and a person's
+    anatomy gains average to ANATOMY_SHARPNESS, so its mean over people needs no sampling (a fit from a
+    few hundred pairs carried their per-person gains as noise); through the teacher's high-pass and fade
+    on the default face mask, as `scripts/calibrate_procedural.py` fits it."""
+    P = _teacher()
+    _, per_channel = P.anatomy_response()
+    residue = P.residue_curves()
+    layers = np.zeros((2, N_CHANNELS, SIZE, SIZE), np.float32)
+    for k, (r0, c0, patch, _, _) in enumerate(P._anatomy_templates()):
+        if patch.size:
+            h, w = patch.shape
+            layers[int(residue[k]), :, r0:r0 + h, c0:c0 + w] += per_channel[k][:, None, None] * patch
+    mask = P.face_mask()
+    norm = gaussian_blur(mask.astype(np.float32), GAUSSIAN_SIGMA) + 1e-6
+    fade = edge_fade(mask) * np.float32(P.ANATOMY_SHARPNESS)
+    for x in layers.reshape(-1, SIZE, SIZE):
+        x *= mask
+        x[...] = np.where(mask, x - gaussian_blur(x, GAUSSIAN_SIGMA) / norm, 0) * fade
+    return layers[0], layers[1]
+
+
 def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 1e-2, log=print) -> ChangeModel:
     """Least squares on exact teacher pairs (same person, neutral and another expression, or another age).
 
-    Half the expression pairs move one channel (or a mirrored pair), half are `random_expression` blends.
-    Population: the per-channel maps that best predict the change over all pairs, from renders without the
-    base-mesh residue; features: the same for the residue layer's own change. Person: per 64 x 64 cell,
-    the per-channel gains of the face's own line weight, then of its own map, that best predict what the
-    population part leaves.
+    Population and features: the anatomy library's mean change, exactly (`anatomy_change`), plus, for the
+    population, the per-channel maps that best predict the rest of the teacher's change (its per-person
+    wrinkle families, rendered without the anatomy) over FAMILY_PAIRS x `pairs` pairs at EXPRESSION_AGES,
+    blurred by FAMILIES_BLUR_PX. Half the pairs move one channel (or a mirrored pair), half are
+    `random_expression` blends. Person: on `pairs` of them, per 64 x 64 cell, the per-channel gains of the
+    face's own line weight, then of its own map, that best predict what the population part leaves of the
+    families' change, shrunk by PERSON_RIDGE.
     Age: see `fit_age`.
     """
 
@@ -205,32 +241,33 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     people = [P.sample_identity(np.random.default_rng(seed * 100_003 + i)) for i in range(identities)]
     zero = np.zeros(N_CHANNELS, np.float32)
     start = time.perf_counter()
-    samples, residue = [], []
-    for k in range(pairs):
-        person, age = people[k % identities], float(rng.uniform(20, 70))
-        neutral = P.render(person, zero, age, features=0.0)[0]
+    samples, gram, rhs = [], np.zeros((N_CHANNELS, N_CHANNELS)), np.zeros((N_CHANNELS, SIZE * SIZE))
+    for k in range(FAMILY_PAIRS * pairs):
+        person, age = people[k % identities], float(rng.uniform(*EXPRESSION_AGES))
         e = P.random_expression(rng) if k % 2 else _single_channel(rng)
-        skin = P.render(person, e, age, features=0.0)[0] - neutral
-        samples.append((e, skin, line_weight(P.lifetime_lines(person, age)), neutral))
-        residue.append((P.render(person, e, age)[0] - P.render(person, zero, age)[0] - skin).ravel())
-        if log and (k + 1) % 200 == 0:
-            log(f"change model: {k + 1}/{pairs} expression pairs ({time.perf_counter() - start:.0f} s)")
-    E = np.stack([s[0] for s in samples]).astype(np.float64)
-    gram = E.T @ E
-    solve = np.linalg.inv(gram + ridge * np.trace(gram) / N_CHANNELS * np.eye(N_CHANNELS)) @ E.T
-    features = (solve @ np.stack(residue)).astype(np.float32).reshape(N_CHANNELS, SIZE, SIZE)
-    del residue
-    population = (solve @ np.stack([s[1].ravel() for s in samples])).astype(np.float32)
-    predicted = E.astype(np.float32) @ population
-    residuals = [change - pred.reshape(SIZE, SIZE) for (_, change, _, _), pred in zip(samples, predicted)]
+        rest = P.render(person, e, age, anatomy=False)[0] - P.render(person, zero, age, anatomy=False)[0]
+        active = np.flatnonzero(e)
+        gram[np.ix_(active, active)] += np.outer(e[active], e[active])
+        rhs[active] += e[active, None] * rest.ravel()
+        if k % FAMILY_PAIRS == 0:  # the person parts' pairs: the face's map and lines (as `lifetime_lines`)
+            own, lines = P.render(person, zero, age, features=0.0)
+            lines = lines | P.render(person, zero, max(age, P.LINES_TO_COME_AGE), features=0.0)[1]
+            samples.append((e, rest, line_weight(lines), own))
+        if log and (k + 1) % 600 == 0:
+            log(f"change model: {k + 1}/{FAMILY_PAIRS * pairs} expression pairs ({time.perf_counter() - start:.0f} s)")
+    families = np.linalg.solve(gram + ridge * np.trace(gram) / N_CHANNELS * np.eye(N_CHANNELS), rhs)
+    families = np.stack([gaussian_blur(f, FAMILIES_BLUR_PX) for f in families.reshape(N_CHANNELS, SIZE, SIZE)
+                         .astype(np.float32)])
+    residuals = [change - np.tensordot(e, families, 1) for e, change, _, _ in samples]
     person = _fit_cells([(e, w) for e, _, w, _ in samples], residuals)
     residuals = [r - _upsample(np.tensordot(e, person, 1)) * w for (e, _, w, _), r in zip(samples, residuals)]
     detail = _fit_cells([(e, m) for e, _, _, m in samples], residuals)
+    skin, features = anatomy_change()
     age = fit_age(people, rng, max(pairs // 6, 8))
     if log:
         log(f"change model: fitted in {time.perf_counter() - start:.0f} s (age gains per year: map "
             f"{age['age_detail']:.4f}, lines {age['age_lines']:.4f})")
-    return ChangeModel(population.reshape(N_CHANNELS, SIZE, SIZE), person, detail, **age, features=features)
+    return ChangeModel(skin + families, person, detail, **age, features=features)
 
 
 def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
