@@ -35,7 +35,7 @@ class SEMMChannel(bpy.types.PropertyGroup):
 
     index: IntProperty(name="Channel", min=0, max=50)
     shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged")
-    gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=4.0, soft_max=2.0,
+    gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=rig.GAIN_MAX, soft_max=2.0,
                         description="Multiplies the key value (captures are often over- or under-driven)")
 
 

@@ -25,6 +25,7 @@ UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
 EDGE_FADE = 12 / 256  # the detail fades out over the canonical frame's outer 12 pixels
 FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology (its own UVs are the canonical frame)
+GAIN_MAX = 4.0  # a channel's gain, as the panel allows
 METRES = 0.001  # mesh units per millimetre assumed for a rig whose face was never measured (older files)
 _model = None
 CACHE = MapCache()
@@ -205,7 +206,16 @@ def _remember(digest: bytes, code) -> None:
 # ----------------------------------------------------------------------------- per frame
 
 def mapping(ob: bpy.types.Object) -> list[ChannelSource]:
-    return [ChannelSource(c.index, tuple(k for k in c.shape_keys.split(",") if k), c.gain) for c in ob.semm.channels]
+    """The rig's channel table: each channel's shape keys and its gain, clamped as the panel clamps (0 to
+    GAIN_MAX), refused when an F-curve key or a script made it NaN."""
+    out = []
+    for c in ob.semm.channels:
+        if not math.isfinite(c.gain):
+            raise RigError(f"{ob.name}'s gain of channel {c.name} is {c.gain} (set by an F-curve key or a script); "
+                           f"key a number between 0 and {GAIN_MAX:g}")
+        keys = tuple(k for k in c.shape_keys.split(",") if k)
+        out.append(ChannelSource(c.index, keys, min(max(c.gain, 0.0), GAIN_MAX)))
+    return out
 
 
 def shape_key_values(ob: bpy.types.Object) -> dict[str, float]:

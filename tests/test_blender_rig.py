@@ -192,6 +192,10 @@ def test_a_nan_age_or_depth_never_reaches_the_image():
     with pytest.raises(RuntimeError, match="Age is nan"):
         bpy.ops.semm.update()
     ob.semm.age = 30.0
+    ob.semm.channels[0].gain = float("nan")  # a channel gain keyed NaN
+    with pytest.raises(RuntimeError, match="gain of channel .* is nan"):
+        bpy.ops.semm.update()
+    ob.semm.channels[0].gain = 1.0
     ob.semm.depth_mm = float("nan")
     with pytest.raises(RuntimeError, match="Depth is nan"):
         bpy.ops.semm.bake(directory=str(__import__("tempfile").mkdtemp()), frame_start=1, frame_end=1, normals=True)
