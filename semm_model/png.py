@@ -14,6 +14,7 @@ SIGNATURE = b"\x89PNG\r\n\x1a\n"
 CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}  # colour type -> samples per pixel
 MAX_SIDE = 8192  # pixels: an 8K map reads; a 16k x 16k header in a 261 kB file is refused before inflating
 MAX_BYTES = 1 << 28  # the decoded rows may take at most 256 MiB
+WAVEFRONT_BYTES = 1 << 28  # average and Paeth rows are undone in bands whose skewed copies fit in this
 
 
 def encode(image: np.ndarray) -> bytes:
@@ -102,8 +103,14 @@ def _unfilter(rows: np.ndarray, step: int, name: str) -> np.ndarray:
     kinds = rows[:, 0]
     if kinds.max(initial=0) > 4:
         raise DetailMapError(f"{name}: the PNG data is corrupt (unknown row filter {kinds.max()})")
-    if np.isin(kinds, (3, 4)).any():
-        return _unfilter_wavefront(rows, step)
+    if np.isin(kinds, (3, 4)).any():  # in bands of rows, so the skewed copies stay within WAVEFRONT_BYTES
+        m = -(-(rows.shape[1] - 1) // step)
+        band = max(16, WAVEFRONT_BYTES // (8 * step * 2 * m))
+        out, above = [], None
+        for r in range(0, len(rows), band):
+            out.append(_unfilter_wavefront(rows[r:r + band], step, above))
+            above = out[-1][-1]
+        return np.concatenate(out)
     h, n = rows.shape[0], rows.shape[1] - 1
     out = np.zeros((h, n), np.uint8)
     prev = np.zeros(n, np.int64)
@@ -120,7 +127,7 @@ def _unfilter(rows: np.ndarray, step: int, name: str) -> np.ndarray:
     return out
 
 
-def _unfilter_wavefront(rows: np.ndarray, step: int) -> np.ndarray:
+def _unfilter_wavefront(rows: np.ndarray, step: int, above: np.ndarray | None = None) -> np.ndarray:
     """All five filters at once, one anti-diagonal of pixels at a time: a pixel needs only its left, upper and
     upper-left neighbours, which lie on the two diagonals before it. Stored skewed (diagonal, row), each
     diagonal is a slice: h + w numpy steps instead of h * w Python ones (2048 x 2048 Paeth: 2.5 s here, not 20)."""
@@ -128,12 +135,14 @@ def _unfilter_wavefront(rows: np.ndarray, step: int) -> np.ndarray:
     m = -(-n // step)
     line = np.zeros((h, m * step), np.int16)
     line[:, :n] = rows[:, 1:]
-    r, j = np.indices((h, m))
+    r, j = np.indices((h, m), dtype=np.int32)
     skewed = np.zeros((h + m - 1, h, step), np.int16)  # [diagonal r + j, row r]
     skewed[r + j, r] = line.reshape(h, m, step)
     kinds = rows[:, 0, None]
     # out[d + 2, r + 1] holds pixel (r, d - r); index 0 and 1 on either axis are the zeros off the image
     out = np.zeros((h + m + 1, h + 1, step), np.int16)
+    if above is not None:  # the unfiltered row above the band: pixel (-1, c) sits at out[c + 1, 0]
+        out[1:m + 1, 0] = np.pad(above, (0, m * step - n)).reshape(m, step)
     for d in range(h + m - 1):
         r0, r1 = max(0, d - m + 1), min(h - 1, d) + 1
         left, up, corner = out[d + 1, r0 + 1:r1 + 1], out[d + 1, r0:r1], out[d, r0:r1]

@@ -170,3 +170,13 @@ def test_png_bombs_are_refused_or_read_no_further_than_the_image():
     finally:
         tracemalloc.stop()
     assert image.shape == (256, 256) and not image.any() and peak < 8 * 2**20 + len(bomb)
+
+
+def test_average_and_paeth_rows_decode_the_same_in_bands(monkeypatch):
+    import zlib
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 65535, (150, 120), dtype=np.uint16)
+    rows = image.astype(">u2").reshape(150, -1).view(np.uint8)
+    data = _png(120, 150, 16, 0, zlib.compress(_filtered(rows, 2, rng.integers(0, 5, 150)).tobytes()))
+    monkeypatch.setattr(png, "WAVEFRONT_BYTES", 1 << 15)  # 16-row bands: each starts from the row above it
+    assert np.array_equal(png.decode(data), image)
