@@ -108,7 +108,7 @@ def set_model(detail_model) -> None:
 def identity_source(ob: bpy.types.Object):
     """The maps the identity is encoded from (`IdentityMaps`), as the settings name them: a map file or a
     generated person."""
-    from semm_model.identity import IdentityMaps  # scikit-image and the teacher: loaded on first use
+    from semm_model.identity import IdentityMaps  # the teacher: loaded on first use
     s = ob.semm
     if s.identity_source == "FILE":
         return IdentityMaps.from_file(blend_path(s.identity_file, "an identity map file (16-bit PNG or EXR)"))
@@ -180,7 +180,7 @@ def code_digest(ob: bpy.types.Object) -> bytes:
 def identity(ob: bpy.types.Object, digest: bytes | None = None):
     """The object's DetailCode, decoded once per stored code (base64, zlib and its line weight are not
     redone on every frame; nor is a failed decode: its error is remembered)."""
-    from semm_model.model import DetailCode  # torch: loaded on first use, not when Blender starts
+    from semm_model.model import DetailCode  # the model: loaded on first use, not when Blender starts
     if not ob.semm.identity_code:
         raise RigError(f"{ob.name} has no identity code; run Setup Rig (semm.setup_rig) again")
     digest = code_digest(ob) if digest is None else digest

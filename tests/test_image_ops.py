@@ -102,7 +102,7 @@ def test_resizing_is_opencvs():
 ])
 def test_png_files_round_trip_with_opencv_both_ways(image):
     rgb_to_bgr = (lambda a: a) if image.ndim == 2 else (lambda a: a[..., [2, 1, 0, 3][:a.shape[2]]])
-    ok, theirs = cv2.imencode(".png", rgb_to_bgr(image))  # libpng's adaptive row filters
+    ok, theirs = cv2.imencode(".png", rgb_to_bgr(image))  # OpenCV writes filter 1 (sub) on every row
     assert np.array_equal(png.decode(theirs.tobytes()), image)
     assert np.array_equal(rgb_to_bgr(cv2.imdecode(np.frombuffer(png.encode(image), np.uint8), cv2.IMREAD_UNCHANGED)),
                           image)
