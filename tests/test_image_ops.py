@@ -180,3 +180,30 @@ def test_average_and_paeth_rows_decode_the_same_in_bands(monkeypatch):
     data = _png(120, 150, 16, 0, zlib.compress(_filtered(rows, 2, rng.integers(0, 5, 150)).tobytes()))
     monkeypatch.setattr(png, "WAVEFRONT_BYTES", 1 << 15)  # 16-row bands: each starts from the row above it
     assert np.array_equal(png.decode(data), image)
+
+
+def _pillow_picture(mode: str, bits: int):
+    """A small random picture as a Pillow image of `mode` (palettes of `bits` bits with a random palette)."""
+    from PIL import Image
+    rng = np.random.default_rng(5)
+    if mode == "I;16":
+        return Image.fromarray(rng.integers(0, 65535, (37, 29), dtype=np.uint16))
+    if mode == "1":
+        return Image.fromarray(rng.integers(0, 2, (37, 29), dtype=np.uint8) * 255, "L").convert("1")
+    if mode == "P":
+        picture = Image.fromarray(rng.integers(0, 1 << bits, (37, 29), dtype=np.uint8), "P")
+        picture.putpalette(rng.integers(0, 256, 3 * (1 << bits), dtype=np.uint8).tolist())
+        return picture
+    channels = {"L": 1, "LA": 2, "RGB": 3, "RGBA": 4}[mode]
+    return Image.fromarray(rng.integers(0, 256, (37, 29, channels), dtype=np.uint8).squeeze(), mode)
+
+
+@pytest.mark.parametrize("mode, bits", [("P", 8), ("P", 4), ("P", 2), ("P", 1), ("1", 1), ("L", 8), ("LA", 8),
+                                        ("RGB", 8), ("RGBA", 8), ("I;16", 16)])
+def test_png_files_pillow_writes_decode_as_pillow_reads_them(tmp_path, mode, bits):
+    """Palettes and sub-byte depths included, against the files and the pixels of another reader."""
+    Image = pytest.importorskip("PIL.Image")
+    path = tmp_path / "p.png"
+    _pillow_picture(mode, bits).save(path, bits=bits)
+    theirs = np.asarray(Image.open(path).convert({"P": "RGB", "1": "L"}.get(mode, mode)))
+    assert np.array_equal(png.decode(path.read_bytes()), theirs)
