@@ -93,22 +93,6 @@ class _Ridge:
         return self.inverse @ (self.basis @ target)
 
 
-def anatomy_bases() -> np.ndarray:
-    """Every anatomy curve at unit depth, through the teacher's high-pass: (n, 256, 256) float32."""
-    import cv2
-
-    mask = P.face_mask()
-    norm = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), P.GAUSSIAN_SIGMA) + 1e-6
-    fade = P.edge_fade(mask)
-    out = np.zeros((len(P.anatomy_curves()), 256, 256), np.float32)
-    for i, (r0, c0, patch, _, _) in enumerate(P._anatomy_templates()):
-        if patch.size:
-            out[i, r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] = patch
-        x = out[i] * mask
-        out[i] = np.where(mask, x - cv2.GaussianBlur(x, (0, 0), P.GAUSSIAN_SIGMA) / norm, 0) * fade
-    return out
-
-
 @functools.lru_cache(maxsize=1)
 def _teacher_parts() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The teacher without its anatomy, mean over the fixed identities per key expression; the anatomy bases,
@@ -116,7 +100,7 @@ def _teacher_parts() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     people = fixed_identities()
     rest_of_teacher = np.mean([[P.render(p, KEY_EXPRESSIONS[e], FIT_AGE, anatomy=False)[0] for e in KEY_EXPRESSIONS]
                                for p in people], 0)
-    bases = anatomy_bases()
+    bases = P.anatomy_bases()
     return rest_of_teacher, bases, np.stack([smooth(b) for b in bases])
 
 

@@ -33,7 +33,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .high_pass import GAUSSIAN_SIGMA
 from .image_ops import gaussian_blur, resize_linear
 from .regions import edge_fade, feature_band, wrinkle_valley
 from .vocabulary import N_CHANNELS
@@ -204,23 +203,13 @@ def anatomy_change() -> tuple[np.ndarray, np.ndarray]:
     """The teacher's mean change per unit of each channel from its anatomy library, exactly: (skin layer,
     base-mesh residue layer), each (51, 256, 256). The library is linear in the channels, and a person's
     anatomy gains average to ANATOMY_SHARPNESS, so its mean over people needs no sampling (a fit from a
-    few hundred pairs carried their per-person gains as noise); through the teacher's high-pass and fade
-    on the default face mask, as `scripts/calibrate_procedural.py` fits it."""
+    few hundred pairs carried their per-person gains as noise): the curves' bases (`anatomy_bases`)
+    weighted by their fitted change per channel."""
     P = _teacher()
     _, per_channel = P.anatomy_response()
-    residue = P.residue_curves()
-    layers = np.zeros((2, N_CHANNELS, SIZE, SIZE), np.float32)
-    for k, (r0, c0, patch, _, _) in enumerate(P._anatomy_templates()):
-        if patch.size:
-            h, w = patch.shape
-            layers[int(residue[k]), :, r0:r0 + h, c0:c0 + w] += per_channel[k][:, None, None] * patch
-    mask = P.face_mask()
-    norm = gaussian_blur(mask.astype(np.float32), GAUSSIAN_SIGMA) + 1e-6
-    fade = edge_fade(mask) * np.float32(P.ANATOMY_SHARPNESS)
-    for x in layers.reshape(-1, SIZE, SIZE):
-        x *= mask
-        x[...] = np.where(mask, x - gaussian_blur(x, GAUSSIAN_SIGMA) / norm, 0) * fade
-    return layers[0], layers[1]
+    residue, bases = P.residue_curves(), P.anatomy_bases()
+    return tuple(np.tensordot(per_channel[layer].T, bases[layer], 1) * np.float32(P.ANATOMY_SHARPNESS)
+                 for layer in (~residue, residue))
 
 
 def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 1e-2, log=print) -> ChangeModel:
@@ -249,10 +238,9 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
         active = np.flatnonzero(e)
         gram[np.ix_(active, active)] += np.outer(e[active], e[active])
         rhs[active] += e[active, None] * rest.ravel()
-        if k % FAMILY_PAIRS == 0:  # the person parts' pairs: the face's map and lines (as `lifetime_lines`)
+        if k % FAMILY_PAIRS == 0:  # the person parts' pairs: the face's map and lifetime lines
             own, lines = P.render(person, zero, age, features=0.0)
-            lines = lines | P.render(person, zero, max(age, P.LINES_TO_COME_AGE), features=0.0)[1]
-            samples.append((e, rest, line_weight(lines), own))
+            samples.append((e, rest, line_weight(P.lifetime_lines(person, age, now=lines)), own))
         if log and (k + 1) % 600 == 0:
             log(f"change model: {k + 1}/{FAMILY_PAIRS * pairs} expression pairs ({time.perf_counter() - start:.0f} s)")
     families = np.linalg.solve(gram + ridge * np.trace(gram) / N_CHANNELS * np.eye(N_CHANNELS), rhs)

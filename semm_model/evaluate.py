@@ -391,7 +391,7 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
     for i in range(identities):
         person = P.sample_identity(np.random.default_rng(PROCEDURAL_SEED + i))
         neutral, lines = P.render(person, zero, age, features=0.0)
-        code = model.encode(neutral, lines=lines | P.lifetime_lines(person, age), age=age)  # as a generated face
+        code = model.encode(neutral, lines=P.lifetime_lines(person, age, now=lines), age=age)  # as a generated face
         rest = {key: m.frame(code, zero, age, features=0.0) for key, m in variants.items()}
         for name, e in KEY_EXPRESSIONS.items():
             if name == NEUTRAL:

@@ -27,9 +27,18 @@ class GltfError(SEMMError):
     """A .glb file this reader cannot take apart; the message says what to do."""
 
 
-def needs_this_reader(glb_json: dict) -> bool:
-    """Whether a file uses what trimesh cannot read: meshopt compression or quantised attributes."""
-    used = set(glb_json.get("extensionsUsed", [])) | set(glb_json.get("extensionsRequired", []))
+def extensions(path: str | Path) -> set[str]:
+    """The extensions a .glb or .gltf file declares (used or required); empty for a file whose JSON does not
+    read, so the reader that loads it can say what is wrong."""
+    try:
+        doc = read_glb(path)[0] if Path(path).suffix.lower() == ".glb" else json.loads(Path(path).read_bytes())
+        return set(doc.get("extensionsUsed", [])) | set(doc.get("extensionsRequired", []))
+    except (GltfError, ValueError, AttributeError, TypeError):
+        return set()
+
+
+def needs_this_reader(used: set[str]) -> bool:
+    """Whether a file declaring `used` needs this reader (trimesh cannot read it): meshopt or quantisation."""
     return bool(used & {*MESHOPT, "KHR_mesh_quantization"})
 
 
@@ -122,7 +131,7 @@ class _Reader:
     def view(self, index: int) -> bytes:
         if index not in self._views:
             spec = self.doc["bufferViews"][index]
-            compressed = next((spec["extensions"][e] for e in MESHOPT if e in spec.get("extensions", {})), None)
+            compressed = _meshopt(spec)
             if compressed is None:
                 data = self.buffer(spec["buffer"])
                 start = spec.get("byteOffset", 0)
@@ -158,8 +167,7 @@ class _Reader:
         width, count = WIDTH[spec["type"]], spec["count"]
         view = self.doc["bufferViews"][spec["bufferView"]]
         data = self.view(spec["bufferView"])
-        stride = view.get("byteStride") or (view.get("extensions", {}).get(MESHOPT[0], {}).get("byteStride")
-                                            or dtype.itemsize * width)
+        stride = view.get("byteStride") or (_meshopt(view) or {}).get("byteStride") or dtype.itemsize * width
         start = spec.get("byteOffset", 0)
         if start + stride * (count - 1) + dtype.itemsize * width > len(data):
             raise GltfError(f"{self.path.name}: accessor {index} reaches past its data (a corrupt file)")
@@ -168,6 +176,11 @@ class _Reader:
             scale = NORMALISED[dtype.type]
             return np.maximum(rows.astype(np.float64) / scale, -1.0)
         return rows.astype(np.float64 if dtype.kind == "f" else np.int64)
+
+
+def _meshopt(view: dict) -> dict | None:
+    """A buffer view's meshopt compression (either extension's name), or None."""
+    return next((view["extensions"][e] for e in MESHOPT if e in view.get("extensions", {})), None)
 
 
 def _local(node: dict) -> np.ndarray:

@@ -14,7 +14,6 @@ the scan once. Landmarks are `NAME X Y Z` points (snapped to the nearest vertex)
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -48,14 +47,11 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
     if not path.is_file():
         raise ScanError(f"scan not found: {path}")
     if path.suffix.lower() in (".glb", ".gltf"):
-        text = _gltf_json(path)
-        if DRACO.encode() in text:
+        used = gltf_mesh.extensions(path)
+        if DRACO in used:
             raise ScanError(f"{path.name} uses Draco mesh compression, which the scan reader cannot decode; "
                             "import it in Blender (its glTF importer decodes Draco) and export the head as OBJ or PLY")
-        try:
-            special = gltf_mesh.needs_this_reader(json.loads(text))
-        except ValueError:
-            special = False  # trimesh names what is wrong with the file
+        special = gltf_mesh.needs_this_reader(used)
         if special and path.suffix.lower() == ".glb":
             try:
                 return trimesh.Trimesh(*gltf_mesh.triangles(path), process=False)  # meshopt or quantised
@@ -72,14 +68,6 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ScanError(f"{path} has no faces (a point cloud?); the scan must be a triangle mesh")
     return mesh
-
-
-def _gltf_json(path: Path) -> bytes:
-    """The JSON part of a .gltf or .glb file (a .glb's first chunk), to read the extensions it needs."""
-    data = path.read_bytes()
-    if data[:4] == b"glTF" and len(data) >= 20:
-        return data[20:20 + int.from_bytes(data[12:16], "little")]
-    return data
 
 
 def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:

@@ -478,6 +478,28 @@ def _anatomy_templates() -> tuple:
                                               taper_power=0.3), exact=False) for _, fam, pts, w in anatomy_curves())
 
 
+def anatomy_bases() -> np.ndarray:
+    """Every anatomy curve at unit depth on the default face, as a render shows it (`finish`): (n, 256, 256)
+    float32. The teacher is linear in the curves' depths, so these are what the calibration fits and what
+    the change model's exact anatomy share is made of."""
+    mask = face_mask()
+    norm, fade = gaussian_blur(mask.astype(np.float32), GAUSSIAN_SIGMA) + 1e-6, edge_fade(mask)
+    out = np.zeros((len(anatomy_curves()), SIZE, SIZE), np.float32)
+    for i, (r0, c0, patch, _, _) in enumerate(_anatomy_templates()):
+        if patch.size:
+            out[i, r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]] = patch
+        out[i] = finish(out[i], mask, norm, fade)
+    return out
+
+
+def finish(d: np.ndarray, mask: np.ndarray, norm: np.ndarray, fade: np.ndarray) -> np.ndarray:
+    """A render's last step: inside the face `mask`, the map less its Gaussian low pass (normalised by the
+    mask's own, `norm`), faded out at the edge by `fade`; float32."""
+    d = d * mask
+    d = d - gaussian_blur(d, GAUSSIAN_SIGMA) / norm
+    return (np.where(mask, d, 0.0) * fade).astype(np.float32)
+
+
 @functools.lru_cache(maxsize=1)
 def anatomy_response() -> tuple[np.ndarray, np.ndarray]:
     """(rest depth per curve, depth change per curve and channel (n, 51)) from `procedural_fit.py`."""
@@ -924,22 +946,20 @@ def render(identity: Identity, expression: np.ndarray, age: float, anatomy: bool
             features[pix[flat[pix] <= -ANATOMY_LINE_DEPTH]] = True
         lines |= thin(features.reshape(SIZE, SIZE)).ravel()  # neighbouring valleys: 1-px centrelines
         d += layer
-    mask = c["mask"]
-    d = d * mask
-    d = d - gaussian_blur(d, GAUSSIAN_SIGMA) / c["norm"]
-    d = (np.where(mask, d, 0.0) * c["fade"]).astype(np.float32)
-    return d, lines.reshape(SIZE, SIZE) & mask
+    return finish(d, c["mask"], c["norm"], c["fade"]), lines.reshape(SIZE, SIZE) & c["mask"]
 
 
 LINES_TO_COME_AGE = 70.0  # a generated face's line map also holds the lines it will show by this age
 
 
-def lifetime_lines(identity: Identity, age: float) -> np.ndarray:
+def lifetime_lines(identity: Identity, age: float, now: np.ndarray | None = None) -> np.ndarray:
     """Bool (256, 256): the wrinkle lines `identity` shows at rest at `age`, and those it will show by
-    LINES_TO_COME_AGE: where its own lines will deepen and new ones appear as it ages (its line map)."""
+    LINES_TO_COME_AGE: where its own lines will deepen and new ones appear as it ages (its line map).
+    `now`: the lines at `age`, when the caller has them already (`render(identity, zero, age, features=0.0)`)."""
     zero = np.zeros(N_CHANNELS, np.float32)
-    lines = render(identity, zero, age, features=0.0)[1]
-    return lines | render(identity, zero, max(age, LINES_TO_COME_AGE), features=0.0)[1]
+    if now is None:
+        now = render(identity, zero, age, features=0.0)[1]
+    return now | render(identity, zero, max(age, LINES_TO_COME_AGE), features=0.0)[1]
 
 
 # ---- line edits and expressions ------------------------------------------------------------------------------
