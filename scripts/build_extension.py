@@ -4,8 +4,9 @@
 
 Each zip holds the entry point (`__init__.py`), the template head's CC0 assets and these wheels, which
 Blender installs with the extension:
-- `semm_wrinkle_rig`: the add-on (`semm_blender`), the library (`semm_model`) and the bundled model as ONNX
-  graphs (exported first; the torch weights stay out, as the extension runs on ONNX Runtime);
+- `semm_wrinkle_rig`: the add-on (`semm_blender`), the library's runtime (`semm_model` without its training
+  wing) and the bundled model as ONNX graphs (exported first; the torch weights stay out, as the extension
+  runs on ONNX Runtime);
 - onnxruntime and OpenEXR for the platform, fetched through pip (Python 3.11, what Blender 4.2+ runs).
 The manifest written into the zip lists them all; Blender's tool validates it and splits the build by
 platform (`--split-platforms`). The image work runs on numpy, which Blender ships; only turning a scan
@@ -52,8 +53,14 @@ def blender_ext_tool() -> Path:
     return tool
 
 
+def left_out(name: str) -> bool:
+    """A file of our wheel that the extension does not ship."""
+    return name.endswith(".safetensors") or name.startswith("semm_model/training/")
+
+
 def package_wheel(wheels: Path) -> Path:
-    """Our wheel without the torch weights: the extension loads the bundled model's ONNX graphs."""
+    """Our wheel without the torch weights (the extension loads the bundled model's ONNX graphs) and without
+    the training wing (`semm_model/training/`, which the runtime never imports)."""
     run([sys.executable, str(ROOT / "scripts" / "export_onnx.py")], "exporting the ONNX graphs")
     built = ROOT / "build" / "wheel"
     shutil.rmtree(built, ignore_errors=True)
@@ -63,11 +70,12 @@ def package_wheel(wheels: Path) -> Path:
     target = wheels / source.name
     with zipfile.ZipFile(source) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
-            if item.filename.endswith(".safetensors"):
+            if left_out(item.filename):
                 continue
             data = src.read(item)
             if item.filename.endswith(".dist-info/RECORD"):
-                data = b"".join(line for line in data.splitlines(keepends=True) if b".safetensors," not in line)
+                data = b"".join(line for line in data.splitlines(keepends=True)
+                                if not left_out(line.split(b",")[0].decode()))
             dst.writestr(item, data)
     return target
 

@@ -224,18 +224,26 @@ def sketch_wrinkles(ob) -> None:
     bpy.context.view_layer.objects.active = ob
 
 
+def _grey(path: Path) -> np.ndarray:
+    """A render (8-bit PNG) as uint8 grey, weighted as OpenCV's and Blender's luminance (0.299, 0.587, 0.114)."""
+    from semm_model import png
+
+    image = png.decode(path.read_bytes(), path.name).astype(np.float32)
+    return image.astype(np.uint8) if image.ndim == 2 else np.round(image[..., :3] @ (0.299, 0.587, 0.114)).astype(np.uint8)
+
+
 def contact_sheet(out: Path) -> Path:
     """One row per rendered frame: with wrinkles, without, and the baked map as shaded relief."""
-    import cv2  # the picture's labels need OpenCV: loaded here, so the rest of the demo runs in any Blender
-
+    from semm_model.image_ops import resize_area, resize_linear
     from semm_model.preview import grid, shade, write_png
 
     tiles, labels = [], []
     for frame in RENDER_FRAMES:
-        with_, without = (cv2.imread(str(out / f"render_{frame:02d}_{k}.png"), cv2.IMREAD_GRAYSCALE)
-                          for k in ("with", "without"))
-        relief = cv2.resize(shade(read_exr(frame_path(out / "maps", frame, "OPEN_EXR"), size=None)), with_.shape[::-1])
-        tiles.append([with_, without, relief])
+        with_, without = (_grey(out / f"render_{frame:02d}_{k}.png") for k in ("with", "without"))
+        relief = shade(read_exr(frame_path(out / "maps", frame, "OPEN_EXR"), size=None))
+        resize = resize_area if relief.shape[0] > with_.shape[0] else resize_linear  # renders are square
+        tiles.append([with_, without, np.clip(np.round(resize(relief.astype(np.float32), with_.shape[0])), 0, 255)
+                      .astype(np.uint8)])
         age = AGES[0] + (AGES[1] - AGES[0]) * (frame - 1) / (FRAMES - 1)
         labels.append([f"frame {frame}: {act_at(frame)}, age {age:.0f}", "without wrinkles", "detail map"])
     return write_png(out / "contact_sheet.png", grid(tiles, labels))
@@ -243,12 +251,9 @@ def contact_sheet(out: Path) -> Path:
 
 def closeup_sheet(out: Path) -> Path:
     """The close-ups side by side: one row per frame, with the detail and without."""
-    import cv2
-
     from semm_model.preview import grid, write_png
 
-    tiles = [[cv2.imread(str(out / f"closeup_{f:02d}_{k}.png"), cv2.IMREAD_GRAYSCALE) for k in ("with", "without")]
-             for f in CLOSEUP_FRAMES]
+    tiles = [[_grey(out / f"closeup_{f:02d}_{k}.png") for k in ("with", "without")] for f in CLOSEUP_FRAMES]
     labels = [[f"frame {f}: {act_at(f)}, {CLOSEUP_ZOOM:g}x, right eye and cheek", "without wrinkles"]
               for f in CLOSEUP_FRAMES]
     return write_png(out / "closeup.png", grid(tiles, labels))

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.procedural import lifetime_lines, render, sample_identity
 from .detail_maps import (MAP_SIZE, check_line_map, check_map, check_size, downsample, read_map, upsample,
                           upsample_smooth)
 from .errors import InputError
@@ -96,9 +95,13 @@ class IdentityMaps:
 
 @functools.lru_cache(maxsize=8)
 def _generated(seed: int, age: float, features: float) -> IdentityMaps:
-    person = sample_identity(np.random.default_rng(seed))
-    displacement, lines = render(person, np.zeros(N_CHANNELS, np.float32), age, features=features, fine=0.0)
-    lines = lines | lifetime_lines(person, age)  # so age deepens where this face's lines will come
+    """The teacher's person for `seed` at rest: the one place the runtime loads the teacher, when first asked."""
+    from .teacher import procedural
+
+    person = procedural.sample_identity(np.random.default_rng(seed))
+    displacement, lines = procedural.render(person, np.zeros(N_CHANNELS, np.float32), age, features=features,
+                                            fine=0.0)
+    lines = lines | procedural.lifetime_lines(person, age)  # so age deepens where this face's lines will come
     maps = IdentityMaps(displacement, lines, age)
     maps.displacement.flags.writeable = maps.lines.flags.writeable = False  # shared: nobody may change them
     return maps

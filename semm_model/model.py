@@ -235,7 +235,7 @@ class DetailModel:
             elif not path.is_file():
                 raise CheckpointError(
                     f"the bundled default model is missing ({path}); reinstall the package, or train one "
-                    "with `python -m semm_model.train` and pass its path")
+                    "with `python -m semm_model.training.train` and pass its path")
         path = Path(path)
         if backend == "onnx":
             source = None if path.is_dir() else path

@@ -1,4 +1,4 @@
-"""Tests of the FaceScape-format loader and the evaluation entry point (`python -m semm_model.evaluate`)."""
+"""Tests of the FaceScape-format loader and the evaluation entry point (`python -m semm_model.training.evaluate`)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from semm_model import evaluate
-from semm_model.data.facescape import FaceScapeFolder, canonical_expression
+from semm_model.training import evaluate
+from semm_model.training.facescape import FaceScapeFolder, canonical_expression
 from semm_model.detail_maps import write_png16
 from semm_model.errors import CheckpointError, DetailMapError, InputError
 

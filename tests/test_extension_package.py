@@ -83,6 +83,8 @@ def test_zip_holds_the_entry_point_one_wheel_and_the_assets_only(extension_zip):
     assert "semm_blender/rig.py" in inside and "semm_model/model.py" in inside
     assert any(n.startswith("semm_model/weights/default.onnx/") for n in inside)
     assert not any(n.endswith(".safetensors") for n in inside)  # the extension runs on the ONNX graphs
+    assert any(n.startswith("semm_model/teacher/") for n in inside)  # generated identities need the teacher
+    assert not any("semm_model/training/" in n for n in inside)  # nor does it ship the training wing
     assert not any(n.startswith(("tests/", "scripts/", ".venv/", "out/", "semm_model/", "semm_blender/"))
                    or "__pycache__" in n for n in names)  # the packages come only through the wheel
 

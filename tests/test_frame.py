@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from semm_model import DetailModel, InputError
-from semm_model.change_model import ChangeModel, fit, line_weight
-from semm_model.data import procedural as P
+from semm_model.change_model import ChangeModel, line_weight
+from semm_model.teacher import procedural as P
+from semm_model.training.fit_change import fit
 from semm_model.model import DetailCode
 from test_default_model import CHIN, FOREHEAD, energy
 
@@ -91,7 +92,7 @@ def test_fitting_recovers_a_channel_from_the_teacher():
 
 
 def test_changes_follow_the_teacher_on_unseen_faces(bundled):
-    from semm_model.evaluate import procedural_change_correlation
+    from semm_model.training.evaluate import procedural_change_correlation
     scores = procedural_change_correlation(bundled, identities=12)
     assert scores["procedural_change_correlation"] >= 0.7
     # the person parts must not cost anything: a generated face's line map also holds the lines it will show

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from semm_model.errors import InputError
-from semm_model.lpips import LPIPS, displacement_to_rgb
+from semm_model.training.lpips import LPIPS, displacement_to_rgb
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 WEIGHTS = SHARED_DATA / "lpips" / "lpips_alex_v0.1.npz"
@@ -97,7 +97,7 @@ def test_other_subject_is_farther_than_own_expression(net):
 def test_static_copy_from_neutral_on_sample(net):
     """The issue's figure, "static copy gives about 0.12 on the shared sample": 0.125 with model units fed
     as is (grey, clamped). Doubling the units gives 0.151 and per-map min-max scaling far more."""
-    from semm_model.data.facescape import FaceScapeFolder
+    from semm_model.training.facescape import FaceScapeFolder
 
     data = FaceScapeFolder(_need(SAMPLE))
     values = []

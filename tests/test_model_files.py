@@ -191,7 +191,7 @@ def test_a_model_config_with_wrong_types_is_one_sentence(tmp_path, small, config
 def test_an_unknown_config_name_is_one_sentence():
     from semm_model import InputError, SEMMError
     from semm_model.config import get_config
-    from semm_model.evaluate import load_model
+    from semm_model.training.evaluate import load_model
 
     with pytest.raises(InputError, match="choose one of"):
         get_config("huge")

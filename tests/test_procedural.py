@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from semm_model.data import procedural as P
+from semm_model.teacher import procedural as P
 from semm_model.landmarks import LANDMARKS_RC
 from semm_model.vocabulary import N_CHANNELS, channel_index, key_expression
 from semm_model.wrinkle_lines import extract_lines, line_scores

@@ -1,15 +1,14 @@
 """Wrinkles on the skin, not FaceScape's base-mesh residue (issue 19): what an animator sees on a head that
 is not FaceScape's, the contrast measure, and the skin-first fit against the real sample."""
 
-import importlib.util
-
 import numpy as np
 import pytest
 
-from conftest import REPO, shared
+from conftest import shared
 from semm_model import DetailModel, InputError, regions
-from semm_model.data import procedural as P
-from semm_model.evaluate import contrast_correlation, look_figures
+from semm_model.teacher import procedural as P
+from semm_model.training import calibrate_teacher
+from semm_model.training.evaluate import contrast_correlation, look_figures
 from semm_model.identity import IdentityMaps
 from semm_model.image_ops import gaussian_blur
 from semm_model.line_edit import edited_map
@@ -139,15 +138,10 @@ def test_the_rig_identity_shows_no_crease_down_the_nose_bridge():
     assert columns.min() > -0.02, columns.round(3)
 
 
-def _calibration():
-    spec = importlib.util.spec_from_file_location("calibrate_procedural", REPO / "scripts" / "calibrate_procedural.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_skin_first_fit_beats_the_real_mean_on_people_it_never_saw():
-    cal = _calibration()
+    cal = calibrate_teacher
     held = cal.held_out_contrast(cal.load_real(shared("facescape_sample")))
     teacher, reference = held["held_out_contrast"], held["reference_contrast"]
     assert teacher["skin"] >= reference["skin"], held

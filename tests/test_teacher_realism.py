@@ -1,41 +1,35 @@
 """The procedural teacher against the real FaceScape sample: the teacher issue's figures (signed, smoothed
 change correlation; nearest-neighbour LPIPS), and the rule that only fitted numbers are stored."""
 
-import importlib.util
-
 import numpy as np
 import pytest
 
-from conftest import REPO, shared
-from semm_model.data import procedural as P
-from semm_model.data import procedural_fit as fit
-from semm_model.evaluate import change_correlation
+from conftest import shared
+from semm_model.teacher import procedural as P
+from semm_model.training import calibrate_teacher
+from semm_model.training.evaluate import change_correlation
 
 BEFORE_NEAREST_LPIPS = 0.333  # the teacher before the fit (this repo's history), same measure
 
 
-def _calibration():
-    spec = importlib.util.spec_from_file_location("calibrate_procedural", REPO / "scripts" / "calibrate_procedural.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
 def realism():
     data, weights = shared("facescape_sample"), shared("lpips", "lpips_alex_v0.1.npz")
-    from semm_model.lpips import LPIPS
+    from semm_model.training.lpips import LPIPS
 
-    cal = _calibration()
+    cal = calibrate_teacher
     figures, _ = cal.teacher_realism(cal.load_real(data), LPIPS.from_npz(weights))
     return figures
 
 
 def test_fit_holds_numbers_per_curve_only():
     names = [n for n, *_ in P.anatomy_curves()]
-    assert list(fit.ANATOMY_CURVES) == names
-    assert len(fit.ANATOMY_REST) == len(names) and all(isinstance(v, float) for v in fit.ANATOMY_REST)
-    assert np.asarray(fit.ANATOMY_RESPONSE).shape == (len(names), 19)
+    fit = P.anatomy_fit()
+    assert fit["curves"] == names and set(fit) == {"about", "curves", "expressions", "rest", "response"}
+    assert len(fit["rest"]) == len(names) and all(isinstance(v, float) for v in fit["rest"])
+    assert np.asarray(fit["response"]).shape == (len(names), len(fit["expressions"])) == (len(names), 19)
     rest, per_channel = P.anatomy_response()
     assert per_channel.shape == (len(names), 51) and np.isfinite(per_channel).all()
 

@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from semm_model import DetailModel
-from semm_model.train import main
+from semm_model.training.train import main
 
-pytest.importorskip("semm_model.data.procedural")
+pytest.importorskip("semm_model.teacher.procedural")
 
 ARGS = ["--config", "tiny", "--batch", "2", "--save-every", "2", "--seed", "5"]
 

@@ -1,9 +1,9 @@
-"""Training: `python -m semm_model.train --out DIR [--config realtime] [--steps N] [--data DIR] ...`
+"""Training: `python -m semm_model.training.train --out DIR [--config realtime] [--steps N] [--data DIR] ...`
 
 The paper's objective (reconstruction with feature matching on D's features and the distance-field loss,
 a multi-head adversarial loss with R1, structure mixing, the age cycle) plus direct supervision wherever
 procedural data knows the truth: the same face at another expression, at another age, with a line added
-or removed. CPU by default; several GPUs with `torchrun --nproc_per_node N -m semm_model.train ...`
+or removed. CPU by default; several GPUs with `torchrun --nproc_per_node N -m semm_model.training.train ...`
 (DistributedDataParallel). Resumable (`--resume`), and a seed reproduces a run.
 """
 
@@ -26,17 +26,17 @@ from scipy import ndimage
 from torch import nn
 from tqdm import tqdm
 
-from . import vocabulary
-from .config import get_config
-from .data import procedural
-from .data.facescape import FaceScapeFolder
-from .distance_field import distance_field
-from .errors import SEMMError
-from .numbers import checked
-from .line_edit import smooth_edited
-from .model import DetailModel
-from .networks import SEMM
-from .wrinkle_lines import extract_lines
+from .. import vocabulary
+from ..config import get_config
+from ..distance_field import distance_field
+from ..errors import SEMMError
+from ..line_edit import smooth_edited
+from ..model import DetailModel
+from ..networks import SEMM
+from ..numbers import checked
+from ..teacher import procedural
+from ..wrinkle_lines import extract_lines
+from .facescape import FaceScapeFolder
 
 
 @dataclass
@@ -86,7 +86,7 @@ class TrainConfig:
 # ----------------------------------------------------------------------------- data
 
 class ProceduralPairs:
-    """Batches of exact pairs from the procedural generator (semm_model.data.procedural)."""
+    """Batches of exact pairs from the procedural generator (semm_model.teacher.procedural)."""
 
     def __init__(self, cfg: TrainConfig):
         self.p, self.cfg = procedural, cfg
@@ -370,7 +370,7 @@ class Trainer:
 
 
 def parse_args(argv=None) -> tuple[TrainConfig, bool]:
-    p = argparse.ArgumentParser(prog="python -m semm_model.train", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m semm_model.training.train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     for f in dataclasses.fields(TrainConfig):
         p.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)

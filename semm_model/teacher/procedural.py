@@ -7,8 +7,8 @@ channel of every training pair is known without running an extractor.
 
 How: every face shares an *anatomy library*: eyes, brows, nose, lips, folds and forehead lines as curves
 placed from the canonical iBUG landmarks, each copied at a few offsets and widths, whose rest depths and
-depth changes under the key expressions are fitted to the real sample (`procedural_fit.py`, written by
-`scripts/calibrate_procedural.py --fit`: the teacher's mean neutral and its mean signed, smoothed change
+depth changes under the key expressions are fitted to the real sample (`anatomy_fit.json`, written by
+`python -m semm_model.training.calibrate_teacher --fit`: the teacher's mean neutral and its mean signed, smoothed change
 per key expression match the real ones); channel responses follow from the key-expression table, split
 by side for paired muscles. On top, an `Identity` holds every per-person choice as plain data: per-family
 anatomy gains, skin texture (strength fitted per region and by distance from the scan's edge) and a list
@@ -19,7 +19,7 @@ cached, so `render` is a weighted sum of small patches, one masked high-pass (th
 as the real data's preprocessing) and a threshold on the centrelines.
 
 Sides: iBUG's subject-right eye (36-41) lies at small u, so subject-left ("...Left" / "_L" channels) is the
-image's right half (col > 128). Constants marked "fitted" come from scripts/calibrate_procedural.py run on
+image's right half (col > 128). Constants marked "fitted" come from `training/calibrate_teacher.py` run on
 the 8-subject FaceScape sample (numbers only; no real pixels are stored here).
 """
 
@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -36,12 +38,12 @@ from ..image_ops import distance_to, draw_polyline, gaussian_blur, thin
 from ..landmarks import LANDMARKS_RC
 from ..regions import edge_fade
 from ..vocabulary import AGE_MIN, CHANNELS, KEY_EXPRESSIONS, N_CHANNELS, channel_index
-from . import procedural_fit as fit
 
 SIZE = 256
+FIT_FILE = Path(__file__).with_name("anatomy_fit.json")  # anatomy_fit(): generated, do not edit
 MID_COL = 127.7  # facial midline (landmarks 27-30, 51, 57, 8)
 
-# ---- fitted constants (scripts/calibrate_procedural.py, FaceScape sample, 8 subjects x 20 expressions) ----
+# ---- fitted constants (training/calibrate_teacher.py, FaceScape sample, 8 subjects x 20 expressions) ----
 # Face support: left/right edge column at these rows (median over subjects of the nonzero support).
 FACE_EDGE_ROWS = (0, 16, 32, 48, 64, 80, 96, 112, 128, 144, 160, 176, 192, 208, 224, 240, 256)
 FACE_EDGE_LEFT = (66, 49, 34, 20, 9, 6, 5, 3, 5, 7, 6, 7, 12, 22, 26, 36, 38)
@@ -316,7 +318,7 @@ def _template(e: Element) -> tuple:
 # ---- anatomy: landmark-anchored curves whose depths and expression responses are fitted -------------------
 # The eyes, brows, nose, lips and the main folds of every face are a fixed library of curves: each base curve
 # (from the canonical landmarks) is copied at ANATOMY_OFFSETS px along its normal and at ANATOMY_WIDTHS valley
-# widths. `procedural_fit.py` holds, per copy, its signed depth at rest and its depth change under each key
+# widths. `anatomy_fit.json` holds, per copy, its signed depth at rest and its depth change under each key
 # expression, fitted by least squares so the teacher's mean neutral and its mean change per key expression
 # match the real sample's (signed, smoothed); channel responses follow from the key-expression table.
 
@@ -426,7 +428,7 @@ def _tissue_pads() -> dict[str, np.ndarray]:
 
 @functools.lru_cache(maxsize=1)
 def anatomy_curves() -> tuple[tuple[str, str, np.ndarray, float], ...]:
-    """The anatomy library: (name, family, points, width) per curve, in the order procedural_fit.py uses;
+    """The anatomy library: (name, family, points, width) per curve, in the order anatomy_fit.json uses;
     then the tissue pads, as (name, "tissue", centre (1, 2), radius)."""
     out = []
     for name, (family, pts, offsets) in _anatomy_paths().items():
@@ -502,14 +504,21 @@ def finish(d: np.ndarray, mask: np.ndarray, norm: np.ndarray, fade: np.ndarray) 
 
 @functools.lru_cache(maxsize=1)
 def anatomy_response() -> tuple[np.ndarray, np.ndarray]:
-    """(rest depth per curve, depth change per curve and channel (n, 51)) from `procedural_fit.py`."""
+    """(rest depth per curve, depth change per curve and channel (n, 51)) from `anatomy_fit()`."""
 
-    names = [n for n, *_ in anatomy_curves()]
-    if list(fit.ANATOMY_CURVES) != names:
-        raise RuntimeError("procedural_fit.py does not match the anatomy library; rerun "
-                           "scripts/calibrate_procedural.py --fit")
-    per_channel = channel_response(np.asarray(fit.ANATOMY_RESPONSE, np.float64), fit.RESPONSE_EXPRESSIONS)
-    return np.asarray(fit.ANATOMY_REST, np.float32), per_channel
+    fit, names = anatomy_fit(), [n for n, *_ in anatomy_curves()]
+    if fit["curves"] != names:
+        raise RuntimeError(f"{FIT_FILE.name} does not match the anatomy library; rerun "
+                           "python -m semm_model.training.calibrate_teacher --fit")
+    per_channel = channel_response(np.asarray(fit["response"], np.float64), fit["expressions"])
+    return np.asarray(fit["rest"], np.float32), per_channel
+
+
+@functools.lru_cache(maxsize=1)
+def anatomy_fit() -> dict:
+    """The numbers fitted to the real sample, read once from FIT_FILE: `curves`, `expressions`, `rest` (one
+    depth per curve) and `response` (per curve, its change under each of `expressions`), model units."""
+    return json.loads(FIT_FILE.read_text())
 
 
 def channel_response(response: np.ndarray, expressions) -> np.ndarray:
@@ -1016,7 +1025,7 @@ def random_expression(rng: np.random.Generator) -> np.ndarray:
         ch = rng.choice(N_CHANNELS, int(rng.integers(1, 6)), replace=False)
         e[ch] = rng.uniform(0.2, 1.0, len(ch))
         if rng.uniform() < 0.5:  # symmetric partner for sided channels
-            e = np.maximum(e, _mirror_channels(e))
+            e = np.maximum(e, mirror_channels(e))
     return np.clip(e, 0.0, 1.0).astype(np.float32)
 
 
@@ -1031,5 +1040,5 @@ def _partner() -> np.ndarray:
     return p
 
 
-def _mirror_channels(e: np.ndarray) -> np.ndarray:
+def mirror_channels(e: np.ndarray) -> np.ndarray:
     return e[_partner()]

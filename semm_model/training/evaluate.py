@@ -1,6 +1,6 @@
 """Evaluate a detail model on a FaceScape-format folder: the paper's metrics, beside the static-copy baseline.
 
-    python -m semm_model.evaluate --data DIR [--ids A,B] [--model PATH | random:small] \\
+    python -m semm_model.training.evaluate --data DIR [--ids A,B] [--model PATH | random:small] \\
         --lpips-weights lpips_alex_v0.1.npz [--json OUT] [--out DIR] [--quick] [--threads N]
 
 Per subject and overall:
@@ -25,7 +25,7 @@ Per subject and overall:
 
 Conventions: L1 is the mean absolute difference in model units over the face region, the pixels where the
 real (target) map is non-zero (the scan's coverage; about 82 % of the frame); the change correlation uses
-the pixels where both the input and the target are non-zero. LPIPS is `semm_model.lpips` on the whole map (clamped model units, grey to RGB).
+the pixels where both the input and the target are non-zero. LPIPS is `semm_model.training.lpips` on the whole map (clamped model units, grey to RGB).
 Figures are means over maps (pairs) per subject, and means over subjects overall. Exit code 2 with a
 one-line reason for a missing data folder, weights file or model.
 
@@ -48,18 +48,18 @@ import torch
 from scipy import ndimage
 from tqdm import tqdm
 
-from .data import procedural as P
-from .data.facescape import FaceScapeFolder
-from .distance_field import LINE_VALUE, TRUNCATION
-from .errors import SEMMError
-from .high_pass import high_pass
-from .landmarks import LANDMARKS_RC
+from ..distance_field import LINE_VALUE, TRUNCATION
+from ..errors import SEMMError
+from ..high_pass import high_pass
+from ..image_ops import distance_to, gaussian_blur
+from ..landmarks import LANDMARKS_RC
+from ..model import DetailModel
+from ..regions import BAND_PX, cheeks_and_chin, feature_band, skin_ring
+from ..teacher import procedural as P
+from ..vocabulary import KEY_EXPRESSIONS, key_expression
+from ..wrinkle_lines import extract_lines, line_scores
+from .facescape import FaceScapeFolder
 from .lpips import LPIPS
-from .model import DetailModel
-from .image_ops import distance_to, gaussian_blur
-from .regions import BAND_PX, cheeks_and_chin, feature_band, skin_ring
-from .vocabulary import KEY_EXPRESSIONS, key_expression
-from .wrinkle_lines import extract_lines, line_scores
 
 NEUTRAL = "1_neutral"
 AGES = (20, 30, 40, 50, 60, 70)
@@ -575,7 +575,7 @@ def load_model(spec: str | None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m semm_model.evaluate",
+    parser = argparse.ArgumentParser(prog="python -m semm_model.training.evaluate",
                                      description="Evaluate a SEMM detail model on a FaceScape-format folder.")
     parser.add_argument("--data", type=Path, required=True, help="folder with ID/dpmap, ID/mask_simp_v6, subjects.tsv")
     parser.add_argument("--ids", help="comma-separated subject ids (default: all)")

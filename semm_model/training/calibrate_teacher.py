@@ -1,6 +1,6 @@
 """Fit the procedural teacher to the FaceScape sample and measure how real it looks.
 
-    python scripts/calibrate_procedural.py [--fit] [--out out/calibration] [--data DIR] [--lpips-weights F]
+    python -m semm_model.training.calibrate_teacher [--fit] [--out out/calibration] [--data DIR] [--lpips-weights F]
 
 Measures (the teacher issue's definitions), on the 8 real subjects against FIT_IDENTITIES procedural
 identities with fixed seeds at age 30:
@@ -17,7 +17,7 @@ identities with fixed seeds at age 30:
 rest depth against the real mean neutral and of its depth change per key expression against the real mean
 signed, smoothed change, given what the rest of the teacher contributes on average, skin first (see
 `fit_anatomy`); the numbers go to
-`semm_model/data/procedural_fit.py`, one per curve and key expression. No real pixels are stored.
+`semm_model/teacher/anatomy_fit.json`, one per curve and key expression. No real pixels are stored.
 Writes DIR/realism.json and DIR/realism.png (real mean change | teacher mean change per key expression;
 real neutrals | their nearest procedural neutrals) and times `render`.
 """
@@ -26,27 +26,21 @@ from __future__ import annotations
 
 import argparse
 import functools
-import importlib
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from ..regions import BAND_PX, feature_band
+from ..teacher import procedural as P
+from ..vocabulary import KEY_EXPRESSIONS
+from .evaluate import (CHANGE_SIGMA, change_correlation, contrast_correlation, leave_one_out_change_correlation,
+                       leave_one_out_contrast, smoothed_change)
+from .facescape import FaceScapeFolder
 
-from semm_model.data import procedural as P  # noqa: E402
-from semm_model.data.facescape import FaceScapeFolder  # noqa: E402
-from semm_model.evaluate import (CHANGE_SIGMA, change_correlation, contrast_correlation,  # noqa: E402
-                                 leave_one_out_change_correlation, leave_one_out_contrast, smoothed_change)
-from semm_model.regions import BAND_PX, feature_band  # noqa: E402
-from semm_model.vocabulary import KEY_EXPRESSIONS  # noqa: E402
-
-SHARED = REPO.parent / "shared" / "data"
+SHARED = Path(__file__).resolve().parents[3] / "shared" / "data"  # the team's data beside a checkout
 NEUTRAL = "1_neutral"
-FIT_FILE = REPO / "semm_model" / "data" / "procedural_fit.py"
 FIT_IDENTITIES = 24
 FIT_AGE = 30.0
 RIDGE = 1e-3
@@ -190,21 +184,21 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
     model's 1,200, to keep 8 fits to minutes), and that model's frames from the subject's neutral at its key
     expressions, on FaceScape's topology (the residue layer at full strength); and the same with the change
     model's population part alone (its person parts off), which says whether they help on real faces."""
-    from semm_model import change_model
-    from semm_model.data import procedural_fit
-    from semm_model.model import DetailModel
+    from ..model import DetailModel
+    from . import fit_change
 
     subjects = sorted({s for s, _ in real})
     names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
     networks = DetailModel.load()
-    saved = procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE
+    numbers = P.anatomy_fit()  # the cached numbers, replaced per held-out fit and put back after
+    saved = numbers["rest"], numbers["response"]
     scores, population_only = {}, {}
     try:
         for s in subjects:
             fit = fit_anatomy(real, [t for t in subjects if t != s])
-            procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE = tuple(fit["rest"]), tuple(fit["response"])
+            numbers["rest"], numbers["response"] = list(fit["rest"]), [list(r) for r in fit["response"]]
             P.anatomy_response.cache_clear()
-            change = change_model.fit(pairs, identities, log=None)
+            change = fit_change.fit(pairs, identities, log=None)
             targets = np.stack([real[(s, e)] for e in names])
             for out, c in ((scores, change), (population_only, change.population_only())):
                 model = networks.with_change_model(c)
@@ -214,7 +208,7 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
                 log(f"held-out model: subject {s}: {_summary({s: scores[s]})}, population part alone: "
                     f"{_summary({s: population_only[s]})}")
     finally:
-        procedural_fit.ANATOMY_REST, procedural_fit.ANATOMY_RESPONSE = saved
+        numbers["rest"], numbers["response"] = saved
         P.anatomy_response.cache_clear()
     return {"held_out_model_contrast": _summary(scores),
             "held_out_model_contrast_per_expression": _per_expression(scores, names),
@@ -222,20 +216,24 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
 
 
 def write_fit(path: Path, fit: dict) -> None:
-    """procedural_fit.py: the fitted numbers as Python literals (one number per curve and key expression)."""
-    def row(values, digits=4):
-        return "(" + ", ".join(f"{v:.{digits}f}" for v in values) + ",)"
+    """anatomy_fit.json: the fitted numbers (one per curve and key expression), a curve a line."""
+    about = ("Numbers fitted by `python -m semm_model.training.calibrate_teacher --fit` to the FaceScape sample "
+             "(8 subjects x 20 key expressions): per curve of `procedural.anatomy_curves()`, its signed depth at "
+             "rest (`rest`) and its depth change under each key expression (`response`: a row per curve, a column "
+             "per `expressions`), in model units. Generated; do not edit by hand.")
 
-    lines = ['"""Numbers fitted by `scripts/calibrate_procedural.py --fit` to the FaceScape sample (8 subjects x',
-             '20 key expressions): per curve of `procedural.anatomy_curves()`, its signed depth at rest and its',
-             'depth change under each key expression, in model units. Generated; do not edit by hand."""',
-             "", "# fmt: off",
-             "ANATOMY_CURVES = (\n" + "".join(f"    {n!r},\n" for n in fit["names"]) + ")",
-             "RESPONSE_EXPRESSIONS = (\n" + "".join(f"    {n!r},\n" for n in fit["expressions"]) + ")",
-             "ANATOMY_REST = " + row(fit["rest"]),
-             "ANATOMY_RESPONSE = (\n" + "".join(f"    {row(r)},\n" for r in fit["response"]) + ")",
-             "# fmt: on", ""]
-    path.write_text("\n".join(lines))
+    def block(rows) -> str:
+        return "[\n" + ",\n".join(f"    {r}" for r in rows) + "\n  ]"
+
+    def numbers(values) -> str:
+        return ", ".join(f"{v:.4f}" for v in values)
+
+    rest = [numbers(fit["rest"][k:k + 19]) for k in range(0, len(fit["rest"]), 19)]
+    path.write_text(f'{{\n  "about": {json.dumps(about)},\n'
+                    f'  "curves": {block(json.dumps(n) for n in fit["names"])},\n'
+                    f'  "expressions": {json.dumps(fit["expressions"])},\n'
+                    f'  "rest": {block(rest)},\n'
+                    f'  "response": {block(f"[{numbers(r)}]" for r in fit["response"])}\n}}\n')
 
 
 # ---------------------------------------------------------------------------------------------- measuring
@@ -320,8 +318,9 @@ def render_timing(n: int = 100) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fit", action="store_true", help="refit the anatomy library into procedural_fit.py first")
+    ap = argparse.ArgumentParser(prog="python -m semm_model.training.calibrate_teacher",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--fit", action="store_true", help="refit the anatomy library into anatomy_fit.json first")
     ap.add_argument("--held-out", action="store_true",
                     help="also score teacher fits that left each subject out (8 fits, about a minute)")
     ap.add_argument("--held-out-model", action="store_true",
@@ -337,16 +336,16 @@ def main(argv=None) -> int:
         return 0
     import torch
 
-    from semm_model.lpips import LPIPS
+    from .lpips import LPIPS
 
     torch.set_num_threads(1)
     real = load_real(args.data)
     if args.fit:
         start = time.perf_counter()
-        write_fit(FIT_FILE, fit_anatomy(real))
+        write_fit(P.FIT_FILE, fit_anatomy(real))
+        P.anatomy_fit.cache_clear()
         P.anatomy_response.cache_clear()
-        importlib.reload(importlib.import_module("semm_model.data.procedural_fit"))
-        print(f"fitted {len(P.anatomy_curves())} anatomy curves in {time.perf_counter() - start:.1f} s -> {FIT_FILE}")
+        print(f"fitted {len(P.anatomy_curves())} anatomy curves in {time.perf_counter() - start:.1f} s -> {P.FIT_FILE}")
     figures, pictures = teacher_realism(real, LPIPS.from_npz(args.lpips_weights))
     figures["timing"] = render_timing()
     if args.held_out:

@@ -1,1 +1,0 @@
-"""Training data: procedural displacement maps and canonical-frame facts."""

@@ -1,0 +1,3 @@
+"""The procedural teacher: seeded faces rendered under any expression and age (`procedural`), the data the
+bundled model trains on and what a generated identity is; its numbers fitted to the real sample live in
+`anatomy_fit.json`. The runtime loads it only to render a generated identity (`identity._generated`)."""
