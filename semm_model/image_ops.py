@@ -24,7 +24,6 @@ def gaussian_kernel(sigma: float) -> np.ndarray:
     return k / k.sum()
 
 
-@functools.lru_cache(maxsize=32)
 def _filter_matrix(n: int, kernel: tuple[float, ...], border: str) -> np.ndarray:
     """(n, n): correlation with `kernel` along an axis of length n, the border rule folded in."""
     r = len(kernel) // 2
@@ -35,11 +34,32 @@ def _filter_matrix(n: int, kernel: tuple[float, ...], border: str) -> np.ndarray
     return m
 
 
+@functools.lru_cache(maxsize=32)
+def _filter_bands(n: int, kernel: tuple[float, ...], border: str, block: int = 64) -> tuple:
+    """`_filter_matrix` cut into blocks of `block` output pixels, each with only the input columns it reads
+    (a short kernel's matrix is a narrow band): ((first output, last output + 1, first input, last input + 1,
+    the block), ...)."""
+    m = _filter_matrix(n, kernel, border)
+    bands = []
+    for a in range(0, n, block):
+        used = np.flatnonzero(m[a:a + block].any(axis=0))
+        lo, hi = (int(used[0]), int(used[-1]) + 1) if len(used) else (0, 1)
+        bands.append((a, min(a + block, n), lo, hi, np.ascontiguousarray(m[a:a + block, lo:hi])))
+    return tuple(bands)
+
+
 def correlate1d(x: np.ndarray, kernel: np.ndarray, axis: int, border: str = "reflect101") -> np.ndarray:
-    """`x` (2-D) correlated with a 1-D kernel (odd length) along `axis`, padded by an OpenCV border rule."""
+    """`x` (2-D) correlated with a 1-D kernel (odd length) along `axis`, padded by an OpenCV border rule: a
+    product with the filter's matrix, block by block along its band."""
     x = np.asarray(x, np.float64)
-    m = _filter_matrix(x.shape[axis], tuple(float(k) for k in kernel), border)
-    return m @ x if axis == 0 else x @ m.T
+    bands = _filter_bands(x.shape[axis], tuple(float(k) for k in kernel), border)
+    out = np.empty(x.shape)
+    for a, b, lo, hi, m in bands:
+        if axis == 0:
+            out[a:b] = m @ x[lo:hi]
+        else:
+            out[:, a:b] = x[:, lo:hi] @ m.T
+    return out
 
 
 def gaussian_blur(x: np.ndarray, sigma: float, border: str = "reflect101") -> np.ndarray:
@@ -51,41 +71,52 @@ def gaussian_blur(x: np.ndarray, sigma: float, border: str = "reflect101") -> np
 def bilateral(x: np.ndarray, diameter: int, sigma_value: float, sigma_space: float) -> np.ndarray:
     """`cv2.bilateralFilter(x, diameter, sigma_value, sigma_space)` on a float32 map: each pixel the mean of
     the pixels within `diameter / 2` of it (reflect-101 borders), weighted by closeness in space and in value;
-    the value weight is read from a 4096-step table over the map's range, as OpenCV does."""
+    the value weight is read from a 4096-step table over the map's range, as OpenCV does. A pair of pixels
+    weighs the same seen from either, so each offset's weights serve its opposite too."""
     x = np.asarray(x, np.float32)
     radius = diameter // 2
     lo, hi = float(x.min()), float(x.max())
     if hi - lo < 1.1920929e-07:  # a flat map
         return x.copy()
     bins = 1 << 12
-    scale = bins / (hi - lo)
+    scale = np.float32(bins / (hi - lo))
     table = np.exp((np.arange(bins + 2) / scale) ** 2 * (-0.5 / (sigma_value * sigma_value))).astype(np.float32)
+    slope = np.append(np.diff(table), np.float32(0))
     p = np.pad(x, radius, mode="reflect")
     h, w = x.shape
-    total = np.zeros((h, w), np.float32)
-    weight = np.zeros((h, w), np.float32)
-    for i in range(-radius, radius + 1):
+    total = x * table[0]  # the centre: value weight table[0], space weight 1
+    weight = np.full((h, w), table[0], np.float32)
+    for i in range(0, radius + 1):
         for j in range(-radius, radius + 1):
             r = np.sqrt(i * i + j * j)
-            if r > radius:
+            if r > radius or (i, j) <= (0, 0):  # the centre is done above; (i, j) also stands for (-i, -j)
                 continue
-            v = p[radius + i:radius + i + h, radius + j:radius + j + w]
-            a = np.abs(v - x) * np.float32(scale)
-            k = a.astype(np.int64)
-            a = a - k
-            wv = np.float32(np.exp(r * r * (-0.5 / (sigma_space * sigma_space)))) * (
-                table[k] + a * (table[k + 1] - table[k]))
-            total += wv * v
-            weight += wv
+            # pairs (u, u + (i, j)) for every u that is a pixel or a pixel's (-i, -j) neighbour
+            r0, c0 = radius - i, radius - max(j, 0)
+            a_ = p[r0:r0 + h + i, c0:c0 + w + abs(j)]
+            b_ = p[r0 + i:r0 + i + h + i, c0 + j:c0 + j + w + abs(j)]
+            a = np.abs(b_ - a_) * scale
+            k = a.astype(np.int32)
+            a -= k
+            pair = np.float32(np.exp(r * r * (-0.5 / (sigma_space * sigma_space)))) * (table[k] + a * slope[k])
+            ahead = (slice(i, i + h), slice(max(j, 0), max(j, 0) + w))  # u = q: pixel q, neighbour q + (i, j)
+            behind = (slice(0, h), slice(max(-j, 0), max(-j, 0) + w))  # u = q - (i, j): neighbour q - (i, j)
+            total += pair[ahead] * b_[ahead] + pair[behind] * a_[behind]
+            weight += pair[ahead] + pair[behind]
     return (total / weight).astype(np.float32)
 
 
 def second_derivatives(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(d2/dx2, d2/dy2, d2/dxdy) as `cv2.Sobel(g, CV_32F, 2, 0 | 0, 2 | 1, 1, ksize=3)` (reflect-101 borders)."""
-    smooth, diff2, diff1 = np.array([1.0, 2.0, 1.0]), np.array([1.0, -2.0, 1.0]), np.array([-1.0, 0.0, 1.0])
-    xx = correlate1d(correlate1d(g, diff2, 1), smooth, 0)
-    yy = correlate1d(correlate1d(g, smooth, 1), diff2, 0)
-    xy = correlate1d(correlate1d(g, diff1, 1), diff1, 0)
+    """(d2/dx2, d2/dy2, d2/dxdy) as `cv2.Sobel(g, CV_32F, 2, 0 | 0, 2 | 1, 1, ksize=3)` (reflect-101 borders):
+    3-tap stencils on shifted views of the padded image."""
+    p = np.pad(np.asarray(g, np.float64), 1, mode="reflect")
+    up, mid, down = p[:-2], p[1:-1], p[2:]  # rows r - 1, r, r + 1
+    smooth_rows = up + 2 * mid + down  # [1, 2, 1] down the columns
+    diff2_rows = up - 2 * mid + down
+    diff1_rows = down - up
+    xx = smooth_rows[:, :-2] - 2 * smooth_rows[:, 1:-1] + smooth_rows[:, 2:]
+    yy = diff2_rows[:, :-2] + 2 * diff2_rows[:, 1:-1] + diff2_rows[:, 2:]
+    xy = diff1_rows[:, 2:] - diff1_rows[:, :-2]
     return xx.astype(np.float32), yy.astype(np.float32), xy.astype(np.float32)
 
 
@@ -163,39 +194,80 @@ def open_(mask: np.ndarray) -> np.ndarray:
     return dilate(erode(mask))
 
 
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(row, start, end) of each run of True along the rows of a 2-D bool mask, in raster order (end exclusive)."""
+    h, w = mask.shape
+    flat = np.zeros((h, w + 2), np.int8)  # a False column either side, so no run crosses a row's end
+    flat[:, 1:-1] = mask
+    step = np.diff(flat.ravel())
+    starts, ends = np.flatnonzero(step == 1), np.flatnonzero(step == -1)
+    row = starts // (w + 2)
+    return row, starts - row * (w + 2), ends - row * (w + 2)
+
+
+def _run_roots(row: np.ndarray, start: np.ndarray, end: np.ndarray, eight: bool) -> np.ndarray:
+    """Per run, the index of the first run of its component: the runs of adjacent rows that touch (columns
+    overlap, or overlap once widened by one column when 8-connected) joined by vectorised union-find."""
+    n = len(row)
+    parent = np.arange(n)
+    if n < 2:
+        return parent
+    width = int(end.max()) + 3  # keys row * width + column + 1 keep every row's runs apart, one column to spare
+    start_key, end_key = row * width + start + 1, row * width + end + 1
+    # the runs of the next row that touch a run form a contiguous range of the (sorted) run list
+    below = (row + 1) * width + 1
+    first = np.searchsorted(end_key, below + start - eight, side="right")  # first with end > start (- 1)
+    stop = np.searchsorted(start_key, below + end + eight, side="left")  # past the last with start < end (+ 1)
+    count = np.maximum(stop - first, 0)
+    a = np.repeat(np.arange(n), count)
+    b = np.arange(len(a)) - np.repeat(np.cumsum(count) - count, count) + np.repeat(first, count)
+    while len(a):
+        ra, rb = parent[a], parent[b]  # roots: `parent` is fully compressed here
+        apart = ra != rb
+        a, b, ra, rb = a[apart], b[apart], ra[apart], rb[apart]
+        if not len(a):
+            break
+        parent[np.maximum(ra, rb)] = np.minimum(ra, rb)  # hook the later root under the earlier (any, if several)
+        while True:  # pointer jumping until every run points at its root
+            grand = parent[parent]
+            if np.array_equal(grand, parent):
+                break
+            parent = grand
+    return parent
+
+
 def hysteresis(values: np.ndarray, low: float, high: float) -> np.ndarray:
-    """`skimage.filters.apply_hysteresis_threshold`: pixels above `low` 4-connected to one above `high`."""
-    labels, count = components(values > low, eight=False)
-    keep = np.zeros(count + 1, bool)
-    keep[labels[values > high]] = True
-    keep[0] = False
-    return keep[labels]
+    """`skimage.filters.apply_hysteresis_threshold`: pixels above `low` (clipped to `high`) 4-connected to one
+    above `high`; the runs of `values > low` are joined and kept whole, no labels image made."""
+    values = np.asarray(values)
+    above_low = values > min(low, high)
+    row, start, end = _runs(above_low)
+    out = np.zeros(values.shape, bool)
+    if not len(row):
+        return out
+    root = _run_roots(row, start, end, eight=False)
+    w = values.shape[1]
+    strong = np.flatnonzero(values > high)  # each lies in the last run starting at or before it
+    keep = np.zeros(len(row), bool)
+    keep[root[np.searchsorted(row * w + start, strong, side="right") - 1]] = True
+    out.ravel()[np.flatnonzero(above_low)] = np.repeat(keep[root], end - start)
+    return out
 
 
 def components(mask: np.ndarray, eight: bool = True) -> tuple[np.ndarray, int]:
     """Connected components as `scipy.ndimage.label(mask, np.ones((3, 3)))` (or its default cross, 4-connected,
-    with `eight=False`): (labels, count), numbered 1.. in raster order of each component's first pixel. Every
-    pixel takes the smallest index in its neighbourhood, then its pointer's, until nothing changes."""
+    with `eight=False`): (labels, count), numbered 1.. in raster order of each component's first pixel; union-find
+    over the rows' runs of True."""
     mask = np.asarray(mask, bool)
-    h, w = mask.shape
-    none = h * w
-    index = np.where(mask, np.arange(none).reshape(h, w), none)
-    flat = np.append(index.ravel(), none)  # pointer table, with a sink for the background
-    while True:
-        p = np.pad(flat[:-1].reshape(h, w), 1, constant_values=none)
-        low = np.minimum.reduce([p[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-                                 for dr in (-1, 0, 1) for dc in (-1, 0, 1) if eight or not (dr and dc)])
-        low = np.where(mask, low, none).ravel()
-        new = np.append(low, none)
-        new = new[new]  # pointer jumping: take the label of the pixel the label names
-        if np.array_equal(new, flat):
-            break
-        flat = new
-    roots = flat[:-1].reshape(h, w)
-    first, labels = np.unique(roots[mask], return_inverse=True)
-    out = np.zeros((h, w), np.int64)
-    out[mask] = labels + 1
-    return out, len(first)
+    out = np.zeros(mask.shape, np.int64)
+    row, start, end = _runs(mask)
+    if not len(row):
+        return out, 0
+    root = _run_roots(row, start, end, eight)
+    is_root = root == np.arange(len(root))  # a component's first run, in raster order, is its root
+    number = np.cumsum(is_root)
+    out.ravel()[np.flatnonzero(mask)] = np.repeat(number[root], end - start)
+    return out, int(number[-1])
 
 
 # Neighbour weights for `thin`: north-west 1, north 2, north-east 4, east 8, south-east 16, south 32,
@@ -224,22 +296,26 @@ _THIN_TABLE = _zhang_suen_table()
 
 def thin(mask: np.ndarray) -> np.ndarray:
     """1-px centrelines of a binary image: Zhang and Suen's parallel thinning (as `skimage.morphology.
-    skeletonize` does it, with the textbook removal conditions)."""
-    s = np.pad(np.asarray(mask, bool), 1).astype(np.uint8)
-    h, w = s.shape
+    skeletonize` does it, with the textbook removal conditions), each sub-pass over the remaining pixels only."""
+    mask = np.asarray(mask, bool)
+    h, w = mask.shape
+    s = np.pad(mask, 1).astype(np.uint8).ravel()
+    offsets = [dr * (w + 2) + dc for dr, dc in _OFFSETS]
+    live = np.flatnonzero(s)  # flat indices in the padded image of the pixels still set
     while True:
         removed = False
         for sub_pass in (1, 2):
-            code = np.zeros((h - 2, w - 2), np.int64)
-            for bit, (dr, dc) in enumerate(_OFFSETS):
-                code |= s[1 + dr:h - 1 + dr, 1 + dc:w - 1 + dc].astype(np.int64) << bit
+            code = np.zeros(len(live), np.uint8)  # the 8 neighbours' bits
+            for bit, offset in enumerate(offsets):
+                code |= s[live + offset] << np.uint8(bit)
             kind = _THIN_TABLE[code]
-            kill = (s[1:-1, 1:-1] == 1) & ((kind == 3) | (kind == sub_pass))
+            kill = (kind == 3) | (kind == sub_pass)
             if kill.any():
-                s[1:-1, 1:-1][kill] = 0
+                s[live[kill]] = 0
+                live = live[~kill]
                 removed = True
         if not removed:
-            return s[1:-1, 1:-1].astype(bool)
+            return s.reshape(h + 2, w + 2)[1:-1, 1:-1].astype(bool)
 
 
 def draw_line(canvas: np.ndarray, start, end, value=1) -> None:

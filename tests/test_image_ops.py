@@ -62,6 +62,38 @@ def test_morphology_components_and_hysteresis_are_scipys_and_skimages():
     assert count == n and np.array_equal(np.bincount(labels.ravel()), np.bincount(expected.ravel()))
 
 
+def _snake(h, w):
+    """Every other row set, joined at alternate ends: one component that winds through the whole image."""
+    m = np.zeros((h, w), bool)
+    m[::2] = True
+    m[1::4, -1] = True
+    m[3::4, 0] = True
+    return m
+
+
+@pytest.mark.parametrize("eight", [True, False])
+@pytest.mark.parametrize("shape", [(1, 1), (1, 57), (57, 1), (23, 91), (130, 40), (256, 256)])
+def test_components_are_scipys_labels_on_random_masks(shape, eight):
+    rng = np.random.default_rng(sum(shape) + eight)
+    structure = np.ones((3, 3), bool) if eight else None
+    masks = [rng.random(shape) < density for density in (0.05, 0.3, 0.45, 0.55, 0.7, 0.95)]
+    masks += [np.zeros(shape, bool), np.ones(shape, bool), _snake(*shape), np.indices(shape).sum(0) % 2 == 0]
+    for mask in masks:  # the last: a checkerboard, one piece 8-connected, single pixels 4-connected
+        labels, count = ops.components(mask, eight=eight)
+        expected, n = ndimage.label(mask, structure)
+        assert count == n and labels.dtype.kind == "i" and np.array_equal(labels, expected)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_hysteresis_is_skimages_on_random_fields(seed):
+    rng = np.random.default_rng(seed)
+    shape = [(256, 256), (64, 200), (1, 300), (300, 1), (17, 5), (128, 128)][seed]
+    v = ndimage.gaussian_filter(rng.random(shape), (1 + seed % 3) if min(shape) > 1 else 0)
+    for q_low, q_high in [(0.3, 0.9), (0.6, 0.7), (0.8, 0.8), (0.9, 0.5), (0.0, 1.0)]:
+        low, high = np.quantile(v, [q_low, q_high])  # (0.9, 0.5): low above high, which counts as high
+        assert np.array_equal(ops.hysteresis(v, low, high), skimage_filters.apply_hysteresis_threshold(v, low, high))
+
+
 def test_thinning_gives_1_px_centrelines_where_skimages_are():
     blobs = ndimage.binary_dilation(RNG.random((256, 256)) < 0.004, iterations=3)
     mine, theirs = ops.thin(blobs), skimage_morphology.skeletonize(blobs)
