@@ -139,27 +139,20 @@ def identity_lines(ob: bpy.types.Object) -> np.ndarray:
 
 def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> None:
     """Encode the identity the settings name, with `lines` as its line map (default: the source's own, which
-    drops sketch edits), and store the code on the object (saved in the .blend). The code and line map it
-    replaces are kept, so `restore_previous_identity` undoes the change."""
+    drops sketch edits), and store it on the object (`store_identity`)."""
+    store_identity(ob, model().encode_identity(identity_source(ob), lines), lines)  # the source read once
+
+
+def store_identity(ob: bpy.types.Object, code, lines: np.ndarray | None) -> None:
+    """Store `code` on the object (saved in the .blend) with the line map it carries (None: the source's own).
+    The code and line map it replaces are kept, so `restore_previous_identity` undoes the change."""
     from semm_model.line_maps import pack_lines
     s = ob.semm
-    code = model().encode_identity(identity_source(ob), lines)  # the source is read or rendered once
     s.identity_code_previous, s.identity_lines_previous = s.identity_code, s.identity_lines
     s.identity_code = base64.b64encode(code.to_bytes()).decode("ascii")
     s.identity_lines = "" if lines is None else pack_lines(lines)
     digest = code_digest(ob)
     _remember(digest, _with_identity_image(ob, code, digest))  # the next frame needs no decoding
-
-
-def set_identity_lines(ob: bpy.types.Object, lines: np.ndarray, before: np.ndarray | None = None) -> bool:
-    """Re-encode the identity to carry `lines` (a sketch, or an imported line map) and update its map; False,
-    changing nothing, when they equal its current lines (`before`, if the caller has them)."""
-    before = identity_lines(ob) if before is None else before
-    if np.array_equal(before, lines):
-        return False
-    encode_identity(ob, lines=lines)
-    update(ob)
-    return True
 
 
 def features_changed(ob: bpy.types.Object) -> None:

@@ -1,5 +1,6 @@
-"""Grease Pencil sketching over bpy: strokes on the face -> points on the surface -> UVs -> the edited
-line map (`semm_model.line_maps.apply_sketch`) -> the identity re-encoded with it (`rig.set_identity_lines`).
+"""Grease Pencil sketching over bpy: strokes on the face -> points on the surface -> UVs (`SurfaceStroke`s),
+then one library call (`DetailModel.edit_lines`) gives the edited line map and the code that carries it,
+which `edit_lines` stores on the face.
 
 The sketch object holds two layers, "Draw" (adds wrinkle lines) and "Erase" (removes them); it is parented
 to the face so the strokes follow it. The face is looked up as evaluated (shape keys and modifiers applied),
@@ -15,7 +16,7 @@ from mathutils.bvhtree import BVHTree
 
 from semm_model.canonical_frame import surface_points
 from semm_model.detail_maps import MAP_SIZE
-from semm_model.line_maps import SurfaceStroke, apply_sketch, lines_from_gray, stroke_on_surface
+from semm_model.line_maps import SurfaceStroke, lines_from_gray, stroke_on_surface
 
 from . import rig
 from .rig import RigError
@@ -193,6 +194,17 @@ def apply(face: bpy.types.Object, depsgraph, keep_strokes: bool = False) -> list
     gp_ob = face.semm.sketch_object
     if gp_ob is None:
         raise SketchError(f"{face.name} has no sketch yet; start one (semm.sketch_start) and draw on it")
+    placed, warnings = placed_strokes(face, gp_ob, depsgraph)
+    if not edit_lines(face, draw=placed["Draw"], erase=placed["Erase"]):
+        warnings.append("the strokes changed no line pixel (erasing where there is no line?)")
+    if not keep_strokes:
+        clear(gp_ob)
+    return warnings
+
+
+def placed_strokes(face: bpy.types.Object, gp_ob: bpy.types.Object, depsgraph) -> tuple[dict, list[str]]:
+    """Every stroke of the sketch's layers placed on the evaluated face ({layer: [SurfaceStroke]}), and a
+    warning for the points that missed it; raises SketchError when the sketch is empty or all missed."""
     raw = {name: layer_strokes(gp_ob, name) for name in LAYERS}
     total = sum(len(p) for strokes in raw.values() for p, _ in strokes)
     if total == 0:
@@ -208,24 +220,21 @@ def apply(face: bpy.types.Object, depsgraph, keep_strokes: bool = False) -> list
     if missed == total:
         raise SketchError(f"all {total} stroke points lie more than {surface.tolerance * surface.scale:.3g} from "
                           f"{face.name}'s surface; draw with Placement set to Surface, on the face")
-    warnings = [f"{missed} of {total} stroke points missed the face and were ignored"] if missed else []
-    before = rig.identity_lines(face)
-    if not set_line_map(face, apply_sketch(before, placed["Draw"], placed["Erase"]), before):
-        warnings.append("the strokes changed no line pixel (erasing where there is no line?)")
-    if not keep_strokes:
-        clear(gp_ob)
-    return warnings
+    return placed, [f"{missed} of {total} stroke points missed the face and were ignored"] if missed else []
 
 
-def set_line_map(face: bpy.types.Object, lines: np.ndarray, before: np.ndarray | None = None) -> bool:
-    """Give the face the line map `lines` (a sketch, or an imported map) and show it beside the one it
-    replaces (`before`, if the caller has it); False, changing nothing, when the two are equal."""
-    before = rig.identity_lines(face) if before is None else before
-    if not rig.set_identity_lines(face, lines, before):
-        return False
-    show_lines(face, before, "before")
-    show_lines(face, lines, "after")
-    return True
+def edit_lines(face: bpy.types.Object, **change) -> bool:
+    """The one trip of a line edit: the face's identity and current lines down to the library
+    (`DetailModel.edit_lines`: strokes `draw`/`erase`, or a whole line map `after`), and the code it returns
+    onto the face, its map updated and the lines before and after shown. False, changing nothing, when the
+    lines stay as they are."""
+    edit = rig.model().edit_lines(rig.identity_source(face), rig.identity_lines(face), **change)
+    if edit.changed:
+        rig.store_identity(face, edit.code, edit.after)
+        rig.update(face)
+        show_lines(face, edit.before, "before")
+        show_lines(face, edit.after, "after")
+    return edit.changed
 
 
 def show_lines(face: bpy.types.Object, lines: np.ndarray, which: str) -> bpy.types.Image:

@@ -128,7 +128,7 @@ class SEMM_OT_import_line_map(_SketchOperator, bpy.types.Operator):
             lines = sketch.read_line_image(image)
         else:
             lines = read_line_image(blend_path(self.filepath, "a line-map image file"))
-        if not sketch.set_line_map(face, lines):
+        if not sketch.edit_lines(face, after=lines):
             self.report({"WARNING"}, "the line map equals the current one; nothing changed")
         return {"FINISHED"}
 

@@ -35,6 +35,7 @@ from .distance_field import LINE_VALUE, distance_field as make_distance_field, l
 from .errors import BackendError, CheckpointError, DetailMapError, InputError
 from .numbers import checked
 from .line_edit import edited_map
+from .line_maps import apply_sketch
 from .onnx_graphs import OnnxNetworks, folder_for
 from .regions import edge_fade
 from .wrinkle_lines import extract_lines
@@ -191,6 +192,20 @@ class DetailCode:
         if not path.is_file():
             raise InputError(f"detail code file not found: {path}")
         return cls.from_bytes(path.read_bytes())
+
+
+@dataclass(frozen=True, eq=False)
+class LineEdit:
+    """A face's wrinkle lines changed, `before` to `after` (256 x 256 bool), and the code that carries them
+    (`DetailModel.edit_lines`); `code` is None when the lines did not change."""
+
+    code: DetailCode | None
+    before: np.ndarray
+    after: np.ndarray
+
+    @property
+    def changed(self) -> bool:
+        return self.code is not None
 
 
 class DetailModel:
@@ -380,6 +395,16 @@ class DetailModel:
         code = (self.encode(identity.displacement, lines=identity.lines, age=identity.age) if lines is None
                 else self.encode_line_edit(identity.displacement, identity.lines, lines, age=identity.age))
         return code if identity.detail is None else code.with_detail(identity.detail_with(lines))
+
+    def edit_lines(self, identity, before, after=None, draw=(), erase=()) -> LineEdit:
+        """The identity (`identity.IdentityMaps`) encoded again with its current line map `before` changed:
+        replaced by `after` (an imported map), or with sketched strokes (`line_maps.SurfaceStroke`s) drawn in
+        from `draw` and rubbed out by `erase`. One call for a sketch: nothing is encoded when nothing changed."""
+        before = check_line_map(before, "the current line map")
+        after = apply_sketch(before, draw, erase) if after is None else check_line_map(after, "the line map")
+        if np.array_equal(before, after):
+            return LineEdit(None, before, after)
+        return LineEdit(self.encode_identity(identity, after), before, after)
 
     def edit(self, code: DetailCode, expression: Expression | None = None, age: float | None = None) -> DetailCode:
         """Move a code to an expression (the 51-vector in FaceScape order, or a dict of channel names)

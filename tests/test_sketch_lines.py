@@ -117,3 +117,22 @@ def test_lines_painted_in_the_alpha_channel_count_and_tiny_or_odd_images_are_ref
     for shape in [(1, 1), (16, 16), (256, 128)]:
         with pytest.raises(DetailMapError, match="paint the lines on a square image"):
             lines_from_gray(np.zeros(shape))
+
+
+def test_one_library_call_turns_strokes_into_the_new_code_and_its_line_maps():
+    """`DetailModel.edit_lines`: what the Blender sketch calls once, with the face's identity and lines."""
+    from conftest import small_model
+    from semm_model.identity import IdentityMaps
+
+    model, identity = small_model(), IdentityMaps.generated(4, 35.0, size=512)
+    before = identity.lines
+    edit = model.edit_lines(identity, before, draw=[stroke([[70, 150], [110, 150]])])
+    assert edit.changed and (edit.before == before).all() and (edit.after & ~before).sum() >= 30
+    assert (edit.code.lines == edit.after).all() and edit.code.size == 512  # the code carries the new lines
+    added = edit.after & ~before
+    ys, xs = np.nonzero(added)
+    assert ys.min() >= 145 and ys.max() <= 155 and xs.min() >= 65 and xs.max() <= 115  # where it was drawn
+    again = model.edit_lines(identity, edit.after, after=edit.after)  # an imported map equal to the current
+    assert not again.changed and again.code is None
+    rubbed = model.edit_lines(identity, np.zeros((256, 256), bool), erase=[stroke([[70, 150], [110, 150]], 4.0)])
+    assert not rubbed.changed  # erasing where there is no line changes nothing
