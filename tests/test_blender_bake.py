@@ -207,6 +207,130 @@ def test_bake_to_uv_reads_a_baked_sequence_frame_by_frame(animated_face, tmp_pat
     assert not np.allclose(maps[0], maps[1])
 
 
+def corrugated_face():
+    """The animated face rippled across x (slopes up to 75 degrees), so an unwrap needs several islands; it has
+    no UV map of its own, only the rig's SEMM layer."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    rig.CACHE.clear()
+    ob = make_face()
+    co = rig.read_array(ob.data.vertices, "co", np.float32, 3).copy()
+    co[:, 2] = 0.04 * np.sin(3 * np.pi * co[:, 0] / 0.1)
+    for kb in ob.data.shape_keys.key_blocks:
+        kb.data.foreach_set("co", co.ravel())
+    ob.data.vertices.foreach_set("co", co.ravel())
+    bpy.ops.semm.setup_rig()
+    kb = ob.data.shape_keys.key_blocks["browInnerUp"]
+    for frame, value in ((1, 0.0), (6, 1.0)):
+        kb.value = value
+        kb.keyframe_insert("value", frame=frame)
+    return ob
+
+
+def loop_triangle_uvs(me, uv_map):
+    """(triangles, 3, 2) float64: each loop triangle's corners in `uv_map`."""
+    me.calc_loop_triangles()
+    loops = rig.read_array(me.loop_triangles, "loops", np.int32, 3)
+    return rig.read_array(me.uv_layers[uv_map].uv, "vector", np.float32, 2)[loops].astype(np.float64)
+
+
+def rasterise(tris, res):
+    """Pixel centres of a res x res layout (row 0 at v = 0) inside each UV triangle: how many triangles cover
+    each, the last one that does and its barycentric weights; a centre on a shared edge counts for neither."""
+    count, owner, weights = np.zeros((res, res), int), np.full((res, res), -1), np.zeros((res, res, 3))
+    for t, (a, b, c) in enumerate(tris * res - 0.5):
+        lo = np.clip(np.floor(np.min([a, b, c], 0)), 0, res - 1).astype(int)
+        hi = np.clip(np.ceil(np.max([a, b, c], 0)), 0, res - 1).astype(int)
+        x, y = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
+        den = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
+        if abs(den) < 1e-12:
+            continue
+        w0 = ((b[1] - c[1]) * (x - c[0]) + (c[0] - b[0]) * (y - c[1])) / den
+        w1 = ((c[1] - a[1]) * (x - c[0]) + (a[0] - c[0]) * (y - c[1])) / den
+        w = np.stack([w0, w1, 1 - w0 - w1], -1)
+        inside = (w > 1e-6).all(-1)
+        count[y[inside], x[inside]] += 1
+        owner[y[inside], x[inside]] = t
+        weights[y[inside], x[inside]] = w[inside]
+    return count, owner, weights
+
+
+def test_a_mesh_without_uvs_is_baked_into_a_fresh_atlas(tmp_path):
+    import OpenEXR
+
+    from semm_blender.bake_uv import uv_bake_path
+    ob = corrugated_face()
+    me = ob.data
+    semm = rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2).copy()
+    selected = rig.read_array(me.polygons, "select", bool, 1).copy()
+    attributes = {a.name for a in me.attributes}
+    assert [layer.name for layer in me.uv_layers] == ["SEMM"]
+    assert bpy.ops.semm.bake_to_uv(directory=str(tmp_path), size=256, margin=2, frame_start=1,
+                                   frame_end=6) == {"FINISHED"}  # Unwrap is on: the mesh has no UV map of its own
+    assert [layer.name for layer in me.uv_layers] == ["SEMM", "UVMap"] and me.uv_layers.active.name == "SEMM"
+    assert np.array_equal(rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2), semm)
+    assert np.array_equal(rig.read_array(me.polygons, "select", bool, 1), selected)
+    assert ob.mode == "OBJECT" and bpy.context.view_layer.objects.active == ob
+    assert {a.name for a in me.attributes} == attributes | {"UVMap"}
+    atlas = loop_triangle_uvs(me, "UVMap")
+    assert atlas.min() >= 0 and atlas.max() <= 1
+    corners = rig.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2)
+    assert len(np.unique(corners.round(5), axis=0)) > len(me.vertices)  # seams: more than one island
+    count, _, _ = rasterise(atlas, 1024)
+    assert count.max() == 1 and (count > 0).mean() > 0.3  # no two triangles share a texel; a usable share covered
+    count, owner, weights = rasterise(atlas, 256)
+    inner = count > 0
+    for axis in (0, 1):  # away from the islands' borders, where the bake's margin and filtering blend
+        inner &= np.roll(inner, 1, axis) & np.roll(inner, -1, axis)
+    semm_tris = loop_triangle_uvs(me, "SEMM")
+    for frame in (1, 6):
+        with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "UVMap", frame))) as f:
+            baked = f.channels()["Y"].pixels[::-1]  # row 0 at v = 0, as `rasterise`
+        detail = downsample(expected(ob, frame))  # row 0 at the top of the canonical frame
+        u, v = np.einsum("ijk,ijkl->ijl", weights, semm_tris[owner]).transpose(2, 0, 1)
+        want = detail[np.clip(((1 - v) * 256).astype(int), 0, 255), np.clip((u * 256).astype(int), 0, 255)]
+        assert np.corrcoef(baked[inner], want[inner])[0, 1] > 0.9
+        assert np.abs(baked[inner] - want[inner]).mean() < 0.5 * np.abs(want[inner]).mean()
+    assert np.abs(baked[inner]).max() > 0  # the wrinkles are there
+    before = rig.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2).copy()
+    bpy.ops.semm.bake_to_uv(directory=str(tmp_path), size=128)  # an existing map is baked into, never unwrapped
+    assert np.array_equal(rig.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2), before)
+
+
+def test_an_unwrap_whose_islands_overlap_is_redone(template_assets, monkeypatch):
+    from semm_blender import bake_uv
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.semm.add_template_face()
+    ob = bpy.context.active_object
+    me = ob.data
+    me.uv_layers.remove(me.uv_layers["UVMap"])
+    semm = rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2).copy()
+    made = bake_uv.unwrap_atlas(ob, "Atlas", gap=4 / 1024)
+    assert made == "Smart UV Project at 45 degrees"  # at 66, projection folds parts of the head over themselves
+    assert rasterise(loop_triangle_uvs(me, "Atlas"), 1024)[0].max() == 1
+    monkeypatch.setattr(bake_uv, "ATLAS_ANGLES", (66.0,))
+    assert bake_uv.unwrap_atlas(ob, "Packed", gap=4 / 1024) == "Lightmap Pack"  # the last resort
+    assert rasterise(loop_triangle_uvs(me, "Packed"), 1024)[0].max() == 1
+    me.uv_layers.active = me.uv_layers["Packed"]
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.uv.smart_project(angle_limit=np.radians(66), margin_method="FRACTION", island_margin=4 / 1024)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    assert rasterise(loop_triangle_uvs(me, "Packed"), 1024)[0].max() > 1  # what the check caught
+    assert np.array_equal(rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2), semm)
+
+
+def test_a_mesh_without_uvs_and_unwrap_off_is_one_sentence(animated_face, tmp_path):
+    from semm_blender.bake_uv import bake_to_uv
+    ob = animated_face
+    msg = "Face has no UV map of its own to bake into; turn on Unwrap (unwrap=True) to make 'UVMap' with Smart UV"
+    with pytest.raises(RuntimeError, match=msg.replace("(", r"\(").replace(")", r"\)")):
+        bpy.ops.semm.bake_to_uv(directory=str(tmp_path), unwrap=False)
+    with pytest.raises(rig.RigError, match="no UV map of its own"):
+        bake_to_uv(ob, "UVMap", str(tmp_path), [1])  # the library's default is off
+    with pytest.raises(rig.RigError, match="'SEMM' is the rig's own layer"):
+        bake_to_uv(ob, "SEMM", str(tmp_path), [1], unwrap=True)
+    assert [layer.name for layer in ob.data.uv_layers] == ["SEMM"] and not list(tmp_path.iterdir())
+
+
 def _stamps(directory):
     return {p.name: p.stat().st_mtime_ns for p in directory.glob("semm_disp_*")}
 
