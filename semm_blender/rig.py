@@ -128,13 +128,19 @@ def identity_source(ob: bpy.types.Object):
     return IdentityMaps.generated(s.identity_seed, s.identity_age, s.features, size=detail_size(ob))
 
 
+def sketched_lines(ob: bpy.types.Object) -> np.ndarray | None:
+    """The line map the identity was encoded with in place of its source's (a sketch's, an import's), or None."""
+    from semm_model.line_maps import unpack_lines
+    return unpack_lines(ob.semm.identity_lines) if ob.semm.identity_lines else None
+
+
 def identity_lines(ob: bpy.types.Object) -> np.ndarray:
     """The identity's current line map: the one its code remembers (a sketch's edited lines included)."""
-    from semm_model.line_maps import unpack_lines
     lines = identity(ob).lines
     if lines is not None:
         return lines
-    return unpack_lines(ob.semm.identity_lines) if ob.semm.identity_lines else identity_source(ob).lines
+    lines = sketched_lines(ob)
+    return identity_source(ob).lines if lines is None else lines
 
 
 def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> None:
@@ -158,12 +164,11 @@ def store_identity(ob: bpy.types.Object, code, lines: np.ndarray | None) -> None
 def features_changed(ob: bpy.types.Object) -> None:
     """After the Feature outlines slider moved: a generated identity is rendered again at the new strength
     (its sketched lines kept), and the map updates."""
-    from semm_model.line_maps import unpack_lines
     s = ob.semm
     if not s.is_rig:
         return
     if s.identity_source == "GENERATED":
-        encode_identity(ob, lines=unpack_lines(s.identity_lines) if s.identity_lines else None)
+        encode_identity(ob, lines=sketched_lines(ob))
     update(ob)
 
 

@@ -224,11 +224,11 @@ def placed_strokes(face: bpy.types.Object, gp_ob: bpy.types.Object, depsgraph) -
 
 
 def edit_lines(face: bpy.types.Object, **change) -> bool:
-    """The one trip of a line edit: the face's identity and current lines down to the library
+    """The one trip of a line edit: the face's identity and its sketched lines down to the library
     (`DetailModel.edit_lines`: strokes `draw`/`erase`, or a whole line map `after`), and the code it returns
     onto the face, its map updated and the lines before and after shown. False, changing nothing, when the
     lines stay as they are."""
-    edit = rig.model().edit_lines(rig.identity_source(face), rig.identity_lines(face), **change)
+    edit = rig.model().edit_lines(rig.identity_source(face), rig.sketched_lines(face), **change)
     if edit.changed:
         rig.store_identity(face, edit.code, edit.after)
         rig.update(face)

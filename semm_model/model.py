@@ -396,11 +396,12 @@ class DetailModel:
                 else self.encode_line_edit(identity.displacement, identity.lines, lines, age=identity.age))
         return code if identity.detail is None else code.with_detail(identity.detail_with(lines))
 
-    def edit_lines(self, identity, before, after=None, draw=(), erase=()) -> LineEdit:
-        """The identity (`identity.IdentityMaps`) encoded again with its current line map `before` changed:
-        replaced by `after` (an imported map), or with sketched strokes (`line_maps.SurfaceStroke`s) drawn in
-        from `draw` and rubbed out by `erase`. One call for a sketch: nothing is encoded when nothing changed."""
-        before = check_line_map(before, "the current line map")
+    def edit_lines(self, identity, before=None, after=None, draw=(), erase=()) -> LineEdit:
+        """The identity (`identity.IdentityMaps`) encoded again with its current line map `before` (None: its
+        own lines) changed: replaced by `after` (an imported map), or with sketched strokes
+        (`line_maps.SurfaceStroke`s) drawn in from `draw` and rubbed out by `erase`. One call for a sketch:
+        nothing is encoded when nothing changed."""
+        before = identity.lines if before is None else check_line_map(before, "the current line map")
         after = apply_sketch(before, draw, erase) if after is None else check_line_map(after, "the line map")
         if np.array_equal(before, after):
             return LineEdit(None, before, after)
