@@ -12,9 +12,11 @@ from .errors import DetailMapError
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}  # colour type -> samples per pixel
+DEPTHS = {0: (1, 2, 4, 8, 16), 2: (8, 16), 3: (1, 2, 4, 8), 4: (8, 16), 6: (8, 16)}  # the specification's
 MAX_SIDE = 8192  # pixels: an 8K map reads; a 16k x 16k header in a 261 kB file is refused before inflating
 MAX_BYTES = 1 << 28  # the decoded rows may take at most 256 MiB
-WAVEFRONT_BYTES = 1 << 28  # average and Paeth rows are undone in bands whose skewed copies fit in this
+WAVEFRONT_BYTES = 1 << 28  # average and Paeth rows are undone in bands whose padded copies fit in this
+WAVEFRONT_STEP = 1 << 14  # a wavefront diagonal's numpy calls cost about as much as this many pixel lanes' work
 
 
 def encode(image: np.ndarray, level: int = 6, up: bool = False) -> bytes:
@@ -64,7 +66,7 @@ def decode(data: bytes, name: str = "PNG") -> np.ndarray:
         if header is None or not idat:
             raise DetailMapError(f"{name}: the file has no image data (truncated?)")
         w, h, depth, colour, _, _, interlace = header
-        if colour not in CHANNELS or depth not in (1, 2, 4, 8, 16) or interlace:
+        if depth not in DEPTHS.get(colour, ()) or interlace:
             raise DetailMapError(f"{name}: this PNG kind (colour type {colour}, {depth}-bit"
                                  f"{', interlaced' if interlace else ''}) is not supported; save it as a plain "
                                  "8- or 16-bit PNG")
@@ -103,57 +105,137 @@ def decode(data: bytes, name: str = "PNG") -> np.ndarray:
 
 
 def _unfilter(rows: np.ndarray, step: int, name: str) -> np.ndarray:
-    """Undo the per-row PNG filters (none, sub, up, average, Paeth); `step` = bytes per pixel."""
+    """Undo the per-row PNG filters (none, sub, up, average, Paeth); `step` = bytes per pixel. Rows of none, sub
+    and up are undone a run of equal filters at a time (a copy, a running sum along each byte lane, a sum with the
+    row above); stretches of average and Paeth rows, which need the pixel to their left first, by a wavefront over
+    the stretch (`_unfilter_wavefront`), in bands of rows whose copies fit WAVEFRONT_BYTES."""
     kinds = rows[:, 0]
     if kinds.max(initial=0) > 4:
         raise DetailMapError(f"{name}: the PNG data is corrupt (unknown row filter {kinds.max()})")
-    if np.isin(kinds, (3, 4)).any():  # in bands of rows, so the skewed copies stay within WAVEFRONT_BYTES
-        m = -(-(rows.shape[1] - 1) // step)
-        band = max(16, WAVEFRONT_BYTES // (8 * step * 2 * m))
-        out, above = [], None
-        for r in range(0, len(rows), band):
-            out.append(_unfilter_wavefront(rows[r:r + band], step, above))
-            above = out[-1][-1]
-        return np.concatenate(out)
     h, n = rows.shape[0], rows.shape[1] - 1
-    out = np.zeros((h, n), np.uint8)
-    prev = np.zeros(n, np.int64)
-    for r in range(h):
-        kind, line = rows[r, 0], rows[r, 1:].astype(np.int64)
-        if kind == 1:  # sub: a running sum along each byte lane
-            pad = (-n) % step
-            lanes = np.concatenate([line, np.zeros(pad, np.int64)]).reshape(-1, step)
-            cur = (np.cumsum(lanes, axis=0) & 255).ravel()[:n]
-        else:
-            cur = (line + prev) & 255 if kind == 2 else line
-        out[r] = cur
-        prev = cur
+    data, out = rows[:, 1:], np.empty((h, n), np.uint8)
+    m, lanes = n // step, 1 << (step - 1).bit_length()  # pixels a row (n is whole pixels: step is 1 below 8 bits)
+    # a run of none / sub / up rows between average or Paeth rows rides in the wavefront unless it is longer
+    # than the work one more band's diagonals cost (each costs as much as WAVEFRONT_STEP pixel lanes' work)
+    gap = max(1, m * WAVEFRONT_STEP // (m * lanes + WAVEFRONT_STEP))
+    band = max(16, WAVEFRONT_BYTES // (2 * m * lanes))
+    slow = np.flatnonzero(kinds >= 3)
+    cuts = np.flatnonzero(np.diff(slow) > gap) + 1
+    done = 0
+    for first, last in zip(slow[np.r_[0, cuts]], slow[np.r_[cuts - 1, len(slow) - 1]]) if len(slow) else ():
+        _unfilter_runs(data[done:first], kinds[done:first], step, out[done - 1] if done else None, out[done:first])
+        for r in range(first, last + 1, band):
+            e = min(r + band, last + 1)
+            _unfilter_wavefront(data[r:e], kinds[r:e], step, out[r - 1] if r else None, out[r:e])
+        done = last + 1
+    _unfilter_runs(data[done:], kinds[done:], step, out[done - 1] if done else None, out[done:])
     return out
 
 
-def _unfilter_wavefront(rows: np.ndarray, step: int, above: np.ndarray | None = None) -> np.ndarray:
-    """All five filters at once, one anti-diagonal of pixels at a time: a pixel needs only its left, upper and
-    upper-left neighbours, which lie on the two diagonals before it. Stored skewed (diagonal, row), each
-    diagonal is a slice: h + w numpy steps instead of h * w Python ones (2048 x 2048 Paeth: 2.5 s here, not 20)."""
-    h, n = rows.shape[0], rows.shape[1] - 1
-    m = -(-n // step)
-    line = np.zeros((h, m * step), np.int16)
-    line[:, :n] = rows[:, 1:]
-    r, j = np.indices((h, m), dtype=np.int32)
-    skewed = np.zeros((h + m - 1, h, step), np.int16)  # [diagonal r + j, row r]
-    skewed[r + j, r] = line.reshape(h, m, step)
-    kinds = rows[:, 0, None]
-    # out[d + 2, r + 1] holds pixel (r, d - r); index 0 and 1 on either axis are the zeros off the image
-    out = np.zeros((h + m + 1, h + 1, step), np.int16)
-    if above is not None:  # the unfiltered row above the band: pixel (-1, c) sits at out[c + 1, 0]
-        out[1:m + 1, 0] = np.pad(above, (0, m * step - n)).reshape(m, step)
-    for d in range(h + m - 1):
+def _unfilter_runs(data: np.ndarray, kinds: np.ndarray, step: int, above: np.ndarray | None,
+                   out: np.ndarray) -> None:
+    """Undo rows of filters none, sub and up into `out`, a run of equal filters at a time (uint8 sums wrap as
+    the filters do); `above`: the unfiltered row above the first (None: zeros)."""
+    h = len(kinds)
+    edges = np.r_[0, np.flatnonzero(kinds[1:] != kinds[:-1]) + 1, h] if h else []
+    for i, j in zip(edges[:-1], edges[1:]):
+        if kinds[i] == 0:
+            out[i:j] = data[i:j]
+        elif kinds[i] == 1:  # sub: a running sum along each byte lane of each row
+            np.cumsum(data[i:j].reshape(j - i, -1, step), axis=1, dtype=np.uint8,
+                      out=out[i:j].reshape(j - i, -1, step))
+        else:  # up: the row above plus this one
+            for r in range(i, j):
+                if r or above is not None:
+                    np.add(out[r - 1] if r else above, data[r], out=out[r])
+                else:
+                    out[r] = data[r]
+
+
+def _diagonals(a: np.ndarray, count: int) -> np.ndarray:
+    """A view of `a` (H, M) as (count, H): [d, r] is a[r, d - r], its anti-diagonals as rows. Only [d, r] with
+    0 <= d - r < M are elements of `a` (the others alias other elements)."""
+    s0, s1 = a.strides
+    return np.lib.stride_tricks.as_strided(a, (count, a.shape[0]), (s1, s0 - s1), writeable=a.flags.writeable)
+
+
+def _unfilter_wavefront(data: np.ndarray, kinds: np.ndarray, step: int, above: np.ndarray | None,
+                        out: np.ndarray) -> None:
+    """Undo rows of any filters into `out`, one anti-diagonal of pixels at a time: a pixel needs only its left,
+    upper and upper-left neighbours, which lie on the two diagonals before it. A pixel's bytes, padded to 1, 2, 4
+    or 8, are one machine word, so a diagonal is read and written as one strided 1-d slice; the last two are kept
+    as int16, and the filters are branch-free integer operations on them (masks of -1 and 0): h + w numpy steps
+    of about 25 operations each on a diagonal's pixels, instead of h * w Python ones. `above`: the unfiltered
+    row above (None: zeros)."""
+    h, n = data.shape
+    m, lanes = n // step, 1 << (step - 1).bit_length()
+    word, count = np.dtype(f"u{lanes}"), h + m - 1
+    src = np.zeros((h, m, lanes), np.uint8)
+    src[..., :step] = data.reshape(h, m, step)
+    res = out.reshape(h, m, step) if lanes == step else np.empty((h, m, lanes), np.uint8)
+    src_d, res_d = _diagonals(src.view(word)[..., 0], count), _diagonals(res.view(word)[..., 0], count)
+    # diag[d % 3, r + 1] holds pixel (r, d - r) of diagonal d; diag[d % 3, 0] the row above's pixel (-1, d + 1)
+    diag = np.zeros((3, h + 1, lanes), np.int16)
+    top = np.zeros((count + 1, lanes), np.int16)
+    if above is not None:
+        top[:m, :step] = above.reshape(m, step)
+        diag[2, 0] = top[0]
+    t1, t2, t3, t4, t5, t6, pred = np.empty((7, h, lanes), np.int16)
+    words = np.empty(h, word)
+    got = words.view(np.uint8).reshape(h, lanes)
+    present = [k for k in range(5) if (kinds == k).any()]
+    masks = {k: np.repeat(-(kinds == k).astype(np.int16)[:, None], lanes, 1) for k in present}
+    for d in range(count):
         r0, r1 = max(0, d - m + 1), min(h - 1, d) + 1
-        left, up, corner = out[d + 1, r0 + 1:r1 + 1], out[d + 1, r0:r1], out[d, r0:r1]
-        p = left + up - corner
-        pa, pb, pc = np.abs(p - left), np.abs(p - up), np.abs(p - corner)
-        paeth = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, up, corner))
-        k = kinds[r0:r1]
-        pred = np.where(k == 4, paeth, np.where(k == 3, (left + up) >> 1, np.where(k == 2, up, (k == 1) * left)))
-        out[d + 2, r0 + 1:r1 + 1] = (skewed[d, r0:r1] + pred) & 255
-    return out[r + j + 2, r + 1].reshape(h, m * step)[:, :n].astype(np.uint8)
+        rows, n_rows = slice(r0, r1), r1 - r0
+        cur, prev, prev2 = diag[d % 3], diag[(d - 1) % 3], diag[(d - 2) % 3]
+        left, up, corner = prev[r0 + 1:r1 + 1], prev[r0:r1], prev2[r0:r1]
+        p, x = pred[rows], t5[rows]
+        np.copyto(words[:n_rows], src_d[d, rows])
+        np.copyto(x, got[:n_rows])
+        if present == [4]:
+            _paeth(left, up, corner, t1[rows], t2[rows], t3[rows], t4[rows], p)
+        elif present == [3]:
+            np.right_shift(np.add(left, up, out=p), 1, out=p)
+        else:  # a mix: each predictor where its rows' mask is -1
+            p[...] = 0
+            q = t6[rows]
+            for k in present:
+                if k == 4:
+                    _paeth(left, up, corner, t1[rows], t2[rows], t3[rows], t4[rows], q)
+                elif k == 3:
+                    np.right_shift(np.add(left, up, out=q), 1, out=q)
+                if k:
+                    np.bitwise_or(p, np.bitwise_and(q if k > 2 else up if k == 2 else left, masks[k][rows], out=q),
+                                  out=p)
+        np.add(x, p, out=x)
+        new = np.bitwise_and(x, 255, out=cur[r0 + 1:r1 + 1])
+        np.copyto(got[:n_rows], new, casting="unsafe")
+        res_d[d, rows] = words[:n_rows]
+        if above is not None:
+            cur[0] = top[d + 1]
+    if lanes != step:
+        out.reshape(h, m, step)[...] = res[..., :step]
+
+
+def _paeth(left, up, corner, t1, t2, t3, t4, out):
+    """Paeth's predictor: of left, up and corner, the nearest to left + up - corner (ties: left, then up), in
+    int16 without branches. t1 to t4: scratch of the same shape."""
+    np.subtract(up, corner, out=t1)  # |t1| is the distance from left
+    np.subtract(left, corner, out=t2)  # |t2| from up
+    np.add(t1, t2, out=t3)  # |t3| from corner
+    np.abs(t3, out=t3)
+    np.abs(t2, out=t4)
+    np.invert(t3, out=out)
+    np.add(t4, out, out=out)
+    np.right_shift(out, 15, out=out)  # -1 where up is as near as corner
+    np.minimum(t4, t3, out=t4)
+    np.abs(t1, out=t3)
+    np.invert(t4, out=t4)
+    np.add(t3, t4, out=t4)
+    np.right_shift(t4, 15, out=t4)  # -1 where left is as near as both
+    np.bitwise_and(t1, out, out=t1)  # up - corner where up is chosen over corner, else 0
+    np.bitwise_xor(t1, t2, out=t2)
+    np.bitwise_and(t2, t4, out=t2)
+    np.bitwise_xor(t1, t2, out=t2)  # left - corner where left is chosen
+    return np.add(corner, t2, out=out)
