@@ -1,10 +1,12 @@
-"""Libraries a step outside the everyday runtime needs (turning a scan into a map: SciPy, trimesh), which a
-stock Blender's Python lacks: each is imported on first use, and a missing one stops the step with one
-sentence naming what to install, never an ImportError. Everything else runs on numpy (`image_ops`, `png`)."""
+"""Libraries a step outside the everyday runtime needs (turning a scan into a map: SciPy, trimesh; the
+training wing: torch, SciPy, OpenCV, tqdm), which a stock Blender's Python lacks: each is imported on first
+use (or checked, `require`), and a missing one stops the step with one sentence naming what to install,
+never an ImportError. Everything else runs on numpy (`image_ops`, `png`)."""
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import sys
 
 from .errors import SEMMError
@@ -35,3 +37,11 @@ ndimage = OptionalModule("scipy.ndimage", "scipy", "SciPy")
 sparse = OptionalModule("scipy.sparse", "scipy", "SciPy")
 spatial = OptionalModule("scipy.spatial", "scipy", "SciPy")
 trimesh = OptionalModule("trimesh", "trimesh", "trimesh")
+
+
+def require(what: str, packages: dict[str, str]) -> None:
+    """Stop with one sentence when a module of `packages` ({module: pip name}) does not import: `what` needs them."""
+    missing = [pip for module, pip in packages.items() if importlib.util.find_spec(module) is None]
+    if missing:
+        raise MissingLibrary(f"{what} needs {', '.join(missing)}, which this Python lacks; install them with "
+                             f"`\"{sys.executable}\" -m pip install {' '.join(repr(m) for m in missing)}`")

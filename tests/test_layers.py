@@ -96,3 +96,12 @@ def test_the_runtime_has_no_import_cycle():
         return any(n == goal or (n not in seen and not seen.add(n) and reaches(n, goal, seen)) for n in graph[start])
 
     assert not sorted(m for m in graph if reaches(m, m, set()))
+
+
+def test_the_training_wing_without_its_libraries_says_what_to_install():
+    code = ("import sys; sys.modules['tqdm'] = sys.modules['cv2'] = None\n"
+            "from semm_model.optional import MissingLibrary\n"
+            "try:\n    import semm_model.training.train\nexcept MissingLibrary as e:\n    print(e)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "needs opencv-python-headless<4.12, tqdm" in r.stdout and "-m pip install 'opencv-python-headless<4.12' 'tqdm'" in r.stdout
