@@ -228,8 +228,8 @@ def _grey(path: Path) -> np.ndarray:
     """A render (8-bit PNG) as uint8 grey, weighted as OpenCV's and Blender's luminance (0.299, 0.587, 0.114)."""
     from semm_model import png
 
-    image = png.decode(path.read_bytes(), path.name).astype(np.float32)
-    return image.astype(np.uint8) if image.ndim == 2 else np.round(image[..., :3] @ (0.299, 0.587, 0.114)).astype(np.uint8)
+    image = png.decode(path.read_bytes(), path.name)
+    return image if image.ndim == 2 else np.round(image[..., :3] @ (0.299, 0.587, 0.114)).astype(np.uint8)
 
 
 def contact_sheet(out: Path) -> Path:

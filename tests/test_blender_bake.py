@@ -17,17 +17,29 @@ from semm_model.detail_maps import downsample, read_exr, read_png16  # noqa: E40
 pytestmark = pytest.mark.usefixtures("blender")
 
 
-@pytest.fixture
-def animated_face():
+def rigged_face(reshape=None):
+    """The test face in an empty scene, rigged, its brow raise keyed from 0 at frame 1 to 1 at frame 6;
+    `reshape(co)` moves its vertices (every shape key alike) before the rig is set up."""
     bpy.ops.wm.read_homefile(use_empty=True)
     rig.CACHE.clear()
     ob = make_face()
+    if reshape is not None:
+        co = rig.read_array(ob.data.vertices, "co", np.float32, 3).copy()
+        reshape(co)
+        for kb in ob.data.shape_keys.key_blocks:
+            kb.data.foreach_set("co", co.ravel())
+        ob.data.vertices.foreach_set("co", co.ravel())
     bpy.ops.semm.setup_rig()
     kb = ob.data.shape_keys.key_blocks["browInnerUp"]
     for frame, value in ((1, 0.0), (6, 1.0)):
         kb.value = value
         kb.keyframe_insert("value", frame=frame)
     return ob
+
+
+@pytest.fixture
+def animated_face():
+    return rigged_face()
 
 
 def expected(ob, frame):
@@ -210,20 +222,9 @@ def test_bake_to_uv_reads_a_baked_sequence_frame_by_frame(animated_face, tmp_pat
 def corrugated_face():
     """The animated face rippled across x (slopes up to 75 degrees), so an unwrap needs several islands; it has
     no UV map of its own, only the rig's SEMM layer."""
-    bpy.ops.wm.read_homefile(use_empty=True)
-    rig.CACHE.clear()
-    ob = make_face()
-    co = rig.read_array(ob.data.vertices, "co", np.float32, 3).copy()
-    co[:, 2] = 0.04 * np.sin(3 * np.pi * co[:, 0] / 0.1)
-    for kb in ob.data.shape_keys.key_blocks:
-        kb.data.foreach_set("co", co.ravel())
-    ob.data.vertices.foreach_set("co", co.ravel())
-    bpy.ops.semm.setup_rig()
-    kb = ob.data.shape_keys.key_blocks["browInnerUp"]
-    for frame, value in ((1, 0.0), (6, 1.0)):
-        kb.value = value
-        kb.keyframe_insert("value", frame=frame)
-    return ob
+    def ripple(co):
+        co[:, 2] = 0.04 * np.sin(3 * np.pi * co[:, 0] / 0.1)
+    return rigged_face(ripple)
 
 
 def loop_triangle_uvs(me, uv_map):

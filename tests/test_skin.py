@@ -138,11 +138,8 @@ def test_the_rig_identity_shows_no_crease_down_the_nose_bridge():
     assert columns.min() > -0.02, columns.round(3)
 
 
-
-
 def test_skin_first_fit_beats_the_real_mean_on_people_it_never_saw():
-    cal = calibrate_teacher
-    held = cal.held_out_contrast(cal.load_real(shared("facescape_sample")))
+    held = calibrate_teacher.held_out_contrast(calibrate_teacher.load_real(shared("facescape_sample")))
     teacher, reference = held["held_out_contrast"], held["reference_contrast"]
     assert teacher["skin"] >= reference["skin"], held
     assert teacher["overall"] >= BEFORE_HELD_OUT_OVERALL, held

@@ -12,15 +12,12 @@ from semm_model.training.evaluate import change_correlation
 BEFORE_NEAREST_LPIPS = 0.333  # the teacher before the fit (this repo's history), same measure
 
 
-
-
 @pytest.fixture(scope="module")
 def realism():
     data, weights = shared("facescape_sample"), shared("lpips", "lpips_alex_v0.1.npz")
     from semm_model.training.lpips import LPIPS
 
-    cal = calibrate_teacher
-    figures, _ = cal.teacher_realism(cal.load_real(data), LPIPS.from_npz(weights))
+    figures, _ = calibrate_teacher.teacher_realism(calibrate_teacher.load_real(data), LPIPS.from_npz(weights))
     return figures
 
 
