@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .detail_maps import MAP_SIZE, check_line_map, check_map, downsample, upsample, upsample_smooth
+from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_line_map, check_map, downsample, upsample, upsample_smooth
 from .image_ops import distance_to, gaussian_blur
-from .regions import wrinkle_valley
+from .change_model import REFERENCE_AGE
+from .regions import wrinkle_ageing, wrinkle_depth_mm, wrinkle_valley
 
 EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
 EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, narrower than the face's folds
@@ -40,16 +41,23 @@ def smooth_edited(displacement, lines_before, lines_after) -> np.ndarray:
     return (d * (1.0 - w) + blurred * w).astype(np.float32)
 
 
-SKETCH_DEPTH = 0.12  # model units: a drawn line's valley at rest (a clear wrinkle on the real sample's scale)
+def sketch_depth(age: float | None = None) -> np.ndarray:
+    """(256, 256) model units: how deep a drawn line is at rest, by region and the face's age (None: 30), as
+    published profilometry has it (`regions.wrinkle_depth_mm`, `regions.wrinkle_ageing`)."""
+    ageing = wrinkle_ageing(REFERENCE_AGE if age is None else age)
+    return wrinkle_depth_mm() * np.float32(ageing / MM_PER_MODEL_UNIT)
 
 
-def edited_map(displacement, lines_before, lines_after, depth: float = SKETCH_DEPTH) -> np.ndarray:
-    """The map a line edit shows at rest: `smooth_edited`, with a wrinkle `depth` deep along every drawn line,
-    as wide as a real one of its region, the tissue beside it raised (`regions.wrinkle_valley`); erased
-    lines are left smoothed flat. 0 stays 0 outside the face. A finer map gets its valleys drawn at its size."""
+def edited_map(displacement, lines_before, lines_after, depth=None, age: float | None = None) -> np.ndarray:
+    """The map a line edit shows at rest: `smooth_edited`, with a wrinkle along every drawn line, `depth`
+    deep (model units, or a 256 map of them; default `sketch_depth(age)`), as wide as a real one of its region,
+    the tissue beside it raised (`regions.wrinkle_valley`); erased lines are left smoothed flat. 0 stays 0
+    outside the face. A finer map gets its valleys drawn at its size."""
     before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")
     d = smooth_edited(displacement, before, after)
     drawn = after & ~before
+    depth = np.broadcast_to(np.float32(sketch_depth(age) if depth is None else depth), (MAP_SIZE, MAP_SIZE))
+    depth = upsample_smooth(np.ascontiguousarray(depth), d.shape[0])
     return np.where(d != 0, d - depth * wrinkle_valley(drawn, d.shape[0]), 0.0).astype(np.float32)
 
 

@@ -385,9 +385,9 @@ class DetailModel:
         its size too (its valleys drawn there), its 256 version as before."""
         fine = check_map(displacement, "displacement", size=None)
         if fine.shape[0] == MAP_SIZE:
-            return self.encode(edited_map(fine, lines_before, lines_after), lines=lines_after, age=age)
-        code = self.encode(edited_map(downsample(fine), lines_before, lines_after), lines=lines_after, age=age)
-        return code.with_detail(edited_map(fine, lines_before, lines_after))
+            return self.encode(edited_map(fine, lines_before, lines_after, age=age), lines=lines_after, age=age)
+        code = self.encode(edited_map(downsample(fine), lines_before, lines_after, age=age), lines=lines_after, age=age)
+        return code.with_detail(edited_map(fine, lines_before, lines_after, age=age))
 
     def encode_identity(self, identity, lines=None) -> DetailCode:
         """An `identity.IdentityMaps` as a code (with its finer `detail` where it has one): with its own lines,

@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 
-from .detail_maps import upsample
+from .detail_maps import upsample, upsample_smooth
 from .image_ops import distance_to, gaussian_blur
 from .landmarks import LANDMARKS_RC
 
@@ -123,19 +123,52 @@ def _zones() -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
     return {k: (tuple(map(float, c)), s) for k, (c, s) in zones.items()}
 
 
-@functools.lru_cache(maxsize=1)
-def wrinkle_sigma_px() -> np.ndarray:
-    """Float32 (256, 256): the valley sigma (px) a wrinkle drawn there gets, blended between regions."""
+def _by_region(values: dict[str, float]) -> np.ndarray:
+    """(256, 256) float64: a per-region value (`_zones`' names without their side) blended by the zones'
+    Gaussian weights; far from all of them, the cheek's."""
     rows, cols = np.mgrid[0:SIZE, 0:SIZE] + 0.5
-    total, weight = np.zeros((SIZE, SIZE)), np.full((SIZE, SIZE), 1e-3)  # far from all: the cheek's width
-    total += 1e-3 * WRINKLE_SIGMA_MM["cheek"]
+    total, weight = np.full((SIZE, SIZE), 1e-3 * values["cheek"]), np.full((SIZE, SIZE), 1e-3)
     for name, ((r, c), (sr, sc)) in _zones().items():
         w = np.exp(-0.5 * (((rows - r) / sr) ** 2 + ((cols - c) / sc) ** 2))
-        total += w * WRINKLE_SIGMA_MM[name.rsplit("_", 1)[0] if name[-2:] in ("_r", "_l") else name]
+        total += w * values[name.rsplit("_", 1)[0] if name[-2:] in ("_r", "_l") else name]
         weight += w
-    out = (total / weight / MM_PER_PX).astype(np.float32)
+    return total / weight
+
+
+@functools.lru_cache(maxsize=1)
+def wrinkle_sigma_px() -> np.ndarray:
+    """Float32 (256, 256), read-only: the valley sigma (px) a wrinkle drawn there gets, blended between regions."""
+    out = (_by_region(WRINKLE_SIGMA_MM) / MM_PER_PX).astype(np.float32)
     out.flags.writeable = False
     return out
+
+
+# A drawn wrinkle's depth at rest (mm, at 30) by region. Lemperle G et al. 2001, Plast Reconstr Surg 108:1735
+# "A classification of facial wrinkles" (profilometry of silicone replicas): a mild (grade 1) nasolabial
+# wrinkle is under 0.2 mm deep. Akazaki S et al. 2002, Br J Dermatol 147:689: crow's feet stay shallow before
+# 40, deepen fast from 40 and plateau at 60. Luebberding S et al. 2014, Dermatol Surg 40:22 (fringe
+# projection, 200 people 20-70): glabellar lines do not show clinically before 40, periorbital lines first.
+# The per-region values between are assumed: a young fold is a shadow, not a groove.
+WRINKLE_DEPTH_MM = {"forehead": 0.15, "glabella": 0.10, "crow": 0.10, "undereye": 0.06, "nasolabial": 0.20,
+                    "perioral": 0.06, "chin": 0.10, "cheek": 0.08}
+WRINKLE_AGEING = (40.0, 60.0, 2.5)  # Akazaki 2002's curve: flat to 40, deepening to this factor at 60, then flat
+#   (the factor is assumed: their deep group's depth against the young one's)
+
+
+@functools.lru_cache(maxsize=1)
+def wrinkle_depth_mm() -> np.ndarray:
+    """Float32 (256, 256), read-only: the depth (mm, at rest, at 30) a wrinkle drawn there gets."""
+    out = _by_region(WRINKLE_DEPTH_MM).astype(np.float32)
+    out.flags.writeable = False
+    return out
+
+
+def wrinkle_ageing(age: float) -> float:
+    """How much deeper a face's lines are at rest at `age` (years) than at 30: 1 to 40, a smoothstep to
+    WRINKLE_AGEING's factor at 60, flat after."""
+    start, end, factor = WRINKLE_AGEING
+    t = min(max((float(age) - start) / (end - start), 0.0), 1.0)
+    return 1.0 + (factor - 1.0) * t * t * (3 - 2 * t)
 
 
 def wrinkle_valley(lines: np.ndarray, size: int = SIZE) -> np.ndarray:
@@ -163,13 +196,17 @@ def wrinkle_valley(lines: np.ndarray, size: int = SIZE) -> np.ndarray:
 
 # Above 256 a valley is drawn at the map's own size: the line pixels' centres, smoothed along the line, are
 # splatted at N as a line density and blurred once per width, so a line keeps its width in mm and its
-# path between the 256 pixels' steps instead of the blur an upsampled 256 valley would bring.
-CREASE_MM = 0.3  # the sharp crease at a wrinkle's floor (sigma, mm), which a 256 pixel cannot hold
-CREASE_SHARE = 0.25  # its share of the valley: deeper on the line, the valley's volume (and 256 look) unchanged
-SHOULDER_WIDTH, SHOULDER_SHARE = 2.2, 0.35  # the raised tissue: a Gaussian 2.2x as wide (fitted to the 256 profile)
+# path between the 256 pixels' steps instead of the blur an upsampled 256 valley would bring. A wrinkle is a
+# fold, not a cut: its floor is as round as its width (no crease narrower than the valley: replica
+# profiles of crow's feet and forehead lines are V-to-U shaped valleys 0.5-3 mm wide, Akazaki S et al. 2002,
+# Br J Dermatol 147:689), and the tissue beside it bulges low and wide (SHOULDER_*), never as a bright rim.
+SHOULDER_WIDTH, SHOULDER_SHARE = 3.0, 0.15  # the raised tissue: a Gaussian 3x as wide, 0.15 of the valley's
+#   peak, so about a tenth of the depth is raised 3-4 mm beside it (assumed)
+NASOLABIAL_SHIFT = 1.6  # the nasolabial fold is the cheek folding over the lip: its raised side lies this many
+#   sigmas towards the cheek (away from the midline), none on the lip's side (assumed, from the fold's anatomy)
 SIGMA_LEVELS_MM = (0.8, 1.05, 1.35, 1.75)  # the widths the valleys are drawn at (WRINKLE_SIGMA_MM between)
 VALLEY_CAP, SHOULDER_CAP = 2.0, 0.4  # where lines meet, their valleys and raised sides add up to about this
-WIDE_SIZE = 512  # the valleys' wide part is drawn at this size (2.6 px a sigma or more) and upsampled
+WIDE_SIZE = 512  # the valleys are drawn at this size (2.6 px a sigma or more) and upsampled smoothly
 
 
 def line_samples(lines: np.ndarray, passes: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -201,8 +238,8 @@ def line_samples(lines: np.ndarray, passes: int = 2) -> tuple[np.ndarray, np.nda
 def valleys_at(lines: np.ndarray, size: int) -> np.ndarray:
     """`wrinkle_valley` drawn at `size` (> 256): each link of `line_samples` splatted as a line density and
     blurred by its region's width (`wrinkle_sigma_px`, in mm; at WIDE_SIZE, which holds it, then upsampled),
-    with a crease at its floor drawn at `size` (CREASE_MM) and the tissue beside it raised (SHOULDER_*): 1 on
-    a straight line's wide part, deeper at the crease."""
+    the tissue beside it raised low and wide (SHOULDER_*; on the cheek's side of a nasolabial fold): 1 on a
+    straight line."""
     a, b, length = line_samples(lines)
     f = size / SIZE
     steps = np.maximum(np.ceil(length * f * 2), 1).astype(np.int64)  # samples half an output pixel apart
@@ -216,22 +253,39 @@ def valleys_at(lines: np.ndarray, size: int) -> np.ndarray:
     at = np.clip(np.interp(np.log(sigma_mm), levels, np.arange(len(levels))), 0, len(levels) - 1)
     low = np.minimum(at.astype(int), len(levels) - 2)
     share = at - low  # each sample's weight split between the two widths around its own
+    lateral = nasolabial_share()[cell[:, 0], cell[:, 1]]
+    outward = np.where(points[:, 1] < SIZE / 2, -1.0, 1.0)  # towards the cheek: away from the midline
     wide_size = min(size, WIDE_SIZE)
     wide = np.zeros((wide_size, wide_size))
+    scale = wide_size / SIZE
     for k, level_mm in enumerate(SIGMA_LEVELS_MM):
         w = weight * (np.where(low == k, 1 - share, 0.0) + np.where(low + 1 == k, share, 0.0))
         if w.any():
-            sigma = np.hypot(level_mm, LINE_BLUR_PX * MM_PER_PX) * wide_size / (SIZE * MM_PER_PX)  # as at 256
-            crease = CREASE_MM * wide_size / (SIZE * MM_PER_PX)
-            density = _splat(points * wide_size / SIZE - 0.5, w * wide_size / SIZE, wide_size)
-            wide += (1 - CREASE_SHARE * crease / sigma) * _line_blur(density, sigma) \
-                - SHOULDER_SHARE * _line_blur(density, SHOULDER_WIDTH * sigma)
-    crease = CREASE_MM * size / (SIZE * MM_PER_PX)
-    core = CREASE_SHARE * _line_blur(_splat(points * f - 0.5, weight * f, size), crease)
-    v = (upsample(wide.astype(np.float32), size) + core) / (1 - SHOULDER_SHARE)
+            sigma = np.hypot(level_mm, LINE_BLUR_PX * MM_PER_PX) / MM_PER_PX  # 256 px, as at 256
+            at_wide = points * scale - 0.5
+            wide += _line_blur(_splat(at_wide, w * scale, wide_size), sigma * scale)
+            raised = at_wide.copy()
+            raised[:, 1] += lateral * outward * NASOLABIAL_SHIFT * sigma * scale
+            wide -= SHOULDER_SHARE * _line_blur(_splat(raised, w * scale, wide_size), SHOULDER_WIDTH * sigma * scale)
+    v = upsample_smooth(wide.astype(np.float32), size) / (1 - SHOULDER_SHARE)
     v = np.where(v > 0, v / (1 + (v / VALLEY_CAP) ** 4) ** 0.25,  # where lines meet: smooth minima
                  -v / (1 + (v / SHOULDER_CAP) ** 4) ** 0.25 * -1)
     return v.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=1)
+def nasolabial_share() -> np.ndarray:
+    """Float32 (256, 256), read-only: how much of a line's region weight there is the nasolabial folds'
+    (0..1), so their raised side moves onto the cheek."""
+    rows, cols = np.mgrid[0:SIZE, 0:SIZE] + 0.5
+    total, fold = np.full((SIZE, SIZE), 1e-3), np.zeros((SIZE, SIZE))  # (the zones' weights, as `_by_region`)
+    for name, ((r, c), (sr, sc)) in _zones().items():
+        w = np.exp(-0.5 * (((rows - r) / sr) ** 2 + ((cols - c) / sc) ** 2))
+        total += w
+        fold += w if name.startswith("nasolabial") else 0.0
+    out = (fold / total).astype(np.float32)
+    out.flags.writeable = False
+    return out
 
 
 def _line_blur(density: np.ndarray, sigma: float) -> np.ndarray:

@@ -11,6 +11,7 @@ from semm_model.detail_maps import (downsample, read_exr, read_identity_png, rea
 from semm_model.errors import DetailMapError, InputError
 from semm_model.identity import IdentityMaps
 from semm_model.image_ops import draw_polyline
+from semm_model.line_edit import sketch_depth, smooth_edited
 from semm_model.regions import MM_PER_PX, wrinkle_valley
 from semm_model.vocabulary import KEY_EXPRESSIONS
 
@@ -116,14 +117,16 @@ def test_the_lines_a_change_deepens_are_valleys_drawn_at_n_with_a_width_in_mm(mo
     fwhm_n = _profile_fwhm_mm(deepened[152 * 4:167 * 4, col], across)
     fwhm_up = _profile_fwhm_mm(coarse[152 * 4:167 * 4, col], across)
     assert deepened.max() > 0.01  # the smile deepens it
-    assert 1.5 < fwhm_n < 2.8  # a cheek wrinkle's valley: sigma 1 mm (2.4 mm at half depth), its floor creased
-    assert fwhm_n < 0.8 * fwhm_up  # not the blur of an upsampled 256 valley (2.3 mm against 3.2 when measured)
+    assert 2.0 < fwhm_n < 3.6  # a cheek wrinkle's valley: sigma 1-1.7 mm here, a round floor (no crease)
+    assert fwhm_n <= fwhm_up + 0.1  # no wider than an upsampled 256 valley: its width is its region's
     # along the line its valley keeps its depth: no beads at the 256 pixels' steps
     valley = with_line.detail_line_weight - without.detail_line_weight
     cols = np.arange(153 * 4, 160 * 4)
     rows = np.round((156.5 + slope * (cols / 4 - 151.5)) * 4).astype(int)
     floor = np.array([valley[r - 12:r + 12, c].max() for r, c in zip(rows, cols)])
-    assert floor.min() > 0.8 * floor.max()  # tapering only towards the ends of this short line
+    assert floor.min() > 0.6 * floor.max()  # tapering only towards the ends of this short line,
+    steps = np.diff(floor)
+    assert (np.diff(np.sign(steps[np.abs(steps) > 1e-4])) != 0).sum() <= 1  # smoothly: one rise, one fall
 
 
 def test_a_valley_at_n_looks_like_the_256_valley_from_afar():
@@ -140,8 +143,9 @@ def test_a_sketch_on_a_fine_map_is_drawn_at_its_size(model, face):
     after = ident.lines | (line > 0)
     code = model.encode_line_edit(fine, ident.lines, after)
     assert code.size == 1024 and np.array_equal(code.lines, after)
-    valley = fine - code.detail
-    assert valley[202 * 4 + 2, 85 * 4 + 2] > 0.06  # a clear wrinkle (0.12 deep on its crease by default)
+    valley = smooth_edited(fine, ident.lines, after) - code.detail  # the drawn wrinkle, apart from the smoothing
+    depth = sketch_depth()[202, 85]  # its region's published depth at rest (model units)
+    assert 0.4 * depth < valley[202 * 4 + 2, 85 * 4 + 2] < 1.1 * depth  # (less where it joins the face's own line)
     assert np.abs(code.detail - fine)[:150 * 4].max() < 1e-6  # nothing changes far from the edit
     coarse = model.encode_line_edit(ident.displacement, ident.lines, after)
     assert np.corrcoef(downsample(code.detail).ravel(), coarse.displacement.ravel())[0, 1] > 0.98

@@ -11,7 +11,8 @@ from semm_model.training import calibrate_teacher
 from semm_model.training.evaluate import contrast_correlation, look_figures
 from semm_model.identity import IdentityMaps
 from semm_model.image_ops import gaussian_blur
-from semm_model.line_edit import edited_map
+from semm_model.detail_maps import MM_PER_MODEL_UNIT
+from semm_model.line_edit import edited_map, sketch_depth
 from semm_model.vocabulary import KEY_EXPRESSIONS
 from semm_model.wrinkle_lines import extract_lines
 
@@ -111,9 +112,12 @@ def test_a_sketched_line_has_its_regions_width_and_raised_shoulders():
     widths = []
     for r, c in (crow, fold):
         column = after[r - 8:r + 9, c] - 1e-3
-        assert column[8] == pytest.approx(-0.12, abs=0.01)  # the sketch's depth on the line
-        assert column.max() > 0.02  # the tissue beside it is raised
-        widths.append(-column[column < 0].sum() / 0.12)  # the valley's width, px (its area over its depth)
+        depth = sketch_depth()[r, c]  # its region's published depth at rest, at 30
+        assert column[8] == pytest.approx(-depth, rel=0.1)  # the sketch's depth on the line
+        assert 0.03 * depth < column.max() < 0.3 * depth  # the tissue beside it is raised, low: no bright rim
+        widths.append(-column[column < 0].sum() / depth)  # the valley's width, px (its area over its depth)
+    assert sketch_depth()[crow] * MM_PER_MODEL_UNIT < 0.25  # a young crow's foot is a shadow, not a cut
+    assert sketch_depth(70.0)[crow] > 2 * sketch_depth(30.0)[crow]  # it deepens with age
     assert widths[0] < 0.85 * widths[1]  # crow's feet are finer than a nasolabial fold
     assert regions.wrinkle_sigma_px()[crow] * regions.MM_PER_PX == pytest.approx(1.1, abs=0.25)
 
