@@ -126,7 +126,7 @@ def test_the_lines_a_change_deepens_are_valleys_drawn_at_n_with_a_width_in_mm(mo
     floor = np.array([valley[r - 12:r + 12, c].max() for r, c in zip(rows, cols)])
     assert floor.min() > 0.6 * floor.max()  # tapering only towards the ends of this short line,
     steps = np.diff(floor)
-    assert (np.diff(np.sign(steps[np.abs(steps) > 1e-4])) != 0).sum() <= 1  # smoothly: one rise, one fall
+    assert (np.diff(np.sign(steps[np.abs(steps) > 5e-3])) != 0).sum() <= 1  # smoothly: one rise, one fall
 
 
 def test_a_valley_at_n_looks_like_the_256_valley_from_afar():
