@@ -128,17 +128,21 @@ def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, fil
     identity = _load(Path(directory) / IDENTITY_FILE, sequence=False) if layered else ob.semm.identity_image
     for mat in {m for m in ob.data.materials if m is not None}:
         nodes = mat.node_tree.nodes
-        tex = nodes.get(rig.MATERIAL_NODE_PREFIX + ("Detail" if layered else "Baked"))
+        label = "Detail" if layered else "Baked"
         mix = nodes.get(rig.FRAME_NODE)
-        if tex is None or mix is None:
+        if nodes.get(rig.MATERIAL_NODE_PREFIX + label) is None or mix is None:
             continue
-        tex.image = image
-        user = tex.image_user
-        user.frame_start, user.frame_duration = frame_start, frame_end - frame_start + 1
-        user.frame_offset = frame_start - 1
-        user.use_auto_refresh = True
+        rig.set_images(nodes, label, image)
+        for name in (label, label + " B"):
+            tex = nodes.get(rig.MATERIAL_NODE_PREFIX + name)
+            if tex is None:
+                continue
+            user = tex.image_user
+            user.frame_start, user.frame_duration = frame_start, frame_end - frame_start + 1
+            user.frame_offset = frame_start - 1
+            user.use_auto_refresh = True
         mix.inputs["Factor"].default_value = 0.0 if layered else 1.0
-        nodes[rig.MATERIAL_NODE_PREFIX + "Identity"].image = identity
+        rig.set_images(nodes, "Identity", identity)
     ob.semm.live = False
 
 
@@ -147,8 +151,7 @@ def use_live(ob) -> None:
     for mat in {m for m in ob.data.materials if m is not None}:
         nodes = mat.node_tree.nodes
         for name, image in (("Detail", ob.semm.image), ("Identity", ob.semm.identity_image), ("Baked", None)):
-            if nodes.get(rig.MATERIAL_NODE_PREFIX + name) is not None:
-                nodes[rig.MATERIAL_NODE_PREFIX + name].image = image
+            rig.set_images(nodes, name, image)
         mix = nodes.get(rig.FRAME_NODE)
         if mix is not None:
             mix.inputs["Factor"].default_value = 0.0

@@ -25,10 +25,11 @@ from semm_model.detail_maps import (LINE_WEIGHT_SCALE, MAP_SIZE, PNG_NEUTRAL, fr
 from semm_model.errors import InputError, SEMMError
 from semm_model.frame_cache import MapCache, cache_key
 
+from . import frame_uv, skin_nodes
+
 UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
 FRAME_NODE = MATERIAL_NODE_PREFIX + "Frame"  # the material's frame before the edge fade (live or baked)
-EDGE_FADE = 12 / 256  # the detail fades out over the canonical frame's outer 12 pixels
 FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology (its own UVs are the canonical frame)
 GAIN_MAX = 4.0  # a channel's gain, as the panel allows
 METRES = 0.001  # mesh units per millimetre assumed for a rig whose face was never measured (older files)
@@ -281,9 +282,8 @@ def _write_identity_image(ob: bpy.types.Object, detail: np.ndarray, weight: np.n
     image = packed_image(name, identity_png(detail, weight), size, ".png")  # PNG row 0 is the image's top
     image["semm_code"] = digest.hex()
     for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
-        node, fields = (mat.node_tree.nodes.get(MATERIAL_NODE_PREFIX + k) for k in ("Identity", "Detail"))
-        if node is not None:
-            node.image = image
+        set_images(mat.node_tree.nodes, "Identity", image)
+        fields = mat.node_tree.nodes.get(MATERIAL_NODE_PREFIX + "Detail")
         if fields is not None:  # above 256 the fields are read B-spline cubic, as `compose` upsamples them
             fields.interpolation = "Linear" if size == MAP_SIZE else "Cubic"
     return image
@@ -547,9 +547,14 @@ def _material(ob, identity_image, image) -> None:
             nt.nodes.remove(node)
         out = output_node(nt)
         bsdf = next((n for n in nt.nodes if n.type == "BSDF_PRINCIPLED"), None)
-        uv = _node(nt, "ShaderNodeUVMap", "UV", (-1500, -300))
+        uv = _node(nt, "ShaderNodeUVMap", "UV", (-1900, -300))
         uv.uv_map = UV_LAYER
-        height = _edge_fade(nt, uv, _composed(nt, uv, identity_image, image))
+        n = frame_uv.Nodes(nt, MATERIAL_NODE_PREFIX)
+        weight = frame_uv.fade(n, uv.outputs["UV"])
+        frame = _composed(n, *frame_uv.frame_uvs(n, uv.outputs["UV"]), identity_image, image)
+        micro = skin_nodes.micro_height(n, ob.semm.units_per_mm or METRES, ob.semm.identity_age)
+        height = n.math("Detail and skin", "MULTIPLY_ADD", n.math("Frame less skin", "SUBTRACT", frame, micro,
+                                                                  at=(-450, -350)), weight, micro, at=(-300, -300))
         disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
         disp.inputs["Midlevel"].default_value = 0.0
         disp.space = "OBJECT"
@@ -562,45 +567,49 @@ def _material(ob, identity_image, image) -> None:
         mat.displacement_method = "BOTH"
 
 
-def _composed(nt, uv, identity_image, fields_image):
+def _composed(n, uv_a, uv_b, weight_a, uv_fields, identity_image, fields_image):
     """The frame in nodes, as `change_model.compose`: identity + S + P * weight + D * identity, the identity
-    image's R and G read back from 16 bits (value * 65535 / 32768 - 1), the fields image's RGB as they are;
-    then FRAME_NODE mixes in a baked full-size sequence (`SEMM Baked`; its factor 0 while live, 1 baked)."""
-    def texture(label, image, y):
-        tex = _node(nt, "ShaderNodeTexImage", label, (-1300, y))
-        tex.image, tex.interpolation, tex.extension = image, "Linear", "EXTEND"
-        nt.links.new(uv.outputs["UV"], tex.inputs["Vector"])
-        split = _node(nt, "ShaderNodeSeparateColor", label + " channels", (-1050, y))
-        nt.links.new(tex.outputs["Color"], split.inputs["Color"])
+    image's R and G read back from 16 bits (value * 65535 / 32768 - 1), each from the two copies of
+    `continuation.copies` (`SEMM Identity`, `SEMM Identity B`) blended, the fields image's RGB as they are at
+    the continuous fields UV; then FRAME_NODE mixes in a baked full-size sequence (`SEMM Baked`, `SEMM Baked B`;
+    its factor 0 while live, 1 baked)."""
+    def texture(label, image, uv, y):
+        tex = n.new("ShaderNodeTexImage", label, (-1300, y), image=image, interpolation="Linear", extension="EXTEND")
+        n.nt.links.new(uv, tex.inputs["Vector"])
+        split = n.new("ShaderNodeSeparateColor", label + " channels", (-1100, y))
+        n.nt.links.new(tex.outputs["Color"], split.inputs["Color"])
         return split.outputs
 
-    def math(label, operation, *inputs, at):
-        node = _node(nt, "ShaderNodeMath", label, at)
-        node.operation = operation
-        for socket, value in zip(node.inputs, inputs):
-            if isinstance(value, float):
-                socket.default_value = value
-            else:
-                nt.links.new(value, socket)
-        return node.outputs[0]
-
-    ident, fields = texture("Identity", identity_image, -200), texture("Detail", fields_image, -450)
     unit = 65535.0 / PNG_NEUTRAL
-    own = math("Identity map", "MULTIPLY_ADD", ident[0], unit, -1.0, at=(-850, -150))
-    weight = math("Line weight", "MULTIPLY_ADD", ident[1], unit * LINE_WEIGHT_SCALE, -LINE_WEIGHT_SCALE,
-                  at=(-850, -300))
-    lines = math("Change on lines", "MULTIPLY_ADD", fields[1], weight, fields[0], at=(-700, -300))
-    grown = math("Own map grown", "MULTIPLY_ADD", own, fields[2], own, at=(-700, -450))
-    composed = math("Composed", "ADD", lines, grown, at=(-550, -350))
-    baked = _node(nt, "ShaderNodeTexImage", "Baked", (-1300, -700))
-    baked.interpolation, baked.extension = "Linear", "EXTEND"
-    nt.links.new(uv.outputs["UV"], baked.inputs["Vector"])
-    mix = _node(nt, "ShaderNodeMix", "Frame", (-400, -450))
-    mix.data_type = "FLOAT"
+    own, weight = [], []
+    for suffix, uv, y in (("", uv_a, -200), (" B", uv_b, -350)):
+        ident = texture("Identity" + suffix, identity_image, uv, y)
+        own.append(n.math("Identity map" + suffix, "MULTIPLY_ADD", ident[0], unit, -1.0, at=(-950, y)))
+        weight.append(n.math("Line weight" + suffix, "MULTIPLY_ADD", ident[1], unit * LINE_WEIGHT_SCALE,
+                             -LINE_WEIGHT_SCALE, at=(-950, y - 60)))
+    fields = texture("Detail", fields_image, uv_fields, -500)
+    own = frame_uv.blend(n, "Identity copies", *own, weight_a, at=(-800, -150))
+    weight = frame_uv.blend(n, "Line weight copies", *weight, weight_a, at=(-800, -400))
+    lines = n.math("Change on lines", "MULTIPLY_ADD", fields[1], weight, fields[0], at=(-600, -300))
+    grown = n.math("Own map grown", "MULTIPLY_ADD", own, fields[2], own, at=(-600, -450))
+    composed = n.math("Composed", "ADD", lines, grown, at=(-500, -350))
+    baked = []
+    for suffix, uv, y in (("", uv_a, -700), (" B", uv_b, -850)):
+        tex = n.new("ShaderNodeTexImage", "Baked" + suffix, (-1300, y), interpolation="Linear", extension="EXTEND")
+        n.nt.links.new(uv, tex.inputs["Vector"])
+        baked.append(tex.outputs["Color"])
+    mix = n.new("ShaderNodeMix", "Frame", (-400, -450), data_type="FLOAT")
     mix.inputs["Factor"].default_value = 0.0
-    nt.links.new(composed, mix.inputs["A"])
-    nt.links.new(baked.outputs["Color"], mix.inputs["B"])
+    n.set(mix.inputs["A"], composed)
+    n.set(mix.inputs["B"], frame_uv.blend(n, "Baked copies", *baked, weight_a, at=(-800, -750)))
     return mix.outputs["Result"]
+
+
+def set_images(nodes, label: str, image) -> None:
+    """Put `image` in the material's texture `label` and its second copy (`label B`) where it has one."""
+    for name in (MATERIAL_NODE_PREFIX + label, MATERIAL_NODE_PREFIX + label + " B"):
+        if nodes.get(name) is not None:
+            nodes[name].image = image
 
 
 def output_node(nt) -> bpy.types.Node:
@@ -611,39 +620,6 @@ def output_node(nt) -> bpy.types.Node:
         out.location = (300, 0)
         return out
     return next((n for n in outputs if n.is_active_output), outputs[0])
-
-
-def _edge_fade(nt, uv, height):
-    """`height` times a ramp from 0 at the canonical frame's border to 1 at EDGE_FADE inside it, so the
-    detail ends softly where a head reaches past the frame (the upper forehead) instead of in a hard line."""
-    xyz = _node(nt, "ShaderNodeSeparateXYZ", "Frame position", (-900, -550))
-    nt.links.new(uv.outputs["UV"], xyz.inputs["Vector"])
-    nearest = None
-    for axis in ("X", "Y"):
-        far = _node(nt, "ShaderNodeMath", f"{axis} from far edge", (-700, -550))
-        far.operation, far.inputs[0].default_value = "SUBTRACT", 1.0
-        nt.links.new(xyz.outputs[axis], far.inputs[1])
-        low = _node(nt, "ShaderNodeMath", f"{axis} from edge", (-550, -550))
-        low.operation = "MINIMUM"
-        nt.links.new(xyz.outputs[axis], low.inputs[0])
-        nt.links.new(far.outputs[0], low.inputs[1])
-        if nearest is None:
-            nearest = low
-        else:
-            both = _node(nt, "ShaderNodeMath", "From frame edge", (-400, -550))
-            both.operation = "MINIMUM"
-            nt.links.new(nearest.outputs[0], both.inputs[0])
-            nt.links.new(low.outputs[0], both.inputs[1])
-            nearest = both
-    ramp = _node(nt, "ShaderNodeMapRange", "Edge fade", (-250, -600))
-    ramp.interpolation_type = "SMOOTHSTEP"
-    ramp.inputs["From Min"].default_value, ramp.inputs["From Max"].default_value = 0.0, EDGE_FADE
-    nt.links.new(nearest.outputs[0], ramp.inputs["Value"])
-    faded = _node(nt, "ShaderNodeMath", "Faded detail", (-450, -300))
-    faded.operation = "MULTIPLY"
-    nt.links.new(height, faded.inputs[0])
-    nt.links.new(ramp.outputs["Result"], faded.inputs[1])
-    return faded.outputs[0]
 
 
 def _node(nt, kind: str, label: str, location):

@@ -21,7 +21,7 @@ import numpy as np
 from semm_model.detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_exr_channels
 from semm_model.face_basis import FIELDS, FaceBasis
 
-from . import rig
+from . import frame_uv, rig
 
 SHADER = rig.MATERIAL_NODE_PREFIX + "Shader "  # every shader-rig node's name starts with it
 FIELDS_NODE = SHADER + "fields"  # a Separate XYZ whose X, Y, Z are S, P, D
@@ -151,7 +151,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
                 socket.default_value = value
         return n.outputs[0]
 
-    uv = nt.nodes[rig.MATERIAL_NODE_PREFIX + "UV"].outputs["UV"]
+    uv = nt.nodes[rig.MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]  # the fields' own coordinates
     planes = {}
     for i, image in enumerate(images):
         tex = node("ShaderNodeTexImage", f"basis {i}", (-3400, -200 * i), image=image,

@@ -7,10 +7,11 @@ this channel put wrinkles, on average" is nearly linear and cheap to fit. So a m
     change = sum_c e_c * population_c                       where this channel changes faces on average
            + line_weight(own lines) * sum_c e_c * person_c  how much this face's own lines deepen there
            + map * sum_c e_c * detail_c                     how much this face's own detail grows there
-           + dt * (age_population + age_detail * map + age_lines * line_weight)
+           + dt * (age_population + age_detail * reach * map + age_lines * line_weight)
            + features * sum_c e_c * features_c                   FaceScape's base-mesh residue (lids, lips, nose)
 
-with `e` the 51 channels, `dt` the years from the code's age, `map` the face's own detail map and
+with `e` the 51 channels, `dt` the years from the code's age, `map` the face's own detail map, `reach` 1 near
+its lines and 0 a few mm away (`age_reach`: skin between lines grows no lumps with age) and
 `line_weight` 1 on the face's wrinkle lines, falling off as a real wrinkle of the region does, the tissue
 beside it raised (`regions.wrinkle_valley`). The person part follows the
 lines a code carries, so a sketched line deepens with the channels that drive its region. The residue
@@ -27,13 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .detail_maps import upsample, upsample_smooth
+from .detail_maps import upsample_smooth
 from .errors import InputError
+from .image_ops import distance_to
 from .regions import edge_fade, feature_band, wrinkle_valley
 from .vocabulary import N_CHANNELS
 
 SIZE = 256
-PERSON_SIZE = 64  # the person part varies smoothly: stored at 64 x 64, upsampled bilinearly
+PERSON_SIZE = 64  # the person part varies smoothly: stored at 64 x 64, upsampled cubically
 REFERENCE_AGE = 30.0  # the age a code is taken to show when nobody says (FaceScape's sample: 22 to 35)
 PREFIX = "change."
 
@@ -47,8 +49,23 @@ def line_weight(lines: np.ndarray | None, size: int = SIZE) -> np.ndarray:
 
 
 def upsample_cells(cells: np.ndarray) -> np.ndarray:
-    """A person part's 64 x 64 cells at SIZE, bilinearly (as cv2.resize's linear, to 6e-8, in a tenth of the time)."""
-    return upsample(cells, SIZE)
+    """A person part's 64 x 64 cells at SIZE, cubic (Catmull-Rom: through the cells, slopes continuous).
+    Bilinear had slope kinks on the 4-px cell grid, which shading shows as straight axis-aligned edges."""
+    return upsample_smooth(cells, SIZE)
+
+
+AGE_REACH_PX = 3.0  # px at 256 (2.5 mm): how far from its lines age deepens a face's own map, a fold's valley
+# and raised sides (wrinkle sigmas 0.8-1.75 mm, `regions`); beyond, skin does not grow lumps with age (assumed:
+# DESIGN "smooth at the 2-8 mm scale at every age"). Deepening the whole map doubled its 2-8 mm relief by 70.
+
+
+def age_reach(lines: np.ndarray | None) -> np.ndarray:
+    """(256, 256) float32 0..1: 1 on the lines (256 x 256 bool), a Gaussian of AGE_REACH_PX away; zeros
+    without lines. Where the age part deepens the face's own map."""
+    if lines is None or not np.any(lines):
+        return np.zeros((SIZE, SIZE), np.float32)
+    dist = distance_to(np.asarray(lines, bool), limit=4 * AGE_REACH_PX)
+    return np.where(dist < 4 * AGE_REACH_PX, np.exp(-0.5 * (dist / AGE_REACH_PX) ** 2), 0.0).astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,18 +92,22 @@ class ChangeModel:
                 raise InputError(f"change model: {name} must be finite {shape}, got {value.shape}")
 
     def predict(self, expression: np.ndarray, years: float, displacement: np.ndarray,
-                weight: np.ndarray, fade: np.ndarray | None = None, features: float = 1.0) -> np.ndarray:
+                weight: np.ndarray, fade: np.ndarray | None = None, features: float = 1.0,
+                reach: np.ndarray | None = None) -> np.ndarray:
         """The change (256, 256) float32 for the 51-vector `expression`, `years` from the code's age, the
-        code's own map, its `line_weight` and its `regions.edge_fade` (computed when not given), with the
-        base-mesh residue layer at `features` (0..1): `compose` of `fields`."""
+        code's own map, its `line_weight`, its `regions.edge_fade` (computed when not given) and its lines'
+        `age_reach` (None: the whole map ages), with the base-mesh residue layer at `features` (0..1):
+        `compose` of `fields`."""
         fade = edge_fade(displacement != 0) if fade is None else fade
-        smooth, lines, own = self.fields(expression, years, fade, features)
+        smooth, lines, own = self.fields(expression, years, fade, features, reach)
         return smooth + lines * weight + own * displacement
 
-    def fields(self, expression: np.ndarray, years: float, fade: np.ndarray, features: float = 1.0) -> np.ndarray:
+    def fields(self, expression: np.ndarray, years: float, fade: np.ndarray, features: float = 1.0,
+               reach: np.ndarray | None = None) -> np.ndarray:
         """The change as three (256, 256) float32 fields, each faded out by `fade`: what it adds anywhere, what
-        it adds per unit of line weight, and per unit of the face's own map. They vary smoothly, so a map of any
-        size composes its frame from them upsampled (`compose`), keeping its own lines and pores crisp."""
+        it adds per unit of line weight, and per unit of the face's own map (with age, only within `reach`
+        of its lines, `age_reach`; None: everywhere). They vary smoothly, so a map of any size composes its
+        frame from them upsampled (`compose`), keeping its own lines and pores crisp."""
         e = np.asarray(expression, np.float32).reshape(N_CHANNELS)
         active = np.flatnonzero(e)
         out = np.zeros((3, SIZE, SIZE), np.float32)
@@ -99,7 +120,7 @@ class ChangeModel:
         if years:
             out[0] += years * self.age_population
             out[1] += np.float32(years * self.age_lines)
-            out[2] += np.float32(years * self.age_detail)
+            out[2] += np.float32(years * self.age_detail) * (np.float32(1.0) if reach is None else reach)
         return out * fade
 
     def population_only(self) -> "ChangeModel":

@@ -87,8 +87,10 @@ def test_an_added_line_becomes_a_valley_along_it(model):
         cv2.polylines(canvas, [np.array([[c, r], [c + 18, r + 12], [c + 35, r + 25]], np.int32)[:, None]], False, 1)
         stroke = (canvas > 0) & ~ndimage.binary_dilation(lines, iterations=2)
         before = model.frame(model.encode(d, lines=lines))
-        after = model.frame(model.encode_line_edit(d, lines, lines | stroke))
+        code = model.encode_line_edit(d, lines, lines | stroke, age=35.0)
+        after = model.frame(code)
         band = ndimage.binary_dilation(stroke, iterations=8)
         drops.append((before[stroke].mean() - after[stroke].mean()) / before[band].std())
-        f1s.append(line_scores(extract_lines(after, roi=after != 0) & band, stroke, 3)["f1"])
+        folded = model.frame(code, {"mouthSmileLeft": 1.0, "mouthSmileRight": 1.0}, 60.0)  # young, a sketch is a
+        f1s.append(line_scores(extract_lines(folded, roi=folded != 0) & band, stroke, 3)["f1"])  # shadow; it shows folded
     assert np.mean(drops) > 0.5 and np.mean(f1s) >= 0.6, (drops, f1s)
