@@ -91,11 +91,11 @@ def _read(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def continued(detail: np.ndarray, rows_above: int, fields: np.ndarray | None = None,
-              weight: np.ndarray | None = None) -> np.ndarray:
+              weight: np.ndarray | None = None, faded: bool = True) -> np.ndarray:
     """What the rig shows with `rows_above` rows (of the 256 px frame) more on top of the frame: the face's own
     map `detail` (N x N, row 0 at the forehead) continued by `copies`, plus, with `fields` (3, N, N, the change
     upsampled) and the line weight `weight` (N x N), the change continued by `frame_v`, composed as
-    `change_model.compose`; faded out by `fade`. (N + rows_above * N / 256, N) float32; rows below the band's
+    `change_model.compose`; faded out by `fade` (unless not `faded`). (N + rows_above * N / 256, N) float32; rows below the band's
     middle are the frame's own."""
     detail = np.asarray(detail, np.float32)
     n = detail.shape[0]
@@ -108,4 +108,4 @@ def continued(detail: np.ndarray, rows_above: int, fields: np.ndarray | None = N
         lines = blend(_read(weight, ua, va), _read(weight, ub, vb), w)
         smooth, per_line, per_own = (_read(f, u, frame_v(v)) for f in fields)
         out = own + smooth + per_line * lines + per_own * own
-    return (out * fade(u, v)).astype(np.float32)
+    return (out * fade(u, v) if faded else out).astype(np.float32)
