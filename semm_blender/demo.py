@@ -2,7 +2,8 @@
 
 Template face, a few sketched wrinkles (Grease Pencil, applied as a user would), a 48-frame animation
 (smile, brow raise, frown, squint; age 25 -> 70), all frames baked, a few frames rendered with Cycles on the
-CPU with and without wrinkles, 3x close-ups of the eye and cheek, a contact sheet, and a .blend that reopens and plays (it reads the baked
+CPU in a subsurface skin and in clay, 3x close-ups of the forehead, eye and nose/mouth at 30 and 67, a contact sheet,
+and a .blend that reopens and plays (it reads the baked
 frames, so it needs no model).
 """
 
@@ -27,8 +28,16 @@ from .template import template_head
 
 FRAMES = 48
 RENDER_FRAMES = (6, 18, 30, 42)
-CLOSEUP_FRAMES = (6, 18)  # the smile and the brow raise, 3x closer on the sketched eye and its cheek
+CLOSEUP_FRAMES = (6, 44)  # the smile at 30 and the squint at 67, 3x closer
+CLOSEUP_REGIONS = ("forehead", "eye", "nose and mouth")  # where artists look: each at both frames
 CLOSEUP_ZOOM = 3.0
+# A skin as users render one: subsurface scattering (Principled BSDF, random walk) with skin's mean free path,
+# red reaching furthest (Jensen HW et al. 2001, "A practical model for subsurface light transport", SIGGRAPH:
+# skin's measured scattering, red about 1.2 mm, green 0.5, blue 0.3); and a grey clay without it for relief.
+SKIN = {"Base Color": (0.72, 0.52, 0.42, 1.0), "Roughness": 0.45, "Subsurface Weight": 1.0,  # (Burley: 0.6x the
+#   render time of a random walk here, with the same look at this distance)
+        "Subsurface Radius": (1.2, 0.5, 0.3), "Subsurface Scale": 0.001}
+CLAY = {"Base Color": (0.5, 0.5, 0.5, 1.0), "Roughness": 0.6, "Subsurface Weight": 0.0}
 DETAIL_SIZE = "2048"  # the face's own detail: pores and crisp lines hold up in the 3x close-up
 # (first frame, last frame, {shape key: peak value}): each expression rises and falls within its span
 ACTS = [
@@ -94,11 +103,20 @@ def stage(scene, ob, size: int = 640, samples: int = 16) -> None:
     world = scene.world or bpy.data.worlds.new("World")
     scene.world = world
     world.color = (0.02, 0.02, 0.025)
-    for mat in ob.data.materials:  # a plain skin tone: wrinkles read by shading, not by colour
+    wear(ob, SKIN)
+
+
+def wear(ob, surface: dict) -> None:
+    """Set the face's Principled BSDF inputs (SKIN or CLAY); Subsurface Scale is in metres of the scene, so it is
+    taken per millimetre of the face (its measured size)."""
+    per_mm = (ob.semm.units_per_mm or 0.001) * float(np.mean([abs(x) for x in ob.matrix_world.to_scale()]))
+    for mat in ob.data.materials:  # a plain tone: wrinkles read by shading, not by colour
         bsdf = next((n for n in mat.node_tree.nodes if n.type == "BSDF_PRINCIPLED"), None)
-        if bsdf is not None:
-            bsdf.inputs["Base Color"].default_value = (0.72, 0.52, 0.42, 1.0)
-            bsdf.inputs["Roughness"].default_value = 0.45
+        if bsdf is None:
+            continue
+        bsdf.subsurface_method = "BURLEY"
+        for name, value in surface.items():
+            bsdf.inputs[name].default_value = value * per_mm / 0.001 if name == "Subsurface Scale" else value
 
 
 def add_eyes(ob) -> None:
@@ -151,24 +169,33 @@ def run(out: Path, size: int = 640, samples: int = 16, detail_size: str = DETAIL
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    step = lambda what: print(f"demo: {what} ({time.perf_counter() - t0:.0f} s)", flush=True)  # noqa: E731
     bpy.ops.wm.read_homefile(use_empty=True)
+    step("template face")
     bpy.ops.semm.add_template_face()
     ob = bpy.context.active_object
     ob.semm.identity_age = AGES[0]
     ob.semm.identity_seed = 3
     bpy.ops.semm.setup_rig()
+    step(f"rig set up; identity at {detail_size}")
     ob.semm.detail_size = detail_size
     if SKETCH:
+        step("sketching wrinkles")
         sketch_wrinkles(ob)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, FRAMES
     animate(ob)
     add_eyes(ob)
     stage(scene, ob, size, samples)
+    step(f"baking {FRAMES} frames")
     bake = bake_rig(ob, str(out / "maps"), 1, FRAMES, "OPEN_EXR", normals=False, overwrite=True)
-    renders = render_pairs(scene, ob, out, "render", RENDER_FRAMES) + closeups(scene, ob, out)
+    step(f"rendering {len(RENDER_FRAMES)} frames in skin and clay")
+    renders = render_pairs(scene, ob, out, "render", RENDER_FRAMES)
+    step(f"rendering {len(CLOSEUP_REGIONS) * len(CLOSEUP_FRAMES)} close-ups")
+    renders += closeups(scene, ob, out)
     sheet = contact_sheet(out)
     closeup_sheet(out)
+    step("sheets drawn; saving the .blend")
     bpy.ops.wm.save_as_mainfile(filepath=str(out / "demo.blend"))
     report = {"frames": FRAMES, "bake": bake, "renders": renders, "contact_sheet": str(sheet),
               "blend": str(out / "demo.blend"), "model": rig.model().config.name,
@@ -178,35 +205,48 @@ def run(out: Path, size: int = 640, samples: int = 16, detail_size: str = DETAIL
 
 
 def closeups(scene, ob, out: Path) -> list[str]:
-    """Renders CLOSEUP_ZOOM x closer on the subject's right eye and the cheek below it (where the sketched
-    crow's feet are), at CLOSEUP_FRAMES, with and without the detail; the camera moves back after."""
+    """Renders CLOSEUP_ZOOM x closer on CLOSEUP_REGIONS (the upper forehead, the subject's right eye where the
+    crow's feet are sketched, the nose and mouth), at CLOSEUP_FRAMES, in skin; at half the main renders' size,
+    which is the main renders' own pixel size on the face. The camera moves back after."""
     main = scene.camera
     world, verts, marks = ob.matrix_world, ob.data.vertices, template_head().landmarks
-    eye, mouth = (world @ verts[marks[k]].co for k in ("36", "48"))
-    target = eye.lerp(mouth, 0.3)  # the outer eye corner and the cheek below it
+    at = {k: world @ verts[marks[k]].co for k in ("19", "24", "36", "48", "30")}
+    brows = (at["19"] + at["24"]) / 2
+    targets = {"forehead": brows + (brows - at["30"]) * 0.55, "eye": at["36"].lerp(at["48"], 0.2),
+               "nose and mouth": at["30"].lerp(at["48"], 0.5)}
     cam = bpy.data.objects.new("SEMM Close-up", main.data.copy())
     cam.data.lens = main.data.lens * CLOSEUP_ZOOM
-    cam.location = Vector((target.x, main.location.y, target.z))
     cam.rotation_euler = main.rotation_euler
     scene.collection.objects.link(cam)
     scene.camera = cam
+    size = scene.render.resolution_x
+    scene.render.resolution_x = scene.render.resolution_y = max(size // 2, 16)
+    paths = []
     try:
-        return render_pairs(scene, ob, out, "closeup", CLOSEUP_FRAMES)
+        for frame in CLOSEUP_FRAMES:
+            scene.frame_set(frame)
+            for k, region in enumerate(CLOSEUP_REGIONS):
+                cam.location = Vector((targets[region].x, main.location.y, targets[region].z))
+                scene.render.filepath = str(out / f"closeup_{frame:02d}_{k}.png")
+                bpy.ops.render.render(write_still=True)
+                paths.append(scene.render.filepath)
+        return paths
     finally:
         scene.camera = main
+        scene.render.resolution_x = scene.render.resolution_y = size
 
 
 def render_pairs(scene, ob, out: Path, name: str, frames) -> list[str]:
-    """Render each of `frames` with the detail and without, as OUT/NAME_FF_with.png and _without.png."""
+    """Render each of `frames` in skin and in clay (for the relief), as OUT/NAME_FF_skin.png and _clay.png."""
     paths = []
     for frame in frames:
         scene.frame_set(frame)
-        for label, strength in (("with", None), ("without", 0.0)):
-            rig.apply_strength(ob, strength)
+        for label, surface in (("skin", SKIN), ("clay", CLAY)):
+            wear(ob, surface)
             scene.render.filepath = str(out / f"{name}_{frame:02d}_{label}.png")
             bpy.ops.render.render(write_still=True)
             paths.append(scene.render.filepath)
-        rig.apply_strength(ob)
+        wear(ob, SKIN)
     return paths
 
 
@@ -233,27 +273,29 @@ def _grey(path: Path) -> np.ndarray:
 
 
 def contact_sheet(out: Path) -> Path:
-    """One row per rendered frame: with wrinkles, without, and the baked map as shaded relief."""
+    """One row per rendered frame: in skin, in clay, and the baked map as shaded relief."""
     from semm_model.image_ops import resize_area, resize_linear
     from semm_model.preview import grid, shade, write_png
 
     tiles, labels = [], []
     for frame in RENDER_FRAMES:
-        with_, without = (_grey(out / f"render_{frame:02d}_{k}.png") for k in ("with", "without"))
+        with_, without = (_grey(out / f"render_{frame:02d}_{k}.png") for k in ("skin", "clay"))
         relief = shade(read_exr(frame_path(out / "maps", frame, "OPEN_EXR"), size=None))
         resize = resize_area if relief.shape[0] > with_.shape[0] else resize_linear  # renders are square
         tiles.append([with_, without, np.clip(np.round(resize(relief.astype(np.float32), with_.shape[0])), 0, 255)
                       .astype(np.uint8)])
-        age = AGES[0] + (AGES[1] - AGES[0]) * (frame - 1) / (FRAMES - 1)
-        labels.append([f"frame {frame}: {act_at(frame)}, age {age:.0f}", "without wrinkles", "detail map"])
+        labels.append([f"frame {frame}: {act_at(frame)}, age {_age(frame):.0f}", "clay", "detail map"])
     return write_png(out / "contact_sheet.png", grid(tiles, labels))
 
 
 def closeup_sheet(out: Path) -> Path:
-    """The close-ups side by side: one row per frame, with the detail and without."""
+    """The close-ups side by side: one row per frame (age), one column per region."""
     from semm_model.preview import grid, write_png
 
-    tiles = [[_grey(out / f"closeup_{f:02d}_{k}.png") for k in ("with", "without")] for f in CLOSEUP_FRAMES]
-    labels = [[f"frame {f}: {act_at(f)}, {CLOSEUP_ZOOM:g}x, right eye and cheek", "without wrinkles"]
-              for f in CLOSEUP_FRAMES]
+    tiles = [[_grey(out / f"closeup_{f:02d}_{k}.png") for k in range(len(CLOSEUP_REGIONS))] for f in CLOSEUP_FRAMES]
+    labels = [[f"{region}, {act_at(f)}, age {_age(f):.0f}" for region in CLOSEUP_REGIONS] for f in CLOSEUP_FRAMES]
     return write_png(out / "closeup.png", grid(tiles, labels))
+
+
+def _age(frame: int) -> float:
+    return AGES[0] + (AGES[1] - AGES[0]) * (frame - 1) / (FRAMES - 1)

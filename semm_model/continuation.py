@@ -90,22 +90,34 @@ def _read(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
             + (at(r0 + 1, c0) * (1 - fx) + at(r0 + 1, c0 + 1) * fx) * fy)
 
 
+def own_map_at(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The face's own map (or its line weight) `image` (N x N) as the rig reads it at a head's (u, v): the two
+    `copies` blended (`blend`), before the fade."""
+    ua, va, ub, vb, w = copies(u, v)
+    return blend(_read(image, ua, va), _read(image, ub, vb), w)
+
+
+def frame_at(detail: np.ndarray, u: np.ndarray, v: np.ndarray, fields: np.ndarray | None = None,
+             weight: np.ndarray | None = None) -> np.ndarray:
+    """What the rig composes at a head's (u, v), before the fade: the face's own map `detail` (N x N) read by
+    `own_map_at`, plus, with `fields` (3, M, M: the change, any size) and the line weight `weight` (N x N), the
+    fields read at `frame_v`, composed as `change_model.compose`."""
+    own = own_map_at(detail, u, v)
+    if fields is None:
+        return own
+    smooth, per_line, per_own = (_read(f, u, frame_v(v)) for f in fields)
+    return own + smooth + per_line * own_map_at(weight, u, v) + per_own * own
+
+
 def continued(detail: np.ndarray, rows_above: int, fields: np.ndarray | None = None,
               weight: np.ndarray | None = None, faded: bool = True) -> np.ndarray:
     """What the rig shows with `rows_above` rows (of the 256 px frame) more on top of the frame: the face's own
     map `detail` (N x N, row 0 at the forehead) continued by `copies`, plus, with `fields` (3, N, N, the change
-    upsampled) and the line weight `weight` (N x N), the change continued by `frame_v`, composed as
-    `change_model.compose`; faded out by `fade` (unless not `faded`). (N + rows_above * N / 256, N) float32; rows below the band's
-    middle are the frame's own."""
+    upsampled) and the line weight `weight` (N x N), the change continued by `frame_v` (`frame_at`); faded
+    out by `fade` unless not `faded`. (N + rows_above * N / 256, N) float32; below the band's middle, the frame."""
     detail = np.asarray(detail, np.float32)
     n = detail.shape[0]
     rows = np.arange(-int(rows_above * n / SIZE), n) + 0.5  # output pixel centres, N px
     u, v = np.meshgrid((np.arange(n) + 0.5) / n, 1.0 - rows / n)
-    ua, va, ub, vb, w = copies(u, v)
-    own = blend(_read(detail, ua, va), _read(detail, ub, vb), w)
-    out = own
-    if fields is not None:
-        lines = blend(_read(weight, ua, va), _read(weight, ub, vb), w)
-        smooth, per_line, per_own = (_read(f, u, frame_v(v)) for f in fields)
-        out = own + smooth + per_line * lines + per_own * own
+    out = frame_at(detail, u, v, fields, weight)
     return (out * fade(u, v) if faded else out).astype(np.float32)

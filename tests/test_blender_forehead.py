@@ -1,0 +1,46 @@
+"""The rig's material above the canonical frame: a head's forehead past v = 1 shows the frame's forehead band
+continued (`semm_model.continuation`), as Cycles bakes it into the mesh's own layout."""
+
+import numpy as np
+import pytest
+
+from conftest import make_face
+from semm_model.detail_maps import LINE_WEIGHT_SCALE, from_png16
+from semm_model import continuation as C
+
+bpy = pytest.importorskip("bpy")
+from semm_blender import rig  # noqa: E402
+
+pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
+
+
+def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
+    import OpenEXR
+    from semm_blender.bake_uv import bake_to_uv, uv_bake_path
+
+    ob = make_face()
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    ob.semm.detail_size = "256"  # the map the material reads is the one compared with, pixel for pixel
+    own = rig._image_rgb(ob.semm.identity_image)  # the material's images: the face's map and line weight,
+    detail, weight = from_png16(own[..., 0]), from_png16(own[..., 1]) * LINE_WEIGHT_SCALE
+    fields = np.ascontiguousarray(rig._image_rgb(ob.semm.image)[..., :3].transpose(2, 0, 1))  # and the change
+    me = ob.data
+    uv = np.empty(len(me.loops) * 2, np.float32)
+    me.uv_layers["SEMM"].uv.foreach_get("vector", uv)
+    me.uv_layers.new(name="Own").uv.foreach_set("vector", uv)
+    uv = uv.reshape(-1, 2)
+    uv[:, 1] = 0.6 + 0.6 * uv[:, 1]  # the SEMM layout now reaches from row 102 to 51 rows above the frame
+    me.uv_layers["SEMM"].uv.foreach_set("vector", uv.ravel())
+    me.uv_layers.active = me.uv_layers["SEMM"]
+    bake_to_uv(ob, "Own", str(tmp_path), [1], size=512, margin=2)  # a texel under half a frame pixel
+    with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", 1))) as f:
+        baked = f.channels()["Y"].pixels  # row 0 at own v = 1
+    own = (np.arange(512) + 0.5) / 512
+    u, v = np.meshgrid(own, 0.6 + 0.6 * (1 - own))
+    want = C.frame_at(detail, u, v, fields, weight)
+    rows = (1 - v) * 256
+    above = (rows < 0) & (rows > -48) & (np.abs(u - 0.5) < 0.3)
+    assert want[above].std() > 0.3 * detail[16:36, 50:206].std()  # there is detail up there to show
+    inside = (rows > C.BAND[1] + 2) & (rows < 100) & (np.abs(u - 0.5) < 0.3)  # the frame itself, as baked
+    corr = lambda m: np.corrcoef(baked[m], want[m])[0, 1]  # noqa: E731
+    assert corr(inside) > 0.99 and corr(above) > 0.99  # the nodes compose what the library does
