@@ -139,4 +139,19 @@ def fade(n: Nodes, uv, at=(-700, -650)):
     n.set(top.inputs["Value"], row)
     n.set(top.inputs["From Min"], n.math("Fade gone", "ADD", shift, C.FADE_ROWS[1], at=(x + 450, y - 250)))
     n.set(top.inputs["From Max"], n.math("Fade starts", "ADD", shift, C.FADE_ROWS[0], at=(x + 450, y - 300)))
-    return n.math("Detail weight", "MULTIPLY", sides.outputs["Result"], top.outputs["Result"], at=(x + 800, y))
+    centre, whole, gone = C.SIDES  # towards the temples, coming in above the band's middle row
+    off = n.math("From centre", "ABSOLUTE", n.math("From centre+", "SUBTRACT", u, centre, at=(x + 150, y - 350)),
+                 at=(x + 300, y - 350))
+    side = n.new("ShaderNodeMapRange", "Temple fade", (x + 450, y - 400), interpolation_type="SMOOTHSTEP")
+    n.set(side.inputs["Value"], off)
+    side.inputs["From Min"].default_value, side.inputs["From Max"].default_value = gone, whole
+    middle = C.BAND[0] + (C.BAND[1] - C.BAND[0]) / 2
+    coming = n.new("ShaderNodeMapRange", "Temple fade rows", (x + 450, y - 500), interpolation_type="SMOOTHSTEP")
+    n.set(coming.inputs["Value"], row)
+    coming.inputs["From Min"].default_value, coming.inputs["From Max"].default_value = middle, C.BAND[0]
+    lost = n.math("Temple lost", "MULTIPLY", n.math("Temple 1-side", "SUBTRACT", 1.0, side.outputs["Result"],
+                                                    at=(x + 600, y - 400)), coming.outputs["Result"],
+                  at=(x + 750, y - 400))
+    kept = n.math("Temple kept", "SUBTRACT", 1.0, lost, at=(x + 900, y - 400))
+    top_kept = n.math("Forehead kept", "MULTIPLY", top.outputs["Result"], kept, at=(x + 900, y - 150))
+    return n.math("Detail weight", "MULTIPLY", sides.outputs["Result"], top_kept, at=(x + 1050, y))

@@ -13,6 +13,7 @@ import binascii
 import hashlib
 import math
 import os
+import tempfile
 from collections import OrderedDict
 from pathlib import Path
 
@@ -552,7 +553,7 @@ def _material(ob, identity_image, image) -> None:
         n = frame_uv.Nodes(nt, MATERIAL_NODE_PREFIX)
         weight = frame_uv.fade(n, uv.outputs["UV"])
         frame = _composed(n, *frame_uv.frame_uvs(n, uv.outputs["UV"]), identity_image, image)
-        micro = skin_nodes.micro_height(n, ob.semm.units_per_mm or METRES, ob.semm.identity_age)
+        micro = skin_nodes.micro_height(n, skin_tile_image(ob.semm.identity_age), ob.semm.units_per_mm or METRES)
         height = n.math("Detail and skin", "MULTIPLY_ADD", n.math("Frame less skin", "SUBTRACT", frame, micro,
                                                                   at=(-450, -350)), weight, micro, at=(-300, -300))
         disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
@@ -610,6 +611,21 @@ def set_images(nodes, label: str, image) -> None:
     for name in (MATERIAL_NODE_PREFIX + label, MATERIAL_NODE_PREFIX + label + " B"):
         if nodes.get(name) is not None:
             nodes[name].image = image
+
+
+def skin_tile_image(age: float) -> bpy.types.Image:
+    """The seamless skin tile at `age` (whole years) as a packed half-float image, made once and shared by the
+    rigs of that age (`skin_micro.skin_tile`, read by `skin_nodes`)."""
+    from semm_model.detail_maps import write_exr_channels
+    from semm_model.skin_micro import TILE_PX, skin_tile
+    years = int(round(age))
+    name = f"SEMM skin tile {years}"
+    if bpy.data.images.get(name) is not None:
+        return bpy.data.images[name]
+    with tempfile.TemporaryDirectory(prefix="semm_skin_") as tmp:
+        path = Path(tmp) / "tile.exr"
+        write_exr_channels(path, {"Y": skin_tile(float(years))}, half=True)
+        return packed_image(name, path.read_bytes(), TILE_PX, ".exr")
 
 
 def output_node(nt) -> bpy.types.Node:

@@ -21,6 +21,9 @@ FADE_ROWS = (-30.0, -75.0)  # above the frame (negative rows) the continuation i
 #   gone at the second: on the template head that is 35 to about 62 mm above the brows (0.6 mm a row there)
 STAGGER = ((7.0, 0.37, 0.3), (4.0, 0.16, 1.9))  # the fade's rows move by sum a sin(2 pi u / period + phase):
 #   (rows, period in u, phase) twice, so the lines' upper ends are not on one row
+SIDES = (0.482, 0.25, 0.37)  # above the band the continuation also fades towards the temples: whole within
+#   the first half width of the frame's centre u (FACE_REGION's), gone beyond the second, so it never ends on
+#   the side edge of the band's own support (the face region narrows there); the head's skin takes over
 SHIFT = 0.045  # u: every other band's copy lies this far to the side (about 10 mm), so nothing repeats straight up
 
 
@@ -73,10 +76,21 @@ def fade_rows(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def fade(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Float32 0..1: how much of the detail shows at (u, v): 1 up to `fade_rows`' first row, a smoothstep to 0
-    at its second (the top of the continuation)."""
+    at its second (the top of the continuation); towards the temples (SIDES) a smoothstep too, coming in
+    from the band's middle row to its top, so it joins the frame's own side fade without a step."""
     start, end = fade_rows(u)
-    t = np.clip((_rows(v) - end) / (start - end), 0.0, 1.0)
-    return (t * t * (3 - 2 * t)).astype(np.float32)
+    rows = _rows(v)
+    top = _smoothstep((rows - end) / (start - end))
+    centre, whole, gone = SIDES
+    side = _smoothstep((gone - np.abs(np.asarray(u, np.float64) - centre)) / (gone - whole))
+    middle = BAND[0] + (BAND[1] - BAND[0]) / 2
+    coming = _smoothstep((middle - rows) / (middle - BAND[0]))
+    return (top * (1 - (1 - side) * coming)).astype(np.float32)
+
+
+def _smoothstep(t: np.ndarray) -> np.ndarray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3 - 2 * t)
 
 
 def _read(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:

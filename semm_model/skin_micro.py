@@ -328,3 +328,64 @@ def micro_detail(seed: int, size: int, age: float = 30.0, mask: np.ndarray | Non
         f = size // SIZE
         micro.reshape(SIZE, f, SIZE, f)[...] *= mask[:, None, :, None]
     return micro
+
+
+# ---- a seamless tile of the same skin, for the rest of the head --------------------------------------------
+TILE_MM = 12.8  # the tile's side: 470 follicles at the "other" density, so repeats are 13 mm apart
+TILE_PX = 512  # 25 um a pixel: a 0.13 mm pore is 5 px across, a furrow 4 px
+
+
+def skin_tile(age: float = 30.0, seed: int = 0, size: int = TILE_PX, mm: float = TILE_MM) -> np.ndarray:
+    """Float32 (size, size) displacement in model units (<= 0 mostly, zero mean), periodic in both axes: pores
+    and the primary furrow network of the skin outside the face's regions (PORES_PER_CM2["other"]), at `age`,
+    at MICRO_STRENGTH's display strength as a generated face's micro detail. For the material's box-projected
+    skin over the head (`semm_blender.skin_nodes`)."""
+    from .identity import MICRO_STRENGTH
+    age = checked(age, "age", *AGE_LIMITS)
+    rng = np.random.default_rng(seed)
+    g = max(int(round(mm * np.sqrt(PORES_PER_CM2["other"] / 100))), 2)  # a jittered grid: follicles keep apart
+    cell = (np.stack(np.meshgrid(np.arange(g), np.arange(g), indexing="ij"), -1).reshape(-1, 2) + 0.5
+            + rng.uniform(-0.4, 0.4, (g * g, 2))) / g  # tile units 0..1
+    d = (cell[:, None, :] - cell[None, :, :] + 0.5) % 1.0 - 0.5  # periodic offsets
+    dist = np.hypot(d[..., 0], d[..., 1]) + np.eye(len(cell)) * 9
+    near = np.argsort(dist, 1)[:, :FURROW_NEIGHBOURS]
+    a, b = np.repeat(np.arange(len(cell)), FURROW_NEIGHBOURS), near.ravel()
+    keep = a < b
+    a, b = a[keep], b[keep]
+    px = mm / size  # mm a pixel
+    z = rng.standard_normal((len(cell), 2))
+    # pores: a Gaussian pit each, diameter lognormal about the region's median, depth growing with its area
+    grow = 1 + PORE_GROWTH_PER_YEAR * (np.clip(age, *PORE_GROWTH_AGES) - PORE_GROWTH_AGES[0])
+    diameter = PORE_DIAMETER_MM["other"] * grow * np.exp(PORE_DIAMETER_LOG_SD * z[:, 0])
+    depth = np.minimum(PORE_DEPTH_AT_VISIBLE_MM * (diameter / VISIBLE_PORE_MM) ** 2, PORE_DEPTH_MAX_MM)
+    sigma = np.maximum(diameter / 2.355 / px, SIGMA_MIN_PX)
+    pits = np.zeros((size, size))
+    centre = cell * size - 0.5  # pixel-centre units
+    for (r, c), s, depth_k in zip(centre, sigma, depth):  # each pit stamped whole, wrapping round the tile
+        reach = int(np.ceil(3 * s))
+        rows, cols = np.arange(int(r) - reach, int(r) + reach + 2), np.arange(int(c) - reach, int(c) + reach + 2)
+        pits[np.ix_(rows % size, cols % size)] += depth_k * np.exp(-0.5 * (((rows - r) / s)[:, None] ** 2
+                                                                         + ((cols - c) / s)[None, :] ** 2))
+    # furrows: each link's samples splatted (wrapped), blurred to the furrow's width, crossings by union
+    step = (d[a, b] * -1)  # from a to b, the short way round
+    n = 64
+    t = (np.arange(n) + 0.5) / n
+    points = (cell[a, None, :] + t[None, :, None] * step[:, None, :]) % 1.0
+    weight = np.repeat(np.hypot(step[:, 0], step[:, 1]) * size / n
+                       * np.exp(FURROW_DEPTH_LOG_SD * (z[a, 1] + z[b, 1]) / np.sqrt(2)), n)
+    lines = np.zeros((size, size))
+    idx = np.floor(points.reshape(-1, 2) * size).astype(np.int64) % size
+    np.add.at(lines, (idx[:, 0], idx[:, 1]), weight)
+    furrow_sigma = max(FURROW_WIDTH_MM / 2.355 / px, SIGMA_MIN_PX)
+    narrow = _periodic_blur(lines, furrow_sigma) * np.sqrt(2 * np.pi) * furrow_sigma  # a lone line peaks at 1
+    furrow_mm = FURROW_DEPTH_MM + FURROW_DEEPENING_MM_PER_YEAR * max(age - 40, 0)
+    furrows = furrow_mm * (1 - np.exp(-FURROW_JOIN * narrow)) / (1 - np.exp(-FURROW_JOIN))
+    relief = -(pits + furrows) / MM_PER_MODEL_UNIT * MICRO_STRENGTH
+    return (relief - relief.mean()).astype(np.float32)
+
+
+def _periodic_blur(x: np.ndarray, sigma: float) -> np.ndarray:
+    """`x` blurred by a Gaussian of `sigma` px, wrapping round (FFT): a seamless tile stays seamless."""
+    f = np.fft.fftfreq(x.shape[0])
+    k = np.exp(-2 * (np.pi * sigma) ** 2 * (f[:, None] ** 2 + f[None, :] ** 2))
+    return np.real(np.fft.ifft2(np.fft.fft2(x) * k))

@@ -44,3 +44,11 @@ def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
     inside = (rows > C.BAND[1] + 2) & (rows < 100) & (np.abs(u - 0.5) < 0.3)  # the frame itself, as baked
     corr = lambda m: np.corrcoef(baked[m], want[m])[0, 1]  # noqa: E731
     assert corr(inside) > 0.99 and corr(above) > 0.99  # the nodes compose what the library does
+    nodes = me.materials[0].node_tree.nodes  # and the detail's weight there is the library's fade
+    me.materials[0].node_tree.links.new(nodes["SEMM Detail weight"].outputs[0], nodes["SEMM Frame"].inputs["A"])
+    bake_to_uv(ob, "Own", str(tmp_path), [1], size=512, margin=2)
+    with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", 1))) as f:
+        weight = f.channels()["Y"].pixels
+    sides = np.abs(u - 0.5) < 0.45
+    assert np.abs(weight - C.fade(u, v))[sides].max() < 2e-3
+    assert weight[(rows < -10) & (np.abs(u - C.SIDES[0]) > C.SIDES[2])].max() < 2e-3  # none at the temples

@@ -153,3 +153,17 @@ def test_bad_arguments_are_input_errors(kwargs):
     args = dict(seed=1, size=512, age=30.0, mask=None) | kwargs
     with pytest.raises(InputError):
         skin_micro.micro_detail(**args)
+
+
+def test_the_skin_tile_is_seamless_and_measured():
+    from semm_model.detail_maps import MM_PER_MODEL_UNIT
+    from semm_model.identity import MICRO_STRENGTH
+    from semm_model.skin_micro import FURROW_DEPTH_MM, skin_tile
+    young, old = skin_tile(30.0), skin_tile(75.0)
+    mm = young * MM_PER_MODEL_UNIT / MICRO_STRENGTH  # its relief as measured (the tile is drawn at half)
+    across = lambda t: np.abs(np.diff(t, axis=0)).mean()  # noqa: E731  (the step between neighbouring rows)
+    wrapped = np.abs(young[0] - young[-1]).mean()
+    assert wrapped < 2 * across(young)  # its last row meets its first as any two rows meet: no seam
+    assert np.abs(young[:, 0] - young[:, -1]).mean() < 2 * np.abs(np.diff(young, axis=1)).mean()
+    assert 0.5 * FURROW_DEPTH_MM < np.percentile(-mm, 99) - np.median(-mm) < 5 * FURROW_DEPTH_MM  # tens of um
+    assert old.std() > 1.2 * young.std()  # furrows deepen after 40 (Corcuff 1983)
