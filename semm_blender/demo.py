@@ -193,10 +193,18 @@ def run(out: Path, size: int = 640, samples: int = 16, detail_size: str = DETAIL
     renders = render_pairs(scene, ob, out, "render", RENDER_FRAMES)
     step(f"rendering {len(CLOSEUP_REGIONS) * len(CLOSEUP_FRAMES)} close-ups")
     renders += closeups(scene, ob, out)
+    rows = [(f"closeup_{i}", f"template {_age(f):.0f}, {act_at(f)}") for i, f in enumerate(CLOSEUP_FRAMES)]
     sheet = contact_sheet(out)
-    closeup_sheet(out)
     step("sheets drawn; saving the .blend")
     bpy.ops.wm.save_as_mainfile(filepath=str(out / "demo.blend"))
+    ict = ict_folder()
+    if ict is not None:
+        step(f"the ICT-FaceKit head ({ict}): rig and {len(CLOSEUP_REGIONS) * len(CLOSEUP_FRAMES)} close-ups")
+        paths, captions = ict_closeups(ict, out, size, samples, detail_size)
+        renders += paths
+        rows += captions
+    closeup_sheet(out, rows)
+    step("done")
     report = {"frames": FRAMES, "bake": bake, "renders": renders, "contact_sheet": str(sheet),
               "blend": str(out / "demo.blend"), "model": rig.model().config.name,
               "seconds": round(time.perf_counter() - t0, 1)}
@@ -204,15 +212,17 @@ def run(out: Path, size: int = 640, samples: int = 16, detail_size: str = DETAIL
     return report
 
 
-def closeups(scene, ob, out: Path) -> list[str]:
-    """Renders CLOSEUP_ZOOM x closer on CLOSEUP_REGIONS (the upper forehead, the subject's right eye where the
-    crow's feet are sketched, the nose and mouth), at CLOSEUP_FRAMES, in skin; at half the main renders' size,
-    which is the main renders' own pixel size on the face. The camera moves back after."""
+def closeups(scene, ob, out: Path, marks: dict[str, int] | None = None, frames=CLOSEUP_FRAMES,
+             name: str = "closeup") -> list[str]:
+    """Renders CLOSEUP_ZOOM x closer on CLOSEUP_REGIONS (the forehead, the subject's right eye where the
+    crow's feet are sketched, the nose and mouth) of the face with landmark vertices `marks` (default the
+    template's), at each of `frames` (frame numbers, or callables that pose the face and return a caption),
+    in skin; at half the main renders' size, which is the main renders' own pixel size on the face."""
     main = scene.camera
-    world, verts, marks = ob.matrix_world, ob.data.vertices, template_head().landmarks
+    world, verts, marks = ob.matrix_world, ob.data.vertices, marks or template_head().landmarks
     at = {k: world @ verts[marks[k]].co for k in ("19", "24", "36", "48", "30")}
     brows = (at["19"] + at["24"]) / 2
-    targets = {"forehead": brows + (brows - at["30"]) * 0.55, "eye": at["36"].lerp(at["48"], 0.2),
+    targets = {"forehead": brows + (brows - at["30"]) * 0.4, "eye": at["36"].lerp(at["48"], 0.2),
                "nose and mouth": at["30"].lerp(at["48"], 0.5)}
     cam = bpy.data.objects.new("SEMM Close-up", main.data.copy())
     cam.data.lens = main.data.lens * CLOSEUP_ZOOM
@@ -223,17 +233,78 @@ def closeups(scene, ob, out: Path) -> list[str]:
     scene.render.resolution_x = scene.render.resolution_y = max(size // 2, 16)
     paths = []
     try:
-        for frame in CLOSEUP_FRAMES:
-            scene.frame_set(frame)
+        for i, frame in enumerate(frames):
+            if callable(frame):
+                frame()
+            else:
+                scene.frame_set(frame)
             for k, region in enumerate(CLOSEUP_REGIONS):
                 cam.location = Vector((targets[region].x, main.location.y, targets[region].z))
-                scene.render.filepath = str(out / f"closeup_{frame:02d}_{k}.png")
+                scene.render.filepath = str(out / f"{name}_{i}_{k}.png")
                 bpy.ops.render.render(write_still=True)
                 paths.append(scene.render.filepath)
         return paths
     finally:
         scene.camera = main
         scene.render.resolution_x = scene.render.resolution_y = size
+
+
+ICT_FOLDER = Path(__file__).resolve().parents[2] / "shared" / "data" / "ict_facekit"  # the team's data, if here
+ICT_POSES = ((30.0, "smile", {"mouthSmile_L": 0.9, "mouthSmile_R": 0.9, "cheekSquint_L": 0.4, "cheekSquint_R": 0.4}),
+             (66.0, "squint", {"eyeSquint_L": 1.0, "eyeSquint_R": 1.0, "cheekSquint_L": 0.8, "cheekSquint_R": 0.8}))
+
+
+def ict_folder() -> Path | None:
+    """The ICT-FaceKit face (MIT, USC ICT) beside the checkout, or None: a head nobody here made, shown when the
+    team's data folder is present (`SEMM_ICT_FACEKIT` names another)."""
+    import os
+    folder = Path(os.environ.get("SEMM_ICT_FACEKIT", ICT_FOLDER))
+    return folder if (folder / "face_only.obj").is_file() and (folder / "expression_deltas.npz").is_file() else None
+
+
+def ict_closeups(folder: Path, out: Path, size: int, samples: int, detail_size: str):
+    """The ICT face in a new scene: its landmark file -> SEMM layout, its expression deltas as shape keys, rigged
+    with the same identity, staged and close-ups rendered at ICT_POSES (live). Returns (paths, sheet rows)."""
+    from semm_model.canonical_frame import read_landmark_file
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.obj_import(filepath=str(folder / "face_only.obj"))
+    ob = bpy.context.selected_objects[0]
+    ob.name = "ICT face"
+    bpy.context.view_layer.objects.active = ob
+    deltas = np.load(folder / "expression_deltas.npz")
+    ob.shape_key_add(name="Basis")
+    base = np.empty(len(ob.data.vertices) * 3, np.float32)
+    ob.data.vertices.foreach_get("co", base)
+    to_blender = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], np.float32)  # the importer's Y-up to Z-up
+    for name, delta in zip(deltas["names"], deltas["deltas"]):
+        key = ob.shape_key_add(name=str(name))
+        key.data.foreach_set("co", base + (delta.astype(np.float32) @ to_blender.T).ravel())
+    bpy.ops.semm.import_landmarks(filepath=str(folder / "landmarks68_vertex_ids.txt"))
+    bpy.ops.semm.make_semm_uv()
+    ob.semm.identity_age, ob.semm.identity_seed = AGES[0], 3
+    bpy.ops.semm.setup_rig()
+    ob.scale = [0.001 / ob.semm.units_per_mm] * 3  # its file is in centimetres: metres, as the template and lights
+    bpy.context.view_layer.update()
+    rig.apply_strength(ob)
+    ob.semm.detail_size = detail_size
+    scene = bpy.context.scene
+    stage(scene, ob, size, samples)
+    keys = ob.data.shape_keys.key_blocks
+
+    def pose(age, shape):
+        def apply():
+            for kb in keys[1:]:
+                kb.value = 0.0
+            for name, value in shape.items():
+                if name in keys:
+                    keys[name].value = value
+            ob.semm.age = age
+            rig.update(ob)
+        return apply
+
+    marks = {k: v for k, v in read_landmark_file(folder / "landmarks68_vertex_ids.txt").items()}
+    paths = closeups(scene, ob, out, marks, [pose(age, shape) for age, _, shape in ICT_POSES], name="ict")
+    return paths, [(f"ict_{i}", f"ICT {age:.0f}, {act}") for i, (age, act, _) in enumerate(ICT_POSES)]
 
 
 def render_pairs(scene, ob, out: Path, name: str, frames) -> list[str]:
@@ -288,12 +359,13 @@ def contact_sheet(out: Path) -> Path:
     return write_png(out / "contact_sheet.png", grid(tiles, labels))
 
 
-def closeup_sheet(out: Path) -> Path:
-    """The close-ups side by side: one row per frame (age), one column per region."""
+def closeup_sheet(out: Path, rows: list[tuple[str, str]]) -> Path:
+    """The close-ups side by side: one row per (file name, caption) of `rows`, one column per region."""
     from semm_model.preview import grid, write_png
 
-    tiles = [[_grey(out / f"closeup_{f:02d}_{k}.png") for k in range(len(CLOSEUP_REGIONS))] for f in CLOSEUP_FRAMES]
-    labels = [[f"{region}, {act_at(f)}, age {_age(f):.0f}" for region in CLOSEUP_REGIONS] for f in CLOSEUP_FRAMES]
+    tiles = [[_grey(out / f"{name}_{k}.png") for k in range(len(CLOSEUP_REGIONS))] for name, _ in rows]
+    labels = [[f"{caption}: {region}" if k == 0 else region for k, region in enumerate(CLOSEUP_REGIONS)]
+              for _, caption in rows]
     return write_png(out / "closeup.png", grid(tiles, labels))
 
 

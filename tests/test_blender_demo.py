@@ -28,7 +28,8 @@ def test_demo_bakes_renders_and_saves_a_file_that_plays(tmp_path):
     report = demo.run(tmp_path, size=48, samples=1, detail_size="1024")
     assert report["bake"]["written"] == demo.FRAMES
     assert len(list((tmp_path / "maps").glob("semm_disp_*.exr"))) == 48
-    assert len(report["renders"]) == 2 * len(demo.RENDER_FRAMES) + len(demo.CLOSEUP_REGIONS) * len(demo.CLOSEUP_FRAMES)
+    heads = 2 if demo.ict_folder() else 1  # the ICT head too, where the team's data is beside the checkout
+    assert len(report["renders"]) == 2 * len(demo.RENDER_FRAMES) + heads * len(demo.CLOSEUP_REGIONS) * len(demo.CLOSEUP_FRAMES)
     assert (tmp_path / "closeup.png").stat().st_size > 2_000
     assert all(os.path.getsize(p) > 0 for p in report["renders"])
     assert (tmp_path / "contact_sheet.png").stat().st_size > 5_000
