@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from . import vocabulary
+from . import continuation, vocabulary
 from .change_model import SIZE, compose
 from .detail_maps import (LINE_WEIGHT_SCALE, MM_PER_MODEL_UNIT, atomic_write, check_map, identity_png,
                           read_identity_png, write_exr_channels)
@@ -70,7 +70,14 @@ def write(directory: str | os.PathLike, basis: FaceBasis, detail: np.ndarray, li
            "identity": {"file": IDENTITY_FILE, "size": detail.shape[0], "R": "map", "G": "line weight / "
                         f"{LINE_WEIGHT_SCALE:g}", "encoding": "16-bit, model units = (value - 32768) / 32768"},
            "textures": textures, "texture_size": SIZE, "texture_format": "half-float RGBA EXR, ZIP",
-           "packing": basis.packing}
+           "packing": basis.packing,
+           "continuation": {"what": "above the canonical frame (a head's v > 1 - band[0]/256) the identity is "
+                                    "read at two copies and blended, the basis at a mirrored v, and the frame "
+                                    "is multiplied by a fade: semm_model.continuation (copies, blend, frame_v, "
+                                    "fade) is the reference", "band_rows": list(continuation.BAND),
+                            "fade_rows": list(continuation.FADE_ROWS),
+                            "stagger": [list(s) for s in continuation.STAGGER],
+                            "shift": continuation.SHIFT, "sides": list(continuation.SIDES)}}
     atomic_write(directory / ENGINE_FILE, json.dumps(doc, indent=1).encode())
     stale = len(textures)  # a larger basis' textures from an earlier export, which the JSON no longer lists
     while (directory / TEXTURE_FILE.format(stale)).is_file():
