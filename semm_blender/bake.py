@@ -142,7 +142,9 @@ def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, fil
             user.frame_offset = frame_start - 1
             user.use_auto_refresh = True
         mix.inputs["Factor"].default_value = 0.0 if layered else 1.0
-        rig.set_images(nodes, "Identity", identity)
+        rig.set_images(nodes, "Identity", identity if layered else None)  # full frames need no live images:
+        if not layered:  # unread textures still cost a render its lookups (`use_live` puts them back)
+            rig.set_images(nodes, "Detail", None)
     ob.semm.live = False
 
 

@@ -60,9 +60,9 @@ def parser() -> argparse.ArgumentParser:
     eng.add_argument("--object", help="the face (default: the only wrinkle rig)")
     demo = sub.add_parser("demo", help="template face, animation, bake, Cycles renders and a contact sheet")
     demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
-    demo.add_argument("--size", type=argument("--size", 16, 4096, integer=True), default=640,
+    demo.add_argument("--size", type=argument("--size", 16, 4096, integer=True), default=448,
                       help="render size in pixels")
-    demo.add_argument("--samples", type=argument("--samples", 1, 4096, integer=True), default=16,
+    demo.add_argument("--samples", type=argument("--samples", 1, 4096, integer=True), default=12,
                       help="Cycles samples per pixel")
     demo.add_argument("--detail-size", choices=["256", "512", "1024", "2048", "4096"], default="2048",
                       help="the face's own detail (its identity image)")
