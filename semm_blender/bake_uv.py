@@ -182,7 +182,8 @@ def _overlapping(me: bpy.types.Mesh) -> int:
 
 
 def _prepare(scene, ob, uv_map: str, mats, target) -> dict:
-    """Emission from the material's frame (`rig.FRAME_NODE`) to the output, a bake target node, `uv_map` active; what to restore."""
+    """Emission from the material's height (`rig.HEIGHT_NODE`: the frame faded where the detail ends, the skin
+    over the rest of the head) to the output, a bake target node, `uv_map` active; what to restore."""
     me = ob.data
     saved = {"engine": scene.render.engine, "samples": scene.cycles.samples, "device": scene.cycles.device,
              "uv": me.uv_layers.active.name, "selected": [o for o in bpy.context.selected_objects],
@@ -195,7 +196,7 @@ def _prepare(scene, ob, uv_map: str, mats, target) -> dict:
         saved["surface"][mat.name] = (link.from_node.name, link.from_socket.identifier) if link else None
         emission = nt.nodes.new("ShaderNodeEmission")
         emission.name = EMISSION
-        nt.links.new(nt.nodes[rig.FRAME_NODE].outputs["Result"], emission.inputs["Color"])
+        nt.links.new(nt.nodes[rig.HEIGHT_NODE].outputs[0], emission.inputs["Color"])
         nt.links.new(emission.outputs["Emission"], out.inputs["Surface"])
         node = nt.nodes.new("ShaderNodeTexImage")
         node.name, node.image = TARGET, target

@@ -31,6 +31,7 @@ from . import frame_uv, skin_nodes
 UV_LAYER = "SEMM"
 MATERIAL_NODE_PREFIX = "SEMM "
 FRAME_NODE = MATERIAL_NODE_PREFIX + "Frame"  # the material's frame before the edge fade (live or baked)
+HEIGHT_NODE = MATERIAL_NODE_PREFIX + "Detail and skin"  # what it displaces by: the frame faded, the skin beyond
 FACESCAPE_VERTICES = 11806  # FaceScape's front-face topology (its own UVs are the canonical frame)
 GAIN_MAX = 4.0  # a channel's gain, as the panel allows
 METRES = 0.001  # mesh units per millimetre assumed for a rig whose face was never measured (older files)
@@ -554,7 +555,7 @@ def _material(ob, identity_image, image) -> None:
         weight = frame_uv.fade(n, uv.outputs["UV"])
         frame = _composed(n, *frame_uv.frame_uvs(n, uv.outputs["UV"]), identity_image, image)
         micro = skin_nodes.micro_height(n, skin_tile_image(ob.semm.identity_age), ob.semm.units_per_mm or METRES)
-        height = n.math("Detail and skin", "MULTIPLY_ADD", n.math("Frame less skin", "SUBTRACT", frame, micro,
+        height = n.math(HEIGHT_NODE[len(MATERIAL_NODE_PREFIX):], "MULTIPLY_ADD", n.math("Frame less skin", "SUBTRACT", frame, micro,
                                                                   at=(-450, -350)), weight, micro, at=(-300, -300))
         disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
         disp.inputs["Midlevel"].default_value = 0.0

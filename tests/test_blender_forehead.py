@@ -14,6 +14,15 @@ from semm_blender import rig  # noqa: E402
 pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 
 
+def bake_what(nt, height, socket) -> None:
+    """Make the material's height node (a multiply-add) pass `socket` alone: socket * 1 + 0."""
+    for i, value in ((1, 1.0), (2, 0.0)):
+        for link in list(height.inputs[i].links):
+            nt.links.remove(link)
+        height.inputs[i].default_value = value
+    nt.links.new(socket, height.inputs[0])
+
+
 def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
     import OpenEXR
     from semm_blender.bake_uv import bake_to_uv, uv_bake_path
@@ -32,6 +41,9 @@ def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
     uv[:, 1] = 0.6 + 0.6 * uv[:, 1]  # the SEMM layout now reaches from row 102 to 51 rows above the frame
     me.uv_layers["SEMM"].uv.foreach_set("vector", uv.ravel())
     me.uv_layers.active = me.uv_layers["SEMM"]
+    nt = me.materials[0].node_tree
+    height = nt.nodes[rig.HEIGHT_NODE]  # what the bake reads: here the frame alone, then the fade alone
+    bake_what(nt, height, nt.nodes[rig.FRAME_NODE].outputs["Result"])
     bake_to_uv(ob, "Own", str(tmp_path), [1], size=512, margin=2)  # a texel under half a frame pixel
     with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", 1))) as f:
         baked = f.channels()["Y"].pixels  # row 0 at own v = 1
@@ -44,11 +56,31 @@ def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
     inside = (rows > C.BAND[1] + 2) & (rows < 100) & (np.abs(u - 0.5) < 0.3)  # the frame itself, as baked
     corr = lambda m: np.corrcoef(baked[m], want[m])[0, 1]  # noqa: E731
     assert corr(inside) > 0.99 and corr(above) > 0.99  # the nodes compose what the library does
-    nodes = me.materials[0].node_tree.nodes  # and the detail's weight there is the library's fade
-    me.materials[0].node_tree.links.new(nodes["SEMM Detail weight"].outputs[0], nodes["SEMM Frame"].inputs["A"])
+    bake_what(nt, height, nt.nodes["SEMM Detail weight"].outputs[0])  # and the detail's weight is the library's fade
     bake_to_uv(ob, "Own", str(tmp_path), [1], size=512, margin=2)
     with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", 1))) as f:
         weight = f.channels()["Y"].pixels
     sides = np.abs(u - 0.5) < 0.45
     assert np.abs(weight - C.fade(u, v))[sides].max() < 2e-3
     assert weight[(rows < -10) & (np.abs(u - C.SIDES[0]) > C.SIDES[2])].max() < 2e-3  # none at the temples
+
+
+def test_beyond_the_detail_the_head_has_skin(tmp_path):
+    import OpenEXR
+    from semm_blender.bake_uv import bake_to_uv, uv_bake_path
+    from semm_model.skin_micro import skin_tile
+
+    ob = make_face()
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    me = ob.data
+    uv = np.empty(len(me.loops) * 2, np.float32)
+    me.uv_layers["SEMM"].uv.foreach_get("vector", uv)
+    me.uv_layers.new(name="Own").uv.foreach_set("vector", uv)
+    me.uv_layers["SEMM"].uv.foreach_set("vector", uv + 2.0)  # the whole mesh far from the face: scalp, neck
+    me.uv_layers.active = me.uv_layers["SEMM"]
+    bake_to_uv(ob, "Own", str(tmp_path), [1], size=256, margin=2)
+    with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", 1))) as f:
+        baked = f.channels()["Y"].pixels
+    tile = skin_tile(ob.semm.identity_age)
+    assert 0.5 * tile.std() < baked.std() < 1.5 * tile.std()  # pores and furrows, as deep as the tile's
+    assert abs(baked.mean()) < 0.2 * tile.std()
