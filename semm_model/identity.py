@@ -107,15 +107,11 @@ def _generated(seed: int, age: float, features: float) -> IdentityMaps:
     return maps
 
 
-MICRO_STRENGTH = 0.5  # the micro layer at half its measured relief: shaded without the skin's translucency
-# (subsurface scattering softens it), the full depths read as stucco on a close-up
-
-
 @functools.lru_cache(maxsize=2)
 def _generated_detail(maps: IdentityMaps, seed: int, age: float, size: int) -> IdentityMaps:
     """`maps` with its detail at `size`: the map upsampled with its lines drawn again at `size`
     (`line_edit.upsampled`), plus the micro detail inside the face (`skin_micro`, MICRO_STRENGTH)."""
-    from .skin_micro import micro_detail
+    from .skin_micro import MICRO_STRENGTH, micro_detail
     support = maps.displacement != 0
     detail = upsampled(maps.displacement, maps.lines, size) * upsample(support.astype(np.float32), size)
     detail += np.float32(MICRO_STRENGTH) * micro_detail(seed, size, age, mask=support) * upsample(edge_fade(support), size)

@@ -76,6 +76,8 @@ FOLLICLE_GAP = 1.0  # follicles nearer than this x the mean spacing are pushed a
 FOLLICLE_SPREAD_STEPS = 3  # relaxation steps
 SIGMA_MIN_PX = 0.55  # pits and furrows narrower than this are widened at constant volume (no aliasing)
 MAX_RADIUS_PX = 12  # pit stamps reach 2.5 sigma, at most this far
+MICRO_STRENGTH = 0.5  # the micro layer at half its measured relief: shaded without the skin's translucency
+# (subsurface scattering softens it), the full depths read as stucco on a close-up
 
 
 def _soft(center, radii) -> np.ndarray:
@@ -340,7 +342,6 @@ def skin_tile(age: float = 30.0, seed: int = 0, size: int = TILE_PX, mm: float =
     and the primary furrow network of the skin outside the face's regions (PORES_PER_CM2["other"]), at `age`,
     at MICRO_STRENGTH's display strength as a generated face's micro detail. For the material's box-projected
     skin over the head (`semm_blender.skin_nodes`)."""
-    from .identity import MICRO_STRENGTH
     age = checked(age, "age", *AGE_LIMITS)
     rng = np.random.default_rng(seed)
     g = max(int(round(mm * np.sqrt(PORES_PER_CM2["other"] / 100))), 2)  # a jittered grid: follicles keep apart

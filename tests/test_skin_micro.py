@@ -157,8 +157,7 @@ def test_bad_arguments_are_input_errors(kwargs):
 
 def test_the_skin_tile_is_seamless_and_measured():
     from semm_model.detail_maps import MM_PER_MODEL_UNIT
-    from semm_model.identity import MICRO_STRENGTH
-    from semm_model.skin_micro import FURROW_DEPTH_MM, skin_tile
+    from semm_model.skin_micro import FURROW_DEPTH_MM, MICRO_STRENGTH, skin_tile
     young, old = skin_tile(30.0), skin_tile(75.0)
     mm = young * MM_PER_MODEL_UNIT / MICRO_STRENGTH  # its relief as measured (the tile is drawn at half)
     across = lambda t: np.abs(np.diff(t, axis=0)).mean()  # noqa: E731  (the step between neighbouring rows)
