@@ -5,8 +5,9 @@
 Per seed, ages 30 and 70 (the code made at 30, aged by the model as the rig does), `features=0` as on a mesh
 that is not FaceScape's: off-line cheek/chin lump relief (2-8 mm, um), the box figure between the brows in
 a frown at 64 (1: no straight edge along a row), the change's cell-grid figure, line cross-sections by region
-at rest and on the expression that folds each (depth mm, FWHM mm, depth/FWHM), and the forehead's 1-4 mm
-wrinkle energy against the distance from the detail's top edge. Medians over seeds are printed last.
+at rest and on the expression that folds each (depth mm, FWHM mm, depth/FWHM), a sketched crow's foot's
+cross-section at 30 and 70, at rest and smiling, the forehead's 1-4 mm wrinkle energy against the distance
+from the frame's top edge, and the largest rise over 4 mm of its continuation's fade above the frame. Medians over seeds are printed last.
 """
 
 from __future__ import annotations
@@ -48,6 +49,12 @@ def seed_figures(model: DetailModel, seed: int, size: int) -> dict[str, float]:
             d, e = look.forehead_energy_profile(rest, look.mm_per_px(size))
             out["forehead_max_rise_4mm"] = look.max_rise(d, e)
             out["forehead_profile"] = " ".join(f"{x * 1e3:.1f}" for x in e[:24])  # um-units x1e3, 1 mm bins
+    smile = FOLDS["nasolabial"]
+    out.update({f"sketched_crow.{k}": v for k, v in look.sketched_crow(model, IdentityMaps.generated(
+        seed, 30.0, features=0.0, size=size), {"rest@30": (None, 30.0), "smile@30": (smile, 30.0),
+                                               "rest@70": (None, 70.0), "smile@70": (smile, 70.0)}).items()})
+    out["continued_fade_max_rise@rest"] = look.continued_fade_rise(model, code)
+    out["continued_fade_max_rise@brow70"] = look.continued_fade_rise(model, code, FOLDS["forehead"], 70.0)
     change = model.change(code, FROWN, 64.0, features=0.0)
     out["box_ratio"] = float(np.median([look.row_edge_ratio(change, look.glabella_box(), n, a)
                                         for n in (16, 32) for a in (30.0, 45.0)]))

@@ -7,11 +7,12 @@ this channel put wrinkles, on average" is nearly linear and cheap to fit. So a m
     change = sum_c e_c * population_c                       where this channel changes faces on average
            + line_weight(own lines) * sum_c e_c * person_c  how much this face's own lines deepen there
            + map * sum_c e_c * detail_c                     how much this face's own detail grows there
-           + dt * (age_population + age_detail * reach * map + age_lines * line_weight)
+           + dt * (age_population + age_detail * reach * map + (age_lines - rate * depth) * line_weight)
            + features * sum_c e_c * features_c                   FaceScape's base-mesh residue (lids, lips, nose)
 
 with `e` the 51 channels, `dt` the years from the code's age, `map` the face's own detail map, `reach` 1 near
-its lines and 0 a few mm away (`age_reach`: skin between lines grows no lumps with age) and
+its lines and 0 a few mm away (`age_reach`: skin between lines grows no lumps with age), `depth` each line's own
+depth and `rate` the share it deepens by a year (published: `regions.WRINKLE_AGEING_PER_YEAR`), and
 `line_weight` 1 on the face's wrinkle lines, falling off as a real wrinkle of the region does, the tissue
 beside it raised (`regions.wrinkle_valley`). The person part follows the
 lines a code carries, so a sketched line deepens with the channels that drive its region. The residue
@@ -30,8 +31,8 @@ import numpy as np
 
 from .detail_maps import upsample_smooth
 from .errors import InputError
-from .image_ops import distance_to
-from .regions import edge_fade, feature_band, wrinkle_valley
+from .image_ops import distance_to, gaussian_blur
+from .regions import WRINKLE_AGEING_PER_YEAR, ageing_weight, edge_fade, feature_band, wrinkle_valley
 from .vocabulary import N_CHANNELS
 
 SIZE = 256
@@ -52,6 +53,19 @@ def upsample_cells(cells: np.ndarray) -> np.ndarray:
     """A person part's 64 x 64 cells at SIZE, cubic (Catmull-Rom: through the cells, slopes continuous).
     Bilinear had slope kinks on the 4-px cell grid, which shading shows as straight axis-aligned edges."""
     return upsample_smooth(cells, SIZE)
+
+
+def line_depth(displacement: np.ndarray, lines: np.ndarray | None) -> np.ndarray:
+    """(256, 256) model units (>= 0), where age deepens lines: each line pixel's own depth (the map's local mean
+    less the map there), spread smoothly along and across its line, in the regions where lines fold with
+    expression (`regions.ageing_weight`); zeros without lines."""
+    if lines is None or not np.any(lines):
+        return np.zeros((SIZE, SIZE), np.float32)
+    d = np.asarray(displacement, np.float32)
+    depth = np.where(lines, np.maximum(gaussian_blur(d, 3.0, border="reflect") - d, 0.0), 0.0)
+    _, nearest = distance_to(np.asarray(lines, bool), with_nearest=True, limit=12)
+    spread = depth.ravel()[np.maximum(nearest, 0)].reshape(d.shape).astype(np.float32)
+    return (gaussian_blur(spread, 2.5) * ageing_weight()).astype(np.float32)
 
 
 AGE_REACH_PX = 3.0  # px at 256 (2.5 mm): how far from its lines age deepens a face's own map, a fold's valley
@@ -93,20 +107,21 @@ class ChangeModel:
 
     def predict(self, expression: np.ndarray, years: float, displacement: np.ndarray,
                 weight: np.ndarray, fade: np.ndarray | None = None, features: float = 1.0,
-                reach: np.ndarray | None = None) -> np.ndarray:
+                reach: np.ndarray | None = None, depth: np.ndarray | None = None) -> np.ndarray:
         """The change (256, 256) float32 for the 51-vector `expression`, `years` from the code's age, the
         code's own map, its `line_weight`, its `regions.edge_fade` (computed when not given) and its lines'
         `age_reach` (None: the whole map ages), with the base-mesh residue layer at `features` (0..1):
         `compose` of `fields`."""
         fade = edge_fade(displacement != 0) if fade is None else fade
-        smooth, lines, own = self.fields(expression, years, fade, features, reach)
+        smooth, lines, own = self.fields(expression, years, fade, features, reach, depth)
         return smooth + lines * weight + own * displacement
 
     def fields(self, expression: np.ndarray, years: float, fade: np.ndarray, features: float = 1.0,
-               reach: np.ndarray | None = None) -> np.ndarray:
+               reach: np.ndarray | None = None, depth: np.ndarray | None = None) -> np.ndarray:
         """The change as three (256, 256) float32 fields, each faded out by `fade`: what it adds anywhere, what
         it adds per unit of line weight, and per unit of the face's own map (with age, only within `reach`
-        of its lines, `age_reach`; None: everywhere). They vary smoothly, so a map of any size composes its
+        of its lines, `age_reach`; None: everywhere; and its lines by WRINKLE_AGEING_PER_YEAR of their own
+        `line_depth` a year, where given). They vary smoothly, so a map of any size composes its
         frame from them upsampled (`compose`), keeping its own lines and pores crisp."""
         e = np.asarray(expression, np.float32).reshape(N_CHANNELS)
         active = np.flatnonzero(e)
@@ -120,6 +135,8 @@ class ChangeModel:
         if years:
             out[0] += years * self.age_population
             out[1] += np.float32(years * self.age_lines)
+            if depth is not None:  # and as published: by a share of its own depth a year
+                out[1] -= np.float32(years * WRINKLE_AGEING_PER_YEAR) * depth
             out[2] += np.float32(years * self.age_detail) * (np.float32(1.0) if reach is None else reach)
         return out * fade
 

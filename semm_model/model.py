@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 import numpy as np
 
 from . import vocabulary
-from .change_model import PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, age_reach, compose, line_weight
+from .change_model import (PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, age_reach, compose, line_depth,
+                           line_weight)
 from .config import ModelConfig, get_config
 from .detail_maps import MAP_SIZE, check_line_map, check_map, downsample
 from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
@@ -125,6 +126,11 @@ class DetailCode:
     def age_reach(self) -> np.ndarray:
         """`change_model.age_reach` of the code's lines: where age deepens its own map (computed once)."""
         return age_reach(self.lines)
+
+    @functools.cached_property
+    def line_depth(self) -> np.ndarray:
+        """`change_model.line_depth` of the code's map along its lines: how deep age makes them (computed once)."""
+        return line_depth(self.displacement, self.lines)
 
     @functools.cached_property
     def fade(self) -> np.ndarray:
@@ -447,7 +453,7 @@ class DetailModel:
             return self.decode(self.edit(code, expression, age)) - self.decode(code)
         e, years, features = self._change_inputs(code, expression, age, features)
         return self.change_model.predict(e, years, code.displacement, code.line_weight, code.fade, features,
-                                         code.age_reach)
+                                         code.age_reach, code.line_depth)
 
     def fields(self, code: DetailCode, expression: Expression | None = None, age: float | None = None,
                features: float = 1.0) -> np.ndarray:
@@ -460,7 +466,7 @@ class DetailModel:
             out[0] = self.change(code, expression, age, features)
             return out
         e, years, features = self._change_inputs(code, expression, age, features)
-        return self.change_model.fields(e, years, code.fade, features, code.age_reach)
+        return self.change_model.fields(e, years, code.fade, features, code.age_reach, code.line_depth)
 
     def _change_inputs(self, code: DetailCode, expression, age, features) -> tuple[np.ndarray, float, float]:
         """The change model's inputs: the expression clamped to 0..1 (warned once), the years from the code's

@@ -149,10 +149,14 @@ def wrinkle_sigma_px() -> np.ndarray:
 # 40, deepen fast from 40 and plateau at 60. Luebberding S et al. 2014, Dermatol Surg 40:22 (fringe
 # projection, 200 people 20-70): glabellar lines do not show clinically before 40, periorbital lines first.
 # The per-region values between are assumed: a young fold is a shadow, not a groove.
-WRINKLE_DEPTH_MM = {"forehead": 0.15, "glabella": 0.10, "crow": 0.10, "undereye": 0.06, "nasolabial": 0.20,
+WRINKLE_DEPTH_MM = {"forehead": 0.15, "glabella": 0.10, "crow": 0.07, "undereye": 0.05, "nasolabial": 0.20,
                     "perioral": 0.06, "chin": 0.10, "cheek": 0.08}
-WRINKLE_AGEING = (40.0, 60.0, 2.5)  # Akazaki 2002's curve: flat to 40, deepening to this factor at 60, then flat
-#   (the factor is assumed: their deep group's depth against the young one's)
+WRINKLE_AGEING_PER_YEAR = 0.05  # a line's depth grows by this share of its depth at 30 a year: 2.5 times by 60,
+#   Akazaki 2002's deep group against its young one (their curve is steeper from 40; linear here, so a frame's
+#   ageing stays linear in years, as the shader rig's basis needs)
+AGEING_REGIONS = ("forehead", "glabella", "crow", "undereye", "nasolabial", "perioral")  # where lines fold with
+#   expression (Luebberding 2014's forehead, glabellar and periorbital lines); cheek and chin lines keep the
+#   fitted ageing only: deepening them raised lumps between them by 70
 
 
 @functools.lru_cache(maxsize=1)
@@ -163,12 +167,18 @@ def wrinkle_depth_mm() -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=1)
+def ageing_weight() -> np.ndarray:
+    """Float32 (256, 256) 0..1, read-only: where lines deepen with age as published (AGEING_REGIONS)."""
+    out = _by_region({k: float(k in AGEING_REGIONS) for k in WRINKLE_DEPTH_MM}).astype(np.float32)
+    out.flags.writeable = False
+    return out
+
+
 def wrinkle_ageing(age: float) -> float:
-    """How much deeper a face's lines are at rest at `age` (years) than at 30: 1 to 40, a smoothstep to
-    WRINKLE_AGEING's factor at 60, flat after."""
-    start, end, factor = WRINKLE_AGEING
-    t = min(max((float(age) - start) / (end - start), 0.0), 1.0)
-    return 1.0 + (factor - 1.0) * t * t * (3 - 2 * t)
+    """How deep a face's lines are at rest at `age` (years) against at 30: WRINKLE_AGEING_PER_YEAR a year,
+    never below a quarter."""
+    return max(1.0 + WRINKLE_AGEING_PER_YEAR * (float(age) - 30.0), 0.25)
 
 
 def wrinkle_valley(lines: np.ndarray, size: int = SIZE) -> np.ndarray:

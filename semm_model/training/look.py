@@ -13,7 +13,8 @@ from scipy import ndimage
 from ..errors import SEMMError
 from ..image_ops import distance_to, gaussian_blur
 from ..landmarks import LANDMARKS_RC
-from ..regions import cheeks_and_chin
+from ..detail_maps import MM_PER_MODEL_UNIT
+from ..regions import MM_PER_PX, cheeks_and_chin
 
 MM_PER_PX_256 = 0.84  # the 256 frame's pixel on an average face (issue 29: 2-8 mm = 2.4-9.5 px at 256)
 MM_PER_UNIT = 3.0  # the rig's default Depth: one model unit displaces 3 mm
@@ -181,3 +182,50 @@ def max_rise(distance_mm: np.ndarray, energy: np.ndarray, over_mm: float = 4.0, 
     steps = int(round(over_mm / max(np.median(np.diff(distance_mm)), 1e-9)))
     rises = energy[steps:] - energy[:-steps] if steps < energy.size else np.zeros(1)
     return float(max(rises.max(), 0.0) / max(inner, 1e-12))
+
+
+SKETCHED_CROW = (80, 48, 67)  # row, first and last column (256 px): a crow's foot where the demo sketches one
+TEMPLATE_MM_PER_ROW = 0.6  # the template head's forehead above the frame, mm a 256 row (from its SEMM layout)
+
+
+def sketched_crow(model, identity, poses: dict[str, tuple[dict | None, float]]) -> dict[str, float]:
+    """Depth (mm), FWHM (mm) and depth/FWHM across a crow's foot sketched at SKETCHED_CROW on `identity` (an
+    `IdentityMaps` at its detail size), for each pose name -> (expression, age): measured down the column at
+    its middle, below the median 4.5-6.7 mm either side, in mm at the rig's default Depth."""
+    row, c0, c1 = SKETCHED_CROW
+    after = identity.lines.copy()
+    after[row, c0:c1] = True
+    code = model.encode_identity(identity, after)
+    f, col = code.size // 256, (c0 + c1) // 2
+    out = {}
+    for name, (expression, age) in poses.items():
+        frame = model.frame(code, expression, age, features=0.0)
+        prof = frame[(row - 8) * f:(row + 9) * f, col * f:(col + 1) * f].mean(1) * MM_PER_MODEL_UNIT
+        mm = ((np.arange(len(prof)) + 0.5) / f - 8.0) * MM_PER_PX
+        base = np.median(prof[np.abs(mm) > 4.5])
+        i = int(np.argmin(np.where(np.abs(mm) < 2.5, prof, np.inf)))
+        depth = base - prof[i]
+        below = prof < base - depth / 2
+        a, b = i, i
+        while a > 0 and below[a - 1]:
+            a -= 1
+        while b < len(prof) - 1 and below[b + 1]:
+            b += 1
+        width = (b - a + 1) / f * MM_PER_PX
+        out.update({f"{name}.depth_mm": depth, f"{name}.fwhm_mm": width, f"{name}.ratio": depth / width})
+    return out
+
+
+def continued_fade_rise(model, code, expression=None, age=None, rows_above: int = 90) -> float:
+    """`max_rise` of what the forehead's continuation (`semm_model.continuation`) keeps of the face's own
+    1-4 mm wrinkle energy, against the distance from its top, on the template head's scale: a fade, not a seam."""
+    from semm_model import continuation as C
+    from semm_model.detail_maps import upsample_smooth
+    fields = np.stack([upsample_smooth(x, code.size, "b-spline") for x in model.fields(code, expression, age, 0.0)])
+    top = (rows_above + int(C.BAND[0])) * code.size // 256
+    whole = C.continued(code.detail, rows_above, fields, code.detail_line_weight, faded=False)[:top]
+    faded = C.continued(code.detail, rows_above, fields, code.detail_line_weight)[:top]
+    mm = TEMPLATE_MM_PER_ROW * 256 / code.size
+    distance, energy = forehead_energy_profile(faded, mm, support=whole != 0)
+    _, unfaded = forehead_energy_profile(whole, mm)
+    return max_rise(distance, energy / np.maximum(unfaded, 1e-9) * np.median(unfaded))
