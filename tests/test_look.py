@@ -18,8 +18,6 @@ def model():
     return DetailModel.load()
 
 
-@pytest.mark.xfail(raises=AssertionError, strict=True, reason="the teacher's fine lines (procedural._fine_line at "
-                   "WRINKLE_DEPTH) still deepen to lumps by 70: 1.32x, the fix needs a refit (issue 29)")
 def test_a_generated_face_grows_no_lumps_with_age(model):
     """Off-line cheek and chin relief at 2-8 mm: at 70 at most 1.3x that at 30 and at most 35 um (issue 29).
     Before: 17.8 um at 30, 31.2 at 70 (1.75x): the age part deepened the whole map, lumps included."""
@@ -30,8 +28,6 @@ def test_a_generated_face_grows_no_lumps_with_age(model):
     assert old <= 1.3 * young and old <= 35.0, (young, old)
 
 
-@pytest.mark.xfail(raises=AssertionError, strict=True, reason="procedural._fine_line draws 40-100 lines at "
-                   "WRINKLE_DEPTH; the fix (shallower) needs a change-model refit that holds the skin contrast (issue 29)")
 def test_the_teachers_fine_lines_stay_fine_at_70():
     """The teacher's own face at 70 against 30, same measure: its 40-100 fine lines reached 1.2 mm deep at
     70 and doubled the relief between the lines (18 -> 35 um for seed 3)."""
@@ -44,8 +40,6 @@ def test_the_teachers_fine_lines_stay_fine_at_70():
         assert relief[1] <= 1.3 * relief[0], (seed, relief)
 
 
-@pytest.mark.xfail(raises=AssertionError, strict=True, reason="procedural._glabella's procerus line joins the "
-                   "glabellar lines' ends into a box; the fix needs a change-model refit (issue 29)")
 def test_the_teachers_frown_cuts_no_box_between_the_brows():
     """The anatomy's mean frown change has no straight edge along a row between the brows (its glabella lines
     ended bluntly on the same rows: 2.8-3.8 before, against the map turned 30 or 45 degrees)."""

@@ -327,6 +327,10 @@ ANATOMY_WIDTHS = (1.2, 2.5)
 DRAWN_LINE_BLUR = 0.7  # px: the anatomy's templates (drawn centrelines, as fitted) are smoothed this much
 ANATOMY_LINE_DEPTH = 0.08  # a centreline pixel of the anatomy layer this deep (or more) counts as a line
 ANATOMY_GAIN_SIGMA = 0.25  # per person and family, lognormal spread of the anatomy's depths
+ANATOMY_END_TAPER = {"glabella": 1.0, "forehead": 1.0, "crow": 1.0}  # the open lines of the library end softly:
+# at the others' 0.3 a line still has 40 % of its depth one pixel from its end, so the glabella's six parallel
+# lines, ending on the same rows, cut a box with straight top and bottom edges into every frown (issue 29,
+# point 4), and the forehead's lines a notch on one column at each end
 ANATOMY_SHARPNESS = 2.0  # a person's features are deeper than the sample mean, which misalignment blurs (LPIPS)
 # FaceScape's base mesh is smooth at the lids, lips and nostrils, so its maps carry those outlines (and their
 # changes): residue of that mesh, not skin. These families are that layer (`render(..., features=)`).
@@ -393,9 +397,10 @@ def _anatomy_paths() -> dict[str, tuple[str, np.ndarray, bool]]:
     jowl = _arc(_L(48) + [4, -1], -100, 0, 24, 0, 20)
     p["marionette_R"], p["marionette_L"] = ("chin", jowl, True), ("chin", _mirror(jowl), True)
     for k, r in enumerate(range(8, 46, 4)):
-        p[f"forehead_{k}"] = ("forehead", _polyline([[r + 4, 50], [r, MID_COL], [r + 4, 205]]), False)
-    for k, dx in enumerate((4, 8, 12)):
-        line = _polyline([[48, MID_COL - dx], [78, MID_COL - dx + 2]], 20)
+        left, right = 50 + (7 * k) % 18, 205 - (11 * k) % 18  # staggered ends: no notch on one column
+        p[f"forehead_{k}"] = ("forehead", _polyline([[r + 4, left], [r, MID_COL], [r + 4, right]]), False)
+    for k, (dx, top, bottom) in enumerate(((4, 50, 76), (8, 46, 79), (12, 52, 73))):  # staggered ends, no box
+        line = _polyline([[top, MID_COL - dx], [bottom, MID_COL - dx + 2 * (bottom - top) / 30]], 20)
         p[f"glabella_R{k}"], p[f"glabella_L{k}"] = ("glabella", line, False), ("glabella", _mirror(line), False)
     for k, angle in enumerate((150, 180, 210)):
         ray = _arc(_L(36) + [0, -3], angle, 5, 18, 0, 16)
@@ -477,7 +482,8 @@ def _anatomy_templates() -> tuple:
     """Per anatomy curve: its unit-depth template (r0, c0, patch, centreline pixels, taper), built once."""
     return tuple(_build_template(Element("blob", fam, "none", pts, depth=1.0, radius=(w, w, 0.0)) if len(pts) == 1
                                  else Element("static", fam, "none", pts, width=w, depth=1.0, shoulder=0.0,
-                                              taper_power=0.3), exact=False) for _, fam, pts, w in anatomy_curves())
+                                              taper_power=ANATOMY_END_TAPER.get(fam, 0.3)), exact=False)
+                 for _, fam, pts, w in anatomy_curves())
 
 
 def anatomy_bases() -> np.ndarray:
@@ -708,11 +714,13 @@ def _glabella(rng, out: list, asym: float) -> None:
                                width=rng.uniform(1.2, 2.0), depth=WRINKLE_DEPTH * rng.uniform(0.8, 1.4),
                                rest_max=0.45, onset=rng.uniform(28, 50), threshold=rng.uniform(0, 0.35) + 0.1 * k,
                                shoulder=0.35))
-    if rng.uniform() < 0.7:
-        y = rng.uniform(74, 82)
-        p = _bezier((y, MID_COL - 10), (y - rng.uniform(-2, 2), MID_COL), (y, MID_COL + 10), 12)
+    if rng.uniform() < 0.7:  # the procerus line: across the nasal root, below and between the glabellar lines
+        y = rng.uniform(81, 87)
+        half = 5.0 + 0.5 * (y - 81)  # 5-8 px: it spanned MID_COL +-10 on the row where the glabellar lines
+        # end (70-80), at the columns where they run (4-13 px out), so the three drew a box (issue 29, point 4)
+        p = _bezier((y, MID_COL - half), (y - rng.uniform(-2, 2) - 1.5, MID_COL), (y, MID_COL + half), 12)
         out.append(Element("dynamic", "glabella", "procerus", p, width=1.4, depth=WRINKLE_DEPTH * 0.8,
-                           rest_max=0.3, onset=45, threshold=rng.uniform(0.1, 0.4)))
+                           rest_max=0.3, onset=45, threshold=rng.uniform(0.1, 0.4), taper_power=1.0))
 
 
 def _crows_feet(rng, out: list, asym: float) -> None:
@@ -732,10 +740,14 @@ def _crows_feet(rng, out: list, asym: float) -> None:
 def _under_eye(rng, out: list, asym: float) -> None:
     lid = np.array([_L(36), _L(41), _L(40), _L(39)])
     for side in "RL":
-        for k in range(int(rng.integers(1, 4))):
-            off = rng.uniform(5, 9) + 4.5 * k
-            p = _bezier(lid[0] + [off * 0.6, -3], 0.5 * (lid[1] + lid[2]) + [off + 2, 0], lid[3] + [off * 0.7, 2])
-            out.append(Element("dynamic", "undereye", "undereye_" + side, _side_points(_wobble(p, rng, 0.6), side, rng, asym),
+        for k in range(int(rng.integers(1, 4))):  # the first follows the lid 5-9 px below it, the others run
+            # parallel to it 4.5-6 px further down each: offsets drawn per line (5-9 + 4.5 k) put two lines
+            # ~1 px apart, a double, beaded line along the lower lid at 70 on a smile (issue 29, point 6)
+            first = rng.uniform(5, 9) if k == 0 else first
+            step = 0.0 if k == 0 else step + rng.uniform(4.5, 6.0)
+            p = _bezier(lid[0] + [first * 0.6 + step, -3], 0.5 * (lid[1] + lid[2]) + [first + 2 + step, 0],
+                        lid[3] + [first * 0.7 + step, 2])
+            out.append(Element("dynamic", "undereye", "undereye_" + side, _side_points(_wobble(p, rng, 0.3), side, rng, asym),
                                width=rng.uniform(1.0, 1.6), depth=WRINKLE_DEPTH * rng.uniform(0.5, 0.9),
                                rest_max=0.7, onset=rng.uniform(25, 55), threshold=rng.uniform(0, 0.4)))
 
@@ -759,9 +771,11 @@ def _nasolabial(rng, out: list, asym: float) -> None:
 
 def _bunny(rng, out: list, asym: float) -> None:
     for side in "RL":
-        for k in range(int(rng.integers(2, 5))):
-            start = np.array([rng.uniform(88, 108), MID_COL - rng.uniform(5, 9)])
-            p = _arc(start, rng.uniform(195, 230), 0, rng.uniform(7, 14), rng.uniform(-0.2, 0.2), 10)
+        for k in range(int(rng.integers(2, 5))):  # a fan of spaced oblique lines down the nasal sidewall: starts
+            # 5 px apart (4.2 px across the lines), each turned 8 deg further down. Starts drawn anywhere in rows
+            # 88-108 within 4 px of column overlapped and crumpled into one patch in a sneer (issue 29, point 5)
+            start = np.array([89 + 5 * k + rng.uniform(-0.5, 0.5), MID_COL - 6 - 1.5 * k + rng.uniform(-0.5, 0.5)])
+            p = _arc(start, 200 + 8 * k + rng.uniform(-3, 3), 0, rng.uniform(7, 12), rng.uniform(-0.1, 0.1), 10)
             out.append(Element("dynamic", "bunny", "bunny_" + side, _side_points(p, side, rng, asym),
                                width=rng.uniform(1.0, 1.5), depth=WRINKLE_DEPTH * rng.uniform(0.6, 1.0),
                                rest_max=0.2, onset=50, threshold=rng.uniform(0, 0.4)))
@@ -825,12 +839,21 @@ def _eyelid_crinkles(rng, out: list, asym: float) -> None:
 
 
 _FINE_AREAS = (  # (centre row, centre col, half-height, half-width, direction deg, spread deg) for fine lines;
-    # repeated entries weight the draw towards where the real masks are densest (forehead, glabella, eyes, chin)
+    # repeated entries weight the draw towards where the real masks are densest (forehead, glabella, eyes, chin);
+    # the eighth was the nose tip (125, 128, 6, 6): ~10 criss-crossing lines in 12 px (issue 29, point 5)
     (20, 128, 14, 58, 0, 15), (20, 128, 14, 58, 0, 15), (20, 128, 14, 58, 0, 40), (100, 60, 14, 18, 120, 30),
-    (100, 196, 14, 18, 60, 30), (150, 55, 22, 18, 100, 25), (150, 200, 22, 18, 80, 25), (125, 128, 6, 6, 0, 60),
+    (100, 196, 14, 18, 60, 30), (150, 55, 22, 18, 100, 25), (150, 200, 22, 18, 80, 25), (20, 128, 14, 58, 0, 40),
     (212, 128, 14, 28, 0, 60), (212, 128, 14, 28, 90, 40), (62, 128, 10, 10, 90, 25), (62, 128, 10, 10, 0, 30),
     (92, 86, 6, 18, 0, 25), (92, 170, 6, 18, 0, 25), (70, 86, 5, 20, 0, 20), (70, 170, 5, 20, 0, 20),
 )
+
+
+FINE_DEPTH = 0.08  # a fine line's depth scale (model units): at most ~0.14 (0.4 mm at the rig's 3 mm a unit) at
+# rest at 70, after its rest ramp and the 1.5x aging. Fine static lines are tens of um to ~0.2 mm deep
+# (assumed, the order of Akazaki et al. 2002, Br J Dermatol 147:689, for non-crow's-feet furrows). At
+# WRINKLE_DEPTH (0.22) they reached 0.4 units (1.2 mm) at 70: 40-100 of them over the face, their tapered
+# ends and raised sides off the line map, read as comma- and C-shaped lumps (issue 29, point 3). 0.04 (0.2 mm)
+# cost the refitted change model 0.005 of the real skin contrast (static lines it no longer saw); 0.08 0.001
 
 
 def _fine_line(rng: np.random.Generator, onset: float | None = None) -> Element:
@@ -840,7 +863,7 @@ def _fine_line(rng: np.random.Generator, onset: float | None = None) -> Element:
     a = ang + rng.uniform(-spread, spread) + (180 if rng.uniform() < 0.5 else 0)
     p = _arc(c, a, -rng.uniform(3, 8), rng.uniform(7, 18), rng.uniform(-0.25, 0.25), 10)
     return Element("static", "fine", "none", p, width=rng.uniform(0.9, 1.4),
-                   depth=WRINKLE_DEPTH * rng.uniform(0.45, 0.8), rest0=float(rng.uniform(0.0, 0.7) ** 2),
+                   depth=FINE_DEPTH * rng.uniform(0.45, 0.8), rest0=float(rng.uniform(0.0, 0.7) ** 2),
                    rest_max=1.0,
                    onset=rng.uniform(16, 60) if onset is None else onset)
 

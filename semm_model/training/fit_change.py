@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from ..change_model import PERSON_SIZE, REFERENCE_AGE, SIZE, ChangeModel, line_weight, upsample_cells
+from ..change_model import PERSON_SIZE, REFERENCE_AGE, SIZE, ChangeModel, age_reach, line_weight, upsample_cells
 from ..image_ops import gaussian_blur
 from ..model import DetailModel
 from ..teacher import procedural as P
@@ -119,8 +119,8 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
 def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
     """The age part, from one person at rest at REFERENCE_AGE and at another age: the mean change per year,
     and by least squares the per-year gain on the person's own lines (`procedural.lifetime_lines`, as a
-    generated identity's line map holds them). The gain on the person's own map is
-    set so that the map's energy grows from 20 to 70 as the teacher's does: new wrinkles appear at places
+    generated identity's line map holds them). The gain on the person's own map (which applies near its
+    lines, `age_reach`) is set so that the map's energy there grows from 20 to 70 as the teacher's does: new wrinkles appear at places
     no one can predict from a young face, so a least-squares fit would regress that growth to the mean."""
 
     zero = np.zeros(N_CHANNELS, np.float32)
@@ -129,12 +129,13 @@ def fit_age(people: list, rng: np.random.Generator, pairs: int) -> dict:
         p = people[k % len(people)]
         base = P.render(p, zero, REFERENCE_AGE, features=0.0)[0]
         years = float(rng.uniform(16, 75)) - REFERENCE_AGE
-        ages.append((years, P.render(p, zero, REFERENCE_AGE + years, features=0.0)[0] - base,
-                     line_weight(P.lifetime_lines(p, REFERENCE_AGE))))
-        if k < len(people):
+        lines = P.lifetime_lines(p, REFERENCE_AGE)
+        ages.append((years, P.render(p, zero, REFERENCE_AGE + years, features=0.0)[0] - base, line_weight(lines)))
+        if k < len(people):  # near its lines, where the age part deepens a face's own map (`age_reach`)
+            reach = age_reach(lines) * (base != 0)
             for a in energy:
                 d = P.render(p, zero, a, features=0.0)[0]
-                energy[a].append(float((d[base != 0] ** 2).mean()))
+                energy[a].append(float((d * d * reach).sum() / max(reach.sum(), 1e-9)))
     t = np.array([a[0] for a in ages])
     change = np.stack([a[1] for a in ages])
     age_population = (np.tensordot(t, change, 1) / (t @ t)).astype(np.float32)
