@@ -91,8 +91,7 @@ def test_age_raises_wrinkle_energy_monotonically(people):
         face = P.face_mask(ident.edge_jitter)
         energies = [_energy(P.render(ident, NEUTRAL, age)[0], face) for age in range(20, 71, 10)]
         assert all(b > a for a, b in zip(energies, energies[1:])), energies
-        assert energies[-1] > 1.2 * energies[0]  # 1.28-1.68x for these six; 1.5-2.7x while the 40-100 fine
-        # lines deepened to 1.2 mm by 70 (the lumps of issue 29, point 3), which held the old 1.3
+        assert energies[-1] > 1.3 * energies[0]
 
 
 def test_lines_lie_on_valleys_and_are_recoverable(people):
@@ -103,8 +102,7 @@ def test_lines_lie_on_valleys_and_are_recoverable(people):
         assert lines.sum() > 200
         assert d[lines].mean() < d[face].mean() - 1.0 * d[face].std()
         f1s.append(line_scores(extract_lines(d), lines, tolerance=2)["f1"])
-    assert np.mean(f1s) >= 0.45, f1s  # 0.48: the fine lines (procedural.FINE_DEPTH) are now shallow, near
-    # VISIBLE_DEPTH; at 1.2 mm deep they were easy to extract and held the old 0.5 (0.62 with, 0.47 without them)
+    assert np.mean(f1s) >= 0.5, f1s
 
 
 def test_expression_lines_appear_progressively(people):
