@@ -33,11 +33,10 @@ def test_demo_bakes_renders_and_saves_a_file_that_plays(tmp_path):
     assert (tmp_path / "closeup.png").stat().st_size > 2_000
     assert all(os.path.getsize(p) > 0 for p in report["renders"])
     assert (tmp_path / "contact_sheet.png").stat().st_size > 5_000
-    face = bpy.data.objects["SEMM Template Face"]
-    assert face.semm.identity_lines and face.semm.identity_code_previous  # the sketch was applied
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "demo.blend"))
     ob = bpy.data.objects["SEMM Template Face"]
+    assert ob.semm.identity_lines and ob.semm.identity_code_previous  # the sketch was applied
     tex = ob.data.materials[0].node_tree.nodes["SEMM Baked"]
     assert tex.image.source == "SEQUENCE" and tex.image_user.frame_duration == 48
     ages = []
