@@ -60,7 +60,7 @@ def parser() -> argparse.ArgumentParser:
     eng.add_argument("--object", help="the face (default: the only wrinkle rig)")
     demo = sub.add_parser("demo", help="template face, animation, bake, Cycles renders and a contact sheet")
     demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
-    demo.add_argument("--size", type=argument("--size", 16, 4096, integer=True), default=448,
+    demo.add_argument("--size", type=argument("--size", 16, 4096, integer=True), default=400,
                       help="render size in pixels")
     demo.add_argument("--samples", type=argument("--samples", 1, 4096, integer=True), default=12,
                       help="Cycles samples per pixel")

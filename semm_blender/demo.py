@@ -164,7 +164,7 @@ def use_cycles_cpu(scene, size: int, samples: int) -> None:
     scene.render.image_settings.file_format = "PNG"
 
 
-def run(out: Path, size: int = 448, samples: int = 12, detail_size: str = DETAIL_SIZE) -> dict:
+def run(out: Path, size: int = 400, samples: int = 12, detail_size: str = DETAIL_SIZE) -> dict:
 
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -200,7 +200,8 @@ def run(out: Path, size: int = 448, samples: int = 12, detail_size: str = DETAIL
     ict = ict_folder()
     if ict is not None:
         step(f"the ICT-FaceKit head ({ict}): rig and {len(CLOSEUP_REGIONS) * len(CLOSEUP_FRAMES)} close-ups")
-        paths, captions = ict_closeups(ict, out, size, samples, detail_size)
+        paths, captions = ict_closeups(ict, out, size, samples, str(min(int(detail_size), 1024)))  # its close-ups
+        # are half the renders' size: 1024 holds their pores
         renders += paths
         rows += captions
     closeup_sheet(out, rows)
