@@ -7,7 +7,8 @@ that is not FaceScape's: off-line cheek/chin lump relief (2-8 mm, um), the box f
 a frown at 64 (1: no straight edge along a row), the change's cell-grid figure, line cross-sections by region
 at rest and on the expression that folds each (depth mm, FWHM mm, depth/FWHM), a sketched crow's foot's
 cross-section at 30 and 70, at rest and smiling, the forehead's 1-4 mm wrinkle energy against the distance
-from the frame's top edge, and the largest rise over 4 mm of its continuation's fade above the frame. Medians over seeds are printed last.
+from the frame's top edge, and the largest rise over 4 mm of its continuation's fade above the frame. Medians
+over seeds are printed last.
 """
 
 from __future__ import annotations

@@ -549,21 +549,19 @@ def _material(ob, identity_image, image) -> None:
             nt.nodes.remove(node)
         out = output_node(nt)
         bsdf = next((n for n in nt.nodes if n.type == "BSDF_PRINCIPLED"), None)
-        uv = _node(nt, "ShaderNodeUVMap", "UV", (-1900, -300))
-        uv.uv_map = UV_LAYER
         n = frame_uv.Nodes(nt, MATERIAL_NODE_PREFIX)
-        weight = frame_uv.fade(n, uv.outputs["UV"])
-        frame = _composed(n, *frame_uv.frame_uvs(n, uv.outputs["UV"]), identity_image, image)
+        uv = n.new("ShaderNodeUVMap", "UV", (-1900, -300), uv_map=UV_LAYER).outputs["UV"]
+        weight = frame_uv.fade(n, uv)
+        frame = _composed(n, *frame_uv.frame_uvs(n, uv), identity_image, image)
         micro = skin_nodes.micro_height(n, skin_tile_image(ob.semm.identity_age), ob.semm.units_per_mm or METRES)
-        height = n.math(HEIGHT_NODE[len(MATERIAL_NODE_PREFIX):], "MULTIPLY_ADD", n.math("Frame less skin", "SUBTRACT", frame, micro,
-                                                                  at=(-450, -350)), weight, micro, at=(-300, -300))
-        disp = _node(nt, "ShaderNodeDisplacement", "Displacement", (-300, -450))
+        beyond = n.math("Frame less skin", "SUBTRACT", frame, micro, at=(-450, -350))
+        height = n.math(HEIGHT_NODE[len(MATERIAL_NODE_PREFIX):], "MULTIPLY_ADD", beyond, weight, micro, at=(-300, -300))
+        disp = n.new("ShaderNodeDisplacement", "Displacement", (-300, -450), space="OBJECT")
         disp.inputs["Midlevel"].default_value = 0.0
-        disp.space = "OBJECT"
         nt.links.new(height, disp.inputs["Height"])
         nt.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
         if bsdf is not None:
-            bump = _node(nt, "ShaderNodeBump", "Bump", (-300, -150))
+            bump = n.new("ShaderNodeBump", "Bump", (-300, -150))
             nt.links.new(height, bump.inputs["Height"])
             nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
         mat.displacement_method = "BOTH"
@@ -637,10 +635,3 @@ def output_node(nt) -> bpy.types.Node:
         out.location = (300, 0)
         return out
     return next((n for n in outputs if n.is_active_output), outputs[0])
-
-
-def _node(nt, kind: str, label: str, location):
-    node = nt.nodes.new(kind)
-    node.name = node.label = MATERIAL_NODE_PREFIX + label
-    node.location = location
-    return node

@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 
-from .detail_maps import upsample, upsample_smooth
+from .detail_maps import upsample_smooth
 from .image_ops import distance_to, gaussian_blur
 from .landmarks import LANDMARKS_RC
 
