@@ -13,9 +13,6 @@ import math
 
 from semm_model import continuation as C
 
-FADE_PX = 12.0  # the frame's own edge fade at the sides and below the chin, px of the 256 frame
-
-
 class Nodes:
     """Makes labelled nodes in one node tree (`prefix` + label), linking sockets and setting plain values."""
 
@@ -116,8 +113,8 @@ def blend(n: Nodes, label: str, a, b, weight, at=(0, 0)):
 
 
 def fade(n: Nodes, uv, at=(-700, -650)):
-    """The detail's weight 0..1 at the `SEMM` UV socket `uv`: a smoothstep over the frame's outer FADE_PX at
-    the sides and below the chin, times `continuation.fade` above the forehead (staggered along u)."""
+    """The detail's weight 0..1 at the `SEMM` UV socket `uv`, `continuation.fade`: a smoothstep over the
+    frame's outer EDGE_FADE_PX at the sides and below the chin, times the forehead's staggered fade above."""
     x, y = at
     split = n.new("ShaderNodeSeparateXYZ", "Fade position", (x, y))
     n.nt.links.new(uv, split.inputs[0])
@@ -127,7 +124,7 @@ def fade(n: Nodes, uv, at=(-700, -650)):
                                                          at=(x + 300, y)), v, at=(x + 450, y))
     sides = n.new("ShaderNodeMapRange", "Edge fade", (x + 600, y), interpolation_type="SMOOTHSTEP")
     n.set(sides.inputs["Value"], edge)
-    sides.inputs["From Min"].default_value, sides.inputs["From Max"].default_value = 0.0, FADE_PX / C.SIZE
+    sides.inputs["From Min"].default_value, sides.inputs["From Max"].default_value = 0.0, C.EDGE_FADE_PX / C.SIZE
     shift = 0.0
     for k, (rows, period, phase) in enumerate(C.STAGGER):
         wave = n.math(f"Stagger {k}", "SINE", n.math(f"Stagger {k} angle", "MULTIPLY_ADD", u, 2 * math.pi / period,

@@ -24,6 +24,8 @@ STAGGER = ((7.0, 0.37, 0.3), (4.0, 0.16, 1.9))  # the fade's rows move by sum a 
 SIDES = (0.482, 0.25, 0.37)  # above the band the continuation also fades towards the temples: whole within
 #   the first half width of the frame's centre u (FACE_REGION's), gone beyond the second, so it never ends on
 #   the side edge of the band's own support (the face region narrows there); the head's skin takes over
+EDGE_FADE_PX = 25.0  # at the frame's sides and below the chin the detail fades over 25 px (21 mm), on top of
+#   the maps' own 12 px fade at their region's edge, so wrinkles end over 20 mm or more wherever the map ends
 SHIFT = 0.045  # u: every other band's copy lies this far to the side (about 10 mm), so nothing repeats straight up
 
 
@@ -77,15 +79,17 @@ def fade_rows(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def fade(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Float32 0..1: how much of the detail shows at (u, v): 1 up to `fade_rows`' first row, a smoothstep to 0
     at its second (the top of the continuation); towards the temples (SIDES) a smoothstep too, coming in
-    from the band's middle row to its top, so it joins the frame's own side fade without a step."""
+    from the band's middle row to its top, so it joins the frame's own side fade without a step; and a
+    smoothstep over EDGE_FADE_PX at the frame's sides and bottom."""
     start, end = fade_rows(u)
-    rows = _rows(v)
+    u, rows = np.asarray(u, np.float64), _rows(v)
     top = _smoothstep((rows - end) / (start - end))
     centre, whole, gone = SIDES
-    side = _smoothstep((gone - np.abs(np.asarray(u, np.float64) - centre)) / (gone - whole))
+    side = _smoothstep((gone - np.abs(u - centre)) / (gone - whole))
     middle = BAND[0] + (BAND[1] - BAND[0]) / 2
     coming = _smoothstep((middle - rows) / (middle - BAND[0]))
-    return (top * (1 - (1 - side) * coming)).astype(np.float32)
+    edge = _smoothstep(np.minimum(np.minimum(u, 1.0 - u), np.asarray(v, np.float64)) * SIZE / EDGE_FADE_PX)
+    return (edge * top * (1 - (1 - side) * coming)).astype(np.float32)
 
 
 def _smoothstep(t: np.ndarray) -> np.ndarray:

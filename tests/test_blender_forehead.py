@@ -60,8 +60,7 @@ def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
     bake_to_uv(ob, "Own", str(tmp_path), [1], size=512, margin=2)
     with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", 1))) as f:
         weight = f.channels()["Y"].pixels
-    sides = np.abs(u - 0.5) < 0.45
-    assert np.abs(weight - C.fade(u, v))[sides].max() < 2e-3
+    assert np.abs(weight - C.fade(u, v))[2:-2, 2:-2].max() < 2e-3  # (the bake's margin aside)
     assert weight[(rows < -10) & (np.abs(u - C.SIDES[0]) > C.SIDES[2])].max() < 2e-3  # none at the temples
 
 

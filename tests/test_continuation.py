@@ -79,3 +79,10 @@ def test_the_forehead_ends_in_a_fade_not_a_seam(face):
         _, unfaded = look.forehead_energy_profile(whole, mm)  # the face's own lines come and go; the fade
         shown = energy / np.maximum(unfaded, 1e-9)  # is what the continuation adds to that
         assert look.max_rise(distance, shown * np.median(unfaded)) <= 0.3, (expression, age)
+
+
+def test_wherever_the_map_ends_its_detail_fades_over_20_mm():
+    u = np.linspace(0, 0.5, 2001)
+    for side in (C.fade(u, np.full_like(u, 0.5)), C.fade(np.full_like(u, 0.5), u)):  # towards a side, the chin
+        reach = u[np.argmax(side >= 0.999)] * 256 * 214 / 256  # mm from the edge to the whole detail
+        assert reach >= 20 and side[0] == 0
