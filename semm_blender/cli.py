@@ -62,7 +62,7 @@ def parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     demo.add_argument("--size", type=argument("--size", 16, 4096, integer=True), default=400,
                       help="render size in pixels")
-    demo.add_argument("--samples", type=argument("--samples", 1, 4096, integer=True), default=12,
+    demo.add_argument("--samples", type=argument("--samples", 1, 4096, integer=True), default=10,
                       help="Cycles samples per pixel")
     demo.add_argument("--detail-size", choices=["256", "512", "1024", "2048", "4096"], default="2048",
                       help="the face's own detail (its identity image)")

@@ -164,7 +164,7 @@ def use_cycles_cpu(scene, size: int, samples: int) -> None:
     scene.render.image_settings.file_format = "PNG"
 
 
-def run(out: Path, size: int = 400, samples: int = 12, detail_size: str = DETAIL_SIZE) -> dict:
+def run(out: Path, size: int = 400, samples: int = 10, detail_size: str = DETAIL_SIZE) -> dict:
 
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
