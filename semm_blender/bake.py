@@ -128,15 +128,11 @@ def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, fil
     identity = _load(Path(directory) / IDENTITY_FILE, sequence=False) if layered else ob.semm.identity_image
     for mat in {m for m in ob.data.materials if m is not None}:
         nodes = mat.node_tree.nodes
-        label = "Detail" if layered else "Baked"
-        mix = nodes.get(rig.FRAME_NODE)
-        if nodes.get(rig.MATERIAL_NODE_PREFIX + label) is None or mix is None:
+        sequence, mix = rig.textures(nodes, "Detail" if layered else "Baked"), nodes.get(rig.FRAME_NODE)
+        if not sequence or mix is None:
             continue
-        rig.set_images(nodes, label, image)
-        for name in (label, label + " B"):
-            tex = nodes.get(rig.MATERIAL_NODE_PREFIX + name)
-            if tex is None:
-                continue
+        for tex in sequence:
+            tex.image = image
             user = tex.image_user
             user.frame_start, user.frame_duration = frame_start, frame_end - frame_start + 1
             user.frame_offset = frame_start - 1

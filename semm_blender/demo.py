@@ -31,11 +31,11 @@ RENDER_FRAMES = (6, 18, 30, 42)
 CLOSEUP_FRAMES = (6, 44)  # the smile at 30 and the squint at 67, 3x closer
 CLOSEUP_REGIONS = ("forehead", "eye", "nose and mouth")  # where artists look: each at both frames
 CLOSEUP_ZOOM = 3.0
-# A skin as users render one: subsurface scattering (Principled BSDF, random walk) with skin's mean free path,
+# A skin as users render one: subsurface scattering (Principled BSDF, Burley) with skin's mean free path,
 # red reaching furthest (Jensen HW et al. 2001, "A practical model for subsurface light transport", SIGGRAPH:
 # skin's measured scattering, red about 1.2 mm, green 0.5, blue 0.3); and a grey clay without it for relief.
-SKIN = {"Base Color": (0.72, 0.52, 0.42, 1.0), "Roughness": 0.45, "Subsurface Weight": 1.0,  # (Burley: 0.6x the
-#   render time of a random walk here, with the same look at this distance)
+# (Burley: 0.6x a random walk's render time here, with the same look at this distance)
+SKIN = {"Base Color": (0.72, 0.52, 0.42, 1.0), "Roughness": 0.45, "Subsurface Weight": 1.0,
         "Subsurface Radius": (1.2, 0.5, 0.3), "Subsurface Scale": 0.001}
 CLAY = {"Base Color": (0.5, 0.5, 0.5, 1.0), "Roughness": 0.6, "Subsurface Weight": 0.0}
 DETAIL_SIZE = "2048"  # the face's own detail: pores and crisp lines hold up in the 3x close-up
@@ -217,7 +217,7 @@ def closeups(scene, ob, out: Path, marks: dict[str, int] | None = None, frames=C
              name: str = "closeup") -> list[str]:
     """Renders CLOSEUP_ZOOM x closer on CLOSEUP_REGIONS (the forehead, the subject's right eye where the
     crow's feet are sketched, the nose and mouth) of the face with landmark vertices `marks` (default the
-    template's), at each of `frames` (frame numbers, or callables that pose the face and return a caption),
+    template's), at each of `frames` (frame numbers, or callables that pose the face),
     in skin; at half the main renders' size, which is the main renders' own pixel size on the face."""
     main = scene.camera
     world, verts, marks = ob.matrix_world, ob.data.vertices, marks or template_head().landmarks
@@ -266,7 +266,7 @@ def ict_folder() -> Path | None:
 def ict_closeups(folder: Path, out: Path, size: int, samples: int, detail_size: str):
     """The ICT face in a new scene: its landmark file -> SEMM layout, its expression deltas as shape keys, rigged
     with the same identity, staged and close-ups rendered at ICT_POSES (live). Returns (paths, sheet rows)."""
-    from semm_model.canonical_frame import read_landmark_file
+    from .landmarks import assigned
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.wm.obj_import(filepath=str(folder / "face_only.obj"))
     ob = bpy.context.selected_objects[0]
@@ -303,8 +303,7 @@ def ict_closeups(folder: Path, out: Path, size: int, samples: int, detail_size: 
             rig.update(ob)
         return apply
 
-    marks = {k: v for k, v in read_landmark_file(folder / "landmarks68_vertex_ids.txt").items()}
-    paths = closeups(scene, ob, out, marks, [pose(age, shape) for age, _, shape in ICT_POSES], name="ict")
+    paths = closeups(scene, ob, out, assigned(ob), [pose(age, shape) for age, _, shape in ICT_POSES], name="ict")
     return paths, [(f"ict_{i}", f"ICT {age:.0f}, {act}") for i, (age, act, _) in enumerate(ICT_POSES)]
 
 

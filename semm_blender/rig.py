@@ -605,11 +605,15 @@ def _composed(n, uv_a, uv_b, weight_a, uv_fields, identity_image, fields_image):
     return mix.outputs["Result"]
 
 
+def textures(nodes, label: str) -> list:
+    """The material's texture nodes `label` and its second copy (`label B`), those it has."""
+    return [nodes[n] for n in (MATERIAL_NODE_PREFIX + label, MATERIAL_NODE_PREFIX + label + " B") if n in nodes]
+
+
 def set_images(nodes, label: str, image) -> None:
     """Put `image` in the material's texture `label` and its second copy (`label B`) where it has one."""
-    for name in (MATERIAL_NODE_PREFIX + label, MATERIAL_NODE_PREFIX + label + " B"):
-        if nodes.get(name) is not None:
-            nodes[name].image = image
+    for tex in textures(nodes, label):
+        tex.image = image
 
 
 def skin_tile_image(age: float) -> bpy.types.Image:

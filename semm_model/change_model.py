@@ -55,17 +55,21 @@ def upsample_cells(cells: np.ndarray) -> np.ndarray:
     return upsample_smooth(cells, SIZE)
 
 
-def line_depth(displacement: np.ndarray, lines: np.ndarray | None) -> np.ndarray:
-    """(256, 256) model units (>= 0), where age deepens lines: each line pixel's own depth (the map's local mean
-    less the map there), spread smoothly along and across its line, in the regions where lines fold with
-    expression (`regions.ageing_weight`); zeros without lines."""
+def own_line_depth(displacement: np.ndarray, lines: np.ndarray) -> np.ndarray:
+    """(256, 256) model units (>= 0): each line pixel's own depth (the map's local mean less the map there),
+    spread smoothly along and across its line (no beads at the pixels' steps); zeros without lines."""
     if lines is None or not np.any(lines):
         return np.zeros((SIZE, SIZE), np.float32)
     d = np.asarray(displacement, np.float32)
     depth = np.where(lines, np.maximum(gaussian_blur(d, 3.0, border="reflect") - d, 0.0), 0.0)
     _, nearest = distance_to(np.asarray(lines, bool), with_nearest=True, limit=12)
-    spread = depth.ravel()[np.maximum(nearest, 0)].reshape(d.shape).astype(np.float32)
-    return (gaussian_blur(spread, 2.5) * ageing_weight()).astype(np.float32)
+    return gaussian_blur(depth.ravel()[np.maximum(nearest, 0)].reshape(d.shape).astype(np.float32), 2.5)
+
+
+def line_depth(displacement: np.ndarray, lines: np.ndarray | None) -> np.ndarray:
+    """(256, 256) model units (>= 0), where age deepens lines: `own_line_depth` in the regions where lines
+    fold with expression (`regions.ageing_weight`)."""
+    return (own_line_depth(displacement, lines) * ageing_weight()).astype(np.float32)
 
 
 AGE_REACH_PX = 3.0  # px at 256 (2.5 mm): how far from its lines age deepens a face's own map, a fold's valley
@@ -109,9 +113,9 @@ class ChangeModel:
                 weight: np.ndarray, fade: np.ndarray | None = None, features: float = 1.0,
                 reach: np.ndarray | None = None, depth: np.ndarray | None = None) -> np.ndarray:
         """The change (256, 256) float32 for the 51-vector `expression`, `years` from the code's age, the
-        code's own map, its `line_weight`, its `regions.edge_fade` (computed when not given) and its lines'
-        `age_reach` (None: the whole map ages), with the base-mesh residue layer at `features` (0..1):
-        `compose` of `fields`."""
+        code's own map, its `line_weight`, its `regions.edge_fade` (computed when not given), its lines'
+        `age_reach` (None: the whole map ages) and `line_depth`, with the base-mesh residue layer at
+        `features` (0..1): `compose` of `fields`."""
         fade = edge_fade(displacement != 0) if fade is None else fade
         smooth, lines, own = self.fields(expression, years, fade, features, reach, depth)
         return smooth + lines * weight + own * displacement

@@ -77,7 +77,8 @@ def write(directory: str | os.PathLike, basis: FaceBasis, detail: np.ndarray, li
                                     "fade) is the reference", "band_rows": list(continuation.BAND),
                             "fade_rows": list(continuation.FADE_ROWS),
                             "stagger": [list(s) for s in continuation.STAGGER],
-                            "shift": continuation.SHIFT, "sides": list(continuation.SIDES)}}
+                            "shift": continuation.SHIFT, "sides": list(continuation.SIDES),
+                            "edge_fade_px": continuation.EDGE_FADE_PX}}
     atomic_write(directory / ENGINE_FILE, json.dumps(doc, indent=1).encode())
     stale = len(textures)  # a larger basis' textures from an earlier export, which the JSON no longer lists
     while (directory / TEXTURE_FILE.format(stale)).is_file():

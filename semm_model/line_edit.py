@@ -12,7 +12,7 @@ import numpy as np
 
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_line_map, check_map, downsample, upsample, upsample_smooth
 from .image_ops import distance_to, gaussian_blur
-from .change_model import REFERENCE_AGE
+from .change_model import REFERENCE_AGE, own_line_depth
 from .regions import wrinkle_ageing, wrinkle_depth_mm, wrinkle_valley
 
 EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
@@ -69,8 +69,6 @@ def upsampled(displacement, lines, size: int) -> np.ndarray:
     out = upsample_smooth(d, size)
     if size == MAP_SIZE or not lines.any():
         return out
-    depth = np.where(lines, np.maximum(gaussian_blur(d, EDIT_SIGMA, border="reflect") - d, 0.0), 0.0)
-    _, nearest = distance_to(lines, with_nearest=True, limit=12)
-    depth = gaussian_blur(depth.ravel()[np.maximum(nearest, 0)].reshape(d.shape).astype(np.float32), 2.5)  # no beads
+    depth = own_line_depth(d, lines)
     crisp = upsample_smooth(wrinkle_valley(lines), size) - wrinkle_valley(lines, size)
     return np.where(out != 0, out + upsample_smooth(depth, size) * crisp, 0.0).astype(np.float32)

@@ -287,13 +287,7 @@ def valleys_at(lines: np.ndarray, size: int) -> np.ndarray:
 def nasolabial_share() -> np.ndarray:
     """Float32 (256, 256), read-only: how much of a line's region weight there is the nasolabial folds'
     (0..1), so their raised side moves onto the cheek."""
-    rows, cols = np.mgrid[0:SIZE, 0:SIZE] + 0.5
-    total, fold = np.full((SIZE, SIZE), 1e-3), np.zeros((SIZE, SIZE))  # (the zones' weights, as `_by_region`)
-    for name, ((r, c), (sr, sc)) in _zones().items():
-        w = np.exp(-0.5 * (((rows - r) / sr) ** 2 + ((cols - c) / sc) ** 2))
-        total += w
-        fold += w if name.startswith("nasolabial") else 0.0
-    out = (fold / total).astype(np.float32)
+    out = _by_region({k: float(k == "nasolabial") for k in WRINKLE_SIGMA_MM}).astype(np.float32)
     out.flags.writeable = False
     return out
 

@@ -211,13 +211,11 @@ def _pits(pts: np.ndarray, z: np.ndarray, size: int, age: float) -> np.ndarray:
     """Pores (mm, <= 0): a Gaussian pit at each follicle whose half-depth width is the opening's diameter
     (lognormal by region, growing with age), stretched along the principal direction with age."""
     at = np.minimum((pts * SIZE).astype(np.int64), SIZE - 1)
-    grow = 1 + PORE_GROWTH_PER_YEAR * (np.clip(age, *PORE_GROWTH_AGES) - PORE_GROWTH_AGES[0])
-    d = _mix(PORE_DIAMETER_MM)[at[:, 0], at[:, 1]] * grow * np.exp(PORE_DIAMETER_LOG_SD * z)
+    d, depth = _pore_sizes(_mix(PORE_DIAMETER_MM)[at[:, 0], at[:, 1]], z, age)
     aspect = 1 + (PORE_ELONGATION_AT_60 - 1) * np.clip((age - 30) / 30, 0, 1)
     sigma = d / 2.355 / (FRAME_MM / size)  # px
     s_along = np.maximum(sigma * np.sqrt(aspect), SIGMA_MIN_PX)
     s_across = np.maximum(sigma / np.sqrt(aspect), SIGMA_MIN_PX)
-    depth = np.minimum(PORE_DEPTH_AT_VISIBLE_MM * (d / VISIBLE_PORE_MM) ** 2, PORE_DEPTH_MAX_MM)
     depth = (depth * sigma ** 2 / (s_along * s_across)).astype(np.float32)  # same volume where widened
     ca, sa = _directions(at)
     ia, ic = 1 / s_along ** 2, 1 / s_across ** 2  # Q = ia u^2 + ic v^2, u along (ca, -sa) in (col, row)
@@ -239,6 +237,19 @@ def _pits(pts: np.ndarray, z: np.ndarray, size: int, age: float) -> np.ndarray:
         index.append((base[sel, None] + (dy * side + dx)).ravel())
     out = np.bincount(np.concatenate(index), np.concatenate(value), side * side).reshape(side, side)
     return out[MAX_RADIUS_PX:-MAX_RADIUS_PX, MAX_RADIUS_PX:-MAX_RADIUS_PX]
+
+
+def _pore_sizes(median_mm, z: np.ndarray, age: float) -> tuple[np.ndarray, np.ndarray]:
+    """Openings' diameters (mm: lognormal about `median_mm` by the standard normals `z`, growing with age) and
+    their depths (mm: growing with the opening's area, capped)."""
+    grow = 1 + PORE_GROWTH_PER_YEAR * (np.clip(age, *PORE_GROWTH_AGES) - PORE_GROWTH_AGES[0])
+    diameter = median_mm * grow * np.exp(PORE_DIAMETER_LOG_SD * z)
+    return diameter, np.minimum(PORE_DEPTH_AT_VISIBLE_MM * (diameter / VISIBLE_PORE_MM) ** 2, PORE_DEPTH_MAX_MM)
+
+
+def furrow_depth_mm(age: float) -> float:
+    """A primary furrow's depth at `age` (Corcuff 1983): unchanged to 40, deepening after."""
+    return FURROW_DEPTH_MM + FURROW_DEEPENING_MM_PER_YEAR * max(age - 40, 0)
 
 
 def _blur(x: np.ndarray, sigma: float) -> np.ndarray:
@@ -263,7 +274,7 @@ def _furrows(pts: np.ndarray, ends: tuple[np.ndarray, np.ndarray], z: np.ndarray
     along = (step[:, 1] * ca - step[:, 0] * sa) / np.maximum(length, 1e-9)  # cos of the angle to the principal
     young, loss, floor = SECONDARY_WEIGHT
     cross = max(young - loss * max(age - 35, 0), floor)
-    depth = FURROW_DEPTH_MM + FURROW_DEEPENING_MM_PER_YEAR * max(age - 40, 0)
+    depth = furrow_depth_mm(age)
     weight = (_mix(FURROW_DEPTH_SCALE)[at[:, 0], at[:, 1]] * (cross + (1 - cross) * along ** 4)
               * np.exp(FURROW_DEPTH_LOG_SD * (z[ends[0]] + z[ends[1]]) / np.sqrt(2)))
     n = np.ceil(length / 1.5).astype(np.int64) + 1  # samples a link, at most 1.5 px apart
@@ -356,9 +367,7 @@ def skin_tile(age: float = 30.0, seed: int = 0, size: int = TILE_PX, mm: float =
     px = mm / size  # mm a pixel
     z = rng.standard_normal((len(cell), 2))
     # pores: a Gaussian pit each, diameter lognormal about the region's median, depth growing with its area
-    grow = 1 + PORE_GROWTH_PER_YEAR * (np.clip(age, *PORE_GROWTH_AGES) - PORE_GROWTH_AGES[0])
-    diameter = PORE_DIAMETER_MM["other"] * grow * np.exp(PORE_DIAMETER_LOG_SD * z[:, 0])
-    depth = np.minimum(PORE_DEPTH_AT_VISIBLE_MM * (diameter / VISIBLE_PORE_MM) ** 2, PORE_DEPTH_MAX_MM)
+    diameter, depth = _pore_sizes(PORE_DIAMETER_MM["other"], z[:, 0], age)
     sigma = np.maximum(diameter / 2.355 / px, SIGMA_MIN_PX)
     pits = np.zeros((size, size))
     centre = cell * size - 0.5  # pixel-centre units
@@ -368,7 +377,7 @@ def skin_tile(age: float = 30.0, seed: int = 0, size: int = TILE_PX, mm: float =
         pits[np.ix_(rows % size, cols % size)] += depth_k * np.exp(-0.5 * (((rows - r) / s)[:, None] ** 2
                                                                          + ((cols - c) / s)[None, :] ** 2))
     # furrows: each link's samples splatted (wrapped), blurred to the furrow's width, crossings by union
-    step = (d[a, b] * -1)  # from a to b, the short way round
+    step = -d[a, b]  # from a to b, the short way round
     n = 64
     t = (np.arange(n) + 0.5) / n
     points = (cell[a, None, :] + t[None, :, None] * step[:, None, :]) % 1.0
@@ -379,8 +388,7 @@ def skin_tile(age: float = 30.0, seed: int = 0, size: int = TILE_PX, mm: float =
     np.add.at(lines, (idx[:, 0], idx[:, 1]), weight)
     furrow_sigma = max(FURROW_WIDTH_MM / 2.355 / px, SIGMA_MIN_PX)
     narrow = _periodic_blur(lines, furrow_sigma) * np.sqrt(2 * np.pi) * furrow_sigma  # a lone line peaks at 1
-    furrow_mm = FURROW_DEPTH_MM + FURROW_DEEPENING_MM_PER_YEAR * max(age - 40, 0)
-    furrows = furrow_mm * (1 - np.exp(-FURROW_JOIN * narrow)) / (1 - np.exp(-FURROW_JOIN))
+    furrows = furrow_depth_mm(age) * (1 - np.exp(-FURROW_JOIN * narrow)) / (1 - np.exp(-FURROW_JOIN))
     relief = -(pits + furrows) / MM_PER_MODEL_UNIT * MICRO_STRENGTH
     return (relief - relief.mean()).astype(np.float32)
 
