@@ -92,10 +92,11 @@ def decode(data: bytes, name: str = "PNG") -> np.ndarray:
         values = (values * (1 << np.arange(depth - 1, -1, -1))).sum(-1).astype(np.uint8)[:, :w]
         pixels = values[..., None] if colour == 3 else (values * (255 // ((1 << depth) - 1)))[..., None]
     if colour == 3:
-        if palette is None:
-            raise DetailMapError(f"{name}: a palette PNG without its palette")
-        index = pixels[..., 0]
-        rgb = palette[np.minimum(index, len(palette) - 1)]
+        if palette is None or not 1 <= len(palette) <= 256:
+            raise DetailMapError(f"{name}: a palette PNG without a valid palette (PLTE chunk); save it as an "
+                                 "RGB or greyscale PNG")
+        index = np.minimum(pixels[..., 0], len(palette) - 1)
+        rgb = palette[index]
         if alpha is not None:
             a = np.full(len(palette), 255, np.uint8)
             a[:len(alpha)] = alpha[:len(palette)]

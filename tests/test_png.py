@@ -265,7 +265,9 @@ def _grey(width=4, height=3, kinds=None, bad_filter=None):
     (_png(4, 3, 8, 0, zlib.compress(_grey()))[:50], "truncated"),  # a chunk cut short
     (_png(4, 3, 8, 0, zlib.compress(_grey()))[:33], "no image data"),
     (png.SIGNATURE + _chunk(b"IHDR", b"\0\0\0\4\0\0"), "corrupt"),  # a header too short to unpack
-    (_png(4, 3, 8, 3, zlib.compress(_grey())), "without its palette"),
+    (_png(4, 3, 8, 3, zlib.compress(_grey())), "without a valid palette"),
+    (_png(4, 3, 8, 3, zlib.compress(_grey()), (b"PLTE", b"")), "without a valid palette"),  # an empty PLTE
+    (_png(4, 3, 8, 3, zlib.compress(_grey()), (b"PLTE", bytes(3 * 257))), "without a valid palette"),
     (_png(4, 3, 8, 0, zlib.compress(_grey()), interlace=1), "interlaced"),
     (_png(4, 3, 8, 1, zlib.compress(_grey())), "colour type 1"),
     (_png(4, 3, 12, 0, zlib.compress(_grey())), "12-bit"),
@@ -284,3 +286,9 @@ def test_palette_indices_past_the_palette_read_as_its_last_colour():
     palette = np.array([[10, 20, 30], [40, 50, 60]], np.uint8)
     data = _png(3, 1, 8, 3, zlib.compress(b"\0\x00\x01\x07"), (b"PLTE", palette.tobytes()))
     assert np.array_equal(png.decode(data), palette[[[0, 1, 1]]])
+
+
+def test_transparent_palette_indices_past_the_palette_read_as_its_last_colour():
+    palette = np.array([[10, 20, 30], [40, 50, 60]], np.uint8)
+    data = _png(3, 1, 8, 3, zlib.compress(b"\0\x00\x01\x07"), (b"PLTE", palette.tobytes()), (b"tRNS", b"\x05"))
+    assert np.array_equal(png.decode(data), [[[10, 20, 30, 5], [40, 50, 60, 255], [40, 50, 60, 255]]])
