@@ -25,6 +25,7 @@ FADE_PX of the face's map (`regions.edge_fade`), so it ends softly. Fitted to th
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,7 @@ from .regions import WRINKLE_AGEING_PER_YEAR, ageing_weight, edge_fade, feature_
 from .vocabulary import N_CHANNELS
 
 SIZE = 256
+LIMIT = 16.0  # maps are in [-1, 1]: no field or gain changes a map by 16 of them (the default's reach 1.05)
 PERSON_SIZE = 64  # the person part varies smoothly: stored at 64 x 64, upsampled cubically
 REFERENCE_AGE = 30.0  # the age a code is taken to show when nobody says (FaceScape's sample: 22 to 35)
 PREFIX = "change."
@@ -108,6 +110,12 @@ class ChangeModel:
             value = getattr(self, name)
             if value.shape != shape or not np.isfinite(value).all():
                 raise InputError(f"change model: {name} must be finite {shape}, got {value.shape}")
+            if np.abs(value).max(initial=0) > LIMIT:
+                raise InputError(f"change model: {name} reaches {np.abs(value).max():g}, past +-{LIMIT:g} (a "
+                                 "corrupt model file?); download or train it again")
+        if not all(math.isfinite(g) and abs(g) <= LIMIT for g in (self.age_detail, self.age_lines)):
+            raise InputError(f"change model: its age gains {self.age_detail:g}, {self.age_lines:g} must be "
+                             f"finite and within +-{LIMIT:g}")
 
     def predict(self, expression: np.ndarray, years: float, displacement: np.ndarray,
                 weight: np.ndarray, fade: np.ndarray | None = None, features: float = 1.0,

@@ -46,6 +46,8 @@ if TYPE_CHECKING:
 
 DEFAULT_WEIGHTS = "default.safetensors"
 NOISE_PREFIX = "noise."
+NOISE_LIMIT = 16.0  # noise maps are unit Gaussian samples (the default's reach 4.6): past 16 sigma is no sample
+WEIGHT_LIMIT = 1e5  # the largest weight a trained model holds is ~500 (equalised learning rate); 1e30 is damage
 
 Expression = Mapping[str, float] | Sequence[float] | np.ndarray
 BACKENDS = ("torch", "onnx")
@@ -269,10 +271,9 @@ class DetailModel:
                 raise CheckpointError(f"model file not found: {source}")
             nets = OnnxNetworks(folder_for(path), source=source, threads=threads)
             try:
-                change = ChangeModel.from_tensors(nets.change)
+                return cls(nets, info={**nets.info, "path": str(path)}, change_model=ChangeModel.from_tensors(nets.change))
             except InputError as exc:
                 raise CheckpointError(f"{folder_for(path)}: {exc}") from None
-            return cls(nets, info={**nets.info, "path": str(path)}, change_model=change)
         if path.is_dir():
             raise CheckpointError(f"{path} is a folder, not a model file: load ONNX graphs with backend='onnx'")
         torch = _torch()
@@ -291,9 +292,9 @@ class DetailModel:
             if value.shape != expected[key].shape:
                 raise CheckpointError(f"{path}: {key} has shape {tuple(value.shape)}, the architecture "
                                       f"inferred from the file needs {tuple(expected[key].shape)}")
-            if value.is_floating_point() and not torch.isfinite(value).all():
-                raise CheckpointError(f"{path}: {key} holds NaN or infinite values (a corrupt file?); "
-                                      "download or train it again")
+            if value.is_floating_point() and not (torch.isfinite(value).all() and value.abs().max() <= WEIGHT_LIMIT):
+                raise CheckpointError(f"{path}: {key} holds NaN, infinite or absurd values (beyond "
+                                      f"+-{WEIGHT_LIMIT:g}: a corrupt file?); download or train it again")
         net.load_state_dict(weights)
         try:
             change = ChangeModel.from_tensors({k: v.float().numpy() for k, v in state.items()
@@ -359,6 +360,9 @@ class DetailModel:
             a = np.array(m, dtype=np.float32).reshape(-1)
             if a.size != int(np.prod(shape)) or not np.isfinite(a).all():
                 raise InputError(f"noise map {i} must be {shape} finite floats, got {tuple(np.shape(m))}")
+            if np.abs(a).max(initial=0) > NOISE_LIMIT:
+                raise InputError(f"noise map {i} reaches {np.abs(a).max():g}; a noise map is unit Gaussian "
+                                 f"noise, within +-{NOISE_LIMIT:g}")
             fixed.append(a.reshape(shape))
         self.noise_maps = fixed
         self._nets.set_noise(fixed)

@@ -122,6 +122,28 @@ def export(model, folder: str | os.PathLike | None = None) -> Path:
 
 # ----------------------------------------------------------------------------- inference (ONNX Runtime)
 
+def _check_array_sizes(path: Path) -> None:
+    """ValueError unless the arrays in `path` inflate to at most MAX_ARRAY_BYTES, by the zip's sizes and by each
+    `.npy` header's own shape (read before any array is: a header may claim 10^12 floats in a few bytes)."""
+    total = 0
+    with zipfile.ZipFile(path) as z:
+        if sum(i.file_size for i in z.infolist()) > MAX_ARRAY_BYTES:
+            raise ValueError(f"arrays.npz would inflate past {MAX_ARRAY_BYTES >> 20} MiB")
+        for info in z.infolist():
+            with z.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+                if version not in read:
+                    raise ValueError(f"{info.filename} is a .npy file of version {version}")
+                shape, _, dtype = read[version](f)
+            if dtype.hasobject:
+                raise ValueError(f"{info.filename} holds Python objects, not numbers")
+            total += int(np.prod(shape, dtype=object)) * dtype.itemsize
+            if total > MAX_ARRAY_BYTES:
+                raise ValueError(f"{info.filename}'s header claims shape {shape}: arrays.npz would inflate past "
+                                 f"{MAX_ARRAY_BYTES >> 20} MiB")
+
+
 class OnnxNetworks:
     """E, G, T_exp and T_age as ONNX Runtime sessions on numpy arrays (batch 1): `DetailModel`'s onnx
     backend. Reads a folder written by `export`; `source`, the model file, is checked against it."""
@@ -147,9 +169,7 @@ class OnnxNetworks:
                 if files.get(name) != file_sha256(folder / name):
                     raise CheckpointError(f"{folder / name} does not match its checksum in model.json: the file is "
                                           f"corrupt or was changed; {redo}")
-            with zipfile.ZipFile(folder / "arrays.npz") as z:
-                if sum(i.file_size for i in z.infolist()) > MAX_ARRAY_BYTES:
-                    raise ValueError(f"arrays.npz would inflate past {MAX_ARRAY_BYTES >> 20} MiB")
+            _check_array_sizes(folder / "arrays.npz")
             with np.load(folder / "arrays.npz", allow_pickle=False) as npz:
                 arrays = {k: npz[k] for k in npz.files}
         except (OSError, ValueError, KeyError, TypeError, AttributeError, InputError, zipfile.BadZipFile) as exc:

@@ -192,3 +192,61 @@ def test_onnx_path_runs_without_torch(default_pair, tmp_path):
     assert worst(got["edited"], edited.structure) <= TOL
     assert worst(got["decoded"], model.decode(edited)) <= TOL
     assert worst(got["frame"], model.frame(code, key_expression("smile"), age=60)) <= TOL
+
+
+def _rewrite_arrays(folder, write) -> None:
+    """`arrays.npz` replaced by what `write(path)` makes, its checksum in model.json made to match."""
+    from semm_model.detail_maps import file_sha256
+    write(folder / "arrays.npz")
+    meta = json.loads((folder / "model.json").read_text())
+    meta["files"]["arrays.npz"] = file_sha256(folder / "arrays.npz")
+    (folder / "model.json").write_text(json.dumps(meta))
+
+
+def test_graphs_whose_arrays_lie_about_their_size_or_hold_absurd_values_are_refused(tmp_path):
+    """A checksum a tamperer rewrote does not let a header claiming 10^12 floats, or numbers 1e30 times too
+    large, through: each is one sentence at load, before any frame comes out near 5e29."""
+    import zipfile
+    path = DetailModel.random("tiny", seed=1).save(tmp_path / "tiny.safetensors")
+    folder = export(DetailModel.load(path, backend="torch"))
+    with np.load(folder / "arrays.npz") as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    header = b"{'descr': '<f4', 'fortran_order': False, 'shape': (1000000000000,), }"
+    header = header.ljust(118) + b"\n"
+
+    def huge(target):
+        np.savez(target, **arrays)
+        with zipfile.ZipFile(target, "a") as z:
+            z.writestr("bomb.npy", b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + bytes(64))
+    _rewrite_arrays(folder, huge)
+    with pytest.raises(CheckpointError, match=r"header claims shape \(1000000000000,\)"):
+        DetailModel.load(path, backend="onnx")
+    noise = next(k for k in arrays if k.startswith("noise"))
+    _rewrite_arrays(folder, lambda target: np.savez(target, **{**arrays, noise: arrays[noise] * 1e30}))
+    with pytest.raises(CheckpointError, match="noise map 0 reaches"):
+        DetailModel.load(path, backend="onnx")
+
+
+def test_graphs_whose_change_model_was_scaled_are_refused(default_pair, tmp_path):
+    import shutil
+    from semm_model.change_model import PREFIX
+    folder = Path(shutil.copytree(default_pair[2], tmp_path / "default.onnx"))
+    with np.load(folder / "arrays.npz") as npz:
+        arrays = {k: (npz[k] * 1000 if k == PREFIX + "population" else npz[k]) for k in npz.files}
+    _rewrite_arrays(folder, lambda target: np.savez(target, **arrays))
+    with pytest.raises(CheckpointError, match="population reaches 10[0-9.]*, past"):
+        DetailModel.load(folder, backend="onnx")
+
+
+def test_a_model_file_with_absurd_weights_is_refused(tmp_path):
+    from safetensors.numpy import load_file, save_file
+    from semm_model.checkpoints import config_path
+    from semm_model.detail_maps import file_sha256
+    path = DetailModel.random("tiny", seed=1).save(tmp_path / "tiny.safetensors")
+    state = load_file(str(path))
+    key = next(k for k in state if k.startswith("G.") and np.abs(state[k]).max() > 0.1)
+    save_file({**state, key: state[key] * np.float32(1e30)}, str(path))
+    meta = json.loads(config_path(path).read_text())
+    config_path(path).write_text(json.dumps({**meta, "weights_sha256": file_sha256(path)}))
+    with pytest.raises(CheckpointError, match=f"{key} holds NaN, infinite or absurd values"):
+        DetailModel.load(path, backend="torch")
