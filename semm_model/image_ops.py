@@ -321,7 +321,7 @@ def thin(mask: np.ndarray) -> np.ndarray:
 def draw_line(canvas: np.ndarray, start, end, value=1) -> None:
     """An 8-connected 1-px line between two points given in 1/16 px ((x, y) integers, as `cv2.line(..., LINE_8,
     shift=4)` takes them) into `canvas`: a fixed-point walk along the longer axis, one pixel per step, and the
-    far end point itself; pixels off the canvas are skipped."""
+    far end point itself; steps off the canvas are never walked, so a segment 10^6 px long costs its visible part."""
     one = 1 << 16
     (x1, y1), (x2, y2) = ((int(v) << 12 for v in pt) for pt in (start, end))
     major_x = abs(x2 - x1) > abs(y2 - y1)
@@ -335,7 +335,9 @@ def draw_line(canvas: np.ndarray, start, end, value=1) -> None:
         step = int(dx * one / (dy | 1))
         count = dy >> 16
     x1, y1 = x1 + one // 2, y1 + one // 2
-    k = np.arange(count + 1, dtype=np.int64)
+    first = (x1 if major_x else y1) >> 16  # the walk's pixel along its major axis at k = 0
+    side = canvas.shape[1] if major_x else canvas.shape[0]
+    k = np.arange(max(0, -first), min(count, side - 1 - first) + 1, dtype=np.int64)  # only steps on the canvas
     if major_x:
         xs, ys = (x1 >> 16) + k, (y1 + k * step) >> 16
     else:

@@ -16,7 +16,7 @@ import numpy as np
 
 from . import png
 from .detail_maps import MAP_SIZE
-from .errors import DetailMapError
+from .errors import DetailMapError, InputError
 from .image_ops import dilate, draw_line, open_, resize_area, resize_linear, thin
 
 # A segment whose length in the map exceeds its length on the surface by this factor (plus SEAM_SLACK_PX)
@@ -35,10 +35,45 @@ class SurfaceStroke:
     surface_step_px: np.ndarray  # (N - 1,) float
 
     def __post_init__(self) -> None:
-        self.uv = np.asarray(self.uv, np.float64).reshape(-1, 2)
+        self.uv = _numbers(self.uv, "a stroke's uv", None)
+        if self.uv.ndim != 2 or self.uv.shape[1:] != (2,) or not len(self.uv):
+            raise InputError(f"a stroke's uv must be N (u, v) pairs, N >= 1, not shape {self.uv.shape}")
         n = len(self.uv)
-        self.radius_px = np.broadcast_to(np.asarray(self.radius_px, np.float64), (n,)).copy()
-        self.surface_step_px = np.broadcast_to(np.asarray(self.surface_step_px, np.float64), (max(n - 1, 0),)).copy()
+        self.radius_px = _numbers(self.radius_px, "a stroke's radius_px", n)
+        self.surface_step_px = _numbers(self.surface_step_px, "a stroke's surface_step_px", n - 1)
+
+
+def _numbers(values, what: str, count: int | None) -> np.ndarray:
+    """`values` as finite float64 (and, with `count`, one number or `count` of them, none negative); else
+    InputError naming `what`: strings, wrong lengths and NaN never reach the rasteriser."""
+    try:
+        a = np.array(values, np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be numbers, not {type(values).__name__} {str(values)[:40]!r}") from None
+    if not np.isfinite(a).all():
+        raise InputError(f"{what} must be finite numbers")
+    if count is None:
+        return a
+    if a.ndim > 1 or (a.ndim == 1 and len(a) != count) or (a < 0).any():
+        raise InputError(f"{what} must be one number or {count} of them, none negative, not shape {a.shape}")
+    return np.broadcast_to(a, (count,)).copy()
+
+
+def check_strokes(strokes, what: str) -> list[SurfaceStroke]:
+    """`strokes` (None for none) as a list of `SurfaceStroke`s; else InputError naming `what`."""
+    if strokes is None:
+        return []
+    if isinstance(strokes, SurfaceStroke):
+        return [strokes]
+    try:
+        strokes = list(strokes)
+    except TypeError:
+        raise InputError(f"{what} must be a list of line_maps.SurfaceStroke, not {type(strokes).__name__}") from None
+    bad = next((s for s in strokes if not isinstance(s, SurfaceStroke)), None)
+    if bad is not None:
+        raise InputError(f"{what} must hold line_maps.SurfaceStroke objects (made with SurfaceStroke(uv, "
+                         f"radius_px, surface_step_px)), not a {type(bad).__name__}")
+    return strokes
 
 
 def barycentric(points: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -129,7 +164,7 @@ def erase_lines(lines: np.ndarray, strokes: list[SurfaceStroke]) -> np.ndarray:
 
 def apply_sketch(lines: np.ndarray, draw: list[SurfaceStroke], erase: list[SurfaceStroke]) -> np.ndarray:
     """The edited line map: erase first, then draw (so a line drawn over an erased one stays)."""
-    return draw_lines(erase_lines(lines, erase), draw)
+    return draw_lines(erase_lines(lines, check_strokes(erase, "erase")), check_strokes(draw, "draw"))
 
 
 # ----------------------------------------------------------------------------- storage and images

@@ -34,6 +34,7 @@ from .config import ModelConfig, get_config
 from .detail_maps import MAP_SIZE, check_line_map, check_map, downsample
 from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
 from .errors import BackendError, CheckpointError, DetailMapError, InputError
+from .identity import IdentityMaps
 from .numbers import checked
 from .line_edit import edited_map
 from .line_maps import apply_sketch
@@ -416,6 +417,9 @@ class DetailModel:
         own lines) changed: replaced by `after` (an imported map), or with sketched strokes
         (`line_maps.SurfaceStroke`s) drawn in from `draw` and rubbed out by `erase`. One call for a sketch:
         nothing is encoded when nothing changed."""
+        if not isinstance(identity, IdentityMaps):
+            raise InputError(f"edit_lines needs the face's identity.IdentityMaps (`rig.identity`, "
+                             f"`identity.from_maps`), not {type(identity).__name__}")
         before = identity.lines if before is None else check_line_map(before, "the current line map")
         after = apply_sketch(before, draw, erase) if after is None else check_line_map(after, "the line map")
         if np.array_equal(before, after):

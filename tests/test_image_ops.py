@@ -118,6 +118,21 @@ def test_lines_are_opencvs_with_sub_pixel_points():
             assert np.array_equal(mine, theirs)
 
 
+def test_lines_reaching_far_off_the_canvas_draw_their_visible_part_exactly():
+    """Steps off the canvas are not walked (a stroke at u = 16000 once walked 4 million pixels a segment), and
+    what is drawn is the same walk: the crop of the whole line drawn on a canvas wide enough to hold it."""
+    for _ in range(50):
+        p = np.round([RNG.uniform(-3000, -1), RNG.uniform(-40, 300)] * np.array(16)).astype(int)
+        q = np.round(RNG.uniform(-20, 270, 2) * 16).astype(int)
+        mine, whole = np.zeros((256, 256), np.uint8), np.zeros((700, 3400), np.uint8)
+        ops.draw_line(mine, p, q)
+        ops.draw_line(whole, p + [3100 * 16, 200 * 16], q + [3100 * 16, 200 * 16])
+        assert np.array_equal(mine, whole[200:456, 3100:3356])
+    far = np.zeros((256, 256), np.uint8)
+    ops.draw_line(far, (-(2 ** 27), 100 * 16), (2 ** 27, 101 * 16))  # 16 million px long: 256 of them walked
+    assert far[100:102].sum() == 256
+
+
 def test_resizing_is_opencvs():
     small = RNG.random((64, 64)).astype(np.float32)
     assert np.abs(ops.resize_linear(small, 256) - cv2.resize(small, (256, 256),

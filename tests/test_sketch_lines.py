@@ -136,3 +136,40 @@ def test_one_library_call_turns_strokes_into_the_new_code_and_its_line_maps():
     assert not again.changed and again.code is None
     rubbed = model.edit_lines(identity, np.zeros((256, 256), bool), erase=[stroke([[70, 150], [110, 150]], 4.0)])
     assert not rubbed.changed  # erasing where there is no line changes nothing
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda m, i: m.edit_lines(i, draw=[(np.full((2, 2), 0.5), 1.0, [1.0])]), "must hold line_maps.SurfaceStroke"),
+    (lambda m, i: m.edit_lines(i, draw=5), "draw must be a list of line_maps.SurfaceStroke"),
+    (lambda m, i: m.edit_lines(None, draw=[stroke([[70, 150], [110, 150]])]), "needs the face's identity"),
+    (lambda m, i: SurfaceStroke(np.full((3, 2), 0.5), [1.0, 2.0], [1.0, 1.0]), "radius_px must be one number or 3"),
+    (lambda m, i: SurfaceStroke([["a", "b"]], 1.0, []), "uv must be numbers"),
+    (lambda m, i: SurfaceStroke("0.5, 0.5", 1.0, []), "uv must be numbers"),
+    (lambda m, i: SurfaceStroke(np.full((2, 2), np.nan), 1.0, [1.0]), "uv must be finite"),
+    (lambda m, i: SurfaceStroke(np.zeros((0, 2)), 1.0, []), "N >= 1"),
+    (lambda m, i: SurfaceStroke(np.full((2, 2), 0.5), -1.0, [1.0]), "none negative"),
+])
+def test_the_sketch_api_says_in_one_sentence_what_a_malformed_call_got_wrong(call, match):
+    from conftest import small_model
+    from semm_model.errors import InputError
+    from semm_model.identity import IdentityMaps
+    with pytest.raises(InputError, match=match):
+        call(small_model(), IdentityMaps.generated(4, 35.0))
+
+
+def test_no_strokes_given_as_none_change_nothing():
+    lines = np.zeros((256, 256), bool)
+    lines[100, 50:90] = True
+    assert (apply_sketch(lines, None, None) == lines).all()
+
+
+def test_strokes_far_off_the_map_cost_only_their_visible_part():
+    """200 strokes at u = +-16000 took 44 s, a 1001-point zigzag across the map over 120 s: every pixel of a
+    segment was walked. Only what lies on the map is drawn, and it is the same line."""
+    far = [SurfaceStroke([[-16000.0, 0.4], [16000.0, 0.41]], 1.0, [8.2e6]) for _ in range(200)]
+    lines = draw_lines(np.zeros((256, 256), bool), far)
+    assert lines.any(axis=1).sum() <= 4 and lines.any(axis=0).all()  # one near-level line across the map
+    zigzag = np.array([[-16000.0 if i % 2 else 16000.0, 0.2 + 0.6 * i / 1000] for i in range(1001)])
+    steps = np.linalg.norm(np.diff(uv_to_pixels(zigzag), axis=0), axis=1)
+    drawn = draw_lines(np.zeros((256, 256), bool), [SurfaceStroke(zigzag, 1.0, steps)])
+    assert drawn.any(axis=0).all() and 150 <= drawn.any(axis=1).sum() <= 160  # 1000 segments over rows 51-205
