@@ -26,9 +26,10 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
              file_format: str = "OPEN_EXR", normals: bool = False, overwrite: bool = False,
              use_baked: bool = True, progress=None, layered: bool = False) -> dict:
     """Write one map per frame at the face's detail size, or, `layered` (for a farm), its identity image once
-    and the change's 256 fields per frame; returns counts. Resuming, a frame is skipped when its files decode
-    and the manifest says they were made from this frame's current inputs (unless `overwrite`). The folder
-    is held while baking (`BakeFolder`): a second bake into it is refused."""
+    and the change's 256 fields per frame; returns counts. Resuming, a frame is skipped when its files are the
+    bake's size (from their headers), decode, and the manifest says they were made from this frame's current
+    inputs (unless `overwrite`). The folder is held while baking (`BakeFolder`): a second bake into it is
+    refused."""
     if not ob.semm.is_rig:
         raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
     rig.require_local(ob, "bake it")
@@ -57,7 +58,8 @@ def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: b
     and OpenEXR leave the interpreter lock), so a bake at 2048 keeps both cores busy."""
     scene = bpy.context.scene
     manifest = BakeManifest(directory)
-    model = (rig.model_id(), rig.detail_size(ob), layered)
+    size = rig.detail_size(ob)
+    model = (rig.model_id(), size, layered)
     was_live, current = ob.semm.live, scene.frame_current
     ob.semm.live = False  # the bake computes each frame itself; no double work in the handler
     t0 = time.perf_counter()
@@ -69,7 +71,7 @@ def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: b
                 inputs = rig.frame_inputs(ob)
                 depth = rig.setting(ob, "depth_mm")
                 digest = inputs_digest(model, inputs[0], file_format, normals, depth if normals else None)
-                if overwrite or not manifest.is_current(frame, digest, file_format, normals, layered):
+                if overwrite or not manifest.is_current(frame, digest, file_format, normals, layered, size):
                     if layered:
                         job = writer.submit(write_fields, directory, frame, rig.current_fields(ob, inputs))
                     else:

@@ -9,6 +9,7 @@ Exit code 0 on success; on failure 1 with a one-line reason on stderr (no traceb
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -118,6 +119,8 @@ def run(argv: list[str]) -> int:
 
 def _export_engine(args) -> int:
     from .shader_rig import export_engine
+    if not args.out.strip():
+        raise RigError("--out is empty; name the folder to write the engine export into")
     path = Path(args.file)
     if not path.is_file():
         raise FileNotFoundError(f"no such .blend file: {path}")
@@ -126,7 +129,8 @@ def _export_engine(args) -> int:
     if len(rigs) != 1:
         raise RigError(f"found {len(rigs)} wrinkle rigs{' named ' + repr(args.object) if args.object else ''}; "
                        "name one with --object")
-    written = export_engine(rigs[0], str(Path(args.out).resolve()), args.components)
+    # the shell's folder, made absolute but not resolved: a link named as --out is refused, not written through
+    written = export_engine(rigs[0], os.path.abspath(args.out), args.components)
     print(f"semm export-engine: {rigs[0].name}: {args.components} components -> {written.parent}")
     return 0
 

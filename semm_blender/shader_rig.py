@@ -18,7 +18,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model.detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, write_exr_channels
+from semm_model.detail_maps import MAP_SIZE, write_exr_channels
 from semm_model.face_basis import FIELDS, FaceBasis
 
 from . import frame_uv, rig
@@ -246,4 +246,4 @@ def export_engine(ob, directory: str, components: int | None = None) -> Path:
     basis = FaceBasis.from_code(rig.model(), code, components=components, features=rig.setting(ob, "features"))
     names = {src.index: src.keys[0] for src in rig.mapping(ob) if src.keys}
     return engine_export.write(directory, basis, code.detail, code.detail_line_weight, names,
-                               mm_per_unit=rig.setting(ob, "depth_mm") or MM_PER_MODEL_UNIT)
+                               mm_per_unit=rig.setting(ob, "depth_mm"))

@@ -28,8 +28,8 @@ import OpenEXR
 
 from . import png
 from .canonical_frame import frame_mm
-from .detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, identity_png, read_map,
-                          write_exr_channels, write_map)
+from .detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, identity_png, image_shape,
+                          read_map, write_exr_channels, write_map)
 from .errors import InputError, SEMMError
 from .numbers import FRAME_LIMIT
 
@@ -66,13 +66,16 @@ def inputs_digest(*inputs) -> str:
     return hashlib.blake2b(repr(inputs).encode(), digest_size=12).hexdigest()
 
 
-def readable(path: Path) -> bool:
-    """Whether a baked file exists and decodes (a zero-byte or truncated file does not)."""
+def readable(path: Path, size: int | None = None) -> bool:
+    """Whether a baked file exists, is `size` square (from its header, so a wrong or huge one costs no
+    decoding; None: any) and decodes (a zero-byte or truncated file does not)."""
     if not path.is_file() or path.stat().st_size == 0:
         return False
     try:
+        if size is not None and image_shape(path) != (size, size):
+            return False
         if path.name.startswith(DISPLACEMENT_PREFIX):
-            read_map(path, size=None)
+            read_map(path, size=size)
         elif path.suffix == ".exr":
             with OpenEXR.File(str(path)) as f:
                 f.channels()
@@ -98,12 +101,15 @@ class BakeManifest:
         except (OSError, ValueError, KeyError, TypeError, AttributeError):  # none yet, or unreadable: all redone
             self.frames = {}
 
-    def is_current(self, frame: int, digest: str, file_format: str, normals: bool, layered: bool = False) -> bool:
-        """True when the frame's files decode and were made from exactly these inputs."""
+    def is_current(self, frame: int, digest: str, file_format: str, normals: bool, layered: bool = False,
+                   size: int = MAP_SIZE) -> bool:
+        """True when the frame's files were made from exactly these inputs, are the bake's size (`size` square,
+        a layered bake's fields 256) and decode; a frame of another size is redone."""
         paths = [frame_path(self.path.parent, frame, file_format, fields=layered)]
         if normals and not layered:
             paths.append(frame_path(self.path.parent, frame, file_format, normal=True))
-        return self.frames.get(str(frame)) == digest and all(readable(p) for p in paths)
+        size = MAP_SIZE if layered else size
+        return self.frames.get(str(frame)) == digest and all(readable(p, size) for p in paths)
 
     def record(self, frame: int, digest: str) -> None:
         """Note a frame as made from `digest`; saved when MANIFEST_SAVE_SECONDS have passed since the last save."""
@@ -136,10 +142,12 @@ def remove_stale_temporaries(directory: str | os.PathLike) -> list[Path]:
 class BakeFolder:
     """Hold a bake folder for one bake (a context manager): creates it, proves it writable without following
     links, and takes `DIR/.semm_bake.lock`, an OS lock the system drops when the process dies (kill -9
-    included). A second bake into the same folder, from this or another process, is refused."""
+    included). A second bake (or engine export: `what`) into the same folder, from this or another process,
+    is refused."""
 
-    def __init__(self, directory: str | os.PathLike):
+    def __init__(self, directory: str | os.PathLike, what: str = "bake"):
         self.path = check_writable(directory)
+        self.what = what
         self._fd = None
 
     def __enter__(self) -> "BakeFolder":
@@ -153,9 +161,13 @@ class BakeFolder:
                                           "again") from None
                 raise OSError(f"cannot write to the bake folder {self.path}: {exc.strerror or exc}") from None
             if not _try_lock(fd):
+                try:  # what the holder wrote there (Windows' byte lock refuses the read: a bake, then)
+                    holder = "engine export" if b"engine export" in os.read(fd, 64) else "bake"
+                except OSError:
+                    holder = "bake"
                 os.close(fd)
-                raise BakeFolderError(f"another bake is writing into {self.path}; wait for it to finish or bake "
-                                      "into another folder")
+                raise BakeFolderError(f"another {holder} is writing into {self.path}; wait for it to finish or "
+                                      f"{self.what} into another folder")
             try:
                 current = os.stat(lock, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
             except FileNotFoundError:
@@ -163,7 +175,7 @@ class BakeFolder:
             if current:
                 self._fd = fd
                 os.ftruncate(fd, 0)
-                os.write(fd, f"{os.getpid()}\n".encode())
+                os.write(fd, f"{os.getpid()} {self.what}\n".encode())
                 return self
             os.close(fd)
         raise BakeFolderError(f"the bake folder {self.path} keeps changing under this bake; try again")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import struct
 import tempfile
 from pathlib import Path
 
@@ -22,6 +23,7 @@ MAP_SIZE = 256
 MAP_SIZES = (256, 512, 1024, 2048, 4096)  # an identity's own detail: square powers of two, 256 to 4K
 PNG_NEUTRAL = 32768
 MM_PER_MODEL_UNIT = 3.0  # FaceScape's maps: a deep wrinkle of about 0.6 mm is about 0.2 model units
+EXR_MAX_BYTES = 1 << 28  # an EXR's channels, decoded as float32, may take at most 256 MiB (RGBA at 4096)
 
 
 def check_size(size: int, what: str = "a map size") -> int:
@@ -31,9 +33,10 @@ def check_size(size: int, what: str = "a map size") -> int:
     return int(size)
 
 
-def check_map(array, name: str = "displacement map", size: int | None = MAP_SIZE) -> np.ndarray:
+def check_map(array, name: str = "displacement map", size: int | None = MAP_SIZE,
+              limit: float | None = None) -> np.ndarray:
     """Return `array` as float32 (size, size) or raise DetailMapError saying what is wrong with it; `size`
-    None takes any of MAP_SIZES (a face's detail at its own resolution)."""
+    None takes any of MAP_SIZES (a face's detail at its own resolution); `limit`: no value beyond +-it."""
     try:
         a = np.asarray(array)
     except Exception as exc:  # objects numpy cannot turn into an array
@@ -44,20 +47,56 @@ def check_map(array, name: str = "displacement map", size: int | None = MAP_SIZE
         a = a[0]
     if a.ndim == 3 and a.shape[-1] == 1:
         a = a[..., 0]
-    if size is None:
-        if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] not in MAP_SIZES:
-            raise DetailMapError(f"{name}: expected a square map of {', '.join(map(str, MAP_SIZES))} pixels in the "
-                                 f"canonical frame, got shape {a.shape}; resample it to one of those sizes first")
-    elif a.shape != (size, size):
-        raise DetailMapError(
-            f"{name}: expected shape ({size}, {size}) in the canonical frame, got {a.shape}; "
-            f"resample it to the canonical {size} x {size} frame first"
-        )
+    check_shape(a.shape, name, size)
     a = a.astype(np.float32, copy=False)
     if not np.isfinite(a).all():
         bad = int((~np.isfinite(a)).sum())
         raise DetailMapError(f"{name}: {bad} pixels are NaN or infinite; fix or fill them before use")
+    if limit is not None and np.abs(a).max() > limit:
+        bad = int((np.abs(a) > limit).sum())
+        raise DetailMapError(f"{name}: {bad} pixels lie outside -{limit:g}..{limit:g} (up to {np.abs(a).max():g}), "
+                             "more than its 16-bit image holds; scale it into that range first")
     return a
+
+
+def check_shape(shape: tuple, name: str, size: int | None = MAP_SIZE) -> None:
+    """DetailMapError unless `shape` is (size, size), or with `size` None a square of MAP_SIZES: `check_map`'s
+    test, which readers apply to a file's header before decoding it."""
+    if size is None:
+        if len(shape) != 2 or shape[0] != shape[1] or shape[0] not in MAP_SIZES:
+            raise DetailMapError(f"{name}: expected a square map of {', '.join(map(str, MAP_SIZES))} pixels in the "
+                                 f"canonical frame, got shape {tuple(shape)}; resample it to one of those sizes first")
+    elif tuple(shape) != (size, size):
+        raise DetailMapError(f"{name}: expected shape ({size}, {size}) in the canonical frame, got {tuple(shape)}; "
+                             f"resample it to the canonical {size} x {size} frame first")
+
+
+def image_shape(path: str | os.PathLike, max_bytes: int = EXR_MAX_BYTES) -> tuple[int, int]:
+    """(height, width) of a PNG or EXR file from its header alone (IHDR, dataWindow), so a wrong size costs no
+    decoding; DetailMapError for an unreadable header, or an EXR whose channels in all its parts would take
+    more than `max_bytes` as float32."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(24)
+        if head.startswith(png.SIGNATURE):
+            if head[12:16] != b"IHDR":
+                raise ValueError("no IHDR")
+            width, height = struct.unpack(">II", head[16:24])
+            return height, width
+        with OpenEXR.File(str(path), header_only=True) as f:  # (its headers empty once it is closed)
+            windows = [(part.header["dataWindow"], len(part.header["channels"])) for part in f.parts]
+        shapes = [(int(high[0]) - int(low[0]) + 1, int(high[1]) - int(low[1]) + 1) for (low, high), _ in windows]
+        samples = sum(w * h * n for (w, h), (_, n) in zip(shapes, windows))
+    except (OSError, RuntimeError, ValueError, KeyError, TypeError, struct.error):
+        raise DetailMapError(f"{path}: not a readable PNG or EXR image (truncated or another format?)") from None
+    if not shapes or min(min(s) for s in shapes) <= 0:
+        raise DetailMapError(f"{path}: its EXR header gives it no pixels; choose a map with some")
+    if 4 * samples > max_bytes:
+        raise DetailMapError(f"{path}: its {shapes[0][0]} x {shapes[0][1]} pixels would take "
+                             f"{4 * samples / 2**20:.0f} MiB to read, more than the {max_bytes / 2**20:g} MiB a "
+                             f"map may take; resample it to at most {MAP_SIZES[-1]} x {MAP_SIZES[-1]}")
+    return shapes[0][1], shapes[0][0]
 
 
 def check_line_map(array, name: str = "line map") -> np.ndarray:
@@ -85,6 +124,7 @@ def read_png16(path: str | os.PathLike, size: int | None = MAP_SIZE) -> np.ndarr
     """Read a 16-bit greyscale PNG displacement map (neutral 32768) into model units (`check_map`'s `size`)."""
 
     path = _require_file(Path(path), "displacement map")
+    check_shape(image_shape(path), str(path), size)
     try:
         raw = png.decode(path.read_bytes(), str(path))
     except DetailMapError as exc:
@@ -111,6 +151,7 @@ def read_exr(path: str | os.PathLike, size: int | None = MAP_SIZE) -> np.ndarray
     """Read a single-channel (or first channel of an RGB) EXR displacement map in model units."""
 
     path = _require_file(Path(path), "displacement map")
+    check_shape(image_shape(path), str(path), size)
     try:
         with OpenEXR.File(str(path)) as f:
             channels = f.channels()
@@ -259,13 +300,15 @@ def identity_png(detail: np.ndarray, line_weight: np.ndarray) -> bytes:
     return png.encode(rgb, level=1, up=True)
 
 
-def read_identity_png(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """(map, line weight) from an identity image written by `identity_png`."""
+def read_identity_png(path: str | os.PathLike, size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(map, line weight) from an identity image written by `identity_png`, `size` square (None: any of
+    MAP_SIZES), checked from its header before it is decoded."""
     path = _require_file(Path(path), "identity image")
+    check_shape(image_shape(path), str(path), size)
     raw = png.decode(path.read_bytes(), str(path))
     if raw.dtype != np.uint16 or raw.ndim != 3:
         raise DetailMapError(f"{path}: not an identity image (a 16-bit RGB PNG)")
-    return check_map(from_png16(raw[..., 0]), str(path), size=None), from_png16(raw[..., 1]) * LINE_WEIGHT_SCALE
+    return check_map(from_png16(raw[..., 0]), str(path), size), from_png16(raw[..., 1]) * LINE_WEIGHT_SCALE
 
 
 def read_line_map(path: str | os.PathLike) -> np.ndarray:

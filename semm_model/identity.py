@@ -88,7 +88,7 @@ class IdentityMaps:
         path = Path(path)
         if not path.is_file():
             raise InputError(f"identity map not found: {path}; choose a 16-bit PNG or EXR file")
-        fine = read_map(path, size=None)
+        fine = check_map(read_map(path, size=None), str(path), size=None, limit=1.0)  # what its 16-bit image holds
         displacement = downsample(fine)
         return cls(displacement, extract_lines(displacement), detail=None if fine.shape[0] == MAP_SIZE else fine)
 

@@ -9,8 +9,10 @@ import shutil
 import numpy as np
 import pytest
 
+from bounded import exr_of_zeros, run_capped
 from semm_model.bake_files import (LOCK, MANIFEST, BakeFolder, BakeFolderError, BakeManifest, check_frame_range,
-                                   check_writable, frame_bytes, remove_stale_temporaries, write_frame)
+                                   check_writable, frame_bytes, remove_stale_temporaries, write_fields, write_frame)
+from semm_model.detail_maps import write_exr_channels
 from semm_model.errors import InputError
 
 
@@ -53,7 +55,10 @@ def test_a_second_bake_into_a_held_folder_is_refused_until_the_first_ends(tmp_pa
         with pytest.raises(BakeFolderError, match="another bake is writing into"):
             with BakeFolder(tmp_path):
                 pass
-        assert (tmp_path / LOCK).read_text().strip() == str(os.getpid())
+        assert (tmp_path / LOCK).read_text().split() == [str(os.getpid()), "bake"]
+        with pytest.raises(BakeFolderError, match="another bake is writing into .*engine export into another"):
+            with BakeFolder(tmp_path, "engine export"):
+                pass
     with BakeFolder(tmp_path):  # released: the next bake goes ahead
         pass
 
@@ -86,3 +91,22 @@ def test_the_manifest_is_saved_in_batches_and_at_the_end(tmp_path):
     again = BakeManifest(tmp_path)
     assert again.is_current(2, "digest2", "PNG16", normals=False)
     assert not again.is_current(3, "digest3", "PNG16", normals=False)  # recorded, but no file: redone
+
+
+def test_a_resumed_bake_redoes_frames_of_another_size_from_their_headers(tmp_path):
+    manifest = BakeManifest(tmp_path)
+    write_frame(tmp_path, 1, np.zeros((1024, 1024), np.float32), "OPEN_EXR")
+    write_frame(tmp_path, 2, np.zeros((256, 256), np.float32), "OPEN_EXR")  # left by a 256 bake
+    write_fields(tmp_path, 3, np.zeros((3, 256, 256), np.float32))
+    write_exr_channels(tmp_path / "semm_fields_0004.exr", {"RGB": np.zeros((512, 512, 3))}, half=True)
+    for frame in (1, 2, 3, 4, 5):
+        manifest.record(frame, "d")
+    assert manifest.is_current(1, "d", "OPEN_EXR", normals=False, size=1024)
+    assert not manifest.is_current(2, "d", "OPEN_EXR", normals=False, size=1024)
+    assert manifest.is_current(3, "d", "OPEN_EXR", normals=False, layered=True, size=1024)  # fields are 256
+    assert not manifest.is_current(4, "d", "OPEN_EXR", normals=False, layered=True, size=1024)
+    exr_of_zeros(tmp_path / "semm_fields_0005.exr", 16384, 16384, "BGR")  # 2 MB on disk, 3 GiB decoded
+    code = (f"from semm_model.bake_files import BakeManifest\nm = BakeManifest({str(tmp_path)!r})\n"
+            "print(m.is_current(5, 'd', 'OPEN_EXR', normals=False, layered=True))")
+    result = run_capped(code, 1 << 30)
+    assert result.returncode == 0 and result.stdout.strip() == "False", result.stderr[-400:]

@@ -4,6 +4,7 @@ change, crisp valleys at N, pores that survive an expression (issue 21, library 
 import numpy as np
 import pytest
 
+from bounded import exr_of_zeros, run_capped
 from semm_model import DetailModel
 from semm_model.change_model import compose
 from semm_model.detail_maps import (downsample, read_exr, read_identity_png, read_png16, upsample, upsample_smooth,
@@ -168,3 +169,20 @@ def test_a_generated_face_at_n_keeps_its_256_version():
     assert (big.detail[upsample(small.displacement != 0, 1024) == 0] == 0).all()  # nothing outside the face
     fine = big.detail - upsample_smooth(small.displacement, 1024)
     assert fine.std() > 0.002  # micro detail a 256 map cannot hold
+
+
+def test_identity_files_are_sized_from_their_headers_and_never_clipped_silently(tmp_path):
+    exr_of_zeros(tmp_path / "huge.exr", 16384, 16384)  # 1 MB on disk, 1 GiB as float32
+    result = run_capped("from semm_model.identity import IdentityMaps\n"
+                        f"try:\n    IdentityMaps.from_file({str(tmp_path / 'huge.exr')!r})\n"
+                        "except Exception as exc:\n    print(type(exc).__name__, exc)", 1 << 30)
+    said = result.stdout + result.stderr
+    assert said.startswith("DetailMapError") and "16384 x 16384 pixels would take 1024 MiB" in said, said[-600:]
+    exr_of_zeros(tmp_path / "wide.exr", 300, 256)
+    with pytest.raises(DetailMapError, match="square map of 256"):
+        IdentityMaps.from_file(tmp_path / "wide.exr")
+    d = np.zeros((512, 512), np.float32)
+    d[7, 9] = 1e30
+    write_exr(tmp_path / "loud.exr", d)
+    with pytest.raises(DetailMapError, match="1 pixels lie outside -1..1"):
+        IdentityMaps.from_file(tmp_path / "loud.exr")

@@ -2,13 +2,18 @@
 inputs, all components reproduce it, fewer cost error in order, and the files alone give the model's frame."""
 
 import json
+import re
+import time
 
 import numpy as np
 import pytest
 
+from bounded import exr_of_zeros, run_capped
 from semm_model import DetailModel, InputError, vocabulary
+from semm_model.bake_files import BakeFolder, BakeFolderError
 from semm_model.change_model import compose
 from semm_model.engine_export import ENGINE_FILE, EngineExportError, evaluate, write
+from semm_model.errors import SEMMError
 from semm_model.face_basis import N_INPUTS, FaceBasis, random_inputs
 from semm_model.identity import IdentityMaps
 
@@ -140,3 +145,97 @@ def test_networks_without_a_change_model_get_a_least_squares_basis(model, code, 
     assert json.loads((tmp_path / ENGINE_FILE).read_text())["packing"][-1]["component"] == "mean"
     want = compose(fitted.fields({"jawOpen": 0.8}, 50.0), face.displacement, face.line_weight)
     assert np.abs(evaluate(tmp_path, {"jawOpen": 0.8}, 50.0) - want).max() < 1e-3
+
+
+TAMPERED = {  # what a hand-edited or hostile semm_engine.json holds -> the field the sentence names
+    "no age_reference": (lambda d: d.pop("age_reference"), "age_reference"),
+    "age_reference a string": (lambda d: d.update(age_reference="35"), "age_reference"),
+    "age_reference 1e308": (lambda d: d.update(age_reference=1e308), "age_reference"),
+    "age_reference NaN": (lambda d: d.update(age_reference=float("nan")), "not a readable"),
+    "shape_key a list": (lambda d: d["channels"][3].update(shape_key=["blink_L"]), "channel 3's shape_key"),
+    "index abc": (lambda d: d["channels"][0].update(index="abc"), "channel 0's index"),
+    "index 999": (lambda d: d["channels"][0].update(index=999), "channel 0's index"),
+    "channels a dict": (lambda d: d.update(channels={"0": d["channels"][0]}), '"channels"'),
+    "component 0.0": (lambda d: d["packing"][0].update(component=0.0), "packing entry 0's component"),
+    "texture 0.5": (lambda d: d["packing"][1].update(texture=0.5), "packing entry 1's texture"),
+    "channel RG": (lambda d: d["packing"][0].update(channel="RG"), "packing entry 0's channel"),
+    "one component twice": (lambda d: d["packing"][1].update(field="S"), '"packing"'),
+    "a file outside": (lambda d: d["textures"].__setitem__(0, "../semm_basis_0.exr"), '"textures"'),
+    "mixing 1e300": (lambda d: d["mixing"][0].__setitem__(5, 1e300), '"mixing"'),
+    "mixing ragged": (lambda d: d["mixing"][1].pop(), '"mixing"'),
+    "components 2.0": (lambda d: d.update(components=2.0), '"components"'),
+    "version true": (lambda d: d.update(format_version=True), "format version True"),
+    "identity size 300": (lambda d: d["identity"].update(size=300), "identity size"),
+    "mm_per_unit 0": (lambda d: d.update(mm_per_unit=0), "mm_per_unit"),
+    "a list, not an object": (lambda d: [d], "not a readable"),
+}
+
+
+def test_a_tampered_engine_file_is_one_sentence_naming_what_is_wrong(basis, code, tmp_path):
+    write(tmp_path, basis.truncated(2), code.detail, code.detail_line_weight, {0: "blink_L"})
+    path = tmp_path / ENGINE_FILE
+    good = path.read_text()
+    for what, (change, says) in TAMPERED.items():
+        doc = json.loads(good)
+        doc = change(doc) if what.startswith("a list") else (change(doc), doc)[1]
+        path.write_text(json.dumps(doc))
+        with pytest.raises(EngineExportError, match=re.escape(says)) as err:
+            evaluate(tmp_path, {"blink_L": 1.0}, 40.0)
+        assert "\n" not in str(err.value) and str(err.value).endswith("again"), what
+    path.write_text("[" * 100_000 + "]" * 100_000)  # 200 kB nested 100,000 deep
+    with pytest.raises(EngineExportError, match="not a readable"):
+        evaluate(tmp_path, {}, 40.0)
+    path.write_text(good)
+    assert evaluate(tmp_path, {"blink_L": 1.0}, 40.0).shape == (512, 512)
+
+
+def test_an_engine_file_listing_one_texture_2500_times_is_refused_before_reading_it(basis, code, tmp_path):
+    write(tmp_path, basis.truncated(2), code.detail, code.detail_line_weight, {0: "blink_L"})
+    path = tmp_path / ENGINE_FILE
+    doc = json.loads(path.read_text())
+    path.write_text(json.dumps({**doc, "textures": ["semm_basis_0.exr"] * 2500}))
+    t0 = time.perf_counter()
+    with pytest.raises(EngineExportError, match="distinct files|1 to 3 plain file names"):
+        evaluate(tmp_path, {}, 40.0)
+    path.write_text(json.dumps({**doc, "textures": ["semm_basis_0.exr", "semm_basis_0.exr"]}))
+    with pytest.raises(EngineExportError, match="distinct files"):
+        evaluate(tmp_path, {}, 40.0)
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_an_oversized_basis_texture_is_refused_from_its_header(basis, code, tmp_path):
+    write(tmp_path, basis.truncated(2), code.detail, code.detail_line_weight, {0: "blink_L"})
+    exr_of_zeros(tmp_path / "semm_basis_1.exr", 16384, 16384, "RGBA")  # 2.2 MB on disk, 4 GiB as float32
+    result = run_capped("from semm_model.engine_export import evaluate\n"
+                        f"try:\n    evaluate({str(tmp_path)!r}, {{}}, 40.0)\n"
+                        "except Exception as exc:\n    print(type(exc).__name__, exc)", 1 << 30)
+    said = result.stdout + result.stderr
+    assert said.startswith("EngineExportError") and "semm_basis_1.exr is not a 256 x 256" in said, said[-600:]
+    assert "MemoryError" not in said  # (decoded whole, it was 4 GiB: OpenEXR's warning said so)
+
+
+def test_an_export_says_why_instead_of_writing_a_wrong_folder(basis, code, tmp_path, monkeypatch):
+    small = basis.truncated(2)
+    with pytest.raises(InputError, match="Depth"):
+        write(tmp_path / "flat", small, code.detail, code.detail_line_weight, {}, mm_per_unit=0.0)
+    weight = code.detail_line_weight.copy()
+    weight[5, 5] = 1e30
+    with pytest.raises(SEMMError, match="line weight: 1 pixels lie outside -2..2"):
+        write(tmp_path / "w", small, code.detail, weight, {})
+    detail = code.detail.copy()
+    detail[0, 0] = -3.0
+    with pytest.raises(SEMMError, match="map: 1 pixels lie outside -1..1"):
+        write(tmp_path / "d", small, detail, code.detail_line_weight, {})
+    assert not any(p.name.startswith("semm_") for p in tmp_path.rglob("*"))
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(EngineExportError, match="output folder is empty"):
+        write("", small, code.detail, code.detail_line_weight, {})
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(EngineExportError, match="is a link"):
+        write("link", small, code.detail, code.detail_line_weight, {})
+    assert not list((tmp_path / "elsewhere").iterdir())
+    with BakeFolder(tmp_path / "held", "engine export"):  # another export (or a bake) holds the folder
+        with pytest.raises(BakeFolderError, match="another engine export is writing"):
+            write(tmp_path / "held", small, code.detail, code.detail_line_weight, {})
+    assert write(tmp_path / "held", small, code.detail, code.detail_line_weight, {}).is_file()
