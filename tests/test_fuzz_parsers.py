@@ -1,6 +1,9 @@
 """Property-based tests of the parsers users feed files to: capture streams, landmark files, stored codes,
-PNG and EXR maps, model configs. Whatever the bytes, each either parses or raises its one `SEMMError`
+PNG and EXR maps, model configs, engine exports' semm_engine.json. Whatever the bytes, each either parses or raises its one `SEMMError`
 (a sentence), never another exception, and what it returns is finite."""
+
+import copy
+import json
 
 import numpy as np
 import pytest
@@ -130,3 +133,64 @@ def test_model_configs_build_or_say_why(fields):
     except SEMMError:
         return
     assert config.parameters() <= 400_000_000
+
+
+JSON = st.recursive(st.none() | st.booleans() | st.integers(-2**70, 2**70) | st.integers(-2, 60)
+                    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=6)
+                    | st.sampled_from(["mean", "R", "RG", "S", "semm_basis_0.exr", "semm_identity.png", "../x", ""]),
+                    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
+                    max_leaves=10)
+
+
+@pytest.fixture(scope="module")
+def engine_folder(tmp_path_factory):
+    """A real two-component engine export at 256 (its textures read in a few ms), and its JSON."""
+    from semm_model.engine_export import ENGINE_FILE, write
+    from semm_model.face_basis import N_INPUTS, FaceBasis
+    rng = np.random.default_rng(3)
+    basis = FaceBasis(rng.normal(0, 0.01, (3, 256, 256)), rng.normal(0, 0.01, (2, 3, 256, 256)),
+                      rng.normal(0, 0.1, (2, N_INPUTS)), 40.0)
+    folder = tmp_path_factory.mktemp("engine")
+    write(folder, basis, rng.normal(0, 0.05, (256, 256)), np.ones((256, 256)), {0: "blink_L", 19: "jawOpen"})
+    return folder, json.loads((folder / ENGINE_FILE).read_text())
+
+
+def _tampered(doc, steps: list[int], value, delete: bool):
+    """`doc` with the value `steps` lead to (each step a key or index, modulo) replaced by `value`, or deleted."""
+    doc = copy.deepcopy(doc)
+    parent, key = None, None
+    node = doc
+    for step in steps:
+        if isinstance(node, dict) and node:
+            parent, key = node, sorted(node)[step % len(node)]
+        elif isinstance(node, list) and node:
+            parent, key = node, step % len(node)
+        else:
+            break
+        node = parent[key]
+    if parent is None:
+        return value
+    if delete:
+        del parent[key]
+    else:
+        parent[key] = value
+    return doc
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.integers(0, 60), max_size=5), JSON, st.booleans(), st.sampled_from(["json", "text", "deep"]))
+def test_engine_files_read_or_say_why(engine_folder, steps, value, delete, how):
+    from semm_model.engine_export import ENGINE_FILE, evaluate, read
+    folder, doc = engine_folder
+    path = folder / ENGINE_FILE
+    if how == "deep":  # nesting far past the parser's recursion limit, inside a valid file
+        path.write_text(json.dumps(_tampered(doc, steps, "HOLE", False)).replace('"HOLE"', "[" * 5000 + "]" * 5000))
+    else:
+        path.write_text(json.dumps(_tampered(doc, steps, value, delete)) if how == "json" else str(value))
+    try:
+        got = read(folder)
+        keys = [c["shape_key"] for c in got["channels"] if c["shape_key"]]
+        frame = evaluate(folder, {keys[0]: 0.7} if keys else {}, 55.0)
+    except SEMMError:
+        return
+    assert frame.shape == (256, 256) and np.isfinite(frame).all()
