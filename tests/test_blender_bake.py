@@ -6,12 +6,13 @@ import os
 import numpy as np
 import pytest
 
+from bounded import exr_of_zeros
 from conftest import make_face, small_model
 
 bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
 from semm_model.bake_files import frame_path  # noqa: E402
-from semm_model.detail_maps import downsample, read_exr, read_png16  # noqa: E402
+from semm_model.detail_maps import downsample, read_exr, read_png16, write_exr  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender")
@@ -358,6 +359,17 @@ def test_a_truncated_or_empty_frame_is_redone(animated_face, tmp_path):
     frame_path(tmp_path, 2, "OPEN_EXR").write_bytes(b"")
     data = frame_path(tmp_path, 3, "OPEN_EXR").read_bytes()
     frame_path(tmp_path, 3, "OPEN_EXR").write_bytes(data[: len(data) // 2])
+    result = rig_bake(ob, tmp_path, 1, 4)
+    assert (result["written"], result["skipped"]) == (2, 2)
+    for frame in (2, 3):
+        assert np.array_equal(read_exr(frame_path(tmp_path, frame, "OPEN_EXR"), size=None), expected(ob, frame))
+
+
+def test_a_frame_of_another_size_is_redone_checked_from_its_header(animated_face, tmp_path):
+    ob = animated_face
+    rig_bake(ob, tmp_path, 1, 4)  # at the face's 1024
+    write_exr(frame_path(tmp_path, 2, "OPEN_EXR"), np.zeros((256, 256), np.float32))  # a 256 bake's frame
+    exr_of_zeros(frame_path(tmp_path, 3, "OPEN_EXR"), 16384, 16384)  # 1 MB on disk, 1 GiB decoded
     result = rig_bake(ob, tmp_path, 1, 4)
     assert (result["written"], result["skipped"]) == (2, 2)
     for frame in (2, 3):
