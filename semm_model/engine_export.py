@@ -196,10 +196,11 @@ def read(directory: str | os.PathLike) -> dict:
          get(identity, "size"), f"one of {', '.join(map(str, MAP_SIZES))}")
     textures = get(doc, "textures")
     most = -(-3 * (k + 1) // 4)  # 3 fields a component and the mean's, 4 a texture
-    need(isinstance(textures, list) and 1 <= len(textures) <= most and all(map(_plain, textures)), '"textures"',
-         textures, f"a list of 1 to {most} plain file names")
+    need(isinstance(textures, list) and all(map(_plain, textures)), '"textures"', textures,
+         "a list of plain file names")
     need(len(set(textures)) == len(textures) and identity["file"] not in textures, '"textures"', textures,
          "a list of distinct files (each listed once, none the identity)")
+    need(1 <= len(textures) <= most, '"textures"', textures, f"a list of 1 to {most} files")
     need(get(doc, "texture_size") == SIZE and _integer(doc["texture_size"]), '"texture_size"',
          get(doc, "texture_size"), str(SIZE))
     packing = get(doc, "packing")
@@ -253,7 +254,10 @@ def _plain(name) -> bool:
 
 def _short(value) -> str:
     """A JSON value in a message, cut to 40 characters."""
-    text = repr(value)
+    try:
+        text = repr(value)
+    except RecursionError:  # nested nearly as deep as the parser goes
+        return "a value nested hundreds deep"
     return text if len(text) <= 40 else text[:37] + "..."
 
 

@@ -195,10 +195,10 @@ def test_an_engine_file_listing_one_texture_2500_times_is_refused_before_reading
     doc = json.loads(path.read_text())
     path.write_text(json.dumps({**doc, "textures": ["semm_basis_0.exr"] * 2500}))
     t0 = time.perf_counter()
-    with pytest.raises(EngineExportError, match="distinct files|1 to 3 plain file names"):
-        evaluate(tmp_path, {}, 40.0)
-    path.write_text(json.dumps({**doc, "textures": ["semm_basis_0.exr", "semm_basis_0.exr"]}))
     with pytest.raises(EngineExportError, match="distinct files"):
+        evaluate(tmp_path, {}, 40.0)
+    path.write_text(json.dumps({**doc, "textures": [f"semm_basis_{i}.exr" for i in range(4)]}))
+    with pytest.raises(EngineExportError, match="1 to 3 files"):
         evaluate(tmp_path, {}, 40.0)
     assert time.perf_counter() - t0 < 1.0
 
