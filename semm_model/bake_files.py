@@ -146,7 +146,7 @@ class BakeFolder:
     is refused."""
 
     def __init__(self, directory: str | os.PathLike, what: str = "bake"):
-        self.path = check_writable(directory)
+        self.path = check_writable(directory, what)
         self.what = what
         self._fd = None
 
@@ -157,9 +157,9 @@ class BakeFolder:
                 fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
             except OSError as exc:
                 if os.path.islink(lock):
-                    raise BakeFolderError(f"{lock} is a link, not this tool's lock file; remove it and bake "
-                                          "again") from None
-                raise OSError(f"cannot write to the bake folder {self.path}: {exc.strerror or exc}") from None
+                    raise BakeFolderError(f"{lock} is a link, not this tool's lock file; remove it and "
+                                          f"{self.what} again") from None
+                raise OSError(f"cannot write to the {self.what} folder {self.path}: {exc.strerror or exc}") from None
             if not _try_lock(fd):
                 try:  # what the holder wrote there (Windows' byte lock refuses the read: a bake, then)
                     holder = "engine export" if b"engine export" in os.read(fd, 64) else "bake"
@@ -278,9 +278,9 @@ def _write_rgb(path: Path, rgb: np.ndarray, file_format: str) -> None:
     write_exr_channels(path, {"RGB": rgb}, half=True)
 
 
-def check_writable(directory: str | os.PathLike) -> Path:
-    """Create the bake folder if needed and prove it writable (with a new file of a fresh random name, so no
-    user's file or link is touched); raise OSError saying which folder failed."""
+def check_writable(directory: str | os.PathLike, what: str = "bake") -> Path:
+    """Create the bake (or `what`) folder if needed and prove it writable (with a new file of a fresh random
+    name, so no user's file or link is touched); raise OSError saying which folder failed."""
     directory = Path(directory)
     try:
         directory.mkdir(parents=True, exist_ok=True)
@@ -288,7 +288,7 @@ def check_writable(directory: str | os.PathLike) -> Path:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise OSError(f"cannot write to the bake folder {directory}: {exc.strerror or exc}") from None
+        raise OSError(f"cannot write to the {what} folder {directory}: {exc.strerror or exc}") from None
     return directory
 
 

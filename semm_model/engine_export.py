@@ -180,6 +180,9 @@ def read(directory: str | os.PathLike) -> dict:
     mm = get(doc, "mm_per_unit")
     need(_number(mm) and 0 < mm <= MAX_MM_PER_UNIT, '"mm_per_unit"', mm, f"a depth above 0 and at most "
          f"{MAX_MM_PER_UNIT:g} mm per unit")
+    features = get(doc, "features")
+    need(_number(features) and 0 <= features <= 1, '"features"', features, "a strength 0..1")
+    need(isinstance(get(doc, "continuation"), dict), '"continuation"', get(doc, "continuation"), "an object")
     channels = get(doc, "channels")
     need(isinstance(channels, list) and len(channels) == vocabulary.N_CHANNELS, '"channels"', channels,
          f"a list of the {vocabulary.N_CHANNELS} channels")

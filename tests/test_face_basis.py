@@ -167,6 +167,8 @@ TAMPERED = {  # what a hand-edited or hostile semm_engine.json holds -> the fiel
     "version true": (lambda d: d.update(format_version=True), "format version True"),
     "identity size 300": (lambda d: d["identity"].update(size=300), "identity size"),
     "mm_per_unit 0": (lambda d: d.update(mm_per_unit=0), "mm_per_unit"),
+    "features 5": (lambda d: d.update(features=5), '"features"'),
+    "continuation a list": (lambda d: d.update(continuation=[]), '"continuation"'),
     "a list, not an object": (lambda d: [d], "not a readable"),
 }
 
@@ -239,3 +241,6 @@ def test_an_export_says_why_instead_of_writing_a_wrong_folder(basis, code, tmp_p
         with pytest.raises(BakeFolderError, match="another engine export is writing"):
             write(tmp_path / "held", small, code.detail, code.detail_line_weight, {})
     assert write(tmp_path / "held", small, code.detail, code.detail_line_weight, {}).is_file()
+    (tmp_path / "a_file").write_text("not a folder")
+    with pytest.raises(OSError, match="cannot write to the engine export folder"):
+        write(tmp_path / "a_file", small, code.detail, code.detail_line_weight, {})
