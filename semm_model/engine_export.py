@@ -27,7 +27,7 @@ from .bake_files import BakeFolder, remove_stale_temporaries
 from .change_model import SIZE, compose
 from .detail_maps import (LINE_WEIGHT_SCALE, MAP_SIZES, MM_PER_MODEL_UNIT, atomic_write, check_map,
                           identity_png, image_shape, read_identity_png, write_exr_channels)
-from .errors import InputError
+from .errors import DetailMapError, InputError
 from .face_basis import FIELDS, N_INPUTS, RGBA, FaceBasis
 from .numbers import checked
 
@@ -133,7 +133,12 @@ def evaluate(directory: str | os.PathLike, weights: Mapping[str, float], age: fl
     for p in doc["packing"]:
         plane = textures[p["texture"]][..., RGBA.index(p["channel"])]
         fields[FIELDS.index(p["field"])] += plane if p["component"] == "mean" else np.float32(a[p["component"]]) * plane
-    detail, weight = read_identity_png(directory / doc["identity"]["file"], doc["identity"]["size"])
+    path, size = directory / doc["identity"]["file"], doc["identity"]["size"]
+    try:
+        detail, weight = read_identity_png(path, size)
+    except DetailMapError as exc:
+        raise EngineExportError(f"{path} is not the {size} x {size} identity image {ENGINE_FILE} lists ({exc}): "
+                                "write the export again") from None
     return compose(fields, detail, weight)
 
 

@@ -187,6 +187,9 @@ def test_a_tampered_engine_file_is_one_sentence_naming_what_is_wrong(basis, code
     path.write_text("[" * 100_000 + "]" * 100_000)  # 200 kB nested 100,000 deep
     with pytest.raises(EngineExportError, match="not a readable"):
         evaluate(tmp_path, {}, 40.0)
+    path.write_text(good.replace('"size": 512', '"size": 1024'))
+    with pytest.raises(EngineExportError, match="not the 1024 x 1024 identity image"):
+        evaluate(tmp_path, {}, 40.0)
     path.write_text(good)
     assert evaluate(tmp_path, {"blink_L": 1.0}, 40.0).shape == (512, 512)
 
