@@ -28,12 +28,17 @@ from .errors import SEMMError
 from .numbers import argument, checked
 from .high_pass import GAUSSIAN_SIGMA, high_pass
 from .image_ops import gaussian_kernel
+from .landmarks import LANDMARKS_UV
+from .continuation import _smoothstep
 from .optional import fft, ndimage, sparse, spatial, trimesh
 
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
 SMOOTHING_CELL_MM = 1.0  # above 256 px the scan is smoothed clustered to cells this size, so pores stay detail
 MAX_SMOOTHING = 1000
 MM_PER_UNIT_LIMITS = (1e-6, 1e7)  # nanometre to 10-kilometre units: anything else is a typo
+FACET_SIGMA = 0.5  # the surface a mesh carries: its offsets low-passed by a Gaussian this many edges wide (sigma)
+PIXEL_SIGMA = 0.5  # px: a map's own sampling blurs about this much, so facets under 2 px need no more
+JAW_FADE_PX = 6.0  # px of the 256 frame (5 mm): the map fades out across the canonical jaw line, the neck cut off
 GRAZING = 0.25  # surfaces seen more edge-on than this cosine (ears, the sides of the neck) smear into streaks
 SNAP_TOLERANCE = 0.05  # a landmark point farther from the scan than this share of its size is in other units
 RASTER_PAIRS = 1 << 21  # (triangle, pixel) candidates rasterised at a time: about 350 MB of temporaries
@@ -161,8 +166,8 @@ def clustered_offsets(v: np.ndarray, faces: np.ndarray, iterations: int, cell: f
 
 def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.ndarray,
               size: int = MAP_SIZE) -> tuple[np.ndarray, np.ndarray]:
-    """Interpolate per-vertex `values` over `tris` laid out by `uv` into a (size, size) map, the largest
-    `depth` (nearest the viewer) winning where triangles overlap; returns (map, covered mask). Triangles go
+    """Interpolate per-vertex `values` (n,) or (n, k) over `tris` laid out by `uv` into a (size, size[, k]) map,
+    the largest `depth` (nearest the viewer) winning where triangles overlap; returns (map, covered mask). Triangles go
     in batches of about RASTER_PAIRS (triangle, pixel) candidates, so a 4K map needs about 0.6 GB."""
     xy = np.stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5], axis=1)
     p = xy[tris]  # (T, 3, 2)
@@ -172,7 +177,7 @@ def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.nd
     tris, p, lo, hi = tris[keep], p[keep], lo[keep], hi[keep]
     span = hi - lo + 1
     count = span[:, 0] * span[:, 1]
-    out, nearest = np.zeros(size * size, np.float64), np.full(size * size, -np.inf)
+    out, nearest = np.zeros((size * size,) + np.shape(values)[1:], np.float32), np.full(size * size, -np.inf)
     batch = np.searchsorted(np.cumsum(count), np.arange(1, count.sum() // RASTER_PAIRS + 1) * RASTER_PAIRS)
     for sel in np.split(np.arange(len(tris)), np.unique(batch)):  # in triangle order: ties go to the first
         pixel, value, z = _fragments(tris[sel], p[sel], lo[sel], span[sel], values, depth, size)
@@ -183,7 +188,7 @@ def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.nd
         pixel, value, z = pixel[first], value[first], z[first]
         win = z > nearest[pixel]
         out[pixel[win]], nearest[pixel[win]] = value[win], z[win]
-    return out.reshape(size, size), np.isfinite(nearest).reshape(size, size)
+    return out.reshape((size, size) + np.shape(values)[1:]), np.isfinite(nearest).reshape(size, size)
 
 
 def _fragments(tris, p, lo, span, values, depth, size):
@@ -202,7 +207,61 @@ def _fragments(tris, p, lo, span, values, depth, size):
     inside = ok & (w >= -1e-9).all(1)
     t, px, py, w = t[inside], px[inside], py[inside], w[inside]
     corner = tris[t]
-    return py * size + px, (w * values[corner]).sum(1), (w * depth[corner]).sum(1)
+    return py * size + px, np.einsum("ij,ij...->i...", w, values[corner]), (w * depth[corner]).sum(1)
+
+
+def vertex_spacing(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Per-vertex mean length of the edges meeting there (0 where none do): the finest detail the mesh can carry."""
+    e = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), 1), axis=0)
+    length = np.repeat(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1), 2)
+    return np.bincount(e.ravel(), length, len(v)) / np.maximum(np.bincount(e.ravel(), minlength=len(v)), 1)
+
+
+def smooth_limit(value: np.ndarray, sigma: np.ndarray, covered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The map the mesh's surface carries rather than its flat facets: `value` low-passed inside `covered` by a
+    Gaussian of each pixel's own `sigma` (px; the hat-weighted mix of normalised blurs at 1, 2, 4, ... px),
+    which also closes gaps narrower than about the blur (edge-on slivers at nostrils and jaw left thin holes);
+    returns (value, covered), unchanged where sigma <= 0.5 px."""
+    level = np.clip(np.log2(np.maximum(sigma, 1e-6)) + 1, 0, None)  # k: a blur of 2^(k-1) px; 0: none
+    top = int(np.ceil(level[covered].max())) if covered.any() else 0
+    if top == 0:
+        return value, covered
+    m = covered.astype(np.float32)
+    widest = 2.0 ** (top - 1)  # pixels off the scan take the spacing of the scan around them
+    level = np.clip(np.where(covered, level, fft_gaussian(level * m, widest) / np.maximum(fft_gaussian(m, widest),
+                                                                                          1e-6)), 0, top)
+    total, weight = np.zeros_like(m), np.zeros_like(m)
+    for k in range(top + 1):
+        share = np.clip(1 - np.abs(level - k), 0, 1)
+        total += share * (fft_gaussian(value * m, 2.0 ** (k - 1)) if k else value * m)
+        weight += share * (fft_gaussian(m, 2.0 ** (k - 1)) if k else m)
+    covered = weight > 0.5
+    return np.where(covered, total / np.maximum(weight, 1e-6), 0.0), covered
+
+
+def jaw_fade(size: int = MAP_SIZE) -> np.ndarray:
+    """(size, size) float32: 1 above the canonical jaw line (iBUG 2-13, level beyond its ends), a smoothstep to 0
+    over JAW_FADE_PX across it: a head-and-shoulders scan's neck joins its face below the jaw and under the
+    ears, so only the frame's jaw line, where the landmarks put the scan's, can cut it off, and softly."""
+    jaw = np.array([(u, 1 - v) for u, v in LANDMARKS_UV[2:14]]) * MAP_SIZE  # (x, y) px of the 256 frame
+    jaw = np.concatenate([[[-MAP_SIZE, jaw[0, 1]]], jaw, [[2 * MAP_SIZE, jaw[-1, 1]]]])
+    y, x = (np.mgrid[0:size, 0:size].astype(np.float32) + 0.5) * (MAP_SIZE / size)
+    distance = np.full((size, size), np.inf, np.float32)
+    for (ax, ay), (bx, by) in zip(jaw[:-1], jaw[1:]):
+        t = np.clip(((x - ax) * (bx - ax) + (y - ay) * (by - ay)) / ((bx - ax) ** 2 + (by - ay) ** 2), 0, 1)
+        distance = np.minimum(distance, np.hypot(x - ax - t * (bx - ax), y - ay - t * (by - ay)))
+    below = np.where(y > np.interp(x, jaw[:, 0], jaw[:, 1]), distance, -distance)
+    return _smoothstep(0.5 - below / JAW_FADE_PX).astype(np.float32)
+
+
+def resolution_note(v: np.ndarray, tris: np.ndarray, mm_per_unit: float, pixel: float, size: int) -> str:
+    """One sentence: the median edge of the face's triangles in mm against the map's `pixel` (mm), and so what
+    detail the map can hold."""
+    edge = np.median(np.linalg.norm(v[tris] - v[np.roll(tris, 1, axis=1)], axis=2)) * mm_per_unit
+    if edge > 2 * pixel:
+        return (f"the scan's edges are {edge:.2g} mm ({edge / pixel:.0f} px of this {size} map): detail finer "
+                "than that is left out, so the map shows the scan's surface rather than its flat facets")
+    return f"the scan's edges are {edge:.2g} mm, about the map's {pixel:.2g} mm pixels: all its detail is kept"
 
 
 def face_patch(covered: np.ndarray) -> np.ndarray:
@@ -217,9 +276,11 @@ def face_patch(covered: np.ndarray) -> np.ndarray:
 
 
 def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None,
-                         smoothing: int = SMOOTHING_ITERATIONS, size: int = MAP_SIZE) -> np.ndarray:
+                         smoothing: int = SMOOTHING_ITERATIONS, size: int = MAP_SIZE,
+                         notes: list | None = None) -> np.ndarray:
     """A scan (path or trimesh) and its landmarks -> float32 (size, size) displacement in model units; `size`
-    one of MAP_SIZES, every length in pixels of the 256 frame (region, erosion, high-pass) scaled with it."""
+    one of MAP_SIZES, every length in pixels of the 256 frame (region, erosion, high-pass) scaled with it.
+    `notes`, a list, gets the sentence saying how fine a detail the scan's edges carry (`resolution_note`)."""
     if mm_per_unit is not None:
         mm_per_unit = checked(mm_per_unit, "millimetres per scan unit", MM_PER_UNIT_LIMITS[0], MM_PER_UNIT_LIMITS[1])
     smoothing = checked(smoothing, "the smoothing iterations", 0, MAX_SMOOTHING, integer=True)
@@ -238,22 +299,32 @@ def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None
     offsets = detail_offsets(mesh, smoothing, cell) * mm_per_unit / MM_PER_MODEL_UNIT
     tris = mesh.faces[fit.region]
     normal = np.cross(fit.local[tris[:, 1]] - fit.local[tris[:, 0]], fit.local[tris[:, 2]] - fit.local[tris[:, 0]])
-    facing = normal[:, 2] > GRAZING * np.linalg.norm(normal, axis=1)
-    value, covered = rasterise(fit.uv, offsets, fit.local[:, 2], tris[facing], size)
-    covered = face_patch(covered & face_region(size))
+    tris = tris[normal[:, 2] > GRAZING * np.linalg.norm(normal, axis=1)]  # facing the viewer
+    spacing = vertex_spacing(fit.uv * size, tris)  # px: below it the mesh's flat facets are all it shows
+    if notes is not None:
+        a, b = ids["36"], ids["45"]  # the map's pixel in mm on this face: its eye corners' distance over theirs
+        pixel = (np.linalg.norm(mesh.vertices[b] - mesh.vertices[a]) * mm_per_unit
+                 / (np.linalg.norm(fit.uv[b] - fit.uv[a]) * size))
+        notes.append(resolution_note(mesh.vertices, tris, mm_per_unit, pixel, size))
+    raster, covered = rasterise(fit.uv, np.stack([offsets, spacing], 1), fit.local[:, 2], tris, size)
+    fade = jaw_fade(size)
+    covered = face_patch(covered & face_region(size) & (fade > 0))
+    sigma = np.sqrt(np.maximum((FACET_SIGMA * raster[..., 1]) ** 2 - PIXEL_SIGMA ** 2, 0))  # the pixel's own blur off
+    value, covered = smooth_limit(raster[..., 0], sigma, covered)
+    covered &= face_region(size) & (fade > 0)
     if covered.sum() < 0.2 * size ** 2:
         raise ScanError(f"the scan covers only {covered.mean():.0%} of the canonical frame; check the landmarks "
                         "(is the face found?) and that the scan includes the front of the face")
     scale = size // MAP_SIZE
     covered = ndimage.binary_erosion(covered, iterations=scale) & ndimage.binary_fill_holes(covered)
     if size == MAP_SIZE:
-        return high_pass(value.astype(np.float32), mask=covered)
+        return high_pass(value.astype(np.float32), mask=covered) * fade
     # Above 256 the bilateral is left out: on a 2048 scan of 0.2 mm pores (tests/test_scan.py), scaled with
     # the map (diameter 40, spatial sigma 16 px: 1.7 mm) it erased every pore and took 100 s; even at 256's
     # 5 and 2 px it kept 24 % of them. Pores are shallower than its value sigma (0.05 units, 0.15 mm), so it
     # cannot tell them from noise; without it all were found.
     return high_pass(value.astype(np.float32), GAUSSIAN_SIGMA * scale, bilateral_sigma_value=0, mask=covered,
-                     size=size, blur=fft_gaussian)
+                     size=size, blur=fft_gaussian) * fade
 
 
 def fft_gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
@@ -288,13 +359,15 @@ def main(argv=None) -> int:
                         "(default 256; a dense scan's pores need 2048 or more)")
     args = p.parse_args(argv)
     try:
+        notes = []
         d = scan_to_displacement(args.scan, read_landmark_file(args.landmarks), args.mm_per_unit, args.smoothing,
-                                 args.size)
+                                 args.size, notes)
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         write_map(args.out, d)
     except (SEMMError, OSError) as exc:
         print(f"scan: {exc}", file=sys.stderr)
         return 1
+    print(*(f"scan: {note}" for note in notes), sep="\n")
     print(f"{args.size} x {args.size} displacement map written to {args.out} (std {d[d != 0].std():.4f} model units)")
     return 0
 
