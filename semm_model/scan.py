@@ -259,7 +259,7 @@ def resolution_note(v: np.ndarray, tris: np.ndarray, mm_per_unit: float, pixel: 
     detail the map can hold."""
     edge = np.median(np.linalg.norm(v[tris] - v[np.roll(tris, 1, axis=1)], axis=2)) * mm_per_unit
     if edge > 2 * pixel:
-        return (f"the scan's edges are {edge:.2g} mm ({edge / pixel:.0f} px of this {size} map): detail finer "
+        return (f"the scan's edges are {edge:.1f} mm ({edge / pixel:.0f} px of this {size} map): detail finer "
                 "than that is left out, so the map shows the scan's surface rather than its flat facets")
     return f"the scan's edges are {edge:.2g} mm, about the map's {pixel:.2g} mm pixels: all its detail is kept"
 

@@ -356,6 +356,74 @@ def test_a_scan_at_any_size_agrees_with_the_256_one_and_other_sizes_are_refused(
     command = [sys.executable, "-m", "semm_model.scan", str(scan), "--landmarks", str(points), "--out", str(out)]
     r = subprocess.run(command + ["--size", "512"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "512 x 512 displacement map written" in r.stdout, r.stderr
+    assert "scan: the scan's edges are 2.8 mm (7 px of this 512 map): detail finer than that is left out" in r.stdout
     assert read_map(out, size=None).shape == (512, 512)
     r = subprocess.run(command + ["--size", "300"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "invalid choice: 300 (choose from 256, 512, 1024, 2048, 4096)" in r.stderr
+
+
+def test_a_coarse_scan_gives_its_smooth_surface_not_its_facets_and_says_its_edge_length():
+    """A 10k-vertex head (3.4 mm edges, as a coarse public scan's) whose every vertex is pushed in or out at
+    random: at 1024 its edges span 23 px, and linear interpolation drew each facet flat with a crease along
+    its edges (the issue's flat triangles and thin outlines). The map's curvature along the mesh's edges must
+    be about what it is inside its triangles, and the call says how fine a detail the scan carries."""
+    from scipy import ndimage
+    from semm_model.canonical_frame import fit_canonical_uv
+    from semm_model.scan import landmark_vertices
+    sphere = trimesh.creation.icosphere(subdivisions=5)
+    v = sphere.vertices * RADII
+    normal = v / RADII ** 2
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    mesh = trimesh.Trimesh(v + np.random.default_rng(1).normal(0, 0.0003, (len(v), 1)) * normal, sphere.faces,
+                           process=False)
+    marks = {k: on_front(*canonical_uv(k)) for k in list(REQUIRED_LANDMARKS) + ["21", "22", "27", "33", "51", "57"]}
+    size, notes = 1024, []
+    d = scan_to_displacement(mesh, marks, mm_per_unit=1000.0, size=size, notes=notes)
+    assert len(notes) == 1 and notes[0].startswith("the scan's edges are 4.0 mm") and "left out" in notes[0]
+    ids = landmark_vertices(mesh, marks)
+    xy = fit_canonical_uv(mesh.vertices, mesh.faces, ids, fix_folds=False).uv * [size, -size] + [-0.5, size - 0.5]
+    t = np.linspace(0, 1, 64)[:, None, None]
+    points = np.round(xy[mesh.edges_unique[:, 0]] * (1 - t) + xy[mesh.edges_unique[:, 1]] * t).reshape(-1, 2)
+    points = points[((points >= 0) & (points < size)).all(1)].astype(int)
+    lines = np.zeros((size, size), bool)
+    lines[points[:, 1], points[:, 0]] = True
+    far = ndimage.distance_transform_edt(~lines)
+    inside = ndimage.binary_erosion(d != 0, iterations=12)
+    curvature = np.abs(ndimage.laplace(d.astype(np.float64)))
+    ratio = curvature[inside & (far <= 1)].mean() / curvature[inside & (far >= 4)].mean()
+    assert ratio < 1.5, ratio  # 1.26; 330 when each facet was drawn flat (no curvature inside a flat triangle)
+    d256 = scan_to_displacement(mesh, marks, mm_per_unit=1000.0, notes=notes)
+    assert d256.shape == (256, 256) and "(7 px of this 256 map)" in notes[1]
+
+
+def test_a_neck_joined_to_the_face_stays_out_of_the_identity_map():
+    """A head-and-neck surface in one piece (its front as a height field: the head, and a neck cylinder
+    rising into it), as a head-and-shoulders scan is: the neck joins the face below the chin and under the
+    jaw, so no patch test can cut it off; the canonical jaw line, where the landmarks put the scan's, does."""
+    span, radii, neck = 214.0, np.array([92.0, 96.0, 95.0]), 60.0  # mm; the frame is 214 mm across the face,
+    # and the head's outline below its eyes runs just outside the canonical jaw line, as a face's does
+    x, y = np.meshgrid(np.arange(-120, 120.1, 1.5), np.arange(-140, 110.1, 1.5))
+    head = radii[2] * np.sqrt(np.clip(1 - (x / radii[0]) ** 2 - (y / radii[1]) ** 2, 0, None))
+    head = np.where((x / radii[0]) ** 2 + (y / radii[1]) ** 2 < 1, head, np.nan)
+    column = np.where((np.abs(x) < neck) & (y < 0), np.sqrt(np.clip(neck ** 2 - x ** 2, 0, None)) - 30, np.nan)
+
+    def surface(z):
+        """The grid's triangles (towards +Z) where all three corners are on the surface `z`."""
+        rows, cols = z.shape
+        i = np.arange(rows * cols).reshape(rows, cols)[:-1, :-1].ravel()
+        quads = np.stack([i, i + 1, i + cols + 1, i + cols], 1)
+        faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+        faces = faces[np.isfinite(z.ravel()[faces]).all(1)]
+        return trimesh.Trimesh(np.stack([x.ravel(), y.ravel(), np.nan_to_num(z).ravel()], 1), faces, process=False)
+
+    both = np.fmax(head, column)
+    full, alone = surface(both), surface(np.where(head >= np.nan_to_num(column), head, np.nan))
+
+    names = list(REQUIRED_LANDMARKS) + ["21", "22", "27", "33", "51", "57"]
+    marks = {k: int(np.argmin(np.linalg.norm(full.vertices[:, :2] - (canonical_uv(k) - 0.5) * span, axis=1)))
+             for k in names}  # vertex ids: the chin is on the neck, which the head alone lacks
+    with_neck = scan_to_displacement(full, marks, mm_per_unit=1.0) != 0
+    face = scan_to_displacement(alone, marks, mm_per_unit=1.0) != 0
+    extra = with_neck & ~face
+    assert extra.mean() < 0.005, extra.mean()  # 0.37 %: the fade across the jaw line; 4.7 % before it
+    assert (with_neck & face).sum() >= 0.95 * face.sum()  # the face itself is all there
