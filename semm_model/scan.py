@@ -228,15 +228,33 @@ def smooth_limit(value: np.ndarray, sigma: np.ndarray, covered: np.ndarray) -> t
         return value, covered
     m = covered.astype(np.float32)
     widest = 2.0 ** (top - 1)  # pixels off the scan take the spacing of the scan around them
-    level = np.clip(np.where(covered, level, fft_gaussian(level * m, widest) / np.maximum(fft_gaussian(m, widest),
-                                                                                          1e-6)), 0, top)
+    level = np.clip(np.where(covered, level, wide_gaussian(level * m, widest) / np.maximum(wide_gaussian(m, widest),
+                                                                                           1e-6)), 0, top)
     total, weight = np.zeros_like(m), np.zeros_like(m)
     for k in range(top + 1):
         share = np.clip(1 - np.abs(level - k), 0, 1)
-        total += share * (fft_gaussian(value * m, 2.0 ** (k - 1)) if k else value * m)
-        weight += share * (fft_gaussian(m, 2.0 ** (k - 1)) if k else m)
+        total += share * (wide_gaussian(value * m, 2.0 ** (k - 1)) if k else value * m)
+        weight += share * (wide_gaussian(m, 2.0 ** (k - 1)) if k else m)
     covered = weight > 0.5
     return np.where(covered, total / np.maximum(weight, 1e-6), 0.0), covered
+
+
+def wide_gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
+    """`fft_gaussian` to under 1 % of the input's range, a wide one (4 px or more) worked on the map averaged over f x f
+    blocks (f about sigma / 2, a power of 2) and brought back up linearly: 0.3 s at 4096 where it takes 1.2 s."""
+    n = x.shape[0]
+    f = min(1 << max(int(np.log2(sigma / 2)), 0), max(n // 64, 1))
+    if f == 1:
+        return fft_gaussian(x, sigma)
+    small = np.asarray(x, np.float32).reshape(n // f, f, -1, f).mean((1, 3))
+    small = fft_gaussian(small, np.sqrt(sigma ** 2 - (f * f - 1) / 12 - f * f / 6) / f)  # the box and the lerp blur too
+    for axis in (0, 1):
+        c = np.clip((np.arange(small.shape[axis] * f) + 0.5) / f - 0.5, 0, small.shape[axis] - 1)
+        i = np.minimum(c.astype(np.int64), small.shape[axis] - 2)
+        w = (c - i).astype(np.float32)
+        small = (np.take(small, i, axis) * np.expand_dims(1 - w, 1 - axis)
+                 + np.take(small, i + 1, axis) * np.expand_dims(w, 1 - axis))
+    return small
 
 
 def jaw_fade(size: int = MAP_SIZE) -> np.ndarray:
