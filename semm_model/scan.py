@@ -7,7 +7,9 @@ offset from it along the smoothed normal is the detail -> every vertex gets its 
 scan's landmarks (`canonical_frame.fit_canonical_uv`) -> the offsets are rasterised straight into the
 256 x 256 frame, or N x N with `--size` (up to 4096, where a dense scan's pores survive) (front-most surface
 wins; surfaces seen edge-on, such as the ears, are left out, and so is everything outside the face region
-real maps cover) -> the official high-pass (`high_pass`) inside it, its lengths scaled by N / 256.
+real maps cover, and the neck below the canonical jaw line) -> low-passed at each pixel by half the scan's
+edge length there, so a coarse scan gives the surface it carries rather than its flat facets (the command
+says the edge length) -> the official high-pass (`high_pass`) inside it, its lengths scaled by N / 256.
 Rasterising in the canonical frame directly needs no intermediate atlas (and so no xatlas) and resamples
 the scan once. Landmarks are `NAME X Y Z` points (snapped to the nearest vertex) or `NAME VERTEX_ID` lines.
 """
@@ -29,7 +31,6 @@ from .numbers import argument, checked
 from .high_pass import GAUSSIAN_SIGMA, high_pass
 from .image_ops import gaussian_kernel
 from .landmarks import LANDMARKS_UV
-from .continuation import _smoothstep
 from .optional import fft, ndimage, sparse, spatial, trimesh
 
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)
@@ -248,19 +249,26 @@ def wide_gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
         return fft_gaussian(x, sigma)
     small = np.asarray(x, np.float32).reshape(n // f, f, -1, f).mean((1, 3))
     small = fft_gaussian(small, np.sqrt(sigma ** 2 - (f * f - 1) / 12 - f * f / 6) / f)  # the box and the lerp blur too
+    return upsample_linear(small, f)
+
+
+def upsample_linear(x: np.ndarray, f: int) -> np.ndarray:
+    """(n, n) -> (f n, f n) float32, linear between pixel centres (each pixel an f x f block of the result)."""
     for axis in (0, 1):
-        c = np.clip((np.arange(small.shape[axis] * f) + 0.5) / f - 0.5, 0, small.shape[axis] - 1)
-        i = np.minimum(c.astype(np.int64), small.shape[axis] - 2)
+        c = np.clip((np.arange(x.shape[axis] * f) + 0.5) / f - 0.5, 0, x.shape[axis] - 1)
+        i = np.minimum(c.astype(np.int64), x.shape[axis] - 2)
         w = (c - i).astype(np.float32)
-        small = (np.take(small, i, axis) * np.expand_dims(1 - w, 1 - axis)
-                 + np.take(small, i + 1, axis) * np.expand_dims(w, 1 - axis))
-    return small
+        x = np.take(x, i, axis) * np.expand_dims(1 - w, 1 - axis) + np.take(x, i + 1, axis) * np.expand_dims(w, 1 - axis)
+    return x.astype(np.float32)
 
 
 def jaw_fade(size: int = MAP_SIZE) -> np.ndarray:
     """(size, size) float32: 1 above the canonical jaw line (iBUG 2-13, level beyond its ends), a smoothstep to 0
     over JAW_FADE_PX across it: a head-and-shoulders scan's neck joins its face below the jaw and under the
-    ears, so only the frame's jaw line, where the landmarks put the scan's, can cut it off, and softly."""
+    ears, so only the frame's jaw line, where the landmarks put the scan's, can cut it off, and softly.
+    Above 512 px it is drawn at 512 and brought up linearly (9 s at 4096 otherwise; the fade spans 12 px there)."""
+    if size > 512:
+        return upsample_linear(jaw_fade(512), size // 512)
     jaw = np.array([(u, 1 - v) for u, v in LANDMARKS_UV[2:14]]) * MAP_SIZE  # (x, y) px of the 256 frame
     jaw = np.concatenate([[[-MAP_SIZE, jaw[0, 1]]], jaw, [[2 * MAP_SIZE, jaw[-1, 1]]]])
     y, x = (np.mgrid[0:size, 0:size].astype(np.float32) + 0.5) * (MAP_SIZE / size)
@@ -269,7 +277,8 @@ def jaw_fade(size: int = MAP_SIZE) -> np.ndarray:
         t = np.clip(((x - ax) * (bx - ax) + (y - ay) * (by - ay)) / ((bx - ax) ** 2 + (by - ay) ** 2), 0, 1)
         distance = np.minimum(distance, np.hypot(x - ax - t * (bx - ax), y - ay - t * (by - ay)))
     below = np.where(y > np.interp(x, jaw[:, 0], jaw[:, 1]), distance, -distance)
-    return _smoothstep(0.5 - below / JAW_FADE_PX).astype(np.float32)
+    t = np.clip(0.5 - below / JAW_FADE_PX, 0, 1)
+    return (t * t * (3 - 2 * t)).astype(np.float32)
 
 
 def resolution_note(v: np.ndarray, tris: np.ndarray, mm_per_unit: float, pixel: float, size: int) -> str:
