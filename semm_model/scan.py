@@ -285,10 +285,11 @@ def resolution_note(v: np.ndarray, tris: np.ndarray, mm_per_unit: float, pixel: 
     """One sentence: the median edge of the face's triangles in mm against the map's `pixel` (mm), and so what
     detail the map can hold."""
     edge = np.median(np.linalg.norm(v[tris] - v[np.roll(tris, 1, axis=1)], axis=2)) * mm_per_unit
-    if edge > 2 * pixel:
+    if edge > 1.5 * pixel:  # where the facet low-pass starts to bite (FACET_SIGMA, PIXEL_SIGMA)
         return (f"the scan's edges are {edge:.1f} mm ({edge / pixel:.0f} px of this {size} map): detail finer "
                 "than that is left out, so the map shows the scan's surface rather than its flat facets")
-    return f"the scan's edges are {edge:.2g} mm, about the map's {pixel:.2g} mm pixels: all its detail is kept"
+    return (f"the scan's edges are {edge:.2g} mm and the map's pixels {pixel:.2g} mm: the map keeps its detail "
+            f"down to {max(edge, pixel):.2g} mm")
 
 
 def face_patch(covered: np.ndarray) -> np.ndarray:
@@ -327,12 +328,12 @@ def scan_to_displacement(scan, landmarks: dict, mm_per_unit: float | None = None
     tris = mesh.faces[fit.region]
     normal = np.cross(fit.local[tris[:, 1]] - fit.local[tris[:, 0]], fit.local[tris[:, 2]] - fit.local[tris[:, 0]])
     tris = tris[normal[:, 2] > GRAZING * np.linalg.norm(normal, axis=1)]  # facing the viewer
-    spacing = vertex_spacing(fit.uv * size, tris)  # px: below it the mesh's flat facets are all it shows
+    a, b = ids["36"], ids["45"]  # the map's pixel in scan units: the eye corners' distance over theirs in the map
+    pixel = np.linalg.norm(mesh.vertices[b] - mesh.vertices[a]) / (np.linalg.norm(fit.uv[b] - fit.uv[a]) * size)
+    # px: the surface's own edge lengths, not their layout, which squeezes edge-on and folded triangles
+    spacing = vertex_spacing(mesh.vertices, tris) / pixel
     if notes is not None:
-        a, b = ids["36"], ids["45"]  # the map's pixel in mm on this face: its eye corners' distance over theirs
-        pixel = (np.linalg.norm(mesh.vertices[b] - mesh.vertices[a]) * mm_per_unit
-                 / (np.linalg.norm(fit.uv[b] - fit.uv[a]) * size))
-        notes.append(resolution_note(mesh.vertices, tris, mm_per_unit, pixel, size))
+        notes.append(resolution_note(mesh.vertices, tris, mm_per_unit, pixel * mm_per_unit, size))
     raster, covered = rasterise(fit.uv, np.stack([offsets, spacing], 1), fit.local[:, 2], tris, size)
     fade = jaw_fade(size)
     covered = face_patch(covered & face_region(size) & (fade > 0))

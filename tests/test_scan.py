@@ -331,8 +331,10 @@ def test_a_dense_scans_pores_are_found_where_they_are_at_2048():
     it was made, and nothing else in the map looks like one."""
     minimum_filter = pytest.importorskip("scipy.ndimage").minimum_filter
     mesh, marks, pores = pored_face()
-    d = scan_to_displacement(mesh, marks, mm_per_unit=1.0, size=2048)
+    notes = []
+    d = scan_to_displacement(mesh, marks, mm_per_unit=1.0, size=2048, notes=notes)
     assert d.shape == (2048, 2048) and d.dtype == np.float32
+    assert notes == ["the scan's edges are 0.052 mm and the map's pixels 0.1 mm: the map keeps its detail down to 0.1 mm"]
     pits = (d == minimum_filter(d, 3)) & (d < -0.3 * PORE_DEPTH / MM_PER_MODEL_UNIT)
     ys, xs = np.nonzero(pits)
     px = np.round(np.stack([pores[:, 0] * 2048 - 0.5, (1 - pores[:, 1]) * 2048 - 0.5], 1))
@@ -391,7 +393,7 @@ def test_a_coarse_scan_gives_its_smooth_surface_not_its_facets_and_says_its_edge
     inside = ndimage.binary_erosion(d != 0, iterations=12)
     curvature = np.abs(ndimage.laplace(d.astype(np.float64)))
     ratio = curvature[inside & (far <= 1)].mean() / curvature[inside & (far >= 4)].mean()
-    assert ratio < 1.5, ratio  # 1.26; 330 when each facet was drawn flat (no curvature inside a flat triangle)
+    assert ratio < 1.3, ratio  # 1.13; 330 when each facet was drawn flat (no curvature inside a flat triangle)
     d256 = scan_to_displacement(mesh, marks, mm_per_unit=1000.0, notes=notes)
     assert d256.shape == (256, 256) and "(7 px of this 256 map)" in notes[1]
 
