@@ -38,7 +38,7 @@ SMOOTHING_CELL_MM = 1.0  # above 256 px the scan is smoothed clustered to cells 
 MAX_SMOOTHING = 1000
 MM_PER_UNIT_LIMITS = (1e-6, 1e7)  # nanometre to 10-kilometre units: anything else is a typo
 FACET_SIGMA = 0.5  # the surface a mesh carries: its offsets low-passed by a Gaussian this many edges wide (sigma)
-PIXEL_SIGMA = 0.5  # px: a map's own sampling blurs about this much, so facets under 2 px need no more
+PIXEL_SIGMA = 0.5  # px: a map's own sampling blurs about this much, so facets under about 1.5 px stay as they are
 JAW_FADE_PX = 6.0  # px of the 256 frame (5 mm): the map fades out across the canonical jaw line, the neck cut off
 GRAZING = 0.25  # surfaces seen more edge-on than this cosine (ears, the sides of the neck) smear into streaks
 SNAP_TOLERANCE = 0.05  # a landmark point farther from the scan than this share of its size is in other units
@@ -167,9 +167,9 @@ def clustered_offsets(v: np.ndarray, faces: np.ndarray, iterations: int, cell: f
 
 def rasterise(uv: np.ndarray, values: np.ndarray, depth: np.ndarray, tris: np.ndarray,
               size: int = MAP_SIZE) -> tuple[np.ndarray, np.ndarray]:
-    """Interpolate per-vertex `values` (n,) or (n, k) over `tris` laid out by `uv` into a (size, size[, k]) map,
-    the largest `depth` (nearest the viewer) winning where triangles overlap; returns (map, covered mask). Triangles go
-    in batches of about RASTER_PAIRS (triangle, pixel) candidates, so a 4K map needs about 0.6 GB."""
+    """Interpolate per-vertex `values` (n,) or (n, k) over `tris` laid out by `uv` into a (size, size[, k]) float32
+    map, the largest `depth` (nearest the viewer) winning where triangles overlap; returns (map, covered mask).
+    Triangles go in batches of about RASTER_PAIRS (triangle, pixel) candidates, so a 4K map needs about 0.6 GB."""
     xy = np.stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5], axis=1)
     p = xy[tris]  # (T, 3, 2)
     lo = np.clip(np.ceil(p.min(1)), 0, size - 1).astype(np.int64)
@@ -241,14 +241,14 @@ def smooth_limit(value: np.ndarray, sigma: np.ndarray, covered: np.ndarray) -> t
 
 
 def wide_gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
-    """`fft_gaussian` to under 1 % of the input's range, a wide one (4 px or more) worked on the map averaged over f x f
-    blocks (f about sigma / 2, a power of 2) and brought back up linearly: 0.3 s at 4096 where it takes 1.2 s."""
+    """`fft_gaussian` to under 1 % of the input's range: a wide one (4 px or more) works on the map averaged over
+    f x f blocks (f about sigma / 2, a power of 2) and comes back up linearly, 0.3 s at 4096 where it took 1.2 s."""
     n = x.shape[0]
     f = min(1 << max(int(np.log2(sigma / 2)), 0), max(n // 64, 1))
     if f == 1:
         return fft_gaussian(x, sigma)
     small = np.asarray(x, np.float32).reshape(n // f, f, -1, f).mean((1, 3))
-    small = fft_gaussian(small, np.sqrt(sigma ** 2 - (f * f - 1) / 12 - f * f / 6) / f)  # the box and the lerp blur too
+    small = fft_gaussian(small, np.sqrt(sigma ** 2 - (f * f - 1) / 12 - f * f / 6) / f)  # less the box's and lerp's
     return upsample_linear(small, f)
 
 
@@ -258,7 +258,8 @@ def upsample_linear(x: np.ndarray, f: int) -> np.ndarray:
         c = np.clip((np.arange(x.shape[axis] * f) + 0.5) / f - 0.5, 0, x.shape[axis] - 1)
         i = np.minimum(c.astype(np.int64), x.shape[axis] - 2)
         w = (c - i).astype(np.float32)
-        x = np.take(x, i, axis) * np.expand_dims(1 - w, 1 - axis) + np.take(x, i + 1, axis) * np.expand_dims(w, 1 - axis)
+        w = np.expand_dims(w, 1 - axis)
+        x = np.take(x, i, axis) * (1 - w) + np.take(x, i + 1, axis) * w
     return x.astype(np.float32)
 
 

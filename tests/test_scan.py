@@ -334,7 +334,8 @@ def test_a_dense_scans_pores_are_found_where_they_are_at_2048():
     notes = []
     d = scan_to_displacement(mesh, marks, mm_per_unit=1.0, size=2048, notes=notes)
     assert d.shape == (2048, 2048) and d.dtype == np.float32
-    assert notes == ["the scan's edges are 0.052 mm and the map's pixels 0.1 mm: the map keeps its detail down to 0.1 mm"]
+    assert notes == ["the scan's edges are 0.052 mm and the map's pixels 0.1 mm: the map keeps its detail down to "
+                     "0.1 mm"]
     pits = (d == minimum_filter(d, 3)) & (d < -0.3 * PORE_DEPTH / MM_PER_MODEL_UNIT)
     ys, xs = np.nonzero(pits)
     px = np.round(np.stack([pores[:, 0] * 2048 - 0.5, (1 - pores[:, 1]) * 2048 - 0.5], 1))
