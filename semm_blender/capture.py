@@ -16,7 +16,7 @@ from semm_model.channel_mapping import auto_mapping
 from semm_model.numbers import checked
 from semm_model.vocabulary import channel_index
 
-from .rig import RigError, blend_path, mapping, require_local
+from .rig import RigError, blend_path, key_path, mapping, require_local
 
 MAX_GAIN = 10.0  # a capture's values are clipped to 0..1 after the gain: more than this only saturates
 
@@ -58,7 +58,7 @@ def import_capture(ob, filepath: str, frame_start: int = 1, fps: float | None = 
     for src in sources:
         co[1::2] = np.clip(capture.expressions[:, src.index] * per_channel[src.index], 0.0, 1.0)
         for name in src.keys:
-            fc = ad.action.fcurve_ensure_for_datablock(key, f'key_blocks["{name}"].value')
+            fc = ad.action.fcurve_ensure_for_datablock(key, key_path(name) + ".value")
             fc.keyframe_points.clear()
             fc.keyframe_points.add(n)
             fc.keyframe_points.foreach_set("co", co)

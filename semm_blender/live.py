@@ -45,6 +45,13 @@ def _redraw_views() -> None:
 def on_load(*_args) -> None:
     """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""
     rig.CACHE.clear()
+    for ob in [ob for ob in rigs(bpy.context.scene) if ob.library is None]:
+        if ob.semm.uid:  # it holds its id this session: a copy made from it gets a new one
+            rig.owner_id(ob)
+        try:  # a baked rig's files, which its frames do not check
+            rig.check_images(ob)
+        except rig.RigError as exc:
+            ob.semm.last_error = f"SEMM: {ob.name}: {exc}"
     on_frame_change(bpy.context.scene)
 
 

@@ -45,7 +45,8 @@ class SEMMChannel(bpy.types.PropertyGroup):
     """One of the 51 expression channels: which shape keys drive it, and a gain."""
 
     index: IntProperty(name="Channel", min=0, max=50)
-    shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged")
+    shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged (a comma or "
+                                                          "backslash in a key's name: type \\, or \\\\)")
     gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=rig.GAIN_MAX, soft_max=2.0,
                         description="Multiplies the key value (captures are often over- or under-driven)")
 
@@ -100,6 +101,8 @@ class SEMMSettings(bpy.types.PropertyGroup):
                            description="The change's three fields (RGB), written on every frame change")
     channels: CollectionProperty(type=SEMMChannel)
     last_error: StringProperty(name="Last error", options={"HIDDEN"})
+    uid: StringProperty(options={"HIDDEN"}, description="The rig's own id, which tags what it owns (`rig.owner_id`)")
+    uid_session: StringProperty(options={"HIDDEN"}, description="The session id of the object holding `uid`")
 
 
 CLASSES = (SEMMChannel, SEMMSettings)

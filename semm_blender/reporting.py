@@ -27,6 +27,11 @@ class ReportingOperator:
             self.report({"ERROR"}, f"{exc.strerror or exc}: {exc.filename or ''}; check the path and its permissions")
         return {"CANCELLED"}
 
+    def make_own(self, ob) -> None:
+        """`rig.make_own`, each material it copied said in an info line."""
+        for note in rig.make_own(ob):
+            self.report({"INFO"}, note)
+
 
 def needs_rig(cls, context) -> bool:
     """The poll of operators that work on a rig: false, with a message saying what to do, for anything else."""

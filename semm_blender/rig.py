@@ -14,13 +14,14 @@ import hashlib
 import math
 import os
 import tempfile
+import uuid
 from collections import OrderedDict
 from pathlib import Path
 
 import bpy
 import numpy as np
 
-from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_from_keys
+from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_from_keys, join_keys, split_keys
 from semm_model.detail_maps import (LINE_WEIGHT_SCALE, MAP_SIZE, PNG_NEUTRAL, from_png16, identity_png,
                                     quantised)
 from semm_model.errors import InputError, SEMMError
@@ -63,6 +64,62 @@ def require_local(ob, doing: str) -> None:
         if block is not None and block.library is not None:
             raise RigError(f"{ob.name} is linked from {block.library.filepath}; make it local first "
                            f"(Object > Relations > Make Local) to {doing}")
+
+
+def owner_id(ob) -> str:
+    """The rig's own id, which tags the data it owns (its basis images) where a name would not do (a renamed
+    face's old name can be a new face's): a copy (Shift+D) gets a new one, the face it was copied from, which
+    holds the id this session, keeps its own."""
+    s = ob.semm
+    if not s.uid or any(o.semm.uid == s.uid and o.semm.uid_session == str(o.session_uid)
+                        for o in bpy.data.objects if o != ob):
+        s.uid = uuid.uuid4().hex
+    s.uid_session = str(ob.session_uid)
+    return s.uid
+
+
+def other_rigs(ob) -> list:
+    return [o for o in bpy.data.objects if o != ob and is_rig(o)]
+
+
+def make_own(ob) -> list[str]:
+    """Give the face its own copy of each material another object also uses (the eyes sharing the skin, a
+    Shift+D copy) and of a fields image another rig writes, so its rig never changes another object; returns an
+    info line per material copied (nothing for linked data, which the caller refuses: `require_local`)."""
+    if ob.library is not None or ob.data.library is not None:
+        return []
+    notes, materials = [], ob.data.materials
+    for mat in dict.fromkeys(m for m in materials if m is not None and m.library is None):
+        if mat.users > mat.use_fake_user + sum(m == mat for m in materials):
+            copy = mat.copy()
+            for i, m in enumerate(materials):
+                if m == mat:
+                    materials[i] = copy
+            notes.append(f"{ob.name}: its material {mat.name} is shared with other objects; the face now has its "
+                         f"own copy, {copy.name}")
+    old = ob.semm.image
+    if old is not None and any(o.semm.image == old for o in other_rigs(ob)):
+        ob.semm.image = old.copy()
+        ob.semm.image.use_fake_user = True
+        for mat in {m for m in materials if m is not None and m.node_tree is not None}:
+            for tex in textures(mat.node_tree.nodes, "Detail"):
+                if tex.image == old:
+                    tex.image = ob.semm.image
+    return notes
+
+
+def release_image(ob, image, held: int = 0) -> None:
+    """Remove `image` when only the face uses it (its materials' nodes, its fake user, `held` pointers of the
+    face's): never data another object still shows."""
+    ours = held + image.use_fake_user + sum(1 for m in ob.data.materials if m is not None and m.node_tree is not None
+                                            for n in m.node_tree.nodes if getattr(n, "image", None) == image)
+    if image.users <= ours:
+        bpy.data.images.remove(image)
+
+
+def key_path(name: str) -> str:
+    """A shape key's data path from its Key, quoted (a name may hold `"` or `\\`)."""
+    return f'key_blocks["{bpy.utils.escape_identifier(name)}"]'
 
 
 def is_rig(ob) -> bool:
@@ -275,12 +332,8 @@ def _write_identity_image(ob: bpy.types.Object, detail: np.ndarray, weight: np.n
     """The identity image `SEMM identity <face>`: a 16-bit RGB PNG (R the map, G the line weight halved)
     packed in the .blend, tagged with the code it was made for; replaces the face's previous one."""
     name, size = f"SEMM identity {ob.name}", detail.shape[0]
-    old = ob.semm.identity_image
-    if old is not None:
-        ours = 1 + old.use_fake_user + sum(1 for m in ob.data.materials if m is not None and m.node_tree is not None
-                                           for n in m.node_tree.nodes if getattr(n, "image", None) == old)
-        if old.users <= ours:  # only this rig uses it: replaced, not piled up in the .blend
-            bpy.data.images.remove(old)
+    if ob.semm.identity_image is not None:  # only this rig uses it: replaced, not piled up in the .blend
+        release_image(ob, ob.semm.identity_image, held=1)
     image = packed_image(name, identity_png(detail, weight), size, ".png")  # PNG row 0 is the image's top
     image["semm_code"] = digest.hex()
     for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
@@ -319,7 +372,7 @@ def mapping(ob: bpy.types.Object) -> list[ChannelSource]:
         if not math.isfinite(c.gain):
             raise RigError(f"{ob.name}'s gain of channel {c.name} is {c.gain} (set by an F-curve key or a script); "
                            f"key a number between 0 and {GAIN_MAX:g}")
-        keys = tuple(k for k in c.shape_keys.split(",") if k)
+        keys = split_keys(c.shape_keys)
         out.append(ChannelSource(c.index, keys, min(max(c.gain, 0.0), GAIN_MAX)))
     return out
 
@@ -414,10 +467,25 @@ def update(ob: bpy.types.Object) -> None:
     depsgraph tag (only a Displace modifier would need `ob.update_tag()`), so none is sent."""
     if ob.semm.image is None:
         raise RigError(f"{ob.name}'s detail image was deleted; run Setup Wrinkle Rig again to recreate it")
+    check_images(ob)
     write_fields(ob.semm.image, _field_pixels(ob))
     if ob.semm.shader_rig:  # a new identity, detail size, features or gain: its basis is made again
         from .shader_rig import use_shader_rig
         use_shader_rig(ob, ob.semm.shader_components)
+
+
+def check_images(ob: bpy.types.Object) -> None:
+    """Refuse when an image the rig's material reads from disk is gone (a layered bake's identity file deleted
+    or moved): the face would render without it, and nothing would say so."""
+    for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
+        for node in mat.node_tree.nodes:
+            image = getattr(node, "image", None) if node.name.startswith(MATERIAL_NODE_PREFIX) else None
+            if image is None or image.packed_file is not None or image.source not in {"FILE", "SEQUENCE"}:
+                continue
+            path = bpy.path.abspath(image.filepath, library=image.library)
+            if not os.path.isfile(path) or (image.source == "FILE" and not any(image.size)):
+                raise RigError(f"{ob.name}'s material reads {image.name} from {path}, which is missing or "
+                               "unreadable; put the file back or bake again")
 
 
 # ----------------------------------------------------------------------------- setup
@@ -427,6 +495,7 @@ def setup(ob: bpy.types.Object) -> list[str]:
     if ob is None or ob.type != "MESH":
         raise RigError("select a mesh object (the face) first")
     require_local(ob, "set it up as a wrinkle rig")
+    make_own(ob)
     if ob.semm.shader_rig:  # set up again: live, as a new rig
         from .shader_rig import remove
         remove(ob)
@@ -446,7 +515,7 @@ def setup(ob: bpy.types.Object) -> list[str]:
     s.channels.clear()
     for src in auto_mapping(names):
         c = s.channels.add()
-        c.index, c.shape_keys, c.gain = src.index, ",".join(src.keys), src.gain
+        c.index, c.shape_keys, c.gain = src.index, join_keys(src.keys), src.gain
         c.name = src.name
     matched = sum(1 for c in s.channels if c.shape_keys)
     if names and matched == 0:
@@ -454,19 +523,45 @@ def setup(ob: bpy.types.Object) -> list[str]:
     # FaceScape's own topology shows its base-mesh residue (lid, lip, nostril outlines) as its scans do;
     # a mesh that models its own features would get them engraved
     s.features = 1.0 if len(me.vertices) == FACESCAPE_VERTICES else 0.0
-    s.detail_size = default_detail_size(ob)
+    if not s.is_rig:  # set up again: the detail size chosen (and a scan's map written at) stays
+        s.detail_size = default_detail_size(ob)
     try:
         s.units_per_mm = measure_face(ob)
     except SEMMError as exc:
         s.units_per_mm = 0.0
         warnings.append(f"{exc}; until then the wrinkle depth assumes a head modelled in metres")
-    s.image = map_image(f"SEMM detail {ob.name}", float_buffer=True)
+    if s.image is None or any(o.semm.image == s.image for o in other_rigs(ob)):  # never another rig's image
+        s.image = bpy.data.images.new(f"SEMM detail {ob.name}", MAP_SIZE, MAP_SIZE, alpha=True, float_buffer=True)
+    s.image = map_image(s.image.name, float_buffer=True)
     _material(ob, None, s.image)
     encode_identity(ob)  # makes the identity image, which the material's Identity node then reads
     apply_strength(ob)
     s.is_rig = True
     update(ob)
     return warnings
+
+
+def add_expression_keys(ob: bpy.types.Object) -> int:
+    """Add an empty shape key, named as its channel (ARKit), for each channel no key of the face drives, and map
+    them on a rig: a head without shape keys previews expressions once they are sculpted or keyed. Returns how
+    many were added."""
+    from semm_model.vocabulary import CHANNELS
+    if ob is None or ob.type != "MESH":
+        raise RigError("select a mesh object (the face) first")
+    require_local(ob, "add shape keys to it")
+    if ob.data.shape_keys is None:
+        ob.shape_key_add(name="Basis", from_mix=False)
+    driven = {src.index for src in auto_mapping(kb.name for kb in ob.data.shape_keys.key_blocks[1:]) if src.keys}
+    if ob.semm.is_rig:
+        driven |= {c.index for c in ob.semm.channels if c.shape_keys}
+    added = [ob.shape_key_add(name=c.arkit, from_mix=False).name for c in CHANNELS if c.index not in driven]
+    if ob.semm.is_rig:
+        found = {src.index: src.keys for src in auto_mapping(added)}
+        for c in ob.semm.channels:
+            if not c.shape_keys and found.get(c.index):
+                c.shape_keys = join_keys(found[c.index])
+        update(ob)  # a shader rig's drivers are made again for the new keys
+    return len(added)
 
 
 def default_detail_size(ob: bpy.types.Object) -> str:

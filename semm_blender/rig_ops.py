@@ -20,6 +20,8 @@ class SEMM_OT_setup_rig(ReportingOperator, bpy.types.Operator):
     bl_label = "Setup Wrinkle Rig"
 
     def run(self, context, ob):
+        if ob is not None and ob.type == "MESH":
+            self.make_own(ob)
         for w in rig.setup(ob):
             self.report({"WARNING"}, w)
         self.report({"INFO"}, f"{ob.name}: wrinkle rig ready")
@@ -35,6 +37,7 @@ class SEMM_OT_update(ReportingOperator, bpy.types.Operator):
     poll = classmethod(needs_rig)
 
     def run(self, context, ob):
+        self.make_own(ob)
         if self.reencode:
             rig.encode_identity(ob)
         rig.update(ob)
@@ -77,7 +80,20 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
         self.report({"INFO"}, f"{ob.name}: identity from {scan.name} (map written to {out})")
 
 
-CLASSES = (SEMM_OT_setup_rig, SEMM_OT_update, SEMM_OT_identity_from_scan)
+class SEMM_OT_add_expression_keys(ReportingOperator, bpy.types.Operator):
+    """Add an empty shape key for each expression channel no key drives (named as the rig maps them): sculpt or
+    key them to preview expressions on a head that has none"""
+
+    bl_idname = "semm.add_expression_keys"
+    bl_label = "Add the 51 Expression Keys (empty)"
+
+    def run(self, context, ob):
+        added = rig.add_expression_keys(ob)
+        self.report({"INFO"}, f"{ob.name}: added {added} empty expression shape keys; sculpt or key them to preview "
+                              "expressions")
+
+
+CLASSES = (SEMM_OT_setup_rig, SEMM_OT_update, SEMM_OT_identity_from_scan, SEMM_OT_add_expression_keys)
 
 
 register, unregister = bpy.utils.register_classes_factory(CLASSES)

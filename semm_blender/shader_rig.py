@@ -27,7 +27,7 @@ SHADER = rig.MATERIAL_NODE_PREFIX + "Shader "  # every shader-rig node's name st
 FIELDS_NODE = SHADER + "fields"  # a Separate XYZ whose X, Y, Z are S, P, D
 CHANNELS = rig.MATERIAL_NODE_PREFIX + "Detail channels"  # the live composition's fields (a Separate Color)
 AGE_PROPERTY = "semm_age"  # the object's custom property the years driver reads
-IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it belongs to
+IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it belongs to (`rig.owner_id`)
 
 
 def is_shader_rig(ob) -> bool:
@@ -51,22 +51,41 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     """Make `ob`'s material compute its fields from its basis of `components` (1..52) in nodes and drivers, and
     stop its frame handler; returns the basis."""
     rig.require_local(ob, "make it a shader rig")
+    rig.make_own(ob)
+    materials = rig_materials(ob)
     code = rig.identity(ob)
     basis = FaceBasis.from_code(rig.model(), code, components=components, features=rig.setting(ob, "features"))
     remove(ob)
     ob[AGE_PROPERTY] = rig.setting(ob, "age")
     _follow_age(ob)
     ob.update_tag()  # a new custom property reaches the evaluated object (which drivers read) only when tagged
-    images = _images(ob, basis)
     inputs = channel_expressions(ob)
     cubic = rig.detail_size(ob) != MAP_SIZE  # as the live Detail texture: up() is the cubic B-spline
-    for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
-        nt = mat.node_tree
-        if nt.nodes.get(CHANNELS) is None:
-            continue
-        _build(ob, nt, basis, images, inputs, cubic)
+    try:
+        images = _images(ob, basis)
+        for mat in materials:
+            _build(ob, mat.node_tree, basis, images, inputs, cubic)
+    except BaseException:  # no half-built graph, no orphaned basis images
+        remove(ob)
+        raise
     ob.semm.shader_rig, ob.semm.live, ob.semm.shader_components = True, False, basis.size
     return basis
+
+
+def rig_materials(ob) -> list:
+    """The face's materials that hold the rig's nodes, refused when a node the shader rig feeds from was deleted."""
+    out = []
+    for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
+        nodes = mat.node_tree.nodes
+        if any(n.name.startswith(rig.MATERIAL_NODE_PREFIX) for n in nodes):
+            for name in (CHANNELS, rig.MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL):
+                if name not in nodes:
+                    raise rig.RigError(f"the node {name} of {mat.name} was deleted; run Setup Wrinkle Rig again to "
+                                       "rebuild the material")
+            out.append(mat)
+    if not out:
+        raise rig.RigError(f"{ob.name}'s materials have no wrinkle nodes; run Setup Wrinkle Rig again")
+    return out
 
 
 def _follow_age(ob) -> None:
@@ -93,6 +112,8 @@ def _follow_age(ob) -> None:
 
 def use_live_rig(ob) -> None:
     """Back to the live rig: the composition reads the fields image again, the handler writes it."""
+    rig.require_local(ob, "switch it to the live rig")
+    rig.make_own(ob)
     remove(ob)
     ob.semm.shader_rig, ob.semm.live = False, True
     rig.update(ob)
@@ -112,13 +133,14 @@ def remove(ob) -> None:
                 nt.animation_data.drivers.remove(fc)
         for node in [n for n in nt.nodes if n.name.startswith(SHADER)]:
             nt.nodes.remove(node)
-    for image in [im for im in bpy.data.images if im.get(IMAGE_TAG) == ob.name]:
-        bpy.data.images.remove(image)
+    uid = rig.owner_id(ob)
+    for image in [im for im in bpy.data.images if im.get(IMAGE_TAG) in (uid, ob.name)]:  # name: older files
+        rig.release_image(ob, image)
 
 
 def _images(ob, basis: FaceBasis) -> list[bpy.types.Image]:
     """The basis' textures as Non-Color, channel-packed images, each a half-float RGBA EXR packed in the .blend."""
-    out = []
+    out, uid = [], rig.owner_id(ob)
     with tempfile.TemporaryDirectory(prefix="semm_basis_") as tmp:
         for i, texture in enumerate(basis.textures()):
             name = f"SEMM basis {ob.name} {i}"
@@ -126,7 +148,7 @@ def _images(ob, basis: FaceBasis) -> list[bpy.types.Image]:
             write_exr_channels(path, {"RGBA": texture}, half=True)  # EXR row 0 is the image's top, as the frame's
             # A is a field like R, G, B: never multiplied into them
             image = rig.packed_image(name, path.read_bytes(), MAP_SIZE, ".exr", alpha_mode="CHANNEL_PACKED")
-            image[IMAGE_TAG] = ob.name
+            image[IMAGE_TAG] = uid
             out.append(image)
     return out
 
@@ -198,7 +220,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
         drv = socket.driver_add("default_value").driver
         drv.type = "SCRIPTED"
         for j, key in enumerate(keys):
-            _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, f'key_blocks["{key}"].value')
+            _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, rig.key_path(key) + ".value")
         if index < 0:
             _variable(drv, "age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')
         drv.expression = expression

@@ -21,6 +21,7 @@ class SEMM_OT_use_shader_rig(ReportingOperator, bpy.types.Operator):
     poll = classmethod(needs_rig)
 
     def run(self, context, ob):
+        self.make_own(ob)
         basis = shader_rig.use_shader_rig(ob, self.components)
         self.report({"INFO"}, f"{ob.name}: shader rig with {basis.size} components; no frame handler")
 
@@ -34,6 +35,7 @@ class SEMM_OT_use_live_rig(ReportingOperator, bpy.types.Operator):
     poll = classmethod(needs_rig)
 
     def run(self, context, ob):
+        self.make_own(ob)
         shader_rig.use_live_rig(ob)
         self.report({"INFO"}, f"{ob.name}: live rig")
 

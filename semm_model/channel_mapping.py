@@ -5,6 +5,7 @@ Plain Python (no bpy) so tests call it directly; the rig stores the result in `o
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
@@ -32,6 +33,17 @@ def auto_mapping(shape_key_names: Iterable[str]) -> list[ChannelSource]:
     The basis key ("Basis", or whatever comes first in Blender's list) is the caller's to leave out."""
     matched = match_shape_keys(shape_key_names)
     return [ChannelSource(c.index, tuple(name for name, _ in matched.get(c.index, ()))) for c in CHANNELS]
+
+
+def join_keys(names: Iterable[str]) -> str:
+    """Shape-key names as the panel's one comma-separated text, a `,` or `\\` in a name escaped with `\\`
+    (a name may hold a comma: `mouth,SmileLeft` is one key)."""
+    return ",".join(n.replace("\\", "\\\\").replace(",", "\\,") for n in names)
+
+
+def split_keys(text: str) -> tuple[str, ...]:
+    """The names `join_keys` joined; a text from before the escaping (no `\\`) reads as it did."""
+    return tuple(re.sub(r"\\(.)", r"\1", k) for k in re.findall(r"(?:[^,\\]|\\.)+", text))
 
 
 def expression_from_keys(mapping: Sequence[ChannelSource], values: Mapping[str, float]) -> np.ndarray:

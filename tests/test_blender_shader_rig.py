@@ -196,3 +196,103 @@ def test_a_shader_rig_ages_with_the_age_keys():
         assert abs(ob[shader_rig.AGE_PROPERTY] - ob.semm.age) < 1e-5, frame  # the copied keys follow the age's
         want = rig.current_fields(ob)
         assert np.abs(got - want).max() <= 2e-3 * (float(np.abs(want).max()) + 1e-3) + 1e-4, frame
+
+
+def basis_images(ob):
+    """The images the face's shader-rig texture nodes read."""
+    return [n.image for m in ob.data.materials for n in m.node_tree.nodes
+            if n.type == "TEX_IMAGE" and n.name.startswith(shader_rig.SHADER)]
+
+
+def test_live_rig_on_a_shift_d_copy_leaves_the_original_shader_rig_as_it_was():
+    ob = animated_face()
+    bpy.ops.semm.use_shader_rig(components=2)
+    before = shown(ob, 9)
+    bpy.ops.object.duplicate()  # Shift+D: a new mesh, the same material
+    copy = bpy.context.active_object
+    assert copy != ob and copy.data.materials[0] == ob.data.materials[0]
+    assert bpy.ops.semm.use_live_rig() == {"FINISHED"}
+    assert copy.semm.live and not copy.semm.shader_rig and ob.semm.shader_rig
+    assert copy.data.materials[0] != ob.data.materials[0] and copy.semm.image != ob.semm.image
+    assert not basis_images(copy) and len(basis_images(ob)) == 2 and None not in basis_images(ob)
+    assert all(fc.driver.is_valid for fc in ob.data.materials[0].node_tree.animation_data.drivers)
+    assert np.array_equal(shown(ob, 9), before)  # the original's map still follows its drivers
+    assert bpy.ops.semm.use_shader_rig(components=2) == {"FINISHED"}  # the copy's own basis, the original's kept
+    assert set(basis_images(copy)).isdisjoint(basis_images(ob)) and np.array_equal(shown(ob, 9), before)
+
+
+def test_a_renamed_shader_rig_keeps_its_basis_when_a_new_face_takes_its_name():
+    old = animated_face()
+    bpy.ops.semm.use_shader_rig(components=2)
+    before = shown(old, 9)
+    old.name = "Old face"
+    new = make_face()
+    assert new.name == "Face"
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"} and new.semm.image != old.semm.image
+    assert bpy.ops.semm.use_shader_rig(components=2) == {"FINISHED"}
+    assert bpy.ops.semm.use_live_rig() == {"FINISHED"}
+    assert len(basis_images(old)) == 2 and None not in basis_images(old)
+    assert np.array_equal(shown(old, 9), before)
+
+
+def test_live_rig_on_a_linked_shader_rig_is_refused(tmp_path):
+    animated_face()
+    bpy.ops.semm.use_shader_rig(components=2)
+    library = tmp_path / "character.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(library))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    with bpy.data.libraries.load(str(library), link=True) as (src, dst):
+        dst.objects = ["Face"]
+    linked = dst.objects[0]
+    bpy.context.scene.collection.objects.link(linked)
+    bpy.context.view_layer.objects.active = linked
+    nodes = len(linked.data.materials[0].node_tree.nodes)
+    for op in (bpy.ops.semm.use_live_rig, bpy.ops.semm.use_shader_rig):
+        with pytest.raises(RuntimeError, match="is linked from .*make it local first"):
+            op()
+    assert len(linked.data.materials[0].node_tree.nodes) == nodes and len(basis_images(linked)) == 2
+
+
+def test_a_deleted_channels_node_is_one_sentence_and_leaves_no_images():
+    ob = animated_face()
+    nt = ob.data.materials[0].node_tree
+    nt.nodes.remove(nt.nodes[shader_rig.CHANNELS])
+    images = set(bpy.data.images)
+    with pytest.raises(RuntimeError, match="node SEMM Detail channels of .* was deleted; run Setup Wrinkle Rig"):
+        bpy.ops.semm.use_shader_rig(components=8)
+    assert set(bpy.data.images) == images and not ob.semm.shader_rig
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}  # rebuilds the material
+    assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"} and len(basis_images(ob)) == 6
+
+
+ODD_KEYS = ('jaw"Open', "mouth,SmileLeft", "brow\\InnerUp")
+
+
+def test_shape_keys_named_with_quotes_commas_and_backslashes_drive_every_path(tmp_path):
+    from semm_blender.capture import import_capture
+    ob = make_face(keys=ODD_KEYS)
+    bpy.ops.semm.setup_rig()
+    ob.semm.detail_size = "256"
+    assert [src.keys for src in rig.mapping(ob) if src.keys] == [(ODD_KEYS[2],), (ODD_KEYS[0],), (ODD_KEYS[1],)]
+    for kb in ob.data.shape_keys.key_blocks[1:]:
+        kb.value = 0.8
+    assert bpy.ops.semm.use_shader_rig(components=52) == {"FINISHED"}
+    drivers = ob.data.materials[0].node_tree.animation_data.drivers
+    assert len(drivers) == 4 and all(fc.driver.is_valid for fc in drivers)
+    got, want = shown(ob, 1), rig.current_fields(ob)
+    assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-4
+    for kb in ob.data.shape_keys.key_blocks[1:]:
+        kb.value = 0.0
+    assert np.abs(shown(ob, 1) - got).max() > 1e-3  # the odd keys did drive it
+    doc = json.loads(shader_rig.export_engine(ob, str(tmp_path / "engine"), 4).read_text())
+    assert {c["shape_key"] for c in doc["channels"]} - {None} == set(ODD_KEYS)
+    take = tmp_path / "take.csv"
+    take.write_text("Timecode,BlendShapeCount,JawOpen,MouthSmileLeft\n00:00:00:00,2,0.5,0.25\n"
+                    "00:00:00:01,2,0.6,0.3\n")
+    import_capture(ob, str(take))
+    from bpy_extras import anim_utils
+    ad = ob.data.shape_keys.animation_data
+    paths = {fc.data_path for fc in anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot).fcurves}
+    assert paths == {rig.key_path(k) + ".value" for k in ODD_KEYS[:2]}
+    bpy.context.scene.frame_set(1)
+    assert ob.data.shape_keys.key_blocks[ODD_KEYS[1]].value == pytest.approx(0.25)
