@@ -7,6 +7,38 @@ import bpy
 
 from semm_model.canonical_frame import EYE_CORNERS_MM
 
+from . import rig
+
+SUBDIVISION_HINT = ("Displacement moves the mesh's vertices: add a Subdivision Surface modifier (Adaptive in Cycles) "
+                    "for wrinkles finer than the mesh; the bump shows them until then")
+
+
+def depth_text(ob) -> str:
+    """The panel's deep-wrinkle line: millimetres on the face (scaled to its measured size) and the scene units
+    they come to, which differ on a head modelled or scaled to another size."""
+    s = ob.semm
+    world = sum(abs(x) for x in ob.matrix_world.to_scale()) / 3  # as the viewport shows it, scale included
+    mm = 0.2 * s.depth_mm
+    size = (f"eyes {EYE_CORNERS_MM * s.units_per_mm * world:.4g} scene units apart" if s.units_per_mm
+            else "size not measured: a head in metres assumed")
+    return f"Deep wrinkle: {mm:.2f} mm, about {mm * (s.units_per_mm or rig.METRES) * world:#.2g} units ({size})"
+
+
+def displacement_hint(ob) -> str | None:
+    """What the face needs for true displacement, or None: the rig sets its materials to Displacement and Bump
+    and adds no modifier, so a mesh without a Subdivision Surface modifier displaces only at its vertices."""
+    if any(m.type == "SUBSURF" and m.show_render for m in ob.modifiers):
+        return None
+    return SUBDIVISION_HINT
+
+
+def shape_key_hint(ob) -> str | None:
+    """A hint for a head without expression shape keys (it can only preview age), or None."""
+    keys = ob.data.shape_keys
+    if keys is not None and len(keys.key_blocks) > 1:
+        return None
+    return "No shape keys: the wrinkles follow age only; add the 51 expression keys, then sculpt or key them"
+
 
 class SEMM_PT_rig(bpy.types.Panel):
     bl_label = "Wrinkle Rig"
@@ -30,6 +62,9 @@ class SEMM_PT_rig(bpy.types.Panel):
             row.operator("semm.make_semm_uv")
             row.operator("semm.clear_landmarks", text="", icon="X")
             layout.operator("semm.setup_rig")
+            if shape_key_hint(ob):
+                layout.label(text=shape_key_hint(ob), icon="INFO")
+                layout.operator("semm.add_expression_keys")
             return
         if s.last_error:
             layout.label(text=s.last_error, icon="ERROR")
@@ -43,10 +78,9 @@ class SEMM_PT_rig(bpy.types.Panel):
         layout.prop(s, "depth_mm", text="Depth (mm per unit)")
         layout.prop(s, "features", slider=True)
         layout.prop(s, "detail_size")
-        world = sum(abs(x) for x in ob.matrix_world.to_scale()) / 3  # as the viewport shows it, scale included
-        size = (f"eyes {EYE_CORNERS_MM * s.units_per_mm * world:.4g} scene units apart" if s.units_per_mm
-                else "size not measured")
-        layout.label(text=f"Deep wrinkle: {0.2 * s.depth_mm:.2f} mm ({size})")
+        layout.label(text=depth_text(ob))
+        if displacement_hint(ob):
+            layout.label(text=displacement_hint(ob), icon="MOD_SUBSURF")
         box = layout.box()
         box.prop(s, "identity_source")
         if s.identity_source == "FILE":
@@ -78,6 +112,9 @@ class SEMM_PT_rig(bpy.types.Panel):
         row.operator("semm.use_live_rig", text="Live rig")
         box.operator("semm.export_engine", text="Export for engine", icon="EXPORT")
         box = layout.box()
+        if shape_key_hint(ob):
+            box.label(text=shape_key_hint(ob), icon="INFO")
+            box.operator("semm.add_expression_keys")
         unmapped = [c.name for c in s.channels if not c.shape_keys]
         box.label(text=f"Channels: {len(s.channels) - len(unmapped)} mapped, {len(unmapped)} unmapped")
         for c in s.channels:

@@ -64,7 +64,9 @@ class SEMMSettings(bpy.types.PropertyGroup):
     depth_mm: FloatProperty(name="Depth", default=MM_PER_MODEL_UNIT, min=0.0, max=100.0, soft_max=10.0,
                             precision=2, update=_depth_changed,
                             description="Millimetres of displacement per model unit (a deep wrinkle is about 0.2 "
-                                        "units), the same on any head whatever its units or scale")
+                                        "units), the same on any head whatever its units or scale. The material "
+                                        "displaces and bumps (Displacement and Bump); true displacement moves "
+                                        "vertices, so add a Subdivision Surface modifier (Adaptive in Cycles)")
     features: FloatProperty(name="Feature outlines", default=0.0, min=0.0, max=1.0, update=_features_changed,
                             description="Outlines of the lids, lips and nostrils and their changes, as FaceScape's "
                                         "scans show them (residue of its smooth base mesh): 1 on FaceScape's "

@@ -27,10 +27,12 @@ class ReportingOperator:
             self.report({"ERROR"}, f"{exc.strerror or exc}: {exc.filename or ''}; check the path and its permissions")
         return {"CANCELLED"}
 
-    def make_own(self, ob) -> None:
-        """`rig.make_own`, each material it copied said in an info line."""
-        for note in rig.make_own(ob):
+    def make_own(self, ob) -> list[str]:
+        """`rig.make_own`, each material it copied said in an info line; returns those lines."""
+        notes = [f"{ob.name}: {note}" for note in rig.make_own(ob)]
+        for note in notes:
             self.report({"INFO"}, note)
+        return notes
 
 
 def needs_rig(cls, context) -> bool:

@@ -95,8 +95,8 @@ def make_own(ob) -> list[str]:
             for i, m in enumerate(materials):
                 if m == mat:
                     materials[i] = copy
-            notes.append(f"{ob.name}: its material {mat.name} is shared with other objects; the face now has its "
-                         f"own copy, {copy.name}")
+            notes.append(f"its material {mat.name} is shared with other objects, so it now has its own copy, "
+                         f"{copy.name}")
     old = ob.semm.image
     if old is not None and any(o.semm.image == old for o in other_rigs(ob)):
         ob.semm.image = old.copy()
@@ -510,7 +510,8 @@ def setup(ob: bpy.types.Object) -> list[str]:
     warnings = []
     names = [kb.name for kb in me.shape_keys.key_blocks[1:]] if me.shape_keys else []
     if not names:
-        warnings.append(f"{ob.name} has no shape keys: the wrinkles will follow age only")
+        warnings.append(f"{ob.name} has no shape keys: the wrinkles follow age only until you add the 51 "
+                        "expression keys (Add the 51 Expression Keys) and sculpt or key them")
     s = ob.semm
     s.channels.clear()
     for src in auto_mapping(names):
@@ -554,7 +555,12 @@ def add_expression_keys(ob: bpy.types.Object) -> int:
     driven = {src.index for src in auto_mapping(kb.name for kb in ob.data.shape_keys.key_blocks[1:]) if src.keys}
     if ob.semm.is_rig:
         driven |= {c.index for c in ob.semm.channels if c.shape_keys}
-    added = [ob.shape_key_add(name=c.arkit, from_mix=False).name for c in CHANNELS if c.index not in driven]
+    added = []
+    for c in CHANNELS:
+        if c.index not in driven:
+            kb = ob.shape_key_add(name=c.arkit, from_mix=False)
+            kb.value = 0.0  # a new key starts at 1: 51 at once would show every expression at full strength
+            added.append(kb.name)
     if ob.semm.is_rig:
         found = {src.index: src.keys for src in auto_mapping(added)}
         for c in ob.semm.channels:

@@ -20,11 +20,10 @@ class SEMM_OT_setup_rig(ReportingOperator, bpy.types.Operator):
     bl_label = "Setup Wrinkle Rig"
 
     def run(self, context, ob):
-        if ob is not None and ob.type == "MESH":
-            self.make_own(ob)
+        copied = rig.make_own(ob) if ob is not None and ob.type == "MESH" and ob.library is None else []
         for w in rig.setup(ob):
             self.report({"WARNING"}, w)
-        self.report({"INFO"}, f"{ob.name}: wrinkle rig ready")
+        self.report({"INFO"}, "; ".join([f"{ob.name}: wrinkle rig ready", *copied]))
 
 
 class SEMM_OT_update(ReportingOperator, bpy.types.Operator):

@@ -254,3 +254,83 @@ def test_blend_relative_paths_in_a_file_never_saved_are_refused(tmp_path, monkey
     assert "Depth is nan" in ob.semm.last_error
     node = ob.data.materials[0].node_tree.nodes["SEMM Displacement"]
     assert np.isfinite(node.inputs["Scale"].default_value)
+
+
+def test_a_layered_bake_whose_identity_file_was_deleted_says_so_on_reopening(tmp_path):
+    from semm_model.bake_files import IDENTITY_FILE
+    make_face()
+    bpy.ops.semm.setup_rig()
+    path = tmp_path / "face.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    assert bpy.ops.semm.bake(directory="//maps", frame_start=1, frame_end=2, layered=True) == {"FINISHED"}
+    bpy.ops.wm.save_mainfile()
+    (tmp_path / "maps" / IDENTITY_FILE).unlink()
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    ob = bpy.data.objects["Face"]
+    assert IDENTITY_FILE in ob.semm.last_error and "missing or unreadable; put the file back" in ob.semm.last_error
+    with pytest.raises(RuntimeError, match=f"reads .* from .*{IDENTITY_FILE}, which is missing or unreadable"):
+        bpy.ops.semm.update()
+
+
+def test_setup_gives_the_face_its_own_copy_of_a_material_the_eyes_share(capfd):
+    ob = make_face()
+    skin = bpy.data.materials.new("Skin")
+    ob.data.materials.append(skin)
+    eyes = bpy.data.objects.new("Eyes", bpy.data.meshes.new("Eyes"))
+    eyes.data.materials.append(skin)
+    bpy.context.scene.collection.objects.link(eyes)
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    assert ob.data.materials[0] != skin and eyes.data.materials[0] == skin
+    assert not [n for n in skin.node_tree.nodes if n.name.startswith(rig.MATERIAL_NODE_PREFIX)]
+    assert ob.data.materials[0].node_tree.nodes.get("SEMM Detail") is not None
+    assert "Face: wrinkle rig ready; its material Skin is shared with other objects, so it now has its own copy" \
+        in capfd.readouterr().out
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"} and ob.data.materials[0].users == 1  # no copy of the copy
+
+
+def test_a_head_without_shape_keys_gets_the_51_expression_keys():
+    from semm_blender import panel
+    ob = make_face(keys=())
+    assert panel.shape_key_hint(ob)
+    assert bpy.ops.semm.add_expression_keys() == {"FINISHED"}  # before setup: setup maps them
+    assert len(ob.data.shape_keys.key_blocks) == 52 and panel.shape_key_hint(ob) is None
+    assert {kb.value for kb in ob.data.shape_keys.key_blocks[1:]} == {0.0}  # the face at rest
+    bpy.ops.semm.setup_rig()
+    assert all(c.shape_keys for c in ob.semm.channels)
+    rest = pixels(ob).copy()
+    ob.data.shape_keys.key_blocks["browInnerUp"].value = 1.0
+    bpy.ops.semm.update()
+    assert not np.array_equal(pixels(ob), rest)
+    assert bpy.ops.semm.add_expression_keys() == {"FINISHED"} and len(ob.data.shape_keys.key_blocks) == 52
+    other = make_face("Other")  # a rig with 4 keys: the 47 others are added and mapped at once
+    bpy.ops.semm.setup_rig()
+    assert bpy.ops.semm.add_expression_keys() == {"FINISHED"}
+    assert len(other.data.shape_keys.key_blocks) == 52 and all(c.shape_keys for c in other.semm.channels)
+    assert other.semm.channels[30].shape_keys == "mouthSmile_L"
+
+
+def test_setup_again_keeps_the_detail_size_a_scan_identity_was_made_at(tmp_path):
+    from semm_model.detail_maps import write_map
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    write_map(tmp_path / "scan_detail.exr", np.zeros((256, 256), np.float32))  # Identity from Scan at 256
+    ob.semm.identity_source, ob.semm.identity_file = "FILE", str(tmp_path / "scan_detail.exr")
+    ob.semm.detail_size = "512"
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}  # e.g. after adding shape keys: the order does not matter
+    assert ob.semm.detail_size == "512" and tuple(ob.semm.identity_image.size) == (512, 512)
+
+
+def test_the_deep_wrinkle_line_gives_scene_units_and_the_subdivision_hint():
+    from semm_blender import panel
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    mm = 0.2 * ob.semm.depth_mm
+    units = mm * ob.semm.units_per_mm
+    assert f"Deep wrinkle: {mm:.2f} mm, about {units:#.2g} units" in panel.depth_text(ob)
+    ob.scale = (10.0,) * 3  # a 10x head: the same millimetres on the face, ten times the scene units
+    bpy.context.view_layer.update()
+    assert f"Deep wrinkle: {mm:.2f} mm, about {10 * units:#.2g} units" in panel.depth_text(ob)
+    assert {m.displacement_method for m in ob.data.materials} == {"BOTH"} and not ob.modifiers
+    assert "Subdivision Surface modifier" in panel.displacement_hint(ob)
+    ob.modifiers.new("Subdivision", "SUBSURF")
+    assert panel.displacement_hint(ob) is None
