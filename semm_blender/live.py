@@ -9,7 +9,7 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import rig
+from . import rig, shader_rig
 
 
 def rigs(scene: bpy.types.Scene):
@@ -19,10 +19,13 @@ def rigs(scene: bpy.types.Scene):
 @persistent
 def on_frame_change(scene, depsgraph=None) -> None:
     for ob in rigs(scene):
-        if not ob.semm.live or ob.semm.shader_rig:  # a shader rig's drivers do its frame
+        if not ob.semm.live and not ob.semm.shader_rig:
             continue
         try:
-            rig.update(ob)
+            if ob.semm.shader_rig:  # its drivers do its frame: only whether its nodes are still there
+                shader_rig.check(ob)
+            else:
+                rig.update(ob)
             if ob.semm.last_error:
                 ob.semm.last_error = ""
         except Exception as exc:  # never break playback or a render

@@ -367,12 +367,13 @@ def _remember(digest: bytes, code) -> None:
 def mapping(ob: bpy.types.Object) -> list[ChannelSource]:
     """The rig's channel table: each channel's shape keys and its gain, clamped as the panel clamps (0 to
     GAIN_MAX), refused when an F-curve key or a script made it NaN."""
-    out = []
+    out, names = [], ob.data.shape_keys.key_blocks if ob.data.shape_keys else {}
     for c in ob.semm.channels:
         if not math.isfinite(c.gain):
             raise RigError(f"{ob.name}'s gain of channel {c.name} is {c.gain} (set by an F-curve key or a script); "
                            f"key a number between 0 and {GAIN_MAX:g}")
-        keys = split_keys(c.shape_keys)
+        text = c.shape_keys  # a text from before the escaping that names one key whole ("mouth,Smile") is it
+        keys = (text,) if "\\" not in text and "," in text and text in names else split_keys(text)
         out.append(ChannelSource(c.index, keys, min(max(c.gain, 0.0), GAIN_MAX)))
     return out
 
@@ -467,7 +468,8 @@ def update(ob: bpy.types.Object) -> None:
     depsgraph tag (only a Displace modifier would need `ob.update_tag()`), so none is sent."""
     if ob.semm.image is None:
         raise RigError(f"{ob.name}'s detail image was deleted; run Setup Wrinkle Rig again to recreate it")
-    check_images(ob)
+    if not ob.semm.live:  # a baked rig's files (a live rig's images are packed or generated: per frame, no check)
+        check_images(ob)
     write_fields(ob.semm.image, _field_pixels(ob))
     if ob.semm.shader_rig:  # a new identity, detail size, features or gain: its basis is made again
         from .shader_rig import use_shader_rig
@@ -478,8 +480,8 @@ def check_images(ob: bpy.types.Object) -> None:
     """Refuse when an image the rig's material reads from disk is gone (a layered bake's identity file deleted
     or moved): the face would render without it, and nothing would say so."""
     for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
-        for node in mat.node_tree.nodes:
-            image = getattr(node, "image", None) if node.name.startswith(MATERIAL_NODE_PREFIX) else None
+        for node in [t for label in ("Identity", "Detail", "Baked") for t in textures(mat.node_tree.nodes, label)]:
+            image = node.image  # the textures a bake points at files (the live ones are packed or generated)
             if image is None or image.packed_file is not None or image.source not in {"FILE", "SEQUENCE"}:
                 continue
             path = bpy.path.abspath(image.filepath, library=image.library)
@@ -513,6 +515,7 @@ def setup(ob: bpy.types.Object) -> list[str]:
         warnings.append(f"{ob.name} has no shape keys: the wrinkles follow age only until you add the 51 "
                         "expression keys (Add the 51 Expression Keys) and sculpt or key them")
     s = ob.semm
+    owner_id(ob)  # the id that tags what the rig owns (a copy made later gets its own)
     s.channels.clear()
     for src in auto_mapping(names):
         c = s.channels.add()

@@ -39,7 +39,9 @@ class SEMM_OT_update(ReportingOperator, bpy.types.Operator):
         self.make_own(ob)
         if self.reencode:
             rig.encode_identity(ob)
+        rig.check_images(ob)
         rig.update(ob)
+        ob.semm.last_error = ""  # what the panel showed (a baked file missing, say) is mended
 
 
 class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):

@@ -72,13 +72,25 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     return basis
 
 
+def check(ob) -> None:
+    """Refuse a shader rig whose nodes or basis images are gone (deleted by hand, or by a copy sharing its
+    material before copies got their own): its map would stay frozen with no word."""
+    nts = [m.node_tree for m in ob.data.materials if m is not None and m.node_tree is not None]
+    if not any(FIELDS_NODE in nt.nodes for nt in nts) or any(
+            n.image is None for nt in nts for n in nt.nodes if n.type == "TEX_IMAGE" and n.name.startswith(SHADER)):
+        raise rig.RigError(f"{ob.name}'s shader-rig nodes or basis images were removed, so its map is frozen; "
+                           "run Setup Wrinkle Rig again to rebuild its material")
+
+
 def rig_materials(ob) -> list:
     """The face's materials that hold the rig's nodes, refused when a node the shader rig feeds from was deleted."""
     out = []
     for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
         nodes = mat.node_tree.nodes
         if any(n.name.startswith(rig.MATERIAL_NODE_PREFIX) for n in nodes):
-            for name in (CHANNELS, rig.MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL):
+            for name in (CHANNELS, rig.MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL, FIELDS_NODE):
+                if name == FIELDS_NODE and (name in nodes or any(o.is_linked for o in nodes[CHANNELS].outputs)):
+                    continue  # the fields feed the composition, from the live image or from the shader rig
                 if name not in nodes:
                     raise rig.RigError(f"the node {name} of {mat.name} was deleted; run Setup Wrinkle Rig again to "
                                        "rebuild the material")

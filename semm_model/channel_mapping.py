@@ -43,6 +43,8 @@ def join_keys(names: Iterable[str]) -> str:
 
 def split_keys(text: str) -> tuple[str, ...]:
     """The names `join_keys` joined; a text from before the escaping (no `\\`) reads as it did."""
+    if "\\" not in text:  # the common case, read on every frame: a plain split
+        return tuple(k for k in text.split(",") if k)
     return tuple(re.sub(r"\\(.)", r"\1", k) for k in re.findall(r"(?:[^,\\]|\\.)+", text))
 
 

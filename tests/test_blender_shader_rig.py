@@ -296,3 +296,30 @@ def test_shape_keys_named_with_quotes_commas_and_backslashes_drive_every_path(tm
     assert paths == {rig.key_path(k) + ".value" for k in ODD_KEYS[:2]}
     bpy.context.scene.frame_set(1)
     assert ob.data.shape_keys.key_blocks[ODD_KEYS[1]].value == pytest.approx(0.25)
+
+
+def test_a_shader_rig_whose_nodes_were_removed_says_so_and_is_not_remade_unlinked():
+    ob = animated_face()
+    bpy.ops.semm.use_shader_rig(components=2)
+    nt = ob.data.materials[0].node_tree
+    for node in [n for n in nt.nodes if n.name.startswith(shader_rig.SHADER)]:  # what an older copy's Live Rig did
+        nt.nodes.remove(node)
+    bpy.context.scene.frame_set(2)
+    assert "shader-rig nodes or basis images were removed, so its map is frozen" in ob.semm.last_error
+    with pytest.raises(RuntimeError, match=f"node {shader_rig.FIELDS_NODE} of .* was deleted; run Setup Wrinkle"):
+        bpy.ops.semm.use_shader_rig(components=2)
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"} and bpy.ops.semm.use_shader_rig(components=52) == {"FINISHED"}
+    got = shown(ob, 9)
+    want = rig.current_fields(ob)
+    assert ob.semm.last_error == "" and np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-4
+
+
+def test_a_mapping_from_before_the_escaping_keeps_a_key_named_with_a_comma():
+    from semm_model.channel_mapping import join_keys, split_keys
+    assert split_keys(join_keys(ODD_KEYS)) == ODD_KEYS and split_keys("a,b,,c") == ("a", "b", "c")
+    ob = make_face(keys=("mouth,SmileLeft", "jawOpen"))
+    bpy.ops.semm.setup_rig()
+    ob.semm.channels[30].shape_keys = "mouth,SmileLeft"  # as an older version stored it
+    ob.semm.channels[19].shape_keys = "jawOpen,mouth,SmileLeft"  # a list, as typed: split at its commas
+    found = {src.index: src.keys for src in rig.mapping(ob)}
+    assert found[30] == ("mouth,SmileLeft",) and found[19] == ("jawOpen", "mouth", "SmileLeft")
