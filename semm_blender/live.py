@@ -16,12 +16,29 @@ def rigs(scene: bpy.types.Scene):
     return [ob for ob in scene.objects if rig.is_rig(ob)]
 
 
+def copies(found) -> dict:
+    """Each rig of `found` that shares a material or detail image with another on its own mesh (a Shift+D copy
+    not yet made its own), with that other: writing it would show its map on both faces."""
+    holder, out = {}, {}
+    for ob in sorted(found, key=lambda o: o.semm.uid_session != str(o.session_uid)):  # the ids' holders first
+        for data in [*ob.data.materials, ob.semm.image]:
+            other = holder.setdefault(data, ob) if data is not None else ob
+            if other != ob and other.data != ob.data:  # a linked duplicate (Alt+D) shares its mesh: the same map
+                out[ob] = other
+    return out
+
+
 @persistent
 def on_frame_change(scene, depsgraph=None) -> None:
-    for ob in rigs(scene):
+    found = rigs(scene)
+    shared = copies(found) if len(found) > 1 else {}
+    for ob in found:
         if not ob.semm.live and not ob.semm.shader_rig:
             continue
         try:
+            if ob in shared:
+                raise rig.RigError(f"{ob.name} shares its material or detail image with {shared[ob].name} (a copy "
+                                   "made with Shift+D); click Update to give it its own")
             if ob.semm.shader_rig:  # its drivers do its frame: only whether its nodes are still there
                 shader_rig.check(ob)
             else:

@@ -79,6 +79,7 @@ def owner_id(ob) -> str:
 
 
 def other_rigs(ob) -> list:
+    """Every rig in the file but `ob` (what could share its data)."""
     return [o for o in bpy.data.objects if o != ob and is_rig(o)]
 
 

@@ -334,3 +334,20 @@ def test_the_deep_wrinkle_line_gives_scene_units_and_the_subdivision_hint():
     assert "Subdivision Surface modifier" in panel.displacement_hint(ob)
     ob.modifiers.new("Subdivision", "SUBSURF")
     assert panel.displacement_hint(ob) is None
+
+
+def test_a_shift_d_copy_of_a_live_rig_never_writes_the_originals_image_and_update_makes_it_its_own():
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    bpy.ops.object.duplicate()  # Shift+D: a new mesh and its shape keys, the same material and detail image
+    copy = bpy.context.active_object
+    copy.data.shape_keys.key_blocks["browInnerUp"].value = 1.0
+    bpy.context.scene.frame_set(2)
+    assert "Face.001 shares its material or detail image with Face" in copy.semm.last_error and not ob.semm.last_error
+    assert np.array_equal(rig.shown_map(ob), rig.current_map(ob))  # the original's map, not the copy's
+    assert bpy.ops.semm.update() == {"FINISHED"} and not copy.semm.last_error
+    assert copy.semm.image != ob.semm.image and copy.data.materials[0] != ob.data.materials[0]
+    bpy.context.scene.frame_set(3)
+    for face in (ob, copy):
+        assert not face.semm.last_error and np.array_equal(rig.shown_map(face), rig.current_map(face))
+    assert not np.array_equal(rig.shown_map(ob), rig.shown_map(copy))
