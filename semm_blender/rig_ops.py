@@ -38,6 +38,7 @@ class SEMM_OT_update(ReportingOperator, bpy.types.Operator):
     def run(self, context, ob):
         self.make_own(ob)
         if self.reencode:
+            rig.require_local(ob, "re-encode its identity")
             rig.encode_identity(ob)
         rig.check_images(ob)
         rig.update(ob)
@@ -69,8 +70,8 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context, ob):
-
         from semm_model.scan import scan_to_displacement
+        rig.require_local(ob, "give it an identity from a scan")
         scan = Path(rig.blend_path(self.filepath, "a scan file (OBJ, PLY or GLB)"))
         out = Path(rig.blend_path(self.output, "a map file")) if self.output else scan.with_name(scan.stem + "_detail.exr")
         marks = read_landmark_file(rig.blend_path(self.landmarks, "a landmark file (`NAME X Y Z` per line)"))

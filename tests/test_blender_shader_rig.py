@@ -246,11 +246,14 @@ def test_live_rig_on_a_linked_shader_rig_is_refused(tmp_path):
     linked = dst.objects[0]
     bpy.context.scene.collection.objects.link(linked)
     bpy.context.view_layer.objects.active = linked
-    nodes = len(linked.data.materials[0].node_tree.nodes)
-    for op in (bpy.ops.semm.use_live_rig, bpy.ops.semm.use_shader_rig):
+    nodes, code = len(linked.data.materials[0].node_tree.nodes), linked.semm.identity_code
+    for op, kwargs in ((bpy.ops.semm.use_live_rig, {}), (bpy.ops.semm.use_shader_rig, {}),
+                       (bpy.ops.semm.update, {"reencode": True}), (bpy.ops.semm.add_expression_keys, {}),
+                       (bpy.ops.semm.identity_from_scan, {"filepath": str(tmp_path / "scan.obj")})):
         with pytest.raises(RuntimeError, match="is linked from .*make it local first"):
-            op()
+            op(**kwargs)
     assert len(linked.data.materials[0].node_tree.nodes) == nodes and len(basis_images(linked)) == 2
+    assert linked.semm.identity_code == code and len(linked.data.shape_keys.key_blocks) == len(KEYS) + 1
 
 
 def test_a_deleted_channels_node_is_one_sentence_and_leaves_no_images():
