@@ -264,6 +264,12 @@ def test_a_layered_bake_whose_identity_file_was_deleted_says_so_on_reopening(tmp
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     assert bpy.ops.semm.bake(directory="//maps", frame_start=1, frame_end=2, layered=True) == {"FINISHED"}
     bpy.ops.wm.save_mainfile()
+    bpy.ops.wm.open_mainfile(filepath=str(path))  # all there: no word, and Update works
+    assert bpy.data.objects["Face"].semm.last_error == "" and bpy.ops.semm.update() == {"FINISHED"}
+    (tmp_path / "maps" / IDENTITY_FILE).write_bytes(b"\x89PNG truncated")
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    with pytest.raises(RuntimeError, match="which is missing or unreadable"):
+        bpy.ops.semm.update()
     (tmp_path / "maps" / IDENTITY_FILE).unlink()
     bpy.ops.wm.open_mainfile(filepath=str(path))
     ob = bpy.data.objects["Face"]
