@@ -78,6 +78,15 @@ def owner_id(ob) -> str:
     return s.uid
 
 
+def require_own_mesh(ob, doing: str) -> None:
+    """Refuse to rebuild the material of a mesh another rig also uses (a linked duplicate, Alt+D): the other rig
+    would change with it, and no copy of the material can part them (the mesh holds it)."""
+    other = next((o for o in other_rigs(ob) if o.data == ob.data), None) if ob.data.users > 1 else None
+    if other is not None:
+        raise RigError(f"{ob.name} shares its mesh with the rig {other.name} (a linked duplicate); make it single "
+                       f"user (Object > Relations > Make Single User > Object & Data) to {doing}")
+
+
 def other_rigs(ob) -> list:
     """Every rig in the file but `ob` (what could share its data)."""
     return [o for o in bpy.data.objects if o != ob and is_rig(o)]
@@ -498,6 +507,7 @@ def setup(ob: bpy.types.Object) -> list[str]:
     if ob is None or ob.type != "MESH":
         raise RigError("select a mesh object (the face) first")
     require_local(ob, "set it up as a wrinkle rig")
+    require_own_mesh(ob, "set it up as a wrinkle rig")
     make_own(ob)
     if ob.semm.shader_rig:  # set up again: live, as a new rig
         from .shader_rig import remove

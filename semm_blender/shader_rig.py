@@ -51,6 +51,7 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     """Make `ob`'s material compute its fields from its basis of `components` (1..52) in nodes and drivers, and
     stop its frame handler; returns the basis."""
     rig.require_local(ob, "make it a shader rig")
+    rig.require_own_mesh(ob, "make it a shader rig")
     rig.make_own(ob)
     materials = rig_materials(ob)
     code = rig.identity(ob)
@@ -125,6 +126,7 @@ def _follow_age(ob) -> None:
 def use_live_rig(ob) -> None:
     """Back to the live rig: the composition reads the fields image again, the handler writes it."""
     rig.require_local(ob, "switch it to the live rig")
+    rig.require_own_mesh(ob, "switch it to the live rig")
     rig.make_own(ob)
     remove(ob)
     ob.semm.shader_rig, ob.semm.live = False, True
