@@ -108,7 +108,7 @@ def make_own(ob) -> list[str]:
             notes.append(f"its material {mat.name} is shared with other objects, so it now has its own copy, "
                          f"{copy.name}")
     old = ob.semm.image
-    if old is not None and any(o.semm.image == old for o in other_rigs(ob)):
+    if old is not None and any(o.semm.image == old and o.data != ob.data for o in other_rigs(ob)):  # Alt+D: one map
         ob.semm.image = old.copy()
         ob.semm.image.use_fake_user = True
         for mat in {m for m in materials if m is not None and m.node_tree is not None}:
@@ -502,13 +502,14 @@ def check_images(ob: bpy.types.Object) -> None:
 
 # ----------------------------------------------------------------------------- setup
 
-def setup(ob: bpy.types.Object) -> list[str]:
-    """Make `ob` a wrinkle rig: image, material nodes, channel mapping, identity code. Returns warnings."""
+def setup(ob: bpy.types.Object, notes: list | None = None) -> list[str]:
+    """Make `ob` a wrinkle rig: image, material nodes, channel mapping, identity code. Returns warnings; `notes`
+    gets a line per shared material the face was given its own copy of."""
     if ob is None or ob.type != "MESH":
         raise RigError("select a mesh object (the face) first")
     require_local(ob, "set it up as a wrinkle rig")
     require_own_mesh(ob, "set it up as a wrinkle rig")
-    make_own(ob)
+    (notes if notes is not None else []).extend(make_own(ob))
     if ob.semm.shader_rig:  # set up again: live, as a new rig
         from .shader_rig import remove
         remove(ob)

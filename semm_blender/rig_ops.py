@@ -20,8 +20,8 @@ class SEMM_OT_setup_rig(ReportingOperator, bpy.types.Operator):
     bl_label = "Setup Wrinkle Rig"
 
     def run(self, context, ob):
-        copied = rig.make_own(ob) if ob is not None and ob.type == "MESH" and ob.library is None else []
-        for w in rig.setup(ob):
+        copied = []
+        for w in rig.setup(ob, copied):
             self.report({"WARNING"}, w)
         self.report({"INFO"}, "; ".join([f"{ob.name}: wrinkle rig ready", *copied]))
 

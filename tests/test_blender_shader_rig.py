@@ -228,10 +228,10 @@ def test_switching_a_linked_duplicate_that_shares_the_mesh_is_refused():
     bpy.ops.object.duplicate(linked=True)  # Alt+D: the same mesh, so the same material
     twin = bpy.context.active_object
     assert twin != ob and twin.data == ob.data
-    for op in (bpy.ops.semm.use_live_rig, bpy.ops.semm.use_shader_rig, bpy.ops.semm.setup_rig):
+    for op in (bpy.ops.semm.use_live_rig, bpy.ops.semm.use_shader_rig, bpy.ops.semm.setup_rig, bpy.ops.semm.update):
         with pytest.raises(RuntimeError, match="shares its mesh with the rig Face .*Make Single User"):
             op()
-    assert len(basis_images(ob)) == 2 and np.array_equal(shown(ob, 9), before)
+    assert len(basis_images(ob)) == 2 and np.array_equal(shown(ob, 9), before) and twin.semm.image == ob.semm.image
 
 
 def test_a_renamed_shader_rig_keeps_its_basis_when_a_new_face_takes_its_name():
