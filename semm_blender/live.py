@@ -9,20 +9,40 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import rig
+from . import rig, shader_rig
 
 
 def rigs(scene: bpy.types.Scene):
     return [ob for ob in scene.objects if rig.is_rig(ob)]
 
 
+def copies(found) -> dict:
+    """Each rig of `found` that shares a material or detail image with another on its own mesh (a Shift+D copy
+    not yet made its own), with that other: writing it would show its map on both faces."""
+    holder, out = {}, {}
+    for ob in sorted(found, key=lambda o: o.semm.uid_session != str(o.session_uid)):  # the ids' holders first
+        for data in [*ob.data.materials, ob.semm.image]:
+            other = holder.setdefault(data, ob) if data is not None else ob
+            if other != ob and other.data != ob.data:  # a linked duplicate (Alt+D) shares its mesh: the same map
+                out[ob] = other
+    return out
+
+
 @persistent
 def on_frame_change(scene, depsgraph=None) -> None:
-    for ob in rigs(scene):
-        if not ob.semm.live or ob.semm.shader_rig:  # a shader rig's drivers do its frame
+    found = rigs(scene)
+    shared = copies(found) if len(found) > 1 else {}
+    for ob in found:
+        if not ob.semm.live and not ob.semm.shader_rig:
             continue
         try:
-            rig.update(ob)
+            if ob in shared:
+                raise rig.RigError(f"{ob.name} shares its material or detail image with {shared[ob].name} (a copy "
+                                   "made with Shift+D); click Update to give it its own")
+            if ob.semm.shader_rig:  # its drivers do its frame: only whether its nodes are still there
+                shader_rig.check(ob)
+            else:
+                rig.update(ob)
             if ob.semm.last_error:
                 ob.semm.last_error = ""
         except Exception as exc:  # never break playback or a render
@@ -45,6 +65,13 @@ def _redraw_views() -> None:
 def on_load(*_args) -> None:
     """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""
     rig.CACHE.clear()
+    for ob in [ob for ob in rigs(bpy.context.scene) if ob.library is None]:
+        if ob.semm.uid:  # it holds its id this session: a copy made from it gets a new one
+            rig.owner_id(ob)
+        try:  # a baked rig's files, which its frames do not check
+            rig.check_images(ob)
+        except rig.RigError as exc:
+            ob.semm.last_error = f"SEMM: {ob.name}: {exc}"
     on_frame_change(bpy.context.scene)
 
 

@@ -45,7 +45,8 @@ class SEMMChannel(bpy.types.PropertyGroup):
     """One of the 51 expression channels: which shape keys drive it, and a gain."""
 
     index: IntProperty(name="Channel", min=0, max=50)
-    shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged")
+    shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged (a comma or "
+                                                          "backslash in a key's name: type \\, or \\\\)")
     gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=rig.GAIN_MAX, soft_max=2.0,
                         description="Multiplies the key value (captures are often over- or under-driven)")
 
@@ -63,7 +64,9 @@ class SEMMSettings(bpy.types.PropertyGroup):
     depth_mm: FloatProperty(name="Depth", default=MM_PER_MODEL_UNIT, min=0.0, max=100.0, soft_max=10.0,
                             precision=2, update=_depth_changed,
                             description="Millimetres of displacement per model unit (a deep wrinkle is about 0.2 "
-                                        "units), the same on any head whatever its units or scale")
+                                        "units), the same on any head whatever its units or scale. The material "
+                                        "displaces and bumps (Displacement and Bump); true displacement moves "
+                                        "vertices, so add a Subdivision Surface modifier (Adaptive in Cycles)")
     features: FloatProperty(name="Feature outlines", default=0.0, min=0.0, max=1.0, update=_features_changed,
                             description="Outlines of the lids, lips and nostrils and their changes, as FaceScape's "
                                         "scans show them (residue of its smooth base mesh): 1 on FaceScape's "
@@ -100,6 +103,8 @@ class SEMMSettings(bpy.types.PropertyGroup):
                            description="The change's three fields (RGB), written on every frame change")
     channels: CollectionProperty(type=SEMMChannel)
     last_error: StringProperty(name="Last error", options={"HIDDEN"})
+    uid: StringProperty(options={"HIDDEN"}, description="The rig's own id, which tags what it owns (`rig.owner_id`)")
+    uid_session: StringProperty(options={"HIDDEN"}, description="The session id of the object holding `uid`")
 
 
 CLASSES = (SEMMChannel, SEMMSettings)

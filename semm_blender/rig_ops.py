@@ -20,9 +20,10 @@ class SEMM_OT_setup_rig(ReportingOperator, bpy.types.Operator):
     bl_label = "Setup Wrinkle Rig"
 
     def run(self, context, ob):
-        for w in rig.setup(ob):
+        copied = []
+        for w in rig.setup(ob, copied):
             self.report({"WARNING"}, w)
-        self.report({"INFO"}, f"{ob.name}: wrinkle rig ready")
+        self.report({"INFO"}, "; ".join([f"{ob.name}: wrinkle rig ready", *copied]))
 
 
 class SEMM_OT_update(ReportingOperator, bpy.types.Operator):
@@ -35,9 +36,13 @@ class SEMM_OT_update(ReportingOperator, bpy.types.Operator):
     poll = classmethod(needs_rig)
 
     def run(self, context, ob):
+        self.make_own(ob)
         if self.reencode:
+            rig.require_local(ob, "re-encode its identity")
             rig.encode_identity(ob)
+        rig.check_images(ob)
         rig.update(ob)
+        ob.semm.last_error = ""  # what the panel showed (a baked file missing, say) is mended
 
 
 class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
@@ -65,8 +70,8 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context, ob):
-
         from semm_model.scan import scan_to_displacement
+        rig.require_local(ob, "give it an identity from a scan")
         scan = Path(rig.blend_path(self.filepath, "a scan file (OBJ, PLY or GLB)"))
         out = Path(rig.blend_path(self.output, "a map file")) if self.output else scan.with_name(scan.stem + "_detail.exr")
         marks = read_landmark_file(rig.blend_path(self.landmarks, "a landmark file (`NAME X Y Z` per line)"))
@@ -77,7 +82,20 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
         self.report({"INFO"}, f"{ob.name}: identity from {scan.name} (map written to {out})")
 
 
-CLASSES = (SEMM_OT_setup_rig, SEMM_OT_update, SEMM_OT_identity_from_scan)
+class SEMM_OT_add_expression_keys(ReportingOperator, bpy.types.Operator):
+    """Add an empty shape key for each expression channel no key drives (named as the rig maps them): sculpt or
+    key them to preview expressions on a head that has none"""
+
+    bl_idname = "semm.add_expression_keys"
+    bl_label = "Add the 51 Expression Keys (empty)"
+
+    def run(self, context, ob):
+        added = rig.add_expression_keys(ob)
+        self.report({"INFO"}, f"{ob.name}: added {added} empty expression shape keys; sculpt or key them to preview "
+                              "expressions")
+
+
+CLASSES = (SEMM_OT_setup_rig, SEMM_OT_update, SEMM_OT_identity_from_scan, SEMM_OT_add_expression_keys)
 
 
 register, unregister = bpy.utils.register_classes_factory(CLASSES)
