@@ -5,10 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import bpy
+import numpy as np
 
-from semm_model.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv, read_landmark_file
+from semm_model.canonical_frame import (GLTF_TO_BLENDER, REQUIRED_LANDMARKS, LandmarkError, canonical_uv,
+                                        landmark_vertices, read_landmark_file)
 
-from .landmarks import PROPERTY, assign, assigned, make_semm_uv, selected_vertex
+from .landmarks import PROPERTY, _triangles, _vertices, assign, assigned, make_semm_uv, selected_vertex
 from .rig import blend_path
 from .reporting import ReportingOperator
 
@@ -34,12 +36,17 @@ class SEMM_OT_assign_landmark(ReportingOperator, bpy.types.Operator):
 
 
 class SEMM_OT_import_landmarks(ReportingOperator, bpy.types.Operator):
-    """Read landmarks from a text file (`NAME VERTEX_ID` lines, or 68 vertex ids in iBUG order)"""
+    """Read landmarks from a text file (`NAME VERTEX_ID` or `NAME X Y Z` lines, or 68 vertex ids in iBUG
+    order), as `semm_model.scan` does: points snap to the nearest vertex, in world space"""
 
     bl_idname = "semm.import_landmarks"
     bl_label = "Import Landmarks"
 
     filepath: bpy.props.StringProperty(subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
+    y_up: bpy.props.BoolProperty(
+        name="glTF Axes (Y Up)", default=False,
+        description="The points are in a glTF or OBJ file's own axes (Y up), as semm_model.scan reads the file; "
+                    "Blender's importers turned that file Z up, (x, y, z) to (x, -z, y)")
 
     def invoke(self, context, event):
         context.window_manager.fileselect_add(self)
@@ -48,20 +55,33 @@ class SEMM_OT_import_landmarks(ReportingOperator, bpy.types.Operator):
     def run(self, context, ob):
         if ob is None or ob.type != "MESH":
             raise LandmarkError("select the face mesh first")
-        path = Path(blend_path(self.filepath, "a landmark file (`NAME VERTEX_ID` per line)"))
-        if not path.is_file():
-            raise LandmarkError(f"landmark file not found: {path}")
+        path = Path(blend_path(self.filepath, "a landmark file (`NAME VERTEX_ID` or `NAME X Y Z` per line)"))
         marks = read_landmark_file(path)
-        if any(not isinstance(v, int) for v in marks.values()):
-            raise LandmarkError(f"{path} gives points, not vertex ids; a mesh needs `NAME VERTEX_ID` lines")
-        n = len(ob.data.vertices)
-        bad = sorted(k for k, i in marks.items() if not 0 <= i < n)
-        if bad:
-            raise LandmarkError(f"{path}: landmarks {bad} name vertices {ob.name} does not have ({n})")
         for k in marks:
             canonical_uv(k)
-        ob[PROPERTY] = marks
-        self.report({"INFO"}, f"{len(marks)} landmarks read from {path.name}")
+        matrix = np.array(ob.matrix_world, np.float64)
+        world = _vertices(ob.data) @ matrix[:3, :3].T + matrix[:3, 3]
+        tris = _triangles(ob.data)[0]
+
+        def snapped(turn):
+            return landmark_vertices(world, tris, {k: v if np.ndim(v) == 0 else turn @ v for k, v in marks.items()},
+                                     f"mesh {ob.name}")
+        try:
+            ids = snapped(GLTF_TO_BLENDER if self.y_up else np.eye(3))
+        except LandmarkError as exc:
+            if not self.y_up and any(np.ndim(v) for v in marks.values()):
+                try:
+                    snapped(GLTF_TO_BLENDER)
+                except LandmarkError:
+                    pass
+                else:
+                    raise LandmarkError(f"{path.name}: {exc}; they fit in a glTF file's axes (Y up), so import them "
+                                        "with glTF Axes (y_up) on") from None
+            raise LandmarkError(f"{path.name}: {exc}") from None
+        ob[PROPERTY] = ids
+        points = sum(np.ndim(v) > 0 for v in marks.values())
+        self.report({"INFO"}, f"{len(ids)} landmarks read from {path.name}"
+                              + (f" ({points} points snapped to vertices)" if points else ""))
         return {"FINISHED"}
 
 

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, LandmarkError, face_region, fit_canonical_uv,
+from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, SNAP_HELP as LANDMARK_FILE_HELP, LandmarkError,
+                              face_region, fit_canonical_uv, landmark_vertices as canonical_landmark_vertices,
                               read_landmark_file, require_landmarks)
 from .detail_maps import MAP_SIZE, MAP_SIZES, MM_PER_MODEL_UNIT, check_size, write_map
 from . import gltf_mesh
@@ -35,10 +36,8 @@ SMOOTHING_CELL_MM = 1.0  # above 256 px the scan is smoothed clustered to cells 
 MAX_SMOOTHING = 1000
 MM_PER_UNIT_LIMITS = (1e-6, 1e7)  # nanometre to 10-kilometre units: anything else is a typo
 GRAZING = 0.25  # surfaces seen more edge-on than this cosine (ears, the sides of the neck) smear into streaks
-SNAP_TOLERANCE = 0.05  # a landmark point farther from the scan than this share of its size is in other units
 RASTER_PAIRS = 1 << 21  # (triangle, pixel) candidates rasterised at a time: about 350 MB of temporaries
 DRACO = "KHR_draco_mesh_compression"  # the one glTF mesh compression no reader here decodes
-LANDMARK_FILE_HELP = "add them to the landmark file, one `NAME X Y Z` or `NAME VERTEX_ID` line each"
 
 
 class ScanError(SEMMError):
@@ -46,23 +45,21 @@ class ScanError(SEMMError):
 
 
 def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
-    """The scan as one triangle mesh (a scene's meshes are joined); raises ScanError when it has no faces."""
+    """The scan as one triangle mesh (a scene's meshes are joined); raises ScanError when it has no faces.
+    glTF goes through `gltf_mesh`, whose every length, index and buffer URI is checked (trimesh's reader
+    follows a URI to /etc/passwd or /dev/zero and a node that is its own child for ever)."""
     path = Path(path)
     if not path.is_file():
-        raise ScanError(f"scan not found: {path}")
+        raise ScanError(f"{path} is not a regular file (a device, pipe or folder); give a scan on disk" if
+                        path.exists() else f"scan not found: {path}")
     if path.suffix.lower() in (".glb", ".gltf"):
-        used = gltf_mesh.extensions(path)
-        if DRACO in used:
+        if DRACO in gltf_mesh.extensions(path):
             raise ScanError(f"{path.name} uses Draco mesh compression, which the scan reader cannot decode; "
                             "import it in Blender (its glTF importer decodes Draco) and export the head as OBJ or PLY")
-        special = gltf_mesh.needs_this_reader(used)
-        if special and path.suffix.lower() == ".glb":
-            try:
-                return trimesh.Trimesh(*gltf_mesh.triangles(path), process=False)  # meshopt or quantised
-            except gltf_mesh.GltfError as exc:
-                raise ScanError(str(exc)) from None
-        if special:
-            raise ScanError(f"{path.name} is a compressed or quantised .gltf; the scan reads those as .glb files")
+        try:
+            return trimesh.Trimesh(*gltf_mesh.triangles(path), process=False)
+        except gltf_mesh.GltfError as exc:
+            raise ScanError(str(exc)) from None
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except SEMMError:
@@ -75,38 +72,10 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
 
 
 def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
-    """Landmarks as vertex ids: ids are checked against the mesh; points snap to the nearest vertex, and a
-    point far off the scan (landmarks in other units or another frame) is refused rather than snapped."""
+    """Landmarks as vertex ids of the scan (`canonical_frame.landmark_vertices`, shared with Blender's
+    `semm.import_landmarks`): ids checked, points snapped, a point far off the scan refused."""
     require_landmarks(landmarks, LANDMARK_FILE_HELP)
-    out, tree = {}, None
-    used = np.unique(mesh.faces)  # points snap to the surface, not to loose vertices no face uses
-    size = float(np.linalg.norm(np.ptp(mesh.vertices[used], axis=0)))
-    for name, value in landmarks.items():
-        if np.ndim(value) == 0:
-            if not 0 <= int(value) < len(mesh.vertices):
-                raise LandmarkError(f"landmark {name}: vertex {value} is not in the scan ({len(mesh.vertices)})")
-            out[name] = int(value)
-        else:
-            tree = tree or spatial.cKDTree(mesh.vertices[used])
-            distance, nearest = tree.query(np.asarray(value, np.float64))
-            out[name] = used[nearest]
-            if distance > SNAP_TOLERANCE * size:
-                raise LandmarkError(f"landmark {name} is {distance:.4g} units from the nearest point of the scan, "
-                                    f"which is {size:.4g} units across: give the landmarks in the scan's own units "
-                                    "and frame (or as vertex ids)")
-            out[name] = int(out[name])
-    points = np.array([v for v in landmarks.values() if np.ndim(v)], np.float64).reshape(-1, 3)
-    if len(points) >= 2 and np.linalg.norm(np.ptp(points, axis=0)) < 0.02 * size:
-        raise LandmarkError(f"the landmarks span {np.linalg.norm(np.ptp(points, axis=0)):.4g} units, the scan "
-                            f"{size:.4g}: give the landmarks in the scan's own units (or as vertex ids)")
-    shared = {}
-    for name in REQUIRED_LANDMARKS:
-        shared.setdefault(out[name], []).append(name)
-    twice = [names for names in shared.values() if len(names) > 1]
-    if twice:
-        raise LandmarkError(f"landmarks {' and '.join(twice[0])} land on the same vertex {out[twice[0][0]]}; "
-                            "give each its own point (are the landmarks in the scan's units and frame?)")
-    return out
+    return canonical_landmark_vertices(mesh.vertices, mesh.faces, landmarks, "scan")
 
 
 def detail_offsets(mesh, iterations: int = SMOOTHING_ITERATIONS, cell: float | None = None) -> np.ndarray:
