@@ -172,3 +172,32 @@ def test_identity_from_a_scan(tmp_path):
     with pytest.raises(RuntimeError, match="missing landmarks"):
         marks.write_text("30 0 0 0.1\n")
         bpy.ops.semm.identity_from_scan(filepath=str(scan), landmarks=str(marks))
+
+
+def test_a_points_file_the_scan_snaps_is_snapped_the_same_in_blender(tmp_path):
+    """Issue 30: `semm.import_landmarks` refused the `NAME X Y Z` file `semm_model.scan` accepts. The points
+    are in the OBJ's own axes (Y up, as the scan reads it); Blender's importer turned the mesh Z up, so the
+    operator snaps them after (x, y, z) -> (x, -z, y) with y_up, and says so when y_up is left off."""
+    from semm_model.canonical_frame import GLTF_TO_BLENDER
+    from semm_model.scan import landmark_vertices, load_scan
+    ob, marks = ict_face()
+    scan = load_scan(shared("ict_facekit", "face_only.obj"))
+    rng = np.random.default_rng(0)
+    file_points = {k: scan.vertices[i] + rng.normal(0, 0.002, 3) for k, i in read_landmark_file(marks).items()}
+    points = tmp_path / "points.txt"
+    points.write_text("".join(f"{k} {x} {y} {z}\n" for k, (x, y, z) in file_points.items()))
+    from_scan = landmark_vertices(scan, read_landmark_file(points))
+    with pytest.raises(RuntimeError, match=r"fit in a glTF file's axes \(Y up\).*y_up"):
+        bpy.ops.semm.import_landmarks(filepath=str(points))
+    ob.location = (0.5, 0, 0)  # compared in world space, as the importer places a file's nodes: x stays x
+    points.write_text("".join(f"{k} {x + 0.5} {y} {z}\n" for k, (x, y, z) in file_points.items()))
+    assert bpy.ops.semm.import_landmarks(filepath=str(points), y_up=True) == {"FINISHED"}
+    ids = mesh_landmarks.assigned(ob)
+    assert ids.keys() == from_scan.keys()
+    matrix = np.array(ob.matrix_world)  # Blender's OBJ importer turns the object, not its vertices
+    world = mesh_landmarks._vertices(ob.data) @ matrix[:3, :3].T + matrix[:3, 3]
+    for k, i in from_scan.items():  # the same vertices (OBJ ids can differ: a file's UV seams split them)
+        assert np.allclose(world[ids[k]], GLTF_TO_BLENDER @ scan.vertices[i] + (0.5, 0, 0), atol=1e-5)
+    points.write_text("30 0 0 0\n36 1e6 0 0\n")
+    with pytest.raises(RuntimeError, match="units from the nearest point of the mesh ICT"):
+        bpy.ops.semm.import_landmarks(filepath=str(points), y_up=True)

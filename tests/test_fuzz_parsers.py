@@ -194,3 +194,71 @@ def test_engine_files_read_or_say_why(engine_folder, steps, value, delete, how):
     except SEMMError:
         return
     assert frame.shape == (256, 256) and np.isfinite(frame).all()
+
+
+def _glb(doc, binary: bytes) -> bytes:
+    import struct
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    return (b"glTF" + struct.pack("<II", 2, 28 + len(text) + len(binary)) + struct.pack("<I", len(text)) + b"JSON"
+            + text + struct.pack("<I", len(binary)) + b"BIN\0" + binary)
+
+
+_GLB_BINARY = (np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32).tobytes()
+               + np.array([0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3], np.uint16).tobytes())
+_GLB_DOC = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0, "children": [1]}, {"mesh": 0, "translation": [1, 0, 0]}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1, "material": 0}]}],
+            "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}],
+            "textures": [{"source": 0}], "images": [{"bufferView": 1, "mimeType": "image/png"}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3"},
+                          {"bufferView": 1, "componentType": 5123, "count": 12, "type": "SCALAR"}],
+            "bufferViews": [{"buffer": 0, "byteLength": 48}, {"buffer": 0, "byteOffset": 48, "byteLength": 24}],
+            "buffers": [{"byteLength": 72}]}
+_GLB_SLOTS = [("scene",), ("scenes", 0, "nodes"), ("nodes", 0, "children"), ("nodes", 1, "matrix"),
+              ("nodes", 1, "rotation"), ("nodes", 0, "mesh"), ("meshes", 0, "primitives"),
+              ("meshes", 0, "primitives", 0, "attributes"), ("meshes", 0, "primitives", 0, "indices"),
+              ("meshes", 0, "primitives", 0, "mode"), ("accessors", 0, "count"), ("accessors", 0, "componentType"),
+              ("accessors", 1, "byteOffset"), ("accessors", 0, "normalized"), ("accessors", 0, "sparse"),
+              ("bufferViews", 0, "byteLength"), ("bufferViews", 1, "byteOffset"), ("bufferViews", 0, "byteStride"),
+              ("bufferViews", 0, "extensions"), ("buffers", 0, "uri"), ("buffers", 0, "byteLength"), ("buffers",),
+              ("textures",), ("textures", 0, "source"), ("images",), ("materials", 0, "pbrMetallicRoughness"),
+              ("extensionsUsed",), ("extensionsRequired",)]
+_URIS = st.sampled_from(["../../etc/passwd", "/dev/zero", "data:,x", "data:;base64,AAAA", "EXT_meshopt_compression"])
+JSON_VALUES = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(-2, 2 ** 40), st.floats(),
+                                     st.text(max_size=8), _URIS),
+                           lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                   st.dictionaries(st.text(max_size=8), inner, max_size=4)),
+                           max_leaves=10)
+
+
+def _with(slot, value) -> bytes:
+    """The seed GLB with one value of its JSON replaced by `value` (a list, a number, a URI, ...)."""
+    doc = copy.deepcopy(_GLB_DOC)
+    at = doc
+    for key in slot[:-1]:
+        at = at[key]
+    at[slot[-1]] = value
+    return _glb(doc, _GLB_BINARY)
+
+
+@FUZZ
+@given(st.one_of(mutations(_glb(_GLB_DOC, _GLB_BINARY)), st.binary(max_size=200).map(lambda b: b"glTF" + b),
+                 st.builds(_with, st.sampled_from(_GLB_SLOTS), JSON_VALUES)))
+def test_glb_files_read_or_say_why(tmp_path_factory, data):
+    """Finding 9 (issue 30): any bytes as a .glb are its triangles or one GltfError, for the scan's reader and
+    for `python -m semm_model.gltf_mesh`'s conversion alike."""
+    from semm_model.gltf_mesh import decompress, triangles
+    folder = tmp_path_factory.mktemp("glb")
+    (folder / "f.glb").write_bytes(data)
+    try:
+        v, f = triangles(folder / "f.glb")
+        assert v.shape[1:] == f.shape[1:] == (3,) and 0 <= f.min() <= f.max() < len(v)
+    except SEMMError:
+        pass
+    try:
+        out, dropped = decompress(folder / "f.glb", folder / "out.glb")
+        assert out.is_file() and all(isinstance(d, str) for d in dropped)
+    except SEMMError:
+        pass

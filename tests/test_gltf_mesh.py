@@ -201,23 +201,23 @@ def test_a_meshopt_view_claiming_gigabytes_from_a_few_kilobytes_is_refused(tmp_p
     assert result.returncode == 0 and re.search(CLAIMS, result.stdout), result.stderr[-2000:]
 
 
-def _malformed(tmp_path):
+def _malformed():
     doc, binary = tetrahedron()
     yield "deep", b"glTF" + struct.pack("<III", 2, 20 + 200_000, 200_000) + b"JSON" + b"[" * 100_000 + b"]" * 100_000
-    yield "list", glb_bytes([doc], binary)  # noqa
+    yield "list", glb_bytes([doc], binary)
     yield "extensions list", glb_bytes({**doc, "bufferViews": [{**doc["bufferViews"][0], "extensions": []},
                                                                doc["bufferViews"][1]]}, binary)
     yield "uri number", glb_bytes({**doc, "buffers": [{"uri": 7, "byteLength": 72}]}, binary)
     yield "node index (the scan's)", glb_bytes({**doc, "scenes": [{"nodes": [True]}]}, binary)
-    yield "count (the scan's)", glb_bytes({**doc, "accessors": [{**doc["accessors"][0], "count": 1e300}, doc["accessors"][1]]},
-                             binary)
+    huge = {**doc["accessors"][0], "count": 1e300}
+    yield "count (the scan's)", glb_bytes({**doc, "accessors": [huge, doc["accessors"][1]]}, binary)
     yield "version 1", b"glTF" + struct.pack("<III", 1, 40, 20) + b"JSON" + b" " * 20
 
 
 def test_malformed_json_is_one_sentence_never_a_traceback(tmp_path):
     """Finding 6: JSON nested 100,000 deep, a list at the top, an `extensions` list, a URI that is a number."""
     from semm_model.scan import ScanError, load_scan
-    for name, data in _malformed(tmp_path):
+    for name, data in _malformed():
         src = tmp_path / f"{name}.glb"
         src.write_bytes(data)
         with pytest.raises(GltfError):
