@@ -33,6 +33,7 @@ NORMALISED = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 655
 MAX_FILE_BYTES = (1 << 32) - 1  # a .glb's header gives its length as 32 bits; a .gltf's JSON is smaller still
 MAX_VIEW_BYTES = 1 << 30  # one decoded meshopt view: a 10M-vertex head's positions take 80 MB
 MESHOPT_RATIO = 2048  # meshopt's codecs shrink constant data about 1000 times at most (format 1), never more
+MAX_IMAGE_BYTES = 1 << 28  # one texture image file beside a .gltf (an 8K PNG is about 100 MB)
 MAX_VERTICES = 1 << 25  # all instances of all meshes together: three 10M-vertex scans (800 MB as float64)
 
 
@@ -324,9 +325,11 @@ def _local(node: dict) -> np.ndarray:
 def decompress(source: str | Path, target: str | Path) -> tuple[Path, list[str]]:
     """`source` as a .glb that tools reading neither meshopt nor KTX2/Basis textures take (Blender's glTF
     importer): every buffer view decoded into one plain buffer, Basis textures dropped (their images too, and
-    any texture left with no image, with the material slots using it: else the skin renders magenta);
-    everything else (morph targets, skins, quantised attributes, which Blender reads) kept as it is. Returns
-    the file written (atomically; a symlink there is replaced, never written through) and what was dropped."""
+    any texture left with no image, with the material slots using it: else the skin renders magenta), image
+    files beside the source embedded (the .glb written elsewhere could not find them; one outside its folder
+    is no image); everything else (morph targets, skins, quantised attributes, which Blender reads) kept as it
+    is. Returns the file written (atomically; a symlink there is replaced, never written through) and what was
+    dropped."""
     doc, binary = read_document(source)
     reader = _Reader(doc, binary, Path(source))
     blob = bytearray()
@@ -340,7 +343,33 @@ def decompress(source: str | Path, target: str | Path) -> tuple[Path, list[str]]
             if extensions:
                 spec["extensions"] = extensions
             blob += data
-        dropped = _drop_textures(doc, source)
+        embedded: dict[int, tuple[bytes, str | None]] = {}
+
+        def fetch(image: dict) -> bool:  # an image's URI: a data: URI, or a file beside the source to embed
+            uri = image.get("uri")
+            if not isinstance(uri, str) or uri.startswith("data:"):
+                return isinstance(uri, str)
+            if id(image) not in embedded:
+                found, data = inside(Path(source).parent, unquote(uri)), b""
+                try:
+                    data = read_regular(found, MAX_IMAGE_BYTES, GltfError, "texture image") if found else b""
+                except GltfError:  # missing, a device, or past any texture's size: no image
+                    pass
+                embedded[id(image)] = data, _mime(data)
+            return embedded[id(image)][1] is not None
+
+        dropped = _drop_textures(doc, source, fetch)
+        views = doc.setdefault("bufferViews", [])
+        for image in _list(doc, "images", source):
+            if id(image) in embedded:
+                data, mime = embedded[id(image)]
+                blob += b"\0" * (-len(blob) % 4)
+                image.pop("uri")
+                image.update(bufferView=len(views), mimeType=mime)
+                views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
+                blob += data
+        if not views:
+            doc.pop("bufferViews")
         doc["buffers"] = [{"byteLength": len(blob)}]
         for key in ("extensionsUsed", "extensionsRequired"):
             kept = [e for e in _list(doc, key, source) if e not in (*MESHOPT, "KHR_texture_basisu")]
@@ -356,19 +385,33 @@ def decompress(source: str | Path, target: str | Path) -> tuple[Path, list[str]]
     return target, dropped
 
 
-def _drop_textures(doc: dict, path) -> list[str]:
+def _mime(data: bytes) -> str | None:
+    """An image file's MIME type from its first bytes, for the formats Blender's glTF importer reads, or None."""
+    if data.startswith(b"\x89PNG\r\n\x1a\n"):
+        return "image/png"
+    if data.startswith(b"\xff\xd8\xff"):
+        return "image/jpeg"
+    return "image/webp" if data[:4] == b"RIFF" and data[8:12] == b"WEBP" else None
+
+
+def _drop_textures(doc: dict, path, fetch) -> list[str]:
     """Textures lose their KHR_texture_basisu source (one with a PNG or JPEG fallback keeps that); a texture
-    left with no image goes, and so do the material slots naming it and images no texture uses any more.
-    Returns what went, as phrases."""
+    left with no image (none named, or one with no data in the file, nor a URI that `fetch(image)` reads)
+    goes, and so do the material slots naming it and images no texture uses any more. Returns what went, as
+    phrases."""
     textures, images = _list(doc, "textures", path), _list(doc, "images", path)
+    views = len(_list(doc, "bufferViews", path))
+
+    def index(value, n: int) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < n
 
     def sources(texture):  # the objects holding a texture's image indices: itself, its extensions (webp, ...)
         return [s for s in (texture, *_list(texture, "extensions", path, dict).values())
                 if isinstance(s, dict) and "source" in s]
 
     def readable(image):
-        return isinstance(image, int) and not isinstance(image, bool) and 0 <= image < len(images) and \
-            isinstance(images[image], dict) and ("bufferView" in images[image] or "uri" in images[image])
+        return index(image, len(images)) and isinstance(images[image], dict) and (
+            index(images[image].get("bufferView"), views) if "bufferView" in images[image] else fetch(images[image]))
 
     for texture in textures:
         if not isinstance(texture, dict):

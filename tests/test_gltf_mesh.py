@@ -234,22 +234,38 @@ def test_malformed_json_is_one_sentence_never_a_traceback(tmp_path):
 
 
 def test_a_texture_with_no_image_is_dropped_with_what_uses_it_and_said(tmp_path):
-    """Finding 7: `textures: [{}]` kept the skin's base colour pointing at nothing (magenta in Blender)."""
+    """Finding 7: `textures: [{}]` kept the skin's base colour pointing at nothing (magenta in Blender). Now it
+    goes, with its material slot, and stderr says so; an image beside the file is embedded (the .glb written
+    elsewhere could not find it), one outside the file's folder is no image."""
+    from semm_model import png
     doc, binary = tetrahedron()
     doc["meshes"][0]["primitives"][0]["material"] = 0
     doc["materials"] = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}, "metallicFactor": 0.0},
-                         "normalTexture": {"index": 1}}]
-    doc["textures"] = [{}, {"source": 0}]
-    doc["images"] = [{"uri": "normal.png"}, {"uri": "unused.png"}]
-    src = write(tmp_path / "skin.glb", doc, binary)
+                         "normalTexture": {"index": 1}, "emissiveTexture": {"index": 2}}]
+    doc["textures"] = [{}, {"source": 0}, {"source": 2}]
+    doc["images"] = [{"uri": "normal.png"}, {"uri": "unused.png"}, {"uri": "../../../../../../etc/passwd"}]
+    (tmp_path / "in").mkdir()
+    normal = png.encode(np.full((4, 4, 3), 128, np.uint8))
+    (tmp_path / "in" / "normal.png").write_bytes(normal)
+    src = write(tmp_path / "in" / "skin.glb", doc, binary)
     result = command(src, tmp_path / "out.glb")
     assert result.returncode == 0, result.stderr
     err = one_sentence(result)
-    assert "dropped 1 texture(s) with no image" in err and "material 0 baseColorTexture" in err
+    assert "dropped 2 texture(s) with no image" in err and "material 0 baseColorTexture" in err
     out = (tmp_path / "out.glb").read_bytes()
     written = json.loads(out[20:20 + struct.unpack("<I", out[12:16])[0]])
     material = written["materials"][0]
-    assert "baseColorTexture" not in material["pbrMetallicRoughness"]
+    assert "baseColorTexture" not in material["pbrMetallicRoughness"] and "emissiveTexture" not in material
     assert material["pbrMetallicRoughness"]["metallicFactor"] == 0.0
     assert written["textures"] == [{"source": 0}] and material["normalTexture"] == {"index": 0}
-    assert written["images"] == [{"uri": "normal.png"}]
+    image = written["images"][0]
+    assert len(written["images"]) == 1 and image["mimeType"] == "image/png" and "uri" not in image
+    view = written["bufferViews"][image["bufferView"]]
+    start = 20 + struct.unpack("<I", out[12:16])[0] + 8 + view["byteOffset"]
+    assert out[start:start + view["byteLength"]] == normal and b"root:" not in out
+    bpy = pytest.importorskip("bpy")  # Blender imports it with every image it names, none missing (magenta)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(tmp_path / "out.glb"))
+    assert [im.size[:] for im in bpy.data.images] == [(4, 4)]
+    nodes = bpy.data.materials[0].node_tree.nodes
+    assert [n.image.name for n in nodes if n.type == "TEX_IMAGE"] == [bpy.data.images[0].name]
