@@ -32,6 +32,7 @@ WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 NORMALISED = {np.int8: 127.0, np.uint8: 255.0, np.int16: 32767.0, np.uint16: 65535.0}
 MAX_FILE_BYTES = (1 << 32) - 1  # a .glb's header gives its length as 32 bits; a .gltf's JSON is smaller still
 MAX_VIEW_BYTES = 1 << 30  # one decoded meshopt view: a 10M-vertex head's positions take 80 MB
+MAX_DECODED_BYTES = 1 << 32  # all decoded meshopt views of a file (52 ARKit shape keys of a 1M-vertex head: 0.6 GB)
 MESHOPT_RATIO = 2048  # meshopt's codecs shrink constant data about 1000 times at most (format 1), never more
 MAX_IMAGE_BYTES = 1 << 28  # one texture image file beside a .gltf (an 8K PNG is about 100 MB)
 MAX_VERTICES = 1 << 25  # all instances of all meshes together: three 10M-vertex scans (800 MB as float64)
@@ -161,6 +162,7 @@ class _Reader:
         self.doc, self.binary, self.path = doc, binary, path
         self._buffers: dict[int, bytes] = {}
         self._views: dict[int, bytes] = {}
+        self._claimed: int | None = None
 
     def index(self, key: str, index) -> int:
         """`index` as a whole number that names one of `doc[key]` (a bool, -1 or 1.5 names none)."""
@@ -264,6 +266,13 @@ class _Reader:
         if count * stride > min(MAX_VIEW_BYTES, MESHOPT_RATIO * len(source) + 1024):
             raise GltfError(f"{self.path}: {what} claims {count} x {stride} bytes from {len(source)}, more than "
                             "meshopt can hold (a corrupt file)")
+        if self._claimed is None:  # views may share one compressed range: all their claims, before any decodes
+            views = [_meshopt(v, self.path) for v in _list(self.doc, "bufferViews", self.path) if isinstance(v, dict)]
+            self._claimed = sum(_int(v, "count", what) * _int(v, "byteStride", what, 1) for v in views if v)
+        if self._claimed > MAX_DECODED_BYTES:
+            raise GltfError(f"{self.path}: its meshopt views claim {self._claimed} bytes together, more than "
+                            f"{MAX_DECODED_BYTES >> 30} GB (a corrupt file, or far more than a head); export the "
+                            "head alone")
         if mode not in ("ATTRIBUTES", "TRIANGLES", "INDICES") or not isinstance(filter_, str):
             raise GltfError(f"{self.path}: {what} has the mode {mode!r} and filter {filter_!r}, which meshopt "
                             "does not define (a corrupt file)")
@@ -285,6 +294,9 @@ class _Reader:
                             f"and type {spec.get('type')!r}, which glTF does not define (a corrupt file)")
         dtype = np.dtype(COMPONENTS[spec["componentType"]]).newbyteorder("<")
         width, count = WIDTH[spec["type"]], _int(spec, "count", f"accessor {index}", hi=2 ** 53)
+        if count * width > 3 * MAX_VERTICES:  # before reading: a 1-byte stride makes 32 bytes of each byte
+            raise GltfError(f"{self.path}: accessor {index} holds {count} x {width} values, more than "
+                            f"{MAX_VERTICES} vertices' worth; export the head alone as OBJ or PLY")
         view = self.item("bufferViews", spec.get("bufferView"))
         data = self.view(spec["bufferView"])
         compressed = _meshopt(view, self.path) or {}
@@ -331,9 +343,9 @@ def decompress(source: str | Path, target: str | Path) -> tuple[Path, list[str]]
     is. Returns the file written (atomically; a symlink there is replaced, never written through) and what was
     dropped."""
     doc, binary = read_document(source)
-    reader = _Reader(doc, binary, Path(source))
     blob = bytearray()
     with _guard(source, "re-export it"):
+        reader = _Reader(doc, binary, Path(source))
         for i, spec in enumerate(_list(doc, "bufferViews", source)):
             data = reader.view(i)
             blob += b"\0" * (-len(blob) % 4)

@@ -269,3 +269,22 @@ def test_a_texture_with_no_image_is_dropped_with_what_uses_it_and_said(tmp_path)
     assert [im.size[:] for im in bpy.data.images] == [(4, 4)]
     nodes = bpy.data.materials[0].node_tree.nodes
     assert [n.image.name for n in nodes if n.type == "TEX_IMAGE"] == [bpy.data.images[0].name]
+
+
+def test_meshopt_views_sharing_one_compressed_range_are_bounded_together(tmp_path):
+    """Finding 5, summed: 600 views each claiming 8 MB from the same 4 kB (each within meshopt's ratio) would
+    decode to 4.8 GB; their claims are added up and refused before the first decodes."""
+    meshopt = pytest.importorskip("meshopt")
+    doc, binary = tetrahedron()
+    encoded = meshopt.encode_gltf_buffer(np.zeros((1 << 16, 32), np.uint32), "ATTRIBUTES", version=1)
+    ext = "EXT_meshopt_compression"
+    count = 2048 * len(encoded) // 128
+    view = {"buffer": 1, "byteLength": count * 128, "extensions": {ext: {
+        "buffer": 0, "byteOffset": 72, "byteLength": len(encoded), "byteStride": 128, "count": count,
+        "mode": "ATTRIBUTES"}}}
+    doc["bufferViews"] += [view] * 600
+    doc["buffers"] = [{"byteLength": 72 + len(encoded)}, {"byteLength": count * 128}]
+    doc["extensionsUsed"] = [ext]
+    src = write(tmp_path / "shared.glb", doc, binary + encoded)
+    result = command(src, tmp_path / "out.glb")
+    assert result.returncode == 1 and "views claim" in one_sentence(result), result.stderr[-2000:]
