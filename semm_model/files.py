@@ -14,8 +14,9 @@ def read_regular(path, limit: int, error: type[SEMMError], what: str = "file", w
     """The bytes of the regular file `path`: a longer file is refused (`whole`) or read to `limit` bytes only."""
     try:  # O_NONBLOCK: opening a FIFO with no writer would otherwise wait for ever
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
-    except OSError as exc:
-        raise error(f"cannot read {path} ({exc.strerror}); check that the {what} is there") from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
+        raise error(f"cannot read {path} ({getattr(exc, 'strerror', None) or exc}); check that the {what} is "
+                    "there") from None
     with os.fdopen(fd, "rb") as f:
         info = os.fstat(f.fileno())
         if not stat.S_ISREG(info.st_mode):
@@ -38,8 +39,11 @@ def read_regular(path, limit: int, error: type[SEMMError], what: str = "file", w
 def inside(folder: Path, relative: str) -> Path | None:
     """`folder / relative` when it resolves (symlinks followed) to a file inside `folder`, else None: a
     file's references (a glTF buffer's URI) may not reach /etc/passwd or /proc."""
-    if not relative or Path(relative).is_absolute() or relative.startswith(("/", "\\")) or ":" in relative:
-        return None  # an absolute path, a drive (C:) or a scheme (file:, http:)
-    base = Path(folder).resolve()
-    target = (base / relative).resolve()
+    if not relative or relative.startswith(("/", "\\")) or ":" in relative or "\0" in relative:
+        return None  # an absolute path, a drive (C:), a scheme (file:, http:) or no path at all
+    try:
+        base = Path(folder).resolve()
+        target = (base / relative).resolve()
+    except (OSError, RuntimeError):  # a symlink loop, a name too long
+        return None
     return target if target.is_relative_to(base) and target != base else None
