@@ -53,11 +53,6 @@ def extensions(path: str | Path) -> set[str]:
         return set()
 
 
-def needs_this_reader(used: set[str]) -> bool:
-    """Whether a file declaring `used` needs this reader (trimesh cannot read it): meshopt or quantisation."""
-    return bool(used & {*MESHOPT, "KHR_mesh_quantization"})
-
-
 def read_document(path: str | Path) -> tuple[dict, bytes]:
     """A .glb's JSON and binary chunk (`read_glb`), or a .gltf's JSON and b"" (its buffers are files or data)."""
     if Path(path).suffix.lower() == ".glb":
