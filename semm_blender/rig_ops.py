@@ -75,11 +75,13 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
         scan = Path(rig.blend_path(self.filepath, "a scan file (OBJ, PLY or GLB)"))
         out = Path(rig.blend_path(self.output, "a map file")) if self.output else scan.with_name(scan.stem + "_detail.exr")
         marks = read_landmark_file(rig.blend_path(self.landmarks, "a landmark file (`NAME X Y Z` per line)"))
-        write_map(out, scan_to_displacement(scan, marks, self.mm_per_unit or None, size=rig.detail_size(ob)))
+        notes = []  # how fine a detail the scan's edges carry
+        write_map(out, scan_to_displacement(scan, marks, self.mm_per_unit or None, size=rig.detail_size(ob),
+                                            notes=notes))
         ob.semm.identity_source, ob.semm.identity_file = "FILE", str(out)
         rig.encode_identity(ob)
         rig.update(ob)
-        self.report({"INFO"}, f"{ob.name}: identity from {scan.name} (map written to {out})")
+        self.report({"INFO"}, f"{ob.name}: identity from {scan.name} (map written to {out}); {' '.join(notes)}")
 
 
 class SEMM_OT_add_expression_keys(ReportingOperator, bpy.types.Operator):

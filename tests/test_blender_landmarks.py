@@ -152,7 +152,7 @@ def test_the_facescape_topology_keeps_its_own_canonical_uvs():
     assert ob.semm.features == 1.0  # FaceScape's own topology shows its base-mesh residue, as its scans do
 
 
-def test_identity_from_a_scan(tmp_path):
+def test_identity_from_a_scan(tmp_path, capfd):
     from semm_blender import rig
     from test_scan import GROOVES, make_head
     mesh, landmarks = make_head(subdivisions=6)
@@ -166,6 +166,7 @@ def test_identity_from_a_scan(tmp_path):
     assert ob.semm.identity_source == "FILE" and ob.semm.identity_file == str(tmp_path / "head_detail.exr")
     assert ob.semm.identity_code != code
     assert rig.identity_source(ob).detail.shape == (1024, 1024)  # scanned at the rig's detail size
+    assert "the scan's edges are" in capfd.readouterr().out  # the report says how fine a detail the scan carries
     source = rig.identity_source(ob).displacement
     (x0, y0), (x1, _) = GROOVES[0]
     assert source[int(y0) - 2:int(y0) + 3, int(x0) + 10:int(x1) - 10].min(axis=0).mean() < -0.02
