@@ -67,7 +67,9 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
         except gltf_mesh.GltfError as exc:
             raise ScanError(str(exc)) from None
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
+        # maintain_order: an OBJ's UV seams would otherwise split its vertices, so `NAME VERTEX_ID` landmarks
+        # (ICT-FaceKit's, a DCC's vertex ids) would name other vertices
+        mesh = trimesh.load(path, force="mesh", process=False, maintain_order=True)
     except SEMMError:
         raise
     except Exception as exc:  # trimesh raises many kinds for unreadable files

@@ -430,3 +430,20 @@ def test_a_neck_joined_to_the_face_stays_out_of_the_identity_map():
     extra = with_neck & ~face
     assert extra.mean() < 0.005, extra.mean()  # 0.37 %: the fade across the jaw line; 4.7 % before it
     assert (with_neck & face).sum() >= 0.95 * face.sum()  # the face itself is all there
+
+
+def test_vertex_id_landmarks_name_the_obj_files_own_vertices_across_uv_seams(head, tmp_path):
+    """An OBJ whose every corner has its own UV (seams everywhere, as an unwrapped scan or ICT-FaceKit's face)
+    keeps the file's vertex order, so `NAME VERTEX_ID` landmarks name the vertices they were written for."""
+    from semm_model.scan import load_scan
+    mesh, landmarks = head
+    ids = {k: int(np.argmin(np.linalg.norm(mesh.vertices - p, axis=1))) for k, p in landmarks.items()}
+    corners = mesh.faces.reshape(-1)
+    lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in mesh.vertices]
+    lines += [f"vt {(i * 0.618) % 1:.6f} {(i * 0.377) % 1:.6f}" for i in range(len(corners))]
+    lines += [f"f {a + 1}/{3 * n + 1} {b + 1}/{3 * n + 2} {c + 1}/{3 * n + 3}" for n, (a, b, c) in enumerate(mesh.faces)]
+    (tmp_path / "head.obj").write_text("\n".join(lines) + "\n")
+    scan = load_scan(tmp_path / "head.obj")
+    assert np.allclose(scan.vertices, mesh.vertices, atol=1e-8)
+    from_file = scan_to_displacement(tmp_path / "head.obj", ids, mm_per_unit=1000.0)
+    assert np.abs(from_file - scan_to_displacement(mesh, ids, mm_per_unit=1000.0)).max() < 1e-3 * from_file.std()
