@@ -74,11 +74,11 @@ def _bench(args) -> int:
 
     import bpy
     import semm_blender
-    from semm_blender import rig
+    from semm_blender import session
     from semm_model import DetailModel
 
     semm_blender.register()
-    rig.set_model(DetailModel.load(args.model, backend=args.backend, threads=rig.interactive_threads()))
+    session.set_model(DetailModel.load(args.model, backend=args.backend, threads=session.interactive_threads()))
     ob = rigged_grid(bpy, {name: [(1, 0.0), (args.frames + 1, 1.0)]
                            for name in ("browInnerUp", "mouthSmileLeft", "mouthSmileRight", "jawOpen")})
     t0 = time.perf_counter()
@@ -89,11 +89,11 @@ def _bench(args) -> int:
     misses = frame_times(scene, range(2, args.frames + 2))
     hits = frame_times(scene, range(2, args.frames + 2))
     sketch = timed_sketches(bpy, ob, repeats=7)
-    result = {"model": rig.model().config.name, "backend": rig.model().backend, "frames": args.frames,
+    result = {"model": session.model().config.name, "backend": session.model().backend, "frames": args.frames,
               "load": args.load, "detail_size": int(args.detail_size), "detail_size_change_s": setup_size_s,
-              "threads": rig.interactive_threads(),
+              "threads": session.interactive_threads(),
               "miss_ms_median": statistics.median(misses), "hit_ms_median": statistics.median(hits),
-              "cache_misses": rig.CACHE.misses, "cache_hits": rig.CACHE.hits,
+              "cache_misses": session.FIELD_CACHE.misses, "cache_hits": session.FIELD_CACHE.hits,
               "sketch_apply_ms_median": statistics.median(sketch)}
     print(f"live rig ({result['model']} model on {result['backend']}, {args.detail_size} identity, {args.load} busy "
           f"processes beside, {result['threads']} threads; the identity image took {setup_size_s:.1f} s): cache miss {result['miss_ms_median']:.1f} ms, "

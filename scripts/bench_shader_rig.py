@@ -35,7 +35,7 @@ def main(argv=None) -> int:
 
     import bpy
     import semm_blender
-    from semm_blender import rig, shader_rig
+    from semm_blender import session, shader_rig
     from semm_model.vocabulary import CHANNELS
 
     semm_blender.register()
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
 
     def median_frame_ms() -> float:
         times = frame_times(scene, range(2, args.frames + 2))
-        rig.CACHE.clear()
+        session.FIELD_CACHE.clear()
         return statistics.median(times)
 
     mapped = sum(1 for c in ob.semm.channels if c.shape_keys)

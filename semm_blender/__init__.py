@@ -7,7 +7,7 @@ from __future__ import annotations
 
 # Each concern is a logic module (`bake`) beside its operators (`bake_ops`); these are what register.
 _MODULES = ("properties", "rig_ops", "bake_ops", "bake_uv_ops", "capture_ops", "template_ops", "landmarks_ops",
-            "sketch_ops", "shader_rig_ops", "panel", "live")
+            "sketch_ops", "shader_rig_ops", "engine_export_ops", "panel", "live")
 
 
 _cli_handle = None

@@ -1,5 +1,16 @@
-"""`python -m semm_blender bake FILE.blend --start S --end E --out DIR [--format exr|png16] [--normals]`."""
+"""`python -m semm_blender ...`: register the add-on in this process, then run the command line (`cli`)."""
 
-from .cli import main
+import sys
 
-raise SystemExit(main())
+from . import register
+from .cli import run
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Register the add-on in this process, then run `argv` (default: the process's arguments)."""
+    register()
+    return run(sys.argv[1:] if argv is None else argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -19,7 +19,8 @@ from semm_model.bake_files import (FORMATS, IDENTITY_FILE, BakeFolder, BakeManif
                                    frame_path, inputs_digest, remove_stale_temporaries, write_fields, write_frame,
                                    write_identity)
 
-from . import rig
+from . import blender_data, identity_store, material, per_frame, rig_settings, session
+from .blender_data import RigError
 
 
 def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: int,
@@ -31,19 +32,19 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
     inputs (unless `overwrite`). The folder is held while baking (`BakeFolder`): a second bake into it is
     refused."""
     if not ob.semm.is_rig:
-        raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
-    rig.require_local(ob, "bake it")
+        raise RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
+    blender_data.require_local(ob, "bake it")
     if file_format not in FORMATS:
-        raise rig.RigError(f"unknown file format {file_format!r}; use OPEN_EXR or PNG16")
+        raise RigError(f"unknown file format {file_format!r}; use OPEN_EXR or PNG16")
     if layered and normals:
-        raise rig.RigError("a layered bake writes no normal maps (the material shades the composed map); bake full "
+        raise RigError("a layered bake writes no normal maps (the material shades the composed map); bake full "
                            "frames for normal maps")
-    size = rig.detail_size(ob)
+    size = rig_settings.detail_size(ob)
     with BakeFolder(bake_folder(directory)) as folder:
         check_frame_range(frame_start, frame_end, frame_bytes(file_format, normals, size, layered), folder.path)
         remove_stale_temporaries(folder.path)
         if layered:
-            code = rig.identity(ob)
+            code = identity_store.identity(ob)
             write_identity(folder.path, code.detail, code.detail_line_weight)
         counts = _bake_frames(ob, str(folder.path), range(frame_start, frame_end + 1), file_format, normals,
                               overwrite, progress, layered)
@@ -58,8 +59,8 @@ def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: b
     and OpenEXR leave the interpreter lock), so a bake at 2048 keeps both cores busy."""
     scene = bpy.context.scene
     manifest = BakeManifest(directory)
-    size = rig.detail_size(ob)
-    model = (rig.model_id(), size, layered)
+    size = rig_settings.detail_size(ob)
+    model = (session.model_id(), size, layered)
     was_live, current = ob.semm.live, scene.frame_current
     ob.semm.live = False  # the bake computes each frame itself; no double work in the handler
     t0 = time.perf_counter()
@@ -68,14 +69,14 @@ def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: b
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="semm-bake") as writer:
             for i, frame in enumerate(frames):
                 scene.frame_set(frame)
-                inputs = rig.frame_inputs(ob)
-                depth = rig.setting(ob, "depth_mm")
+                inputs = per_frame.frame_inputs(ob)
+                depth = rig_settings.setting(ob, "depth_mm")
                 digest = inputs_digest(model, inputs[0], file_format, normals, depth if normals else None)
                 if overwrite or not manifest.is_current(frame, digest, file_format, normals, layered, size):
                     if layered:
-                        job = writer.submit(write_fields, directory, frame, rig.current_fields(ob, inputs))
+                        job = writer.submit(write_fields, directory, frame, per_frame.current_fields(ob, inputs))
                     else:
-                        job = writer.submit(write_frame, directory, frame, rig.current_map(ob, inputs), file_format,
+                        job = writer.submit(write_frame, directory, frame, per_frame.current_map(ob, inputs), file_format,
                                             normals, depth)
                     pending.append((frame, digest, job))
                     written += 1
@@ -100,7 +101,7 @@ def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: b
 def bake_folder(directory: str) -> str:
     """The absolute bake folder: `//` paths relative to the saved .blend; never the working directory by
     accident (an empty path, or `//` in a file never saved, is refused)."""
-    return rig.blend_path(directory, "a folder to bake the frames into")
+    return blender_data.blend_path(directory, "a folder to bake the frames into")
 
 
 def _load(path, sequence: bool) -> bpy.types.Image:
@@ -120,7 +121,7 @@ def _load(path, sequence: bool) -> bpy.types.Image:
 def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, file_format: str,
                        layered: bool = False) -> None:
     """Point the rig's material at the baked files and stop live updates: the full frames straight (`SEMM
-    Baked`, mixed in fully by `rig.FRAME_NODE`), or a layered bake's identity image and fields sequence, composed as live."""
+    Baked`, mixed in fully by `material.FRAME_NODE`), or a layered bake's identity image and fields sequence, composed as live."""
     first = frame_path(directory, frame_start, file_format, fields=layered)
     if ob.semm.shader_rig:  # the material reads the baked files, not the basis
         from .shader_rig import remove
@@ -128,9 +129,9 @@ def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, fil
         ob.semm.shader_rig = False
     image = _load(first, sequence=True)
     identity = _load(Path(directory) / IDENTITY_FILE, sequence=False) if layered else ob.semm.identity_image
-    for mat in {m for m in ob.data.materials if m is not None}:
+    for mat in blender_data.face_materials(ob):
         nodes = mat.node_tree.nodes
-        sequence, mix = rig.textures(nodes, "Detail" if layered else "Baked"), nodes.get(rig.FRAME_NODE)
+        sequence, mix = material.textures(nodes, "Detail" if layered else "Baked"), nodes.get(material.FRAME_NODE)
         if not sequence or mix is None:
             continue
         for tex in sequence:
@@ -140,20 +141,7 @@ def use_baked_sequence(ob, directory: str, frame_start: int, frame_end: int, fil
             user.frame_offset = frame_start - 1
             user.use_auto_refresh = True
         mix.inputs["Factor"].default_value = 0.0 if layered else 1.0
-        rig.set_images(nodes, "Identity", identity if layered else None)  # full frames need no live images:
-        if not layered:  # unread textures still cost a render its lookups (`use_live` puts them back)
-            rig.set_images(nodes, "Detail", None)
+        material.set_images(nodes, "Identity", identity if layered else None)  # full frames need no live images:
+        if not layered:  # unread textures still cost a render its lookups
+            material.set_images(nodes, "Detail", None)
     ob.semm.live = False
-
-
-def use_live(ob) -> None:
-    """Back from a baked sequence to the live identity and fields images."""
-    for mat in {m for m in ob.data.materials if m is not None}:
-        nodes = mat.node_tree.nodes
-        for name, image in (("Detail", ob.semm.image), ("Identity", ob.semm.identity_image), ("Baked", None)):
-            rig.set_images(nodes, name, image)
-        mix = nodes.get(rig.FRAME_NODE)
-        if mix is not None:
-            mix.inputs["Factor"].default_value = 0.0
-    ob.semm.live = True
-    rig.update(ob)

@@ -22,10 +22,11 @@ from semm_model.bake_files import check_frame_range, check_writable
 from semm_model.detail_maps import write_exr_channels
 from semm_model.numbers import checked
 
-from . import rig
+from . import blender_data, material
+from .blender_data import RigError
 from .bake import bake_folder
 
-EMISSION, TARGET = rig.MATERIAL_NODE_PREFIX + "UV bake emission", rig.MATERIAL_NODE_PREFIX + "UV bake target"
+EMISSION, TARGET = material.MATERIAL_NODE_PREFIX + "UV bake emission", material.MATERIAL_NODE_PREFIX + "UV bake target"
 MAX_SIZE = 4096  # Blender's bake allocates the whole float image at once: 8192 has crashed it
 ATLAS_ANGLES = (66.0, 45.0, 30.0, 15.0)  # Smart UV Project's default (fewest seams), smaller while islands overlap
 
@@ -37,7 +38,7 @@ def uv_bake_path(directory, ob_name: str, uv_map: str, frame: int) -> Path:
 
 def own_uv_maps(me: bpy.types.Mesh) -> list[str]:
     """The mesh's own UV maps: all but the rig's `SEMM` layer, which only maps the face onto the canonical frame."""
-    return [layer.name for layer in me.uv_layers if layer.name != rig.UV_LAYER]
+    return [layer.name for layer in me.uv_layers if layer.name != blender_data.UV_LAYER]
 
 
 def bake_to_uv(ob: bpy.types.Object, uv_map: str, directory: str, frames: Sequence[int], size: int = 1024,
@@ -47,24 +48,23 @@ def bake_to_uv(ob: bpy.types.Object, uv_map: str, directory: str, frames: Sequen
     With `unwrap`, a missing `uv_map` is first made by `unwrap_atlas` (an existing one is never changed); it is
     removed again if the bake fails."""
     if not ob.semm.is_rig:
-        raise rig.RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
+        raise RigError(f"{ob.name} is not a wrinkle rig; run semm.setup_rig first")
     size = checked(size, "the UV bake size", 16, MAX_SIZE, integer=True)
     margin = checked(margin, "the UV bake margin", 0, 64, integer=True)
     me = ob.data
-    if uv_map == rig.UV_LAYER:
-        raise rig.RigError(f"'{rig.UV_LAYER}' is the rig's own layer, not a layout to bake into; name one of "
+    if uv_map == blender_data.UV_LAYER:
+        raise RigError(f"'{blender_data.UV_LAYER}' is the rig's own layer, not a layout to bake into; name one of "
                            f"{ob.name}'s own UV maps ({', '.join(own_uv_maps(me)) or 'none yet'})")
     make = uv_map not in me.uv_layers
     if make and not unwrap:
         own = own_uv_maps(me)
         if not own:
-            raise rig.RigError(f"{ob.name} has no UV map of its own to bake into; turn on Unwrap (unwrap=True) to "
+            raise RigError(f"{ob.name} has no UV map of its own to bake into; turn on Unwrap (unwrap=True) to "
                                f"make {uv_map!r} with Smart UV Project, or unwrap the mesh yourself")
-        raise rig.RigError(f"{ob.name} has no UV map {uv_map!r} to bake into; its own maps: {own}")
-    mats = [m for m in {m for m in me.materials if m is not None}
-            if m.node_tree and m.node_tree.nodes.get(rig.FRAME_NODE)]
+        raise RigError(f"{ob.name} has no UV map {uv_map!r} to bake into; its own maps: {own}")
+    mats = [m for m in blender_data.face_materials(ob) if m.node_tree.nodes.get(material.FRAME_NODE)]
     if not mats:
-        raise rig.RigError(f"{ob.name}'s materials have no SEMM detail node; run semm.setup_rig again")
+        raise RigError(f"{ob.name}'s materials have no SEMM detail node; run semm.setup_rig again")
     directory = check_writable(bake_folder(directory))
     if frames:
         check_frame_range(frames[0], frames[-1], size * size * 4, directory)  # frames ascend
@@ -113,7 +113,7 @@ def unwrap_atlas(ob: bpy.types.Object, name: str, gap: float = 0.01) -> str:
     mode, the selection and hidden parts of the mesh are as they were."""
     me = ob.data
     if len(me.uv_layers) >= 8:
-        raise rig.RigError(f"{ob.name} already has Blender's limit of 8 UV maps; remove one to make {name!r}")
+        raise RigError(f"{ob.name} already has Blender's limit of 8 UV maps; remove one to make {name!r}")
     context, view_layer = bpy.context, bpy.context.view_layer
     saved = {"mode": ob.mode, "active": view_layer.objects.active, "selected": list(context.selected_objects),
              "uv": me.uv_layers.active.name if me.uv_layers.active else None,
@@ -182,7 +182,7 @@ def _overlapping(me: bpy.types.Mesh) -> int:
 
 
 def _prepare(scene, ob, uv_map: str, mats, target) -> dict:
-    """Emission from the material's height (`rig.HEIGHT_NODE`: the frame faded where the detail ends, the skin
+    """Emission from the material's height (`material.HEIGHT_NODE`: the frame faded where the detail ends, the skin
     over the rest of the head) to the output, a bake target node, `uv_map` active; what to restore."""
     me = ob.data
     saved = {"engine": scene.render.engine, "samples": scene.cycles.samples, "device": scene.cycles.device,
@@ -191,12 +191,12 @@ def _prepare(scene, ob, uv_map: str, mats, target) -> dict:
     scene.render.engine, scene.cycles.samples, scene.cycles.device = "CYCLES", 1, "CPU"
     for mat in mats:
         nt = mat.node_tree
-        out = rig.output_node(nt)
+        out = material.output_node(nt)
         link = out.inputs["Surface"].links[0] if out.inputs["Surface"].is_linked else None
         saved["surface"][mat.name] = (link.from_node.name, link.from_socket.identifier) if link else None
         emission = nt.nodes.new("ShaderNodeEmission")
         emission.name = EMISSION
-        nt.links.new(nt.nodes[rig.HEIGHT_NODE].outputs[0], emission.inputs["Color"])
+        nt.links.new(nt.nodes[material.HEIGHT_NODE].outputs[0], emission.inputs["Color"])
         nt.links.new(emission.outputs["Emission"], out.inputs["Surface"])
         node = nt.nodes.new("ShaderNodeTexImage")
         node.name, node.image = TARGET, target
@@ -217,7 +217,7 @@ def _restore(scene, ob, mats, saved: dict) -> None:
                 nt.nodes.remove(nt.nodes[name])
         source = saved["surface"][mat.name]
         if source:
-            out = rig.output_node(nt)
+            out = material.output_node(nt)
             node = nt.nodes[source[0]]
             socket = next(s for s in node.outputs if s.identifier == source[1])
             nt.links.new(socket, out.inputs["Surface"])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import rig
+from .blender_data import RigError
 from .bake_uv import MAX_SIZE, bake_to_uv, own_uv_maps
 from .reporting import ReportingOperator, needs_rig
 
@@ -37,7 +37,7 @@ class SEMM_OT_bake_to_uv(ReportingOperator, bpy.types.Operator):
         if self.frame_start == 0 and self.frame_end == 0:
             frames = [context.scene.frame_current]
         elif self.frame_end < self.frame_start:
-            raise rig.RigError(f"End {self.frame_end} is before Start {self.frame_start}; swap them")
+            raise RigError(f"End {self.frame_end} is before Start {self.frame_start}; swap them")
         else:
             frames = range(self.frame_start, self.frame_end + 1)
         wm.progress_begin(0, 100)
@@ -45,7 +45,7 @@ class SEMM_OT_bake_to_uv(ReportingOperator, bpy.types.Operator):
             paths = bake_to_uv(ob, self.uv_map, self.directory, frames, self.size, self.margin,
                                progress=lambda i, n: wm.progress_update(int(100 * i / max(n, 1))), unwrap=self.unwrap)
         except RuntimeError as exc:  # Blender's own bake
-            raise rig.RigError(f"Blender's bake failed: {str(exc).strip()}") from None
+            raise RigError(f"Blender's bake failed: {str(exc).strip()}") from None
         finally:
             wm.progress_end()
         into = f"a new UV map {self.uv_map!r} (Smart UV Project)" if made else self.uv_map

@@ -16,7 +16,8 @@ from semm_model.channel_mapping import auto_mapping
 from semm_model.numbers import checked
 from semm_model.vocabulary import channel_index
 
-from .rig import RigError, blend_path, key_path, mapping, require_local
+from .blender_data import RigError, blend_path, key_path, require_local
+from .rig_settings import mapping
 
 MAX_GAIN = 10.0  # a capture's values are clipped to 0..1 after the gain: more than this only saturates
 

@@ -17,10 +17,10 @@ import bpy
 
 from semm_model.numbers import FRAME_LIMIT, argument
 
-from . import register, rig
+from . import blender_data
 from .bake import bake_rig
+from .blender_data import RigError
 from .capture import MAX_GAIN, import_capture
-from .rig import RigError
 
 FORMAT_NAMES = {"exr": "OPEN_EXR", "png16": "PNG16"}
 FRAME = argument("frame", -FRAME_LIMIT, FRAME_LIMIT, integer=True)
@@ -96,12 +96,12 @@ def run(argv: list[str]) -> int:
         if args.object:
             rigs = [ob for ob in rigs if ob.name == args.object]
         if not rigs:
-            raise rig.RigError(f"no wrinkle rig {'named ' + repr(args.object) + ' ' if args.object else ''}"
+            raise RigError(f"no wrinkle rig {'named ' + repr(args.object) + ' ' if args.object else ''}"
                                f"in {bpy.data.filepath or 'the open file'}")
         start = scene.frame_start if args.start is None else args.start
         end = scene.frame_end if args.end is None else args.end
         if not args.out.strip():
-            raise rig.RigError("--out is empty; name the folder to bake into")
+            raise RigError("--out is empty; name the folder to bake into")
         for ob in rigs:
             out = Path(args.out).resolve()  # the shell's folder, not wherever the .blend is opened next
             out = out / ob.name if len(rigs) > 1 else out
@@ -118,14 +118,14 @@ def run(argv: list[str]) -> int:
 
 
 def _export_engine(args) -> int:
-    from .shader_rig import export_engine
+    from .engine_export import export_engine
     if not args.out.strip():
         raise RigError("--out is empty; name the folder to write the engine export into")
     path = Path(args.file)
     if not path.is_file():
         raise FileNotFoundError(f"no such .blend file: {path}")
     bpy.ops.wm.open_mainfile(filepath=str(path.resolve()))
-    rigs = [ob for ob in bpy.context.scene.objects if rig.is_rig(ob) and args.object in (None, ob.name)]
+    rigs = [ob for ob in bpy.context.scene.objects if blender_data.is_rig(ob) and args.object in (None, ob.name)]
     if len(rigs) != 1:
         raise RigError(f"found {len(rigs)} wrinkle rigs{' named ' + repr(args.object) if args.object else ''}; "
                        "name one with --object")
@@ -160,9 +160,3 @@ def _import_capture(args) -> int:
     print(f"semm import-capture: {faces[0].name}: {r['frames']} frames on {r['curves']} shape keys, "
           f"{len(r['problems'])} bad lines skipped -> {args.out}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m semm_blender ...`: register the add-on in this process, then run."""
-    register()
-    return run(sys.argv[1:] if argv is None else argv)

@@ -21,7 +21,7 @@ from mathutils import Vector
 from semm_model.bake_files import frame_path
 from semm_model.detail_maps import read_exr
 
-from . import rig
+from . import material, per_frame, session
 from .bake import bake_rig
 from .sketch import add_stroke, points_on_face
 from .template import template_head
@@ -207,7 +207,7 @@ def run(out: Path, size: int = 400, samples: int = 10, detail_size: str = DETAIL
     closeup_sheet(out, rows)
     step("done")
     report = {"frames": FRAMES, "bake": bake, "renders": renders, "contact_sheet": str(sheet),
-              "blend": str(out / "demo.blend"), "model": rig.model().config.name,
+              "blend": str(out / "demo.blend"), "model": session.model().config.name,
               "seconds": round(time.perf_counter() - t0, 1)}
     (out / "demo.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
@@ -286,7 +286,7 @@ def ict_closeups(folder: Path, out: Path, size: int, samples: int, detail_size: 
     bpy.ops.semm.setup_rig()
     ob.scale = [0.001 / ob.semm.units_per_mm] * 3  # its file is in centimetres: metres, as the template and lights
     bpy.context.view_layer.update()
-    rig.apply_strength(ob)
+    material.apply_strength(ob)
     ob.semm.detail_size = detail_size
     scene = bpy.context.scene
     stage(scene, ob, size, samples)
@@ -300,7 +300,7 @@ def ict_closeups(folder: Path, out: Path, size: int, samples: int, detail_size: 
                 if name in keys:
                     keys[name].value = value
             ob.semm.age = age
-            rig.update(ob)
+            per_frame.write(ob)
         return apply
 
     paths = closeups(scene, ob, out, assigned(ob), [pose(age, shape) for age, _, shape in ICT_POSES], name="ict")

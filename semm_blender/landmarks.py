@@ -15,7 +15,8 @@ from semm_model import template_face
 from semm_model.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame, fit_canonical_uv,
                                         plausibility_problems)
 
-from .rig import FACESCAPE_VERTICES, UV_LAYER, read_array
+from .blender_data import UV_LAYER, read_array
+from .rig import FACESCAPE_VERTICES
 from .template import template_head
 
 PROPERTY = "semm_landmarks"

@@ -11,7 +11,7 @@ from semm_model.canonical_frame import (GLTF_TO_BLENDER, REQUIRED_LANDMARKS, Lan
                                         landmark_vertices, read_landmark_file)
 
 from .landmarks import PROPERTY, _triangles, _vertices, assign, assigned, make_semm_uv, selected_vertex
-from .rig import blend_path
+from .blender_data import blend_path
 from .reporting import ReportingOperator
 
 # ----------------------------------------------------------------------------- operators

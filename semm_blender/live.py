@@ -9,11 +9,12 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import rig, shader_rig
+from . import blender_data, identity_store, material, per_frame, session, shader_rig
+from .blender_data import RigError
 
 
 def rigs(scene: bpy.types.Scene):
-    return [ob for ob in scene.objects if rig.is_rig(ob)]
+    return [ob for ob in scene.objects if blender_data.is_rig(ob)]
 
 
 def copies(found) -> dict:
@@ -37,12 +38,12 @@ def on_frame_change(scene, depsgraph=None) -> None:
             continue
         try:
             if ob in shared:
-                raise rig.RigError(f"{ob.name} shares its material or detail image with {shared[ob].name} (a copy "
+                raise RigError(f"{ob.name} shares its material or detail image with {shared[ob].name} (a copy "
                                    "made with Shift+D); click Update to give it its own")
             if ob.semm.shader_rig:  # its drivers do its frame: only whether its nodes are still there
                 shader_rig.check(ob)
             else:
-                rig.update(ob)
+                per_frame.write(ob)
             if ob.semm.last_error:
                 ob.semm.last_error = ""
         except Exception as exc:  # never break playback or a render
@@ -64,21 +65,34 @@ def _redraw_views() -> None:
 @persistent
 def on_load(*_args) -> None:
     """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""
-    rig.CACHE.clear()
+    session.FIELD_CACHE.clear()
     for ob in [ob for ob in rigs(bpy.context.scene) if ob.library is None]:
         if ob.semm.uid:  # it holds its id this session: a copy made from it gets a new one
-            rig.owner_id(ob)
+            blender_data.owner_id(ob)
         try:  # a baked rig's files, which its frames do not check
-            rig.check_images(ob)
-        except rig.RigError as exc:
+            material.check_images(ob)
+        except RigError as exc:
             ob.semm.last_error = f"SEMM: {ob.name}: {exc}"
+    sync_identity_images(bpy.context.scene)
     on_frame_change(bpy.context.scene)
 
 
 @persistent
 def on_undo(scene, *_args) -> None:
     """Blender's undo and redo bring back an earlier identity code (a sketch, say): show its map."""
+    sync_identity_images(scene)
     on_frame_change(scene)
+
+
+def sync_identity_images(scene: bpy.types.Scene) -> None:
+    """Make each live rig's identity image again where it is not its stored identity's (an undo brought back an
+    earlier code, a file from before the image): the identity changed, so not in the frame handler."""
+    for ob in rigs(scene):
+        if ob.semm.live and not ob.semm.shader_rig:
+            try:
+                identity_store.sync_identity_image(ob)
+            except RigError:  # a corrupt or missing code: its frame says so
+                pass
 
 
 def _handlers():

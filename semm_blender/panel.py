@@ -7,7 +7,7 @@ import bpy
 
 from semm_model.canonical_frame import EYE_CORNERS_MM
 
-from . import rig
+from . import rig_settings
 
 SUBDIVISION_HINT = ("Displacement moves the mesh's vertices: add a Subdivision Surface modifier (Adaptive in Cycles) "
                     "for wrinkles finer than the mesh; the bump shows them until then")
@@ -21,7 +21,7 @@ def depth_text(ob) -> str:
     mm = 0.2 * s.depth_mm
     size = (f"eyes {EYE_CORNERS_MM * s.units_per_mm * world:.4g} scene units apart" if s.units_per_mm
             else "size not measured: a head in metres assumed")
-    return f"Deep wrinkle: {mm:.2f} mm, about {mm * (s.units_per_mm or rig.METRES) * world:#.2g} units ({size})"
+    return f"Deep wrinkle: {mm:.2f} mm, about {mm * (s.units_per_mm or rig_settings.METRES) * world:#.2g} units ({size})"
 
 
 def displacement_hint(ob) -> str | None:

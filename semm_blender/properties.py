@@ -9,19 +9,19 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 from semm_model.detail_maps import MM_PER_MODEL_UNIT
 from semm_model.errors import SEMMError
 
-from . import rig
+from . import identity_store, material, rig, rig_settings
 
 def strength(s: "SEMMSettings") -> float:
-    """Mesh units of displacement per model unit (`rig.displacement_scale`); 0 while Depth is not a number."""
+    """Mesh units of displacement per model unit (`rig_settings.displacement_scale`); 0 while Depth is not a number."""
     try:
-        return rig.displacement_scale(s.id_data)
+        return rig_settings.displacement_scale(s.id_data)
     except SEMMError:
         return 0.0
 
 
 def _depth_changed(s, context) -> None:
     try:
-        rig.apply_strength(s.id_data)
+        material.apply_strength(s.id_data)
     except SEMMError as exc:  # a NaN set by a script: said on the panel, not as a traceback
         s.last_error = str(exc)
 
@@ -31,7 +31,7 @@ def _features_changed(s, context) -> None:
 
 
 def _code_changed(s, context) -> None:
-    s.identity_digest = rig.digest_of(s.identity_code)
+    s.identity_digest = identity_store.digest_of(s.identity_code)
 
 
 def _detail_size_changed(s, context) -> None:
@@ -47,7 +47,7 @@ class SEMMChannel(bpy.types.PropertyGroup):
     index: IntProperty(name="Channel", min=0, max=50)
     shape_keys: StringProperty(name="Shape keys", description="Comma-separated shape keys, averaged (a comma or "
                                                           "backslash in a key's name: type \\, or \\\\)")
-    gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=rig.GAIN_MAX, soft_max=2.0,
+    gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=rig_settings.GAIN_MAX, soft_max=2.0,
                         description="Multiplies the key value (captures are often over- or under-driven)")
 
 
@@ -93,8 +93,8 @@ class SEMMSettings(bpy.types.PropertyGroup):
     identity_lines_previous: StringProperty(options={"HIDDEN"}, description="The line map before the last edit")
     sketch_object: PointerProperty(name="Sketch", type=bpy.types.Object,
                                    description="The Grease Pencil object whose strokes edit this face's wrinkle lines")
-    detail_size: EnumProperty(name="Detail size", default=rig.GENERATED_DETAIL_SIZE, update=_detail_size_changed,
-                              items=[(n, f"{n} x {n}", f"The face's own detail at {n} x {n} pixels") for n in rig.DETAIL_SIZES],
+    detail_size: EnumProperty(name="Detail size", default=rig_settings.GENERATED_DETAIL_SIZE, update=_detail_size_changed,
+                              items=[(n, f"{n} x {n}", f"The face's own detail at {n} x {n} pixels") for n in rig_settings.DETAIL_SIZES],
                               description="Resolution of the face's own detail (its identity image, packed in the "
                                           ".blend): pores and crisp lines at 1024 and above; the change stays 256")
     identity_image: PointerProperty(name="Identity image", type=bpy.types.Image,
@@ -103,7 +103,7 @@ class SEMMSettings(bpy.types.PropertyGroup):
                            description="The change's three fields (RGB), written on every frame change")
     channels: CollectionProperty(type=SEMMChannel)
     last_error: StringProperty(name="Last error", options={"HIDDEN"})
-    uid: StringProperty(options={"HIDDEN"}, description="The rig's own id, which tags what it owns (`rig.owner_id`)")
+    uid: StringProperty(options={"HIDDEN"}, description="The rig's own id, which tags what it owns (`blender_data.owner_id`)")
     uid_session: StringProperty(options={"HIDDEN"}, description="The session id of the object holding `uid`")
 
 

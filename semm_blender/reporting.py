@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from semm_model.errors import SEMMError
 
-from . import rig
+from . import blender_data, material
 
 
 class ReportingOperator:
@@ -28,8 +28,8 @@ class ReportingOperator:
         return {"CANCELLED"}
 
     def make_own(self, ob) -> list[str]:
-        """`rig.make_own`, each material it copied said in an info line; returns those lines."""
-        notes = [f"{ob.name}: {note}" for note in rig.make_own(ob)]
+        """`material.make_own`, each material it copied said in an info line; returns those lines."""
+        notes = [f"{ob.name}: {note}" for note in material.make_own(ob)]
         for note in notes:
             self.report({"INFO"}, note)
         return notes
@@ -37,7 +37,7 @@ class ReportingOperator:
 
 def needs_rig(cls, context) -> bool:
     """The poll of operators that work on a rig: false, with a message saying what to do, for anything else."""
-    if rig.is_rig(context.active_object):
+    if blender_data.is_rig(context.active_object):
         return True
     cls.poll_message_set("select a face set up as a wrinkle rig (Setup Wrinkle Rig) first")
     return False

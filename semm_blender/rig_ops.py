@@ -9,7 +9,7 @@ import bpy
 from semm_model.canonical_frame import read_landmark_file
 from semm_model.detail_maps import write_map
 
-from . import rig
+from . import blender_data, identity_store, material, rig, rig_settings
 from .reporting import ReportingOperator, needs_rig
 
 
@@ -38,10 +38,10 @@ class SEMM_OT_update(ReportingOperator, bpy.types.Operator):
     def run(self, context, ob):
         self.make_own(ob)
         if self.reencode:
-            rig.require_local(ob, "re-encode its identity")
-            rig.encode_identity(ob)
-        rig.check_images(ob)
-        rig.update(ob)
+            blender_data.require_local(ob, "re-encode its identity")
+            identity_store.encode_identity(ob)
+        material.check_images(ob)
+        rig.refresh(ob)
         ob.semm.last_error = ""  # what the panel showed (a baked file missing, say) is mended
 
 
@@ -71,16 +71,16 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
 
     def run(self, context, ob):
         from semm_model.scan import scan_to_displacement
-        rig.require_local(ob, "give it an identity from a scan")
-        scan = Path(rig.blend_path(self.filepath, "a scan file (OBJ, PLY or GLB)"))
-        out = Path(rig.blend_path(self.output, "a map file")) if self.output else scan.with_name(scan.stem + "_detail.exr")
-        marks = read_landmark_file(rig.blend_path(self.landmarks, "a landmark file (`NAME X Y Z` per line)"))
+        blender_data.require_local(ob, "give it an identity from a scan")
+        scan = Path(blender_data.blend_path(self.filepath, "a scan file (OBJ, PLY or GLB)"))
+        out = Path(blender_data.blend_path(self.output, "a map file")) if self.output else scan.with_name(scan.stem + "_detail.exr")
+        marks = read_landmark_file(blender_data.blend_path(self.landmarks, "a landmark file (`NAME X Y Z` per line)"))
         notes = []  # how fine a detail the scan's edges carry
-        write_map(out, scan_to_displacement(scan, marks, self.mm_per_unit or None, size=rig.detail_size(ob),
+        write_map(out, scan_to_displacement(scan, marks, self.mm_per_unit or None, size=rig_settings.detail_size(ob),
                                             notes=notes))
         ob.semm.identity_source, ob.semm.identity_file = "FILE", str(out)
-        rig.encode_identity(ob)
-        rig.update(ob)
+        identity_store.encode_identity(ob)
+        rig.refresh(ob)
         self.report({"INFO"}, f"{ob.name}: identity from {scan.name} (map written to {out}); {' '.join(notes)}")
 
 

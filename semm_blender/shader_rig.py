@@ -21,25 +21,26 @@ import numpy as np
 from semm_model.detail_maps import MAP_SIZE, write_exr_channels
 from semm_model.face_basis import FIELDS, FaceBasis
 
-from . import frame_uv, rig
+from . import frame_uv, per_frame, session
+from .blender_data import (RigError, face_materials, key_path, owner_id, packed_image, release_image, require_local,
+                           require_own_mesh)
+from .identity_store import identity
+from .material import MATERIAL_NODE_PREFIX, make_own
+from .rig_settings import detail_size, mapping, setting, shape_key_values
 
-SHADER = rig.MATERIAL_NODE_PREFIX + "Shader "  # every shader-rig node's name starts with it
+SHADER = MATERIAL_NODE_PREFIX + "Shader "  # every shader-rig node's name starts with it
 FIELDS_NODE = SHADER + "fields"  # a Separate XYZ whose X, Y, Z are S, P, D
-CHANNELS = rig.MATERIAL_NODE_PREFIX + "Detail channels"  # the live composition's fields (a Separate Color)
+CHANNELS = MATERIAL_NODE_PREFIX + "Detail channels"  # the live composition's fields (a Separate Color)
 AGE_PROPERTY = "semm_age"  # the object's custom property the years driver reads
-IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it belongs to (`rig.owner_id`)
-
-
-def is_shader_rig(ob) -> bool:
-    return rig.is_rig(ob) and ob.semm.shader_rig
+IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it belongs to (`owner_id`)
 
 
 def channel_expressions(ob) -> list[tuple[int, str, list[str]]]:
     """(channel index, simple driver expression, shape keys k0, k1.. it reads) per channel a present shape key
     drives: `expression_from_keys` in driver form (missing keys count 0, the mean over the mapped ones)."""
-    present = set(rig.shape_key_values(ob))
+    present = set(shape_key_values(ob))
     out = []
-    for src in rig.mapping(ob):
+    for src in mapping(ob):
         keys = [k for k in src.keys if k in present]
         if keys:
             total = "+".join(f"k{i}" for i in range(len(keys)))
@@ -50,18 +51,18 @@ def channel_expressions(ob) -> list[tuple[int, str, list[str]]]:
 def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     """Make `ob`'s material compute its fields from its basis of `components` (1..52) in nodes and drivers, and
     stop its frame handler; returns the basis."""
-    rig.require_local(ob, "make it a shader rig")
-    rig.require_own_mesh(ob, "make it a shader rig")
-    rig.make_own(ob)
+    require_local(ob, "make it a shader rig")
+    require_own_mesh(ob, "make it a shader rig")
+    make_own(ob)
     materials = rig_materials(ob)
-    code = rig.identity(ob)
-    basis = FaceBasis.from_code(rig.model(), code, components=components, features=rig.setting(ob, "features"))
+    code = identity(ob)
+    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
     remove(ob)
-    ob[AGE_PROPERTY] = rig.setting(ob, "age")
+    ob[AGE_PROPERTY] = setting(ob, "age")
     _follow_age(ob)
     ob.update_tag()  # a new custom property reaches the evaluated object (which drivers read) only when tagged
     inputs = channel_expressions(ob)
-    cubic = rig.detail_size(ob) != MAP_SIZE  # as the live Detail texture: up() is the cubic B-spline
+    cubic = detail_size(ob) != MAP_SIZE  # as the live Detail texture: up() is the cubic B-spline
     try:
         images = _images(ob, basis)
         for mat in materials:
@@ -76,28 +77,28 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
 def check(ob) -> None:
     """Refuse a shader rig whose nodes or basis images are gone (deleted by hand, or by a copy sharing its
     material before copies got their own): its map would stay frozen with no word."""
-    nts = [m.node_tree for m in ob.data.materials if m is not None and m.node_tree is not None]
+    nts = [m.node_tree for m in face_materials(ob)]
     if not any(FIELDS_NODE in nt.nodes for nt in nts) or any(
             n.image is None for nt in nts for n in nt.nodes if n.type == "TEX_IMAGE" and n.name.startswith(SHADER)):
-        raise rig.RigError(f"{ob.name}'s shader-rig nodes or basis images were removed, so its map is frozen; "
+        raise RigError(f"{ob.name}'s shader-rig nodes or basis images were removed, so its map is frozen; "
                            "run Setup Wrinkle Rig again to rebuild its material")
 
 
 def rig_materials(ob) -> list:
     """The face's materials that hold the rig's nodes, refused when a node the shader rig feeds from was deleted."""
     out = []
-    for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
+    for mat in face_materials(ob):
         nodes = mat.node_tree.nodes
-        if any(n.name.startswith(rig.MATERIAL_NODE_PREFIX) for n in nodes):
-            for name in (CHANNELS, rig.MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL, FIELDS_NODE):
+        if any(n.name.startswith(MATERIAL_NODE_PREFIX) for n in nodes):
+            for name in (CHANNELS, MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL, FIELDS_NODE):
                 if name == FIELDS_NODE and (name in nodes or any(o.is_linked for o in nodes[CHANNELS].outputs)):
                     continue  # the fields feed the composition, from the live image or from the shader rig
                 if name not in nodes:
-                    raise rig.RigError(f"the node {name} of {mat.name} was deleted; run Setup Wrinkle Rig again to "
+                    raise RigError(f"the node {name} of {mat.name} was deleted; run Setup Wrinkle Rig again to "
                                        "rebuild the material")
             out.append(mat)
     if not out:
-        raise rig.RigError(f"{ob.name}'s materials have no wrinkle nodes; run Setup Wrinkle Rig again")
+        raise RigError(f"{ob.name}'s materials have no wrinkle nodes; run Setup Wrinkle Rig again")
     return out
 
 
@@ -125,18 +126,18 @@ def _follow_age(ob) -> None:
 
 def use_live_rig(ob) -> None:
     """Back to the live rig: the composition reads the fields image again, the handler writes it."""
-    rig.require_local(ob, "switch it to the live rig")
-    rig.require_own_mesh(ob, "switch it to the live rig")
-    rig.make_own(ob)
+    require_local(ob, "switch it to the live rig")
+    require_own_mesh(ob, "switch it to the live rig")
+    make_own(ob)
     remove(ob)
     ob.semm.shader_rig, ob.semm.live = False, True
-    rig.update(ob)
+    per_frame.write(ob)
 
 
 def remove(ob) -> None:
     """Remove the face's shader-rig nodes, their drivers and its basis images, relinking the live fields (the
     flag stays: `use_live_rig`, a setup or a bake clear it)."""
-    for mat in {m for m in ob.data.materials if m is not None and m.node_tree is not None}:
+    for mat in face_materials(ob):
         nt = mat.node_tree
         ours, channels = nt.nodes.get(FIELDS_NODE), nt.nodes.get(CHANNELS)
         if ours is not None and channels is not None:
@@ -147,21 +148,21 @@ def remove(ob) -> None:
                 nt.animation_data.drivers.remove(fc)
         for node in [n for n in nt.nodes if n.name.startswith(SHADER)]:
             nt.nodes.remove(node)
-    uid = rig.owner_id(ob)
+    uid = owner_id(ob)
     for image in [im for im in bpy.data.images if im.get(IMAGE_TAG) in (uid, ob.name)]:  # name: older files
-        rig.release_image(ob, image)
+        release_image(ob, image)
 
 
 def _images(ob, basis: FaceBasis) -> list[bpy.types.Image]:
     """The basis' textures as Non-Color, channel-packed images, each a half-float RGBA EXR packed in the .blend."""
-    out, uid = [], rig.owner_id(ob)
+    out, uid = [], owner_id(ob)
     with tempfile.TemporaryDirectory(prefix="semm_basis_") as tmp:
         for i, texture in enumerate(basis.textures()):
             name = f"SEMM basis {ob.name} {i}"
             path = Path(tmp) / f"{i}.exr"
             write_exr_channels(path, {"RGBA": texture}, half=True)  # EXR row 0 is the image's top, as the frame's
             # A is a field like R, G, B: never multiplied into them
-            image = rig.packed_image(name, path.read_bytes(), MAP_SIZE, ".exr", alpha_mode="CHANNEL_PACKED")
+            image = packed_image(name, path.read_bytes(), MAP_SIZE, ".exr", alpha_mode="CHANNEL_PACKED")
             image[IMAGE_TAG] = uid
             out.append(image)
     return out
@@ -187,7 +188,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
                 socket.default_value = value
         return n.outputs[0]
 
-    uv = nt.nodes[rig.MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]  # the fields' own coordinates
+    uv = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]  # the fields' own coordinates
     planes = {}
     for i, image in enumerate(images):
         tex = node("ShaderNodeTexImage", f"basis {i}", (-3400, -200 * i), image=image,
@@ -234,7 +235,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
         drv = socket.driver_add("default_value").driver
         drv.type = "SCRIPTED"
         for j, key in enumerate(keys):
-            _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, rig.key_path(key) + ".value")
+            _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
         if index < 0:
             _variable(drv, "age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')
         drv.expression = expression
@@ -244,42 +245,3 @@ def _variable(drv, name: str, id_type: str, target, path: str) -> None:
     v = drv.variables.new()
     v.name, v.type = name, "SINGLE_PROP"
     v.targets[0].id_type, v.targets[0].id, v.targets[0].data_path = id_type, target, path
-
-
-def shown_fields(ob, mat=None) -> np.ndarray:
-    """The fields (3, 256, 256) the shader rig's nodes compute now, evaluated in numpy from its node graph
-    (the nodes it builds, Value nodes as their drivers left them, textures from their images' pixels)."""
-    nt = (mat or ob.data.materials[0]).node_tree
-
-    def value(socket):
-        if not socket.is_linked:
-            v = socket.default_value
-            return np.float32(v) if isinstance(v, float) else np.array(v, np.float32)[:, None, None]
-        link = socket.links[0]
-        n, out = link.from_node, list(link.from_node.outputs).index(link.from_socket)
-        if n.type == "VALUE":
-            return np.float32(n.outputs[0].default_value)
-        if n.type == "TEX_IMAGE":  # its Alpha (its Color goes through a Separate Color)
-            return rig._image_rgb(n.image)[..., 3]
-        if n.type == "SEPARATE_COLOR":
-            return rig._image_rgb(n.inputs[0].links[0].from_node.image)[..., out]
-        if n.type == "SEPXYZ":
-            return value(n.inputs[0])[out]
-        if n.type == "COMBXYZ":
-            return np.stack(np.broadcast_arrays(*(value(s) for s in n.inputs[:3])))
-        if n.type == "VECT_MATH" and n.operation == "MULTIPLY_ADD":
-            return value(n.inputs[0]) * value(n.inputs[1]) + value(n.inputs[2])
-        raise rig.RigError(f"the shader rig has a node it does not build: {n.name}")
-
-    return np.broadcast_to(value(nt.nodes[FIELDS_NODE].inputs[0]), (3, MAP_SIZE, MAP_SIZE)).astype(np.float32)
-
-
-def export_engine(ob, directory: str, components: int | None = None) -> Path:
-    """`engine_export.write` for the face: its basis of `components` (None: all 52), its identity at its detail
-    size, each channel named by its first mapped shape key; returns the JSON's path."""
-    from semm_model import engine_export
-    code = rig.identity(ob)
-    basis = FaceBasis.from_code(rig.model(), code, components=components, features=rig.setting(ob, "features"))
-    names = {src.index: src.keys[0] for src in rig.mapping(ob) if src.keys}
-    return engine_export.write(directory, basis, code.detail, code.detail_line_weight, names,
-                               mm_per_unit=rig.setting(ob, "depth_mm"))

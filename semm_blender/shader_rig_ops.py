@@ -1,4 +1,4 @@
-"""Shader-rig operators: `semm.use_shader_rig`, `semm.use_live_rig`, `semm.export_engine` (`shader_rig`)."""
+"""Shader-rig operators: `semm.use_shader_rig`, `semm.use_live_rig` (`shader_rig`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import bpy
 
 from semm_model.face_basis import N_INPUTS
 
-from . import rig, shader_rig
+from . import shader_rig
 from .reporting import ReportingOperator, needs_rig
 
 
@@ -40,27 +40,7 @@ class SEMM_OT_use_live_rig(ReportingOperator, bpy.types.Operator):
         self.report({"INFO"}, f"{ob.name}: live rig")
 
 
-class SEMM_OT_export_engine(ReportingOperator, bpy.types.Operator):
-    """Write the active rig's identity, basis textures and mixing (semm_engine.json) for a game engine"""
-
-    bl_idname = "semm.export_engine"
-    bl_label = "Export for Engine"
-
-    directory: bpy.props.StringProperty(name="Folder", subtype="DIR_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
-    components: bpy.props.IntProperty(name="Components", default=8, min=1, max=N_INPUTS)
-    poll = classmethod(needs_rig)
-
-    def invoke(self, context, event):
-        context.window_manager.fileselect_add(self)
-        return {"RUNNING_MODAL"}
-
-    def run(self, context, ob):
-        path = shader_rig.export_engine(ob, rig.blend_path(self.directory, "a folder for the engine export"),
-                                        self.components)
-        self.report({"INFO"}, f"{ob.name}: engine export written to {path.parent}")
-
-
-CLASSES = (SEMM_OT_use_shader_rig, SEMM_OT_use_live_rig, SEMM_OT_export_engine)
+CLASSES = (SEMM_OT_use_shader_rig, SEMM_OT_use_live_rig)
 
 
 register, unregister = bpy.utils.register_classes_factory(CLASSES)

@@ -18,8 +18,8 @@ from semm_model.canonical_frame import surface_points
 from semm_model.detail_maps import MAP_SIZE
 from semm_model.line_maps import SurfaceStroke, lines_from_gray, stroke_on_surface
 
-from . import rig
-from .rig import RigError
+from . import blender_data, identity_store, rig, session
+from .blender_data import RigError
 
 LAYERS = {"Draw": (0.85, 0.1, 0.05), "Erase": (0.1, 0.75, 0.95)}  # layer name -> tint (and material colour)
 MISS_FRACTION = 0.02  # a point farther from the face than this share of its size missed it
@@ -35,10 +35,10 @@ def sketch_face(context) -> bpy.types.Object:
     ob = context.active_object
     if ob is not None and ob.type == "GREASEPENCIL" and ob.parent is not None:
         ob = ob.parent
-    if not rig.is_rig(ob):
+    if not blender_data.is_rig(ob):
         raise SketchError("select the rigged face (or its sketch); set up the rig first (semm.setup_rig)")
-    if rig.UV_LAYER not in ob.data.uv_layers:
-        raise SketchError(f"{ob.name} has no '{rig.UV_LAYER}' UV layer, so strokes cannot be placed in the "
+    if blender_data.UV_LAYER not in ob.data.uv_layers:
+        raise SketchError(f"{ob.name} has no '{blender_data.UV_LAYER}' UV layer, so strokes cannot be placed in the "
                           "canonical frame; make it (semm.make_semm_uv) and set up the rig again")
     return ob
 
@@ -181,7 +181,7 @@ def evaluated_triangles(face: bpy.types.Object, depsgraph) -> tuple[np.ndarray, 
     (T, 3) and their corners' `SEMM` UVs (T, 3, 2), in the object's local space."""
     evaluated = face.evaluated_get(depsgraph)
     try:
-        return rig.mesh_triangles(evaluated.to_mesh())
+        return blender_data.mesh_triangles(evaluated.to_mesh())
     finally:
         evaluated.to_mesh_clear()
 
@@ -228,10 +228,10 @@ def edit_lines(face: bpy.types.Object, **change) -> bool:
     (`DetailModel.edit_lines`: strokes `draw`/`erase`, or a whole line map `after`), and the code it returns
     onto the face, its map updated and the lines before and after shown. False, changing nothing, when the
     lines stay as they are."""
-    edit = rig.model().edit_lines(rig.identity_source(face), rig.sketched_lines(face), **change)
+    edit = session.model().edit_lines(identity_store.identity_source(face), identity_store.sketched_lines(face), **change)
     if edit.changed:
-        rig.store_identity(face, edit.code, edit.after)
-        rig.update(face)
+        identity_store.store_identity(face, edit.code, edit.after)
+        rig.refresh(face)
         show_lines(face, edit.before, "before")
         show_lines(face, edit.after, "after")
     return edit.changed
@@ -239,7 +239,7 @@ def edit_lines(face: bpy.types.Object, **change) -> bool:
 
 def show_lines(face: bpy.types.Object, lines: np.ndarray, which: str) -> bpy.types.Image:
     """The line map as an image "SEMM lines <which> <face>" (white lines on black), packed into the file."""
-    image = rig.map_image(f"SEMM lines {which} {face.name}", float_buffer=False)
+    image = blender_data.map_image(f"SEMM lines {which} {face.name}", float_buffer=False)
     write_line_image(image, lines)
     return image
 

@@ -12,9 +12,10 @@ from semm_model import png
 from semm_model.detail_maps import atomic_write
 from semm_model.line_maps import read_line_image
 
-from . import rig, sketch
+from . import identity_store, rig, sketch
+from .blender_data import RigError, blend_path
+from .identity_store import identity_lines
 from .reporting import ReportingOperator
-from .rig import RigError, blend_path, identity_lines
 
 
 class _SketchOperator(ReportingOperator):
@@ -70,8 +71,8 @@ class SEMM_OT_sketch_undo(_SketchOperator, bpy.types.Operator):
     bl_label = "Undo Sketch"
 
     def run(self, context, face):
-        rig.restore_previous_identity(face)
-        rig.update(face)
+        identity_store.restore_previous_identity(face)
+        rig.refresh(face)
         return {"FINISHED"}
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from semm_model import template_face
 
-from .rig import UV_LAYER
+from .blender_data import UV_LAYER
 
 OBJECT_NAME = "SEMM Template Face"
 ASSETS: Path | None = None  # where the installed extension keeps the template's assets (set by `register`)

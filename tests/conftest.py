@@ -5,6 +5,7 @@ import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -40,20 +41,20 @@ def blender():
     """bpy with the add-on registered for one test module, the rig running on `small_model()`."""
     bpy = pytest.importorskip("bpy")
     import semm_blender
-    from semm_blender import rig
+    from semm_blender import session
     semm_blender.register()
-    rig.set_model(small_model())
+    session.set_model(small_model())
     yield bpy
-    rig.set_model(None)
+    session.set_model(None)
     semm_blender.unregister()
 
 
 @pytest.fixture
 def empty_scene(blender):
     """An empty scene and an empty map cache for the test (`pytestmark = usefixtures("empty_scene")`)."""
-    from semm_blender import rig
+    from semm_blender import session
     blender.ops.wm.read_homefile(use_empty=True)
-    rig.CACHE.clear()
+    session.FIELD_CACHE.clear()
 
 
 @pytest.fixture(scope="session")
@@ -66,12 +67,61 @@ def template_assets():
         pytest.skip(str(exc))
 
 
+def shown_map(ob):
+    """The map the material shows now, composed in numpy from its two images as its nodes compose them."""
+    from semm_blender.blender_data import RigError, image_pixels
+    from semm_model.change_model import compose
+    from semm_model.detail_maps import LINE_WEIGHT_SCALE, from_png16
+    s = ob.semm
+    if s.identity_image is None or s.image is None:
+        raise RigError(f"{ob.name}'s detail images were deleted; run Setup Wrinkle Rig again to recreate them")
+    own = image_pixels(s.identity_image)
+    fields = np.ascontiguousarray(image_pixels(s.image)[..., :3].transpose(2, 0, 1))
+    return compose(fields, from_png16(own[..., 0]), from_png16(own[..., 1]) * LINE_WEIGHT_SCALE)
+
+
 def detail_pixels(ob):
-    """The map the rig's material shows (`rig.shown_map`, from its images) at 256 x 256, model units, row 0 at
+    """The map the rig's material shows (`shown_map`, from its images) at 256 x 256, model units, row 0 at
     the top of the canonical frame."""
-    from semm_blender import rig
     from semm_model.detail_maps import downsample
-    return downsample(rig.shown_map(ob))
+    return downsample(shown_map(ob))
+
+
+def shown_fields(ob, mat=None):
+    """The fields (3, 256, 256) the shader rig's nodes compute now, evaluated in numpy from its node graph
+    (the nodes it builds, Value nodes as their drivers left them, textures from their images' pixels)."""
+    from semm_blender.blender_data import RigError, image_pixels
+    from semm_blender.shader_rig import FIELDS_NODE
+    from semm_model.detail_maps import MAP_SIZE
+    nt = (mat or ob.data.materials[0]).node_tree
+
+    def value(socket):
+        if not socket.is_linked:
+            v = socket.default_value
+            return np.float32(v) if isinstance(v, float) else np.array(v, np.float32)[:, None, None]
+        link = socket.links[0]
+        n, out = link.from_node, list(link.from_node.outputs).index(link.from_socket)
+        if n.type == "VALUE":
+            return np.float32(n.outputs[0].default_value)
+        if n.type == "TEX_IMAGE":  # its Alpha (its Color goes through a Separate Color)
+            return image_pixels(n.image)[..., 3]
+        if n.type == "SEPARATE_COLOR":
+            return image_pixels(n.inputs[0].links[0].from_node.image)[..., out]
+        if n.type == "SEPXYZ":
+            return value(n.inputs[0])[out]
+        if n.type == "COMBXYZ":
+            return np.stack(np.broadcast_arrays(*(value(s) for s in n.inputs[:3])))
+        if n.type == "VECT_MATH" and n.operation == "MULTIPLY_ADD":
+            return value(n.inputs[0]) * value(n.inputs[1]) + value(n.inputs[2])
+        raise RigError(f"the shader rig has a node it does not build: {n.name}")
+
+    return np.broadcast_to(value(nt.nodes[FIELDS_NODE].inputs[0]), (3, MAP_SIZE, MAP_SIZE)).astype(np.float32)
+
+
+def model_loaded() -> bool:
+    """Whether a model is in memory this session (a baked sequence plays without one)."""
+    from semm_blender import session
+    return session._model is not None
 
 
 def make_face(name="Face", uv="SEMM", keys=("browInnerUp", "mouthSmile_L", "mouthSmile_R", "jawOpen")):

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from bounded import exr_of_zeros
-from conftest import make_face, small_model
+from conftest import make_face, model_loaded, small_model
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig  # noqa: E402
+from semm_blender import blender_data, per_frame, session  # noqa: E402
 from semm_model.bake_files import frame_path  # noqa: E402
 from semm_model.detail_maps import downsample, read_exr, read_png16, write_exr  # noqa: E402
 
@@ -22,10 +22,10 @@ def rigged_face(reshape=None):
     """The test face in an empty scene, rigged, its brow raise keyed from 0 at frame 1 to 1 at frame 6;
     `reshape(co)` moves its vertices (every shape key alike) before the rig is set up."""
     bpy.ops.wm.read_homefile(use_empty=True)
-    rig.CACHE.clear()
+    session.FIELD_CACHE.clear()
     ob = make_face()
     if reshape is not None:
-        co = rig.read_array(ob.data.vertices, "co", np.float32, 3).copy()
+        co = blender_data.read_array(ob.data.vertices, "co", np.float32, 3).copy()
         reshape(co)
         for kb in ob.data.shape_keys.key_blocks:
             kb.data.foreach_set("co", co.ravel())
@@ -46,7 +46,7 @@ def animated_face():
 def expected(ob, frame):
     """The frame's map at the face's detail size, as a half-float EXR holds it."""
     bpy.context.scene.frame_set(frame)
-    return rig.current_map(ob).astype(np.float16).astype(np.float32)
+    return per_frame.current_map(ob).astype(np.float16).astype(np.float32)
 
 
 def test_bake_writes_one_exact_map_per_frame(animated_face, tmp_path):
@@ -79,7 +79,7 @@ def test_png16_and_normal_maps(animated_face, tmp_path):
                       use_baked=False)
     d = read_png16(frame_path(tmp_path, 6, "PNG16"), size=None)
     bpy.context.scene.frame_set(6)
-    assert np.abs(d - rig.current_map(ob)).max() < 1 / 32768 + 1e-6
+    assert np.abs(d - per_frame.current_map(ob)).max() < 1 / 32768 + 1e-6
     import cv2
     n = cv2.imread(str(frame_path(tmp_path, 6, "PNG16", normal=True)), cv2.IMREAD_UNCHANGED)
     assert n.dtype == np.uint16 and n.shape == (1024, 1024, 3)  # at the generated face's detail size
@@ -104,15 +104,15 @@ def test_the_baked_sequence_renders_without_the_model(animated_face, tmp_path):
     camera.location = (0, 0, 0.5)  # looks down -Z at the face grid
     scene.collection.objects.link(camera)
     scene.camera = camera
-    rig.set_model(None)  # no model from here on: only the files
-    misses = rig.CACHE.misses
+    session.set_model(None)  # no model from here on: only the files
+    misses = session.FIELD_CACHE.misses
     try:
         scene.frame_start, scene.frame_end = 2, 3
         bpy.ops.render.render(animation=True)
-        assert not rig.model_loaded()
+        assert not model_loaded()
     finally:
-        rig.set_model(small_model())
-    assert rig.CACHE.misses == misses
+        session.set_model(small_model())
+    assert session.FIELD_CACHE.misses == misses
     assert (tmp_path / "render_0002.png").is_file() and (tmp_path / "render_0003.png").is_file()
 
 
@@ -129,7 +129,7 @@ def test_bake_errors(animated_face, tmp_path):
 def test_a_corrupt_stored_code_gives_one_sentence(animated_face, tmp_path, corrupt):
     ob = animated_face
     ob.semm.identity_code = corrupt
-    rig.CACHE.clear()
+    session.FIELD_CACHE.clear()
     with pytest.raises(RuntimeError, match="stored identity code is corrupt.*run Setup Rig"):
         bpy.ops.semm.bake(directory=str(tmp_path), frame_start=1, frame_end=2)
 
@@ -204,13 +204,13 @@ def test_bake_to_uv_reads_a_baked_sequence_frame_by_frame(animated_face, tmp_pat
     add_transposed_uv(ob)
     bpy.ops.semm.bake(directory=str(tmp_path / "seq"), frame_start=1, frame_end=6)
     assert not ob.semm.live  # the material now reads the sequence, with no model
-    model = rig.model()
-    rig.set_model(None)
+    model = session.model()
+    session.set_model(None)
     try:
         bpy.ops.semm.bake_to_uv(uv_map="Own", directory=str(tmp_path / "uv"), size=128, frame_start=1, frame_end=6)
-        assert not rig.model_loaded()  # no model was needed (nor loaded)
+        assert not model_loaded()  # no model was needed (nor loaded)
     finally:
-        rig.set_model(model)
+        session.set_model(model)
     maps = []
     for frame in (1, 6):
         with OpenEXR.File(str(uv_bake_path(tmp_path / "uv", ob.name, "Own", frame))) as f:
@@ -231,8 +231,8 @@ def corrugated_face():
 def loop_triangle_uvs(me, uv_map):
     """(triangles, 3, 2) float64: each loop triangle's corners in `uv_map`."""
     me.calc_loop_triangles()
-    loops = rig.read_array(me.loop_triangles, "loops", np.int32, 3)
-    return rig.read_array(me.uv_layers[uv_map].uv, "vector", np.float32, 2)[loops].astype(np.float64)
+    loops = blender_data.read_array(me.loop_triangles, "loops", np.int32, 3)
+    return blender_data.read_array(me.uv_layers[uv_map].uv, "vector", np.float32, 2)[loops].astype(np.float64)
 
 
 def rasterise(tris, res):
@@ -262,20 +262,20 @@ def test_a_mesh_without_uvs_is_baked_into_a_fresh_atlas(tmp_path):
     from semm_blender.bake_uv import uv_bake_path
     ob = corrugated_face()
     me = ob.data
-    semm = rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2).copy()
-    selected = rig.read_array(me.polygons, "select", bool, 1).copy()
+    semm = blender_data.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2).copy()
+    selected = blender_data.read_array(me.polygons, "select", bool, 1).copy()
     attributes = {a.name for a in me.attributes}
     assert [layer.name for layer in me.uv_layers] == ["SEMM"]
     assert bpy.ops.semm.bake_to_uv(directory=str(tmp_path), size=256, margin=2, frame_start=1,
                                    frame_end=6) == {"FINISHED"}  # Unwrap is on: the mesh has no UV map of its own
     assert [layer.name for layer in me.uv_layers] == ["SEMM", "UVMap"] and me.uv_layers.active.name == "SEMM"
-    assert np.array_equal(rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2), semm)
-    assert np.array_equal(rig.read_array(me.polygons, "select", bool, 1), selected)
+    assert np.array_equal(blender_data.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2), semm)
+    assert np.array_equal(blender_data.read_array(me.polygons, "select", bool, 1), selected)
     assert ob.mode == "OBJECT" and bpy.context.view_layer.objects.active == ob
     assert {a.name for a in me.attributes} == attributes | {"UVMap"}
     atlas = loop_triangle_uvs(me, "UVMap")
     assert atlas.min() >= 0 and atlas.max() <= 1
-    corners = rig.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2)
+    corners = blender_data.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2)
     assert len(np.unique(corners.round(5), axis=0)) > len(me.vertices)  # seams: more than one island
     count, _, _ = rasterise(atlas, 1024)
     assert count.max() == 1 and (count > 0).mean() > 0.3  # no two triangles share a texel; a usable share covered
@@ -293,9 +293,9 @@ def test_a_mesh_without_uvs_is_baked_into_a_fresh_atlas(tmp_path):
         assert np.corrcoef(baked[inner], want[inner])[0, 1] > 0.9
         assert np.abs(baked[inner] - want[inner]).mean() < 0.5 * np.abs(want[inner]).mean()
     assert np.abs(baked[inner]).max() > 0  # the wrinkles are there
-    before = rig.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2).copy()
+    before = blender_data.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2).copy()
     bpy.ops.semm.bake_to_uv(directory=str(tmp_path), size=128)  # an existing map is baked into, never unwrapped
-    assert np.array_equal(rig.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2), before)
+    assert np.array_equal(blender_data.read_array(me.uv_layers["UVMap"].uv, "vector", np.float32, 2), before)
 
 
 def test_an_unwrap_whose_islands_overlap_is_redone(template_assets, monkeypatch):
@@ -305,7 +305,7 @@ def test_an_unwrap_whose_islands_overlap_is_redone(template_assets, monkeypatch)
     ob = bpy.context.active_object
     me = ob.data
     me.uv_layers.remove(me.uv_layers["UVMap"])
-    semm = rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2).copy()
+    semm = blender_data.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2).copy()
     made = bake_uv.unwrap_atlas(ob, "Atlas", gap=4 / 1024)
     assert made == "Smart UV Project at 45 degrees"  # at 66, projection folds parts of the head over themselves
     assert rasterise(loop_triangle_uvs(me, "Atlas"), 1024)[0].max() == 1
@@ -317,7 +317,7 @@ def test_an_unwrap_whose_islands_overlap_is_redone(template_assets, monkeypatch)
     bpy.ops.uv.smart_project(angle_limit=np.radians(66), margin_method="FRACTION", island_margin=4 / 1024)
     bpy.ops.object.mode_set(mode="OBJECT")
     assert rasterise(loop_triangle_uvs(me, "Packed"), 1024)[0].max() > 1  # what the check caught
-    assert np.array_equal(rig.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2), semm)
+    assert np.array_equal(blender_data.read_array(me.uv_layers["SEMM"].uv, "vector", np.float32, 2), semm)
 
 
 def test_a_mesh_without_uvs_and_unwrap_off_is_one_sentence(animated_face, tmp_path):
@@ -326,9 +326,9 @@ def test_a_mesh_without_uvs_and_unwrap_off_is_one_sentence(animated_face, tmp_pa
     msg = "Face has no UV map of its own to bake into; turn on Unwrap (unwrap=True) to make 'UVMap' with Smart UV"
     with pytest.raises(RuntimeError, match=msg.replace("(", r"\(").replace(")", r"\)")):
         bpy.ops.semm.bake_to_uv(directory=str(tmp_path), unwrap=False)
-    with pytest.raises(rig.RigError, match="no UV map of its own"):
+    with pytest.raises(blender_data.RigError, match="no UV map of its own"):
         bake_to_uv(ob, "UVMap", str(tmp_path), [1])  # the library's default is off
-    with pytest.raises(rig.RigError, match="'SEMM' is the rig's own layer"):
+    with pytest.raises(blender_data.RigError, match="'SEMM' is the rig's own layer"):
         bake_to_uv(ob, "SEMM", str(tmp_path), [1], unwrap=True)
     assert [layer.name for layer in ob.data.uv_layers] == ["SEMM"] and not list(tmp_path.iterdir())
 

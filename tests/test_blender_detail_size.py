@@ -4,10 +4,10 @@
 import numpy as np
 import pytest
 
-from conftest import make_face
+from conftest import make_face, shown_map
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig  # noqa: E402
+from semm_blender import identity_store, per_frame, session  # noqa: E402
 from semm_model.bake_files import IDENTITY_FILE, frame_path  # noqa: E402
 from semm_model.change_model import compose  # noqa: E402
 from semm_model.detail_maps import read_exr, read_identity_png, write_exr  # noqa: E402
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 @pytest.fixture(scope="module", autouse=True)
 def default_model(blender):
     """The bundled model, whose change is exactly 0 at rest (the small random networks' is not)."""
-    rig.set_model(None)
+    session.set_model(None)
     yield
 
 
@@ -42,16 +42,16 @@ def test_a_generated_face_gets_a_1024_identity_image_and_the_change_stays_256():
     nodes = ob.data.materials[0].node_tree.nodes
     assert nodes["SEMM Identity"].image == s.identity_image and nodes["SEMM Detail"].image == s.image
     bpy.context.scene.frame_set(1)
-    code = rig.identity(ob)
-    assert np.array_equal(rig.shown_map(ob), code.detail)  # at rest: the identity at 1024, exactly
+    code = identity_store.identity(ob)
+    assert np.array_equal(shown_map(ob), code.detail)  # at rest: the identity at 1024, exactly
     bpy.context.scene.frame_set(4)
-    smile = rig.shown_map(ob)
+    smile = shown_map(ob)
     assert smile.shape == (1024, 1024) and np.abs(smile - code.detail).max() > 0.02
-    assert np.array_equal(smile, rig.current_map(ob))  # what the material composes is what a bake writes
+    assert np.array_equal(smile, per_frame.current_map(ob))  # what the material composes is what a bake writes
     s.detail_size = "2048"
     assert tuple(s.identity_image.size) == (2048, 2048)
     assert len([im for im in bpy.data.images if tuple(im.size) in ((1024, 1024), (2048, 2048))]) == 1
-    assert rig.shown_map(ob).shape == (2048, 2048)
+    assert shown_map(ob).shape == (2048, 2048)
 
 
 def test_the_blend_grows_by_one_16_bit_image_and_reopens_without_recomputing(tmp_path):
@@ -61,19 +61,19 @@ def test_the_blend_grows_by_one_16_bit_image_and_reopens_without_recomputing(tmp
     ob = bpy.data.objects[ob.name]
     ob.semm.detail_size = "2048"
     bpy.context.scene.frame_set(4)
-    shown, tag = rig.shown_map(ob), ob.semm.identity_image["semm_code"]
+    shown, tag = shown_map(ob), ob.semm.identity_image["semm_code"]
     packed = ob.semm.identity_image.packed_file.size
     assert packed <= 2048 * 2048 * 3 * 2  # one 16-bit RGB image at most
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "big.blend"))
     growth = (tmp_path / "big.blend").stat().st_size - (tmp_path / "small.blend").stat().st_size
     assert growth <= packed + 64 * 1024
     name = ob.name
-    rig.set_model(rig.model())  # a new session: nothing decoded or cached
+    session.set_model(session.model())  # a new session: nothing decoded or cached
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "big.blend"))
     ob = bpy.data.objects[name]
     assert ob.semm.identity_image["semm_code"] == tag
     bpy.context.scene.frame_set(4)
-    assert np.array_equal(rig.shown_map(ob), shown)
+    assert np.array_equal(shown_map(ob), shown)
     assert ob.semm.identity_image["semm_code"] == tag and ob.semm.identity_image.packed_file.size == packed
 
 
@@ -86,7 +86,7 @@ def test_a_map_file_gives_its_own_detail_size(tmp_path):
     ob.semm.identity_source, ob.semm.identity_file = "FILE", str(tmp_path / "scan.exr")
     bpy.ops.semm.setup_rig()
     assert ob.semm.detail_size == "2048"
-    assert np.abs(rig.shown_map(ob) - d).max() <= 0.5 / 32768 + 1e-7  # its own pixels, in 16 bits
+    assert np.abs(shown_map(ob) - d).max() <= 0.5 / 32768 + 1e-7  # its own pixels, in 16 bits
 
 
 def test_a_layered_bake_writes_the_identity_once_and_256_fields_that_compose_each_frame(tmp_path):
@@ -106,7 +106,7 @@ def test_a_layered_bake_writes_the_identity_once_and_256_fields_that_compose_eac
             rgb = np.asarray(f.channels()["RGB"].pixels, np.float32).transpose(2, 0, 1)
         assert rgb.shape == (3, 256, 256)
         bpy.context.scene.frame_set(frame)
-        want = rig.current_map(ob)  # the frame the live rig would show
+        want = per_frame.current_map(ob)  # the frame the live rig would show
         assert np.abs(compose(rgb, detail, weight) - want).max() < 2e-3  # half floats
     full = tmp_path / "full"
     bpy.ops.semm.bake(directory=str(full), frame_start=4, frame_end=4, use_baked=False)

@@ -11,7 +11,7 @@ import pytest
 from conftest import make_face
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig  # noqa: E402
+from semm_blender import session  # noqa: E402
 from semm_blender.cli import run  # noqa: E402
 from semm_model import engine_export  # noqa: E402
 from semm_model.bake_files import BakeFolder  # noqa: E402
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 @pytest.fixture(scope="module", autouse=True)
 def default_model(blender):
     """The bundled model (a change model: its basis needs no fit)."""
-    rig.set_model(None)
+    session.set_model(None)
     yield
 
 

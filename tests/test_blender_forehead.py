@@ -9,7 +9,8 @@ from semm_model.detail_maps import LINE_WEIGHT_SCALE, from_png16
 from semm_model import continuation as C
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig  # noqa: E402
+from semm_blender import material  # noqa: E402
+from semm_blender.blender_data import image_pixels  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 
@@ -30,9 +31,9 @@ def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
     ob = make_face()
     assert bpy.ops.semm.setup_rig() == {"FINISHED"}
     ob.semm.detail_size = "256"  # the map the material reads is the one compared with, pixel for pixel
-    own = rig._image_rgb(ob.semm.identity_image)  # the material's images: the face's map and line weight,
+    own = image_pixels(ob.semm.identity_image)  # the material's images: the face's map and line weight,
     detail, weight = from_png16(own[..., 0]), from_png16(own[..., 1]) * LINE_WEIGHT_SCALE
-    fields = np.ascontiguousarray(rig._image_rgb(ob.semm.image)[..., :3].transpose(2, 0, 1))  # and the change
+    fields = np.ascontiguousarray(image_pixels(ob.semm.image)[..., :3].transpose(2, 0, 1))  # and the change
     me = ob.data
     uv = np.empty(len(me.loops) * 2, np.float32)
     me.uv_layers["SEMM"].uv.foreach_get("vector", uv)
@@ -42,8 +43,8 @@ def test_the_material_continues_the_forehead_above_the_frame(tmp_path):
     me.uv_layers["SEMM"].uv.foreach_set("vector", uv.ravel())
     me.uv_layers.active = me.uv_layers["SEMM"]
     nt = me.materials[0].node_tree
-    height = nt.nodes[rig.HEIGHT_NODE]  # what the bake reads: here the frame alone, then the fade alone
-    bake_what(nt, height, nt.nodes[rig.FRAME_NODE].outputs["Result"])
+    height = nt.nodes[material.HEIGHT_NODE]  # what the bake reads: here the frame alone, then the fade alone
+    bake_what(nt, height, nt.nodes[material.FRAME_NODE].outputs["Result"])
     bake_to_uv(ob, "Own", str(tmp_path), [1], size=512, margin=2)  # a texel under half a frame pixel
     with OpenEXR.File(str(uv_bake_path(tmp_path, ob.name, "Own", 1))) as f:
         baked = f.channels()["Y"].pixels  # row 0 at own v = 1

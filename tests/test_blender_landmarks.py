@@ -153,7 +153,7 @@ def test_the_facescape_topology_keeps_its_own_canonical_uvs():
 
 
 def test_identity_from_a_scan(tmp_path, capfd):
-    from semm_blender import rig
+    from semm_blender import identity_store
     from test_scan import GROOVES, make_head
     mesh, landmarks = make_head(subdivisions=6)
     scan, marks = tmp_path / "head.ply", tmp_path / "head_landmarks.txt"
@@ -165,9 +165,9 @@ def test_identity_from_a_scan(tmp_path, capfd):
     assert bpy.ops.semm.identity_from_scan(filepath=str(scan), landmarks=str(marks), mm_per_unit=1000) == {"FINISHED"}
     assert ob.semm.identity_source == "FILE" and ob.semm.identity_file == str(tmp_path / "head_detail.exr")
     assert ob.semm.identity_code != code
-    assert rig.identity_source(ob).detail.shape == (1024, 1024)  # scanned at the rig's detail size
+    assert identity_store.identity_source(ob).detail.shape == (1024, 1024)  # scanned at the rig's detail size
     assert "the scan's edges are" in capfd.readouterr().out  # the report says how fine a detail the scan carries
-    source = rig.identity_source(ob).displacement
+    source = identity_store.identity_source(ob).displacement
     (x0, y0), (x1, _) = GROOVES[0]
     assert source[int(y0) - 2:int(y0) + 3, int(x0) + 10:int(x1) - 10].min(axis=0).mean() < -0.02
     with pytest.raises(RuntimeError, match="missing landmarks"):

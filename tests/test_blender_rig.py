@@ -4,11 +4,11 @@ and clear errors. Uses a small seeded model; `test_rig_default_model.py` checks 
 import numpy as np
 import pytest
 
-from conftest import detail_pixels as pixels, make_face
+from conftest import detail_pixels as pixels, make_face, shown_map
 from semm_model.detail_maps import downsample
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig  # noqa: E402
+from semm_blender import material, per_frame, session  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
@@ -49,11 +49,11 @@ def test_shape_key_animation_drives_the_map_and_equal_frames_hit_the_cache():
     scene.frame_set(10)
     raised = pixels(ob).copy()
     assert not np.allclose(rest, raised)
-    assert np.array_equal(raised, downsample(rig.current_map(ob)))  # what the material shows, composed
-    misses = rig.CACHE.misses
+    assert np.array_equal(raised, downsample(per_frame.current_map(ob)))  # what the material shows, composed
+    misses = session.FIELD_CACHE.misses
     scene.frame_set(1)
     scene.frame_set(10)
-    assert rig.CACHE.misses == misses  # both frames came from the cache
+    assert session.FIELD_CACHE.misses == misses  # both frames came from the cache
     assert np.array_equal(pixels(ob), raised)
     ob.semm.live = False
     scene.frame_set(1)
@@ -87,7 +87,7 @@ def test_a_saved_file_reopens_with_the_same_map_at_the_same_frame(tmp_path):
     path = str(tmp_path / "rig.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     bpy.ops.wm.read_homefile(use_empty=True)
-    rig.CACHE.clear()
+    session.FIELD_CACHE.clear()
     bpy.ops.wm.open_mainfile(filepath=path)
     ob = bpy.data.objects["Face"]
     code = ob.semm.identity_code
@@ -145,8 +145,8 @@ def test_every_panel_button_names_a_registered_operator():
 def _world_depth(ob):
     """World-space displacement and bump distance per model unit that the rig's material applies."""
     nodes = ob.data.materials[0].node_tree.nodes
-    return (nodes[rig.MATERIAL_NODE_PREFIX + "Displacement"].inputs["Scale"].default_value * ob.scale.x,
-            nodes[rig.MATERIAL_NODE_PREFIX + "Bump"].inputs["Distance"].default_value)
+    return (nodes[material.MATERIAL_NODE_PREFIX + "Displacement"].inputs["Scale"].default_value * ob.scale.x,
+            nodes[material.MATERIAL_NODE_PREFIX + "Bump"].inputs["Distance"].default_value)
 
 
 def test_a_head_in_any_units_and_scale_gets_the_same_wrinkle_depth_in_millimetres():
@@ -287,7 +287,7 @@ def test_setup_gives_the_face_its_own_copy_of_a_material_the_eyes_share(capfd):
     bpy.context.scene.collection.objects.link(eyes)
     assert bpy.ops.semm.setup_rig() == {"FINISHED"}
     assert ob.data.materials[0] != skin and eyes.data.materials[0] == skin
-    assert not [n for n in skin.node_tree.nodes if n.name.startswith(rig.MATERIAL_NODE_PREFIX)]
+    assert not [n for n in skin.node_tree.nodes if n.name.startswith(material.MATERIAL_NODE_PREFIX)]
     assert ob.data.materials[0].node_tree.nodes.get("SEMM Detail") is not None
     assert "Face: wrinkle rig ready; its material Skin is shared with other objects, so it now has its own copy" \
         in capfd.readouterr().out
@@ -350,10 +350,10 @@ def test_a_shift_d_copy_of_a_live_rig_never_writes_the_originals_image_and_updat
     copy.data.shape_keys.key_blocks["browInnerUp"].value = 1.0
     bpy.context.scene.frame_set(2)
     assert "Face.001 shares its material or detail image with Face" in copy.semm.last_error and not ob.semm.last_error
-    assert np.array_equal(rig.shown_map(ob), rig.current_map(ob))  # the original's map, not the copy's
+    assert np.array_equal(shown_map(ob), per_frame.current_map(ob))  # the original's map, not the copy's
     assert bpy.ops.semm.update() == {"FINISHED"} and not copy.semm.last_error
     assert copy.semm.image != ob.semm.image and copy.data.materials[0] != ob.data.materials[0]
     bpy.context.scene.frame_set(3)
     for face in (ob, copy):
-        assert not face.semm.last_error and np.array_equal(rig.shown_map(face), rig.current_map(face))
-    assert not np.array_equal(rig.shown_map(ob), rig.shown_map(copy))
+        assert not face.semm.last_error and np.array_equal(shown_map(face), per_frame.current_map(face))
+    assert not np.array_equal(shown_map(ob), shown_map(copy))

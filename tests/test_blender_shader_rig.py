@@ -9,10 +9,11 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import make_face
+from conftest import make_face, shown_fields, shown_map
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig, shader_rig  # noqa: E402
+from semm_blender import blender_data, identity_store, per_frame, rig_settings, session, shader_rig  # noqa: E402
+from semm_blender.engine_export import export_engine  # noqa: E402
 from semm_model import engine_export  # noqa: E402
 from semm_model.change_model import compose  # noqa: E402
 from semm_model.channel_mapping import expression_from_keys  # noqa: E402
@@ -26,7 +27,7 @@ FRAMES = {1: (0.0, 0.0, 0.0, 0.0), 5: (1.0, 0.6, 0.3, 0.0), 9: (0.4, 1.0, 1.0, 0
 @pytest.fixture(scope="module", autouse=True)
 def default_model(blender):
     """The bundled model (a change model: its fields are exactly linear in the channels)."""
-    rig.set_model(None)
+    session.set_model(None)
     yield
 
 
@@ -45,7 +46,7 @@ def animated_face():
 
 def shown(ob, frame):
     bpy.context.scene.frame_set(frame)
-    return shader_rig.shown_fields(ob)
+    return shown_fields(ob)
 
 
 def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error():
@@ -54,7 +55,7 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
     assert ob.semm.shader_rig and not ob.semm.live
     for frame in FRAMES:
         got = shown(ob, frame)
-        want = rig.current_fields(ob)
+        want = per_frame.current_fields(ob)
         scale = float(np.abs(want).max()) + 1e-3
         assert np.abs(got - want).max() <= 2e-3 * scale + 1e-4, frame  # half-float textures
     ob.semm.detail_size = "512"  # a new identity image: the basis is made again, read cubic as the fields are
@@ -62,19 +63,21 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
     nodes = ob.data.materials[0].node_tree.nodes
     textures = [n for n in nodes if n.name.startswith(shader_rig.SHADER + "basis") and n.type == "TEX_IMAGE"]
     assert {n.interpolation for n in textures} == {"Cubic"}
-    assert np.abs(shown(ob, 9) - rig.current_fields(ob)).max() <= 2e-3 * np.abs(rig.current_fields(ob)).max() + 1e-4
+    got = shown(ob, 9)
+    fields = per_frame.current_fields(ob)
+    assert np.abs(got - fields).max() <= 2e-3 * np.abs(fields).max() + 1e-4
     assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"}
     assert len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 6  # 8 x 3 planes, 4 a texture
-    basis = FaceBasis.from_code(rig.model(), rig.identity(ob), components=8, features=ob.semm.features)
+    basis = FaceBasis.from_code(session.model(), identity_store.identity(ob), components=8, features=ob.semm.features)
     for frame in FRAMES:
         got = shown(ob, frame)
-        e = expression_from_keys(rig.mapping(ob), rig.shape_key_values(ob))
+        e = expression_from_keys(rig_settings.mapping(ob), rig_settings.shape_key_values(ob))
         assert np.abs(got - basis.fields(e, ob.semm.age)).max() <= 2e-3 * np.abs(got).max() + 1e-4
         # in the map: as close to the live map as the basis is (its measured error, with room for half floats)
-        code = rig.identity(ob)
-        err = np.abs(compose(got, code.detail, code.detail_line_weight) - rig.current_map(ob)).max()
+        code = identity_store.identity(ob)
+        err = np.abs(compose(got, code.detail, code.detail_line_weight) - per_frame.current_map(ob)).max()
         best = np.abs(compose(basis.fields(e, ob.semm.age), code.detail, code.detail_line_weight)
-                      - rig.current_map(ob)).max()
+                      - per_frame.current_map(ob)).max()
         assert err <= best + 2e-3, frame
 
 
@@ -94,7 +97,7 @@ def test_drivers_are_simple_the_handler_skips_the_face_and_live_comes_back(tmp_p
     assert ob.semm.live and not ob.semm.shader_rig
     assert not [n for n in nt.nodes if n.name.startswith(shader_rig.SHADER)] and not nt.animation_data.drivers
     assert not [im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]
-    assert np.array_equal(rig.shown_map(ob), rig.current_map(ob))  # frame 9, written by use_live_rig
+    assert np.array_equal(shown_map(ob), per_frame.current_map(ob))  # frame 9, written by use_live_rig
     bpy.context.scene.frame_set(5)
     assert np.array_equal(np.array(ob.semm.image.pixels), live)  # the handler runs again
     bpy.ops.semm.use_shader_rig(components=2)
@@ -178,8 +181,8 @@ def test_the_engine_export_from_the_command_line_evaluates_to_the_live_map(tmp_p
     ob = bpy.data.objects["Face"]
     for frame in (5, 9):
         bpy.context.scene.frame_set(frame)
-        got = engine_export.evaluate(tmp_path / "engine", rig.shape_key_values(ob), ob.semm.age)
-        assert np.abs(got - rig.current_map(ob)).max() <= 2e-3, frame
+        got = engine_export.evaluate(tmp_path / "engine", rig_settings.shape_key_values(ob), ob.semm.age)
+        assert np.abs(got - per_frame.current_map(ob)).max() <= 2e-3, frame
     assert run(["export-engine", str(path), "--out", str(tmp_path / "e"), "--object", "Nope"]) == 1
     assert bpy.ops.semm.export_engine(directory=str(tmp_path / "op"), components=4) == {"FINISHED"}
     assert engine_export.read(tmp_path / "op")["components"] == 4
@@ -194,7 +197,7 @@ def test_a_shader_rig_ages_with_the_age_keys():
     for frame in (1, 5, 9):
         got = shown(ob, frame)
         assert abs(ob[shader_rig.AGE_PROPERTY] - ob.semm.age) < 1e-5, frame  # the copied keys follow the age's
-        want = rig.current_fields(ob)
+        want = per_frame.current_fields(ob)
         assert np.abs(got - want).max() <= 2e-3 * (float(np.abs(want).max()) + 1e-3) + 1e-4, frame
 
 
@@ -289,18 +292,19 @@ def test_shape_keys_named_with_quotes_commas_and_backslashes_drive_every_path(tm
     ob = make_face(keys=ODD_KEYS)
     bpy.ops.semm.setup_rig()
     ob.semm.detail_size = "256"
-    assert [src.keys for src in rig.mapping(ob) if src.keys] == [(ODD_KEYS[2],), (ODD_KEYS[0],), (ODD_KEYS[1],)]
+    mapped = [src.keys for src in rig_settings.mapping(ob) if src.keys]
+    assert mapped == [(ODD_KEYS[2],), (ODD_KEYS[0],), (ODD_KEYS[1],)]
     for kb in ob.data.shape_keys.key_blocks[1:]:
         kb.value = 0.8
     assert bpy.ops.semm.use_shader_rig(components=52) == {"FINISHED"}
     drivers = ob.data.materials[0].node_tree.animation_data.drivers
     assert len(drivers) == 4 and all(fc.driver.is_valid for fc in drivers)
-    got, want = shown(ob, 1), rig.current_fields(ob)
+    got, want = shown(ob, 1), per_frame.current_fields(ob)
     assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-4
     for kb in ob.data.shape_keys.key_blocks[1:]:
         kb.value = 0.0
     assert np.abs(shown(ob, 1) - got).max() > 1e-3  # the odd keys did drive it
-    doc = json.loads(shader_rig.export_engine(ob, str(tmp_path / "engine"), 4).read_text())
+    doc = json.loads(export_engine(ob, str(tmp_path / "engine"), 4).read_text())
     assert {c["shape_key"] for c in doc["channels"]} - {None} == set(ODD_KEYS)
     take = tmp_path / "take.csv"
     take.write_text("Timecode,BlendShapeCount,JawOpen,MouthSmileLeft\n00:00:00:00,2,0.5,0.25\n"
@@ -309,7 +313,7 @@ def test_shape_keys_named_with_quotes_commas_and_backslashes_drive_every_path(tm
     from bpy_extras import anim_utils
     ad = ob.data.shape_keys.animation_data
     paths = {fc.data_path for fc in anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot).fcurves}
-    assert paths == {rig.key_path(k) + ".value" for k in ODD_KEYS[:2]}
+    assert paths == {blender_data.key_path(k) + ".value" for k in ODD_KEYS[:2]}
     bpy.context.scene.frame_set(1)
     assert ob.data.shape_keys.key_blocks[ODD_KEYS[1]].value == pytest.approx(0.25)
 
@@ -326,7 +330,7 @@ def test_a_shader_rig_whose_nodes_were_removed_says_so_and_is_not_remade_unlinke
         bpy.ops.semm.use_shader_rig(components=2)
     assert bpy.ops.semm.setup_rig() == {"FINISHED"} and bpy.ops.semm.use_shader_rig(components=52) == {"FINISHED"}
     got = shown(ob, 9)
-    want = rig.current_fields(ob)
+    want = per_frame.current_fields(ob)
     assert ob.semm.last_error == "" and np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-4
 
 
@@ -337,5 +341,5 @@ def test_a_mapping_from_before_the_escaping_keeps_a_key_named_with_a_comma():
     bpy.ops.semm.setup_rig()
     ob.semm.channels[30].shape_keys = "mouth,SmileLeft"  # as an older version stored it
     ob.semm.channels[19].shape_keys = "jawOpen,mouth,SmileLeft"  # a list, as typed: split at its commas
-    found = {src.index: src.keys for src in rig.mapping(ob)}
+    found = {src.index: src.keys for src in rig_settings.mapping(ob)}
     assert found[30] == ("mouth,SmileLeft",) and found[19] == ("jawOpen", "mouth", "SmileLeft")

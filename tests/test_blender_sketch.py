@@ -9,7 +9,7 @@ from conftest import detail_pixels as pixels, make_face
 
 bpy = pytest.importorskip("bpy")
 from mathutils import Vector  # noqa: E402
-from semm_blender import rig, sketch  # noqa: E402
+from semm_blender import identity_store, per_frame, sketch  # noqa: E402
 from semm_model.line_maps import unpack_lines  # noqa: E402
 
 
@@ -45,7 +45,7 @@ def test_start_adds_a_parented_sketch_with_draw_and_erase_layers_once():
 def test_a_drawn_stroke_lands_on_its_pixels_and_changes_the_identity_and_undo_restores_it():
     face = rigged_face()
     bpy.ops.semm.sketch_start()
-    code0, map0, lines0 = face.semm.identity_code, pixels(face), rig.identity_lines(face)
+    code0, map0, lines0 = face.semm.identity_code, pixels(face), identity_store.identity_lines(face)
     pts = [grid_point(x, 150 + 0.3 * (x - 60)) for x in np.linspace(60, 120, 25)]
     sketch.add_stroke(face.semm.sketch_object, "Draw", pts)
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
@@ -64,19 +64,19 @@ def test_a_drawn_stroke_lands_on_its_pixels_and_changes_the_identity_and_undo_re
     assert bpy.ops.semm.sketch_undo() == {"FINISHED"}
     assert face.semm.identity_code == code0 and np.allclose(pixels(face), map0)
     assert bpy.ops.semm.sketch_undo() == {"FINISHED"}  # and again: redo
-    assert (rig.identity_lines(face) == lines1).all()
+    assert (identity_store.identity_lines(face) == lines1).all()
 
 
 def test_erase_removes_the_lines_under_the_stroke_and_strokes_can_be_kept():
     face = rigged_face()
-    lines0 = rig.identity_lines(face)
+    lines0 = identity_store.identity_lines(face)
     ys, xs = np.nonzero(lines0[40:200, 40:200])
     y, x = ys[len(ys) // 2] + 40, xs[len(xs) // 2] + 40  # a line pixel in the middle of the face
     bpy.ops.semm.sketch_start()
     sketch.add_stroke(face.semm.sketch_object, "Erase", [grid_point(x - 6, y), grid_point(x + 6, y)],
                radius=6 * 0.2 / 256)  # 6 px
     assert bpy.ops.semm.sketch_apply(keep_strokes=True) == {"FINISHED"}
-    lines1 = rig.identity_lines(face)
+    lines1 = identity_store.identity_lines(face)
     yy, xx = np.mgrid[0:256, 0:256]
     near = np.hypot(yy - y, np.clip(np.abs(xx - x) - 6, 0, None)) <= 5  # within 5 px of the 6 px wide stroke
     assert lines0[near].any() and not lines1[near].any()
@@ -114,7 +114,7 @@ def test_export_paint_and_import_a_line_map(tmp_path):
     path = tmp_path / "lines.png"
     assert bpy.ops.semm.export_line_map(filepath=str(path)) == {"FINISHED"}
     exported = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    assert ((exported > 127) == rig.identity_lines(face)).all()
+    assert ((exported > 127) == identity_store.identity_lines(face)).all()
     code = face.semm.identity_code
     assert bpy.ops.semm.import_line_map(filepath=str(path)) == {"FINISHED"}  # unchanged: nothing to do
     assert face.semm.identity_code == code
@@ -122,13 +122,13 @@ def test_export_paint_and_import_a_line_map(tmp_path):
     painted[:, :128] = 0  # the user wiped the lines of the image's left half
     cv2.imwrite(str(path), painted)
     assert bpy.ops.semm.import_line_map(filepath=str(path)) == {"FINISHED"}
-    lines = rig.identity_lines(face)
+    lines = identity_store.identity_lines(face)
     assert not lines[:, :128].any() and (lines[:, 130:] == (exported[:, 130:] > 127)).all()
     assert face.semm.identity_code != code
     # the same through an image datablock, as painted in Blender's Image Editor
     image = sketch.show_lines(face, np.zeros((256, 256), bool), "painted")
     assert bpy.ops.semm.import_line_map(image=image.name) == {"FINISHED"}
-    assert not rig.identity_lines(face).any()
+    assert not identity_store.identity_lines(face).any()
     with pytest.raises(RuntimeError, match="not found"):
         bpy.ops.semm.import_line_map(filepath=str(tmp_path / "missing.png"))
 
@@ -140,13 +140,13 @@ def test_a_sketch_survives_saving_and_reopening(tmp_path):
     bpy.ops.semm.sketch_apply()
     kb = face.data.shape_keys.key_blocks["mouthSmile_L"]
     kb.value = 0.8
-    rig.update(face)
-    sketched, lines = pixels(face), rig.identity_lines(face)
+    per_frame.write(face)
+    sketched, lines = pixels(face), identity_store.identity_lines(face)
     path = tmp_path / "sketched.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     bpy.ops.wm.open_mainfile(filepath=str(path))
     face = bpy.data.objects["Face"]
-    assert (rig.identity_lines(face) == lines).all()
+    assert (identity_store.identity_lines(face) == lines).all()
     assert np.allclose(pixels(face), sketched, atol=1e-6)  # load_post redrew it from the stored code
     assert bpy.data.images[f"SEMM lines after {face.name}"].packed_file is not None
 
@@ -160,21 +160,21 @@ def test_a_sketch_on_a_deformed_expression_lands_on_the_skin_it_was_drawn_on_and
     co[:, 1] -= 0.03  # the key slides the whole grid 3 cm (38 px of the frame) down
     kb.data.foreach_set("co", co.ravel())
     kb.value = 1.0
-    rig.update(face)
+    per_frame.write(face)
     bpy.ops.semm.sketch_start()
-    lines0 = rig.identity_lines(face)
+    lines0 = identity_store.identity_lines(face)
     pts = [np.add(grid_point(x, 100), (0, -0.03, 0)) for x in range(60, 140, 4)]  # drawn where the skin is now
     sketch.add_stroke(face.semm.sketch_object, "Draw", pts)
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
-    added = rig.identity_lines(face) & ~lines0
+    added = identity_store.identity_lines(face) & ~lines0
     ys, xs = np.nonzero(added)
     assert len(ys) >= 60 and np.abs(ys - 100).max() <= 1 and xs.min() >= 59  # at row 100, not 38 px lower
     sketched_open = pixels(face)
     kb.value = 0.0  # another expression: the sketched identity keeps animating
-    rig.update(face)
+    per_frame.write(face)
     sketched_closed = pixels(face)
     bpy.ops.semm.sketch_undo()
-    rig.update(face)
+    per_frame.write(face)
     plain_closed = pixels(face)
     assert not np.allclose(sketched_closed, sketched_open) and not np.allclose(sketched_closed, plain_closed)
 
@@ -182,14 +182,14 @@ def test_a_sketch_on_a_deformed_expression_lands_on_the_skin_it_was_drawn_on_and
 def test_strokes_on_a_moved_rotated_and_scaled_face_land_on_the_same_pixels():
     from mathutils import Matrix
     face = rigged_face()
-    lines0 = rig.identity_lines(face)
+    lines0 = identity_store.identity_lines(face)
     bpy.ops.semm.sketch_start()  # made before the move: the sketch follows its parent
     face.matrix_world = Matrix.Translation((1.0, -2.0, 0.5)) @ Matrix.Rotation(0.7, 4, "Z") @ Matrix.Scale(3.0, 4)
     bpy.context.view_layer.update()
     pts = [face.matrix_world @ Vector(grid_point(x, 80, z=0.0003)) for x in range(70, 130, 3)]
     sketch.add_stroke(face.semm.sketch_object, "Draw", [tuple(p) for p in pts], radius=0.003)
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
-    ys, xs = np.nonzero(rig.identity_lines(face) & ~lines0)
+    ys, xs = np.nonzero(identity_store.identity_lines(face) & ~lines0)
     assert len(xs) >= 50 and np.abs(ys - 80).max() <= 1 and xs.min() >= 69 and xs.max() <= 128
 
 
@@ -214,7 +214,7 @@ def test_scripted_strokes_on_the_template_face_land_on_their_pixels():
     bpy.ops.semm.add_template_face()
     face = bpy.context.active_object
     bpy.ops.semm.setup_rig()
-    lines0 = rig.identity_lines(face)
+    lines0 = identity_store.identity_lines(face)
     bpy.ops.semm.sketch_start()
     dg = bpy.context.evaluated_depsgraph_get()
     wanted = np.zeros((256, 256), bool)
@@ -223,7 +223,7 @@ def test_scripted_strokes_on_the_template_face_land_on_their_pixels():
         sketch.add_stroke(face.semm.sketch_object, "Draw", sketch.points_on_face(face, dg, xy))
         wanted[np.round(xy[:, 1]).astype(int), np.round(xy[:, 0]).astype(int)] = True
     bpy.ops.semm.sketch_apply()
-    added = rig.identity_lines(face) & ~lines0
+    added = identity_store.identity_lines(face) & ~lines0
     assert added.sum() > 150
     assert ndimage.distance_transform_edt(~wanted)[added].max() <= 1.5  # nothing lands anywhere else
 

@@ -128,7 +128,7 @@ SESSION = textwrap.dedent(f"""
         import semm_blender
         semm_blender.register()
     import semm_blender, semm_model
-    from semm_blender import rig
+    from semm_blender import session
     from semm_blender.demo import sketch_wrinkles
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.semm.add_template_face()
@@ -144,7 +144,7 @@ SESSION = textwrap.dedent(f"""
         bpy.context.scene.frame_set(frame)
     sketch_wrinkles(ob)
     bpy.ops.semm.bake(directory=sys.argv[2], frame_start=1, frame_end=3, use_baked=False)
-    print("SESSION " + json.dumps({{"backend": rig.model().backend,
+    print("SESSION " + json.dumps({{"backend": session.model().backend,
                                     "loaded": [m for m in {STOCK_BLENDER_LACKS!r} if sys.modules.get(m)],
                                     "modules": [semm_blender.__file__, semm_model.__file__]}}))
 """)

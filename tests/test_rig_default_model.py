@@ -9,7 +9,7 @@ from conftest import detail_pixels as detail
 from semm_model.detail_maps import downsample
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig  # noqa: E402
+from semm_blender import identity_store, per_frame, session  # noqa: E402
 from semm_model.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
 
 from semm_model.landmarks import LANDMARKS_RC as L  # noqa: E402
@@ -22,7 +22,7 @@ def addon(blender):
         require_assets()
     except TemplateAssetsMissing as exc:
         pytest.skip(str(exc))
-    rig.set_model(None)  # the bundled default
+    session.set_model(None)  # the bundled default
     yield
 
 
@@ -83,35 +83,35 @@ def test_a_sketched_cheek_line_becomes_a_valley_that_animates(template):
 
     from semm_model.wrinkle_lines import extract_lines, line_scores
     ob = template
-    before, lines0 = downsample(rig.current_map(ob)).copy(), rig.identity_lines(ob)
+    before, lines0 = downsample(per_frame.current_map(ob)).copy(), identity_store.identity_lines(ob)
     bpy.ops.semm.sketch_start()
     draw(ob, "Draw", cheek_stroke())
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
-    stroke = rig.identity_lines(ob) & ~lines0
+    stroke = identity_store.identity_lines(ob) & ~lines0
     # a new place (a generated face's line map also holds the lines it will show by 70: 4 px away here)
     assert stroke.sum() >= 35 and ndimage.distance_transform_edt(~lines0)[stroke].min() > 3
-    after = downsample(rig.current_map(ob))
+    after = downsample(per_frame.current_map(ob))
     band = ndimage.binary_dilation(stroke, iterations=8)
     assert after[stroke].mean() < before[stroke].mean() - 0.5 * before[band].std()  # clearly deeper
     for k in ("mouthSmileLeft", "mouthSmileRight"):  # another expression: the valley stays
         ob.data.shape_keys.key_blocks[k].value = 1.0
-    smiling = downsample(rig.current_map(ob)).copy()
+    smiling = downsample(per_frame.current_map(ob)).copy()
     assert smiling[stroke].mean() < after[stroke].mean()  # and deepens with the smile that drives the cheek
     age = ob.semm.age
     ob.semm.age = 60.0  # young, a sketched line is a shadow at rest (published depths); folded and older it
-    folded = downsample(rig.current_map(ob))  # is a wrinkle the line extractor finds where it was drawn
+    folded = downsample(per_frame.current_map(ob))  # is a wrinkle the line extractor finds where it was drawn
     assert line_scores(extract_lines(folded, roi=folded != 0) & band, stroke, 3)["f1"] >= 0.6
     ob.semm.age = age
     bpy.ops.semm.sketch_undo()
-    plain_smile = downsample(rig.current_map(ob))
+    plain_smile = downsample(per_frame.current_map(ob))
     assert smiling[stroke].mean() < plain_smile[stroke].mean() - 0.5 * before[band].std()
 
 
 def test_erasing_a_forehead_line_flattens_it(template):
     from scipy import ndimage
     ob = template
-    lines0 = rig.identity_lines(ob)
-    before = downsample(rig.current_map(ob)).copy()
+    lines0 = identity_store.identity_lines(ob)
+    before = downsample(per_frame.current_map(ob)).copy()
     labels, n = ndimage.label(lines0 & FOREHEAD, np.ones((3, 3)))
     sizes = np.bincount(labels.ravel())[1:]
     depths = ndimage.mean(before, labels, np.arange(1, n + 1))
@@ -122,8 +122,8 @@ def test_erasing_a_forehead_line_flattens_it(template):
     bpy.ops.semm.sketch_start()
     draw(ob, "Erase", list(zip(xs[order][::3], ys[order][::3])))
     assert bpy.ops.semm.sketch_apply() == {"FINISHED"}
-    assert not (rig.identity_lines(ob) & biggest).any()
-    after = downsample(rig.current_map(ob))
+    assert not (identity_store.identity_lines(ob) & biggest).any()
+    after = downsample(per_frame.current_map(ob))
     assert after[biggest].mean() > before[biggest].mean() + 0.5 * abs(before[biggest].mean())
 
 
@@ -134,7 +134,7 @@ def test_feature_outlines_are_off_on_the_template_face_and_a_slider_brings_them_
     keys = ob.data.shape_keys.key_blocks
     for name in ("mouthSmileLeft", "mouthSmileRight"):
         keys[name].value = 1.0
-    rig.update(ob)
+    per_frame.write(ob)
     off = detail(ob).copy()
     ob.semm.features = 1.0  # the slider: the residue layer at full strength, at rest and in the smile
     on = detail(ob).copy()

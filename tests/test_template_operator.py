@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import rig, template
+from semm_blender import template
 from semm_model import template_face  # noqa: E402
 
 

@@ -1,0 +1,25 @@
+"""Export for a game engine: a face's identity, basis textures and mixing (`semm_model.engine_export`) from its rig.
+
+The rig's own basis (`face_basis.FaceBasis`), as the shader rig mixes it, written to files an engine reads.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from semm_model.face_basis import FaceBasis
+
+from . import session
+from .identity_store import identity
+from .rig_settings import mapping, setting
+
+
+def export_engine(ob, directory: str, components: int | None = None) -> Path:
+    """`engine_export.write` for the face: its basis of `components` (None: all 52), its identity at its detail
+    size, each channel named by its first mapped shape key; returns the JSON's path."""
+    from semm_model import engine_export
+    code = identity(ob)
+    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
+    names = {src.index: src.keys[0] for src in mapping(ob) if src.keys}
+    return engine_export.write(directory, basis, code.detail, code.detail_line_weight, names,
+                               mm_per_unit=setting(ob, "depth_mm"))
