@@ -2,7 +2,7 @@
 
 The material composes the frame (`change_model.compose`) from two images: the face's static identity at
 its detail size (`identity_store`; R its map, G its line weight at that size; a 16-bit PNG packed in the
-.blend, made once) and the change's three smooth 256 x 256 fields (`frame`), the one image a frame change
+.blend, made once) and the change's three smooth 256 x 256 fields (`per_frame`), the one image a frame change
 writes. `refresh` rebuilds what a settings change needs (the frame, a shader rig's basis); the frame handler
 (`live.py`) only writes frames. Operators (`rig_ops.py`) are thin callers.
 """

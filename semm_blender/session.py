@@ -14,7 +14,7 @@ from semm_model.frame_cache import MapCache
 
 _model = None
 FIELD_CACHE = MapCache()  # a frame's inputs -> its fields image's pixels
-CODE_CACHE = MapCache(capacity=8)  # a code's digest (and detail size) -> its DetailCode (or RigError), the few in use
+CODE_CACHE = MapCache(capacity=16)  # a code digest -> its DetailCode (or RigError); (digest, size) -> with detail
 
 
 def interactive_threads() -> int:
