@@ -8,7 +8,7 @@ from conftest import detail_pixels as pixels, make_face, shown_map
 from semm_model.detail_maps import downsample
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import material, per_frame, session  # noqa: E402
+from semm_blender import identity_store, material, per_frame, session  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
@@ -33,6 +33,21 @@ def test_setup_builds_image_material_and_mapping():
     out = next(n for n in nt.nodes if n.type == "OUTPUT_MATERIAL")
     assert out.inputs["Displacement"].is_linked
     assert np.abs(pixels(ob)).max() > 0  # the current frame's map is written at once
+
+
+def test_a_frame_change_reads_the_identity_and_never_makes_its_image(monkeypatch):
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    ob.data.shape_keys.key_blocks["browInnerUp"].value = 0.0
+    shown = pixels(ob)
+    session.set_model(session.model())  # a new session: nothing decoded or cached
+    monkeypatch.setattr(identity_store, "_make_identity_image", lambda *_: pytest.fail("made in the frame handler"))
+    ob.data.shape_keys.key_blocks["browInnerUp"].value = 1.0
+    bpy.context.scene.frame_set(2)
+    assert not ob.semm.last_error and not np.allclose(pixels(ob), shown)
+    monkeypatch.undo()
+    ob.semm.detail_size = "512"  # the identity changed size: its image is made there, not per frame
+    assert tuple(ob.semm.identity_image.size) == (512, 512)
 
 
 def test_shape_key_animation_drives_the_map_and_equal_frames_hit_the_cache():
