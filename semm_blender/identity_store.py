@@ -17,7 +17,7 @@ import numpy as np
 from semm_model.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZE, from_png16, identity_png, quantised
 from semm_model.errors import InputError
 
-from .blender_data import RigError, blend_path, image_pixels, packed_image, release_image, face_materials
+from .blender_data import RigError, blend_path, face_materials, image_pixels, packed_image, release_image
 from .material import MATERIAL_NODE_PREFIX, set_images
 from .rig_settings import detail_size
 from .session import CODE_CACHE, model
