@@ -27,11 +27,13 @@ FLOORS = [
     ("the teacher", {"semm_model.teacher"}),
     ("the training wing", {"semm_model.training"}),
 ]
-# The climbs the house still has, each named with what it takes; a new one fails the test. The first is by
-# design (test_the_teacher_is_loaded_from_one_place): rendering a generated identity loads the teacher lazily.
+# The climbs the house still has, each named with what it takes (a target names a module or a folder); a new
+# one fails the test. The first is by design (test_the_teacher_is_loaded_from_one_place): rendering a generated
+# identity loads the teacher, lazily, when first asked.
 KNOWN_CLIMBS = {
-    ("semm_model.identity", "semm_model.teacher.procedural"),  # the generated person, when first asked for
+    ("semm_model.identity", "semm_model.teacher"),  # the generated person
     ("semm_model.io.bake_files", "semm_model.face.canonical_frame"),  # frame_mm: the frame's size in a bake
+    ("semm_model.io.capture", "semm_model.face.key_names"),  # a capture stream's names matched to channels
     ("semm_model.maps.line_edit", "semm_model.change_model"),  # REFERENCE_AGE, own_line_depth
     ("semm_model.net.onnx_graphs", "semm_model.change_model"),  # PREFIX: the change model's tensor names
 }
@@ -198,8 +200,8 @@ def test_the_library_imports_only_downward():
     floor = {m: _floor(m, p) for m, p in files.items()}
     climbs = sorted((m, n) for m, arrows in _graph(PACKAGE).items() for n in arrows
                     if n != "semm_model" and floor[n] > floor[m])  # the package re-exports from below
-    new = [f"{m} ({FLOORS[floor[m]][0]}) -> {n} ({FLOORS[floor[n]][0]})" for m, n in climbs
-           if (m, n) not in KNOWN_CLIMBS]
+    known = [(m, n) for m, n in climbs if any(m == a and (n == b or n.startswith(b + ".")) for a, b in KNOWN_CLIMBS)]
+    new = [f"{m} ({FLOORS[floor[m]][0]}) -> {n} ({FLOORS[floor[n]][0]})" for m, n in climbs if (m, n) not in known]
     assert not new, "imports that climb a floor:\n" + "\n".join(new)
 
 
