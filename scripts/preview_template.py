@@ -47,7 +47,8 @@ def wrinkles(size: int = 512, age: float = 75.0, seed: int = 3) -> np.ndarray:
     """RGB uint8: a procedural identity's detail map (neutral, old) as shaded relief, in the canonical frame."""
     import cv2
 
-    from semm_model.teacher.procedural import render as render_map, sample_identity
+    from semm_model.teacher.procedural import render as render_map
+    from semm_model.teacher.sampling import sample_identity
     from semm_model.preview import shade
 
     displacement, _ = render_map(sample_identity(np.random.default_rng(seed)), np.zeros(51, np.float32), age)

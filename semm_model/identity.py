@@ -97,8 +97,9 @@ class IdentityMaps:
 def _generated(seed: int, age: float, features: float) -> IdentityMaps:
     """The teacher's person for `seed` at rest: the one place the runtime loads the teacher, when first asked."""
     from .teacher import procedural
+    from .teacher.sampling import sample_identity
 
-    person = procedural.sample_identity(np.random.default_rng(seed))
+    person = sample_identity(np.random.default_rng(seed))
     displacement, lines = procedural.render(person, np.zeros(N_CHANNELS, np.float32), age, features=features,
                                             fine=0.0)
     lines = lines | procedural.lifetime_lines(person, age)  # so age deepens where this face's lines will come

@@ -10,7 +10,8 @@ import pytest
 
 from semm_model import DetailModel
 from semm_model.landmarks import LANDMARKS_RC
-from semm_model.teacher.procedural import render, sample_identity
+from semm_model.teacher.procedural import render
+from semm_model.teacher.sampling import sample_identity
 from semm_model.high_pass import high_pass
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "semm_model" / "weights"

@@ -8,8 +8,11 @@ import pytest
 from semm_model import DetailModel, InputError
 from semm_model.change_model import ChangeModel, line_weight
 from semm_model.teacher import procedural as P
+from semm_model.teacher.sampling import sample_identity
+from semm_model.teacher.skin import face_mask
 from semm_model.training.fit_change import fit
 from semm_model.model import DetailCode
+from semm_model.vocabulary import channel_index
 from test_default_model import CHIN, FOREHEAD, energy
 
 ZERO = np.zeros(51, np.float32)
@@ -22,7 +25,7 @@ def bundled():
 
 @pytest.fixture(scope="module")
 def face():
-    return P.render(P.sample_identity(np.random.default_rng(4242)), ZERO, 30.0)
+    return P.render(sample_identity(np.random.default_rng(4242)), ZERO, 30.0)
 
 
 def test_a_code_remembers_its_map_exactly_and_survives_bytes(bundled, face):
@@ -55,7 +58,7 @@ def test_every_other_frame_is_the_map_plus_the_predicted_change(bundled, face):
 
 def test_a_scanned_face_keeps_every_pore_at_rest(bundled):
     rng = np.random.default_rng(0)
-    scan = np.where(P.face_mask(), rng.normal(0, 0.05, (256, 256)), 0).astype(np.float32)  # pore-level detail
+    scan = np.where(face_mask(), rng.normal(0, 0.05, (256, 256)), 0).astype(np.float32)  # pore-level detail
     code = bundled.encode(scan)
     assert np.array_equal(bundled.frame(code), scan)
     smiling = bundled.frame(code, {"mouthSmileLeft": 1.0})
@@ -86,7 +89,7 @@ def test_the_change_model_round_trips_through_a_model_file(tmp_path, bundled, fa
 def test_fitting_recovers_a_channel_from_the_teacher():
     change = fit(pairs=24, identities=6, seed=3, log=None)
     assert isinstance(change, ChangeModel)
-    brow = change.population[P.channel_index("browInnerUp")]
+    brow = change.population[channel_index("browInnerUp")]
     assert np.abs(brow[FOREHEAD]).mean() > np.abs(brow[CHIN]).mean()
     assert line_weight(np.eye(256, dtype=bool))[10, 10] == 1.0
 

@@ -7,6 +7,8 @@ import pytest
 from semm_model import DetailModel, vocabulary
 from semm_model.identity import IdentityMaps
 from semm_model.teacher import procedural as P
+from semm_model.teacher.sampling import sample_identity
+from semm_model.teacher.skin import face_mask
 from semm_model.training import look
 from semm_model.training.fit_change import anatomy_change
 
@@ -33,10 +35,10 @@ def test_the_teachers_fine_lines_stay_fine_at_70():
     70 and doubled the relief between the lines (18 -> 35 um for seed 3)."""
     z = np.zeros(vocabulary.N_CHANNELS, np.float32)
     for seed in (3, 5):
-        person = P.sample_identity(np.random.default_rng(seed))
+        person = sample_identity(np.random.default_rng(seed))
         lines = P.lifetime_lines(person, 30.0)
         relief = [look.lump_relief_um(P.render(person, z, a, features=0.0, fine=0.0)[0], lines,
-                                      P.face_mask(person.edge_jitter)) for a in (30.0, 70.0)]
+                                      face_mask(person.edge_jitter)) for a in (30.0, 70.0)]
         assert relief[1] <= 1.3 * relief[0], (seed, relief)
 
 

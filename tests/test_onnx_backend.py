@@ -15,7 +15,8 @@ pytest.importorskip("onnxruntime")
 torch = pytest.importorskip("torch")
 
 from semm_model import BackendError, CheckpointError, DetailModel, InputError  # noqa: E402
-from semm_model.teacher.procedural import render, sample_identity  # noqa: E402
+from semm_model.teacher.procedural import render  # noqa: E402
+from semm_model.teacher.sampling import sample_identity  # noqa: E402
 from semm_model.onnx_graphs import export  # noqa: E402
 from semm_model.vocabulary import key_expression  # noqa: E402
 
@@ -158,7 +159,8 @@ import sys
 sys.modules["torch"] = None  # any `import torch` now raises ImportError
 import numpy as np
 from semm_model import BackendError, DetailModel
-from semm_model.teacher.procedural import render, sample_identity
+from semm_model.teacher.procedural import render
+from semm_model.teacher.sampling import sample_identity
 from semm_model.vocabulary import key_expression
 model = DetailModel.load(sys.argv[1], threads=1)  # no backend named: torch is missing, so onnx
 assert model.backend == "onnx", model.backend

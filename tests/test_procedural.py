@@ -4,6 +4,9 @@ import numpy as np
 import pytest
 
 from semm_model.teacher import procedural as P
+from semm_model.teacher.expressions import random_expression
+from semm_model.teacher.sampling import sample_identity
+from semm_model.teacher.skin import face_mask
 from semm_model.landmarks import LANDMARKS_RC
 from semm_model.vocabulary import N_CHANNELS, channel_index, key_expression
 from semm_model.wrinkle_lines import extract_lines, line_scores
@@ -25,7 +28,7 @@ NASOLABIAL = _box(135, 195, 70, 112) | _box(135, 195, 144, 186)
 @pytest.fixture(scope="module")
 def people():
     rng = np.random.default_rng(1234)
-    return [P.sample_identity(rng) for _ in range(6)]
+    return [sample_identity(rng) for _ in range(6)]
 
 
 def _energy(d, region):
@@ -41,7 +44,7 @@ def test_deterministic(people):
     e = key_expression("smile")
     d1, l1 = P.render(people[0], e, 40)
     d2, l2 = P.render(people[0], e, 40)
-    again = P.sample_identity(np.random.default_rng(1234))
+    again = sample_identity(np.random.default_rng(1234))
     d3, l3 = P.render(again, e, 40)
     assert d1.dtype == np.float32 and d1.shape == (256, 256) and l1.dtype == bool
     assert np.array_equal(d1, d2) and np.array_equal(l1, l2)
@@ -50,8 +53,8 @@ def test_deterministic(people):
 
 def test_range_and_outside_zero(people):
     for ident in people:
-        d, lines = P.render(ident, P.random_expression(np.random.default_rng(ident.seed % 1000)), 45)
-        mask = P.face_mask(ident.edge_jitter)
+        d, lines = P.render(ident, random_expression(np.random.default_rng(ident.seed % 1000)), 45)
+        mask = face_mask(ident.edge_jitter)
         assert np.all(d[~mask] == 0) and not lines[~mask].any()
         face = d[mask]
         assert 0.5 < mask.mean() < 0.95
@@ -88,7 +91,7 @@ def test_sided_channels_drive_their_side(people):
 
 def test_age_raises_wrinkle_energy_monotonically(people):
     for ident in people:
-        face = P.face_mask(ident.edge_jitter)
+        face = face_mask(ident.edge_jitter)
         energies = [_energy(P.render(ident, NEUTRAL, age)[0], face) for age in range(20, 71, 10)]
         assert all(b > a for a, b in zip(energies, energies[1:])), energies
         assert energies[-1] > 1.3 * energies[0]
@@ -135,7 +138,7 @@ def test_line_edit_is_local(people):
 
 def test_random_expression():
     rng = np.random.default_rng(3)
-    es = np.stack([P.random_expression(rng) for _ in range(200)])
+    es = np.stack([random_expression(rng) for _ in range(200)])
     assert es.shape == (200, N_CHANNELS) and es.min() >= 0 and es.max() <= 1
     assert (es.sum(1) > 0).mean() > 0.95 and es.std(0).max() > 0.1
 

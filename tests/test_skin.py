@@ -6,7 +6,10 @@ import pytest
 
 from conftest import shared
 from semm_model import DetailModel, InputError, regions
+from semm_model.landmarks import LANDMARKS_RC
 from semm_model.teacher import procedural as P
+from semm_model.teacher.sampling import sample_identity
+from semm_model.teacher.skin import face_mask
 from semm_model.training import calibrate_teacher
 from semm_model.training.evaluate import contrast_correlation, look_figures
 from semm_model.identity import IdentityMaps
@@ -39,7 +42,7 @@ def test_the_feature_band_is_the_eye_lip_and_nose_polygons():
     assert 0.05 < band.mean() < 0.09  # about 7 % of the map
     square = regions.polygon_mask(np.array([[10, 10], [10, 20], [20, 20], [20, 10]]))
     assert square.sum() == 100 and square[15, 15] and not square[9, 15]
-    r, c = np.round(P.LANDMARKS_RC[[37, 51, 31]]).astype(int).T
+    r, c = np.round(LANDMARKS_RC[[37, 51, 31]]).astype(int).T
     assert band[r, c].all()  # an upper lid, the upper lip, a nostril
     assert not band[40, 128] and not band[150, 60]  # forehead, cheek
 
@@ -93,7 +96,7 @@ def test_no_gravel_on_cheeks_and_chin(bundled, template_code):
 
 def test_a_fold_is_a_valley_with_the_cheek_raised_beside_it(bundled, template_code):
     change = bundled.change(template_code, KEY_EXPRESSIONS["2_smile"])
-    row = int(P.LANDMARKS_RC[33, 0]) + 8  # between the nostrils and the mouth corners
+    row = int(LANDMARKS_RC[33, 0]) + 8  # between the nostrils and the mouth corners
     profile = change[row, 20:110]  # the subject's right cheek to the upper lip, across the fold
     valley = int(np.argmin(profile))
     assert profile[valley] < -0.03
@@ -102,10 +105,10 @@ def test_a_fold_is_a_valley_with_the_cheek_raised_beside_it(bundled, template_co
 
 
 def test_a_sketched_line_has_its_regions_width_and_raised_shoulders():
-    d = np.where(P.face_mask(), 0.0, 0.0).astype(np.float32) + P.face_mask() * 1e-3
+    d = np.where(face_mask(), 0.0, 0.0).astype(np.float32) + face_mask() * 1e-3
     lines = np.zeros((256, 256), bool)
-    crow = (int(P.LANDMARKS_RC[36, 0]), int(P.LANDMARKS_RC[36, 1]) - 12)
-    fold = (int(P.LANDMARKS_RC[31, 0]) + 18, int(P.LANDMARKS_RC[[31, 48], 1].mean()) - 10)  # the smile line
+    crow = (int(LANDMARKS_RC[36, 0]), int(LANDMARKS_RC[36, 1]) - 12)
+    fold = (int(LANDMARKS_RC[31, 0]) + 18, int(LANDMARKS_RC[[31, 48], 1].mean()) - 10)  # the smile line
     for r, c in (crow, fold):
         lines[r, c - 6:c + 7] = True  # short horizontal strokes: measure across them, down the column
     after = edited_map(d, np.zeros_like(lines), lines)
@@ -125,7 +128,7 @@ def test_a_sketched_line_has_its_regions_width_and_raised_shoulders():
 def test_age_adds_lines_and_deepens_folds(bundled, template_code):
     young, old = bundled.frame(template_code, age=30.0), bundled.frame(template_code, age=70.0)
     change, face = old - young, young != 0
-    shown = P.render(P.sample_identity(np.random.default_rng(0)), np.zeros(51, np.float32), 30.0, features=0.0)[1]
+    shown = P.render(sample_identity(np.random.default_rng(0)), np.zeros(51, np.float32), 30.0, features=0.0)[1]
     to_come = template_code.lines & ~shown  # lines this face will have, not yet visible at 30
     assert change[shown].mean() < -0.05  # its lines and folds deepen
     assert change[to_come].mean() < -0.04  # and new ones appear where it will have them
@@ -136,8 +139,8 @@ def test_age_adds_lines_and_deepens_folds(bundled, template_code):
 
 def test_the_rig_identity_shows_no_crease_down_the_nose_bridge():
     d = IdentityMaps.generated(0, 30.0, features=0.0).displacement
-    bridge_side = d[int(P.LANDMARKS_RC[27, 0]) + 4:int(P.LANDMARKS_RC[30, 0]) - 6,
-                    int(P.LANDMARKS_RC[27, 1]) - 10:int(P.LANDMARKS_RC[27, 1]) - 4]
+    bridge_side = d[int(LANDMARKS_RC[27, 0]) + 4:int(LANDMARKS_RC[30, 0]) - 6,
+                    int(LANDMARKS_RC[27, 1]) - 10:int(LANDMARKS_RC[27, 1]) - 4]
     columns = bridge_side.mean(0)  # a crease along the bridge is a column darker all the way down
     assert columns.min() > -0.02, columns.round(3)
 

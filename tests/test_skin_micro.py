@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from semm_model import skin_micro
-from semm_model.teacher.procedural import face_mask
+from semm_model.teacher.skin import face_mask
 from semm_model.detail_maps import MM_PER_MODEL_UNIT, downsample
 from semm_model.errors import InputError
 from semm_model.image_ops import dilate

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import shared
-from semm_model.teacher import procedural as P
+from semm_model.teacher.anatomy import anatomy_curves, anatomy_fit, anatomy_response
 from semm_model.training import calibrate_teacher
 from semm_model.training.evaluate import change_correlation
 
@@ -22,12 +22,12 @@ def realism():
 
 
 def test_fit_holds_numbers_per_curve_only():
-    names = [n for n, *_ in P.anatomy_curves()]
-    fit = P.anatomy_fit()
+    names = [n for n, *_ in anatomy_curves()]
+    fit = anatomy_fit()
     assert fit["curves"] == names and set(fit) == {"about", "curves", "expressions", "rest", "response"}
     assert len(fit["rest"]) == len(names) and all(isinstance(v, float) for v in fit["rest"])
     assert np.asarray(fit["response"]).shape == (len(names), len(fit["expressions"])) == (len(names), 19)
-    rest, per_channel = P.anatomy_response()
+    rest, per_channel = anatomy_response()
     assert per_channel.shape == (len(names), 51) and np.isfinite(per_channel).all()
 
 

@@ -13,7 +13,7 @@ identities with fixed seeds at age 30:
   mean (leave one out), and with `--held-out` the teacher fitted without the subject;
 - the old change correlation (p - p0 against target - neutral), kept as a label.
 
-`--fit` first refits the anatomy library (`procedural.anatomy_curves()`): least squares, per curve, of its
+`--fit` first refits the anatomy library (`teacher.anatomy.anatomy_curves()`): least squares, per curve, of its
 rest depth against the real mean neutral and of its depth change per key expression against the real mean
 signed, smoothed change, given what the rest of the teacher contributes on average, skin first (see
 `fit_anatomy`); the numbers go to
@@ -34,6 +34,11 @@ import numpy as np
 
 from ..regions import BAND_PX, feature_band
 from ..teacher import procedural as P
+from ..teacher.anatomy import (ANATOMY_SHARPNESS, FIT_FILE, anatomy_curves, anatomy_fit, anatomy_response,
+                              channel_response, residue_curves)
+from ..teacher.expressions import random_expression
+from ..teacher.sampling import sample_identity
+from ..teacher.skin import face_mask
 from ..vocabulary import KEY_EXPRESSIONS
 from .evaluate import (CHANGE_SIGMA, change_correlation, contrast_correlation, leave_one_out_change_correlation,
                        leave_one_out_contrast, smoothed_change)
@@ -51,7 +56,7 @@ SKIN_RIDGE = 0.1  # the skin basis (curves and overlapping pads) is fitted a lit
 
 def fixed_identities(n: int = FIT_IDENTITIES) -> list:
     """The teacher's measured population: identities with seeds 1000, 1001, ..."""
-    return [P.sample_identity(np.random.default_rng(1000 + i)) for i in range(n)]
+    return [sample_identity(np.random.default_rng(1000 + i)) for i in range(n)]
 
 
 def smooth(x: np.ndarray) -> np.ndarray:
@@ -105,15 +110,15 @@ def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
 
     Skin first: the skin curves and tissue pads are fitted on the skin alone (the face SKIN_FIT_MARGIN_PX
     clear of the features), so the band's strong base-mesh residue cannot trade the skin away; the residue curves
-    (`procedural.residue_curves`) then fit what is left, over the whole face."""
+    (`teacher.anatomy.residue_curves`) then fit what is left, over the whole face."""
     subjects = sorted({s for s, _ in real}) if subjects is None else subjects
     names = list(KEY_EXPRESSIONS)
     rest_of_teacher, bases, smooth_bases = _teacher_parts()
     neutrals = np.stack([real[(s, NEUTRAL)] for s in subjects])
-    face = (neutrals != 0).all(0) & P.face_mask()
+    face = (neutrals != 0).all(0) & face_mask()
     skin = face & ~feature_band(SKIN_FIT_MARGIN_PX)
-    residue = P.residue_curves()
-    tissue = np.array([family == "tissue" for _, family, _, _ in P.anatomy_curves()])
+    residue = residue_curves()
+    tissue = np.array([family == "tissue" for _, family, _, _ in anatomy_curves()])
 
     def two_layers(basis: np.ndarray):
         skin_basis = basis[~residue]  # taken apart once: each of the many fits below only multiplies
@@ -130,7 +135,7 @@ def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
 
     # rendered, the anatomy is ANATOMY_SHARPNESS x these depths (a person's features are sharper than the
     # sample mean): fit so that the teacher's mean is the sharpened real mean, the rest of the teacher included
-    sharp = P.ANATOMY_SHARPNESS
+    sharp = ANATOMY_SHARPNESS
     rest = two_layers(bases)(neutrals.mean(0) - rest_of_teacher[0] / sharp)
     rest[tissue] = 0.0  # pads only move with expressions: at rest they would read as spots
     response, fit_change = [], two_layers(smooth_bases)
@@ -138,7 +143,7 @@ def fit_anatomy(real: dict, subjects: list[str] | None = None) -> dict:
         real_change = real_mean_change(real, e, subjects)
         own = smooth(rest_of_teacher[k] - rest_of_teacher[0]) / sharp
         response.append(fit_change(real_change - own))
-    return {"names": [n for n, *_ in P.anatomy_curves()], "expressions": names[1:], "rest": rest,
+    return {"names": [n for n, *_ in anatomy_curves()], "expressions": names[1:], "rest": rest,
             "response": np.stack(response, 1), "rest_of_teacher": rest_of_teacher, "bases": bases}
 
 
@@ -163,8 +168,8 @@ def held_out_contrast(real: dict) -> dict:
     for s in subjects:
         fit = fit_anatomy(real, [t for t in subjects if t != s])
         own = fit["rest_of_teacher"]
-        per_channel = P.channel_response(fit["response"], fit["expressions"])
-        changes = np.stack([own[k + 1] - own[0] + P.ANATOMY_SHARPNESS
+        per_channel = channel_response(fit["response"], fit["expressions"])
+        changes = np.stack([own[k + 1] - own[0] + ANATOMY_SHARPNESS
                             * np.tensordot(per_channel @ KEY_EXPRESSIONS[e], fit["bases"], 1)
                             for k, e in enumerate(names)])
         targets = np.stack([real[(s, e)] for e in names])
@@ -190,14 +195,14 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
     subjects = sorted({s for s, _ in real})
     names = [e for e in KEY_EXPRESSIONS if e != NEUTRAL]
     networks = DetailModel.load()
-    numbers = P.anatomy_fit()  # the cached numbers, replaced per held-out fit and put back after
+    numbers = anatomy_fit()  # the cached numbers, replaced per held-out fit and put back after
     saved = numbers["rest"], numbers["response"]
     scores, population_only = {}, {}
     try:
         for s in subjects:
             fit = fit_anatomy(real, [t for t in subjects if t != s])
             numbers["rest"], numbers["response"] = list(fit["rest"]), [list(r) for r in fit["response"]]
-            P.anatomy_response.cache_clear()
+            anatomy_response.cache_clear()
             change = fit_change.fit(pairs, identities, log=None)
             targets = np.stack([real[(s, e)] for e in names])
             for out, c in ((scores, change), (population_only, change.population_only())):
@@ -209,7 +214,7 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
                     f"{_summary({s: population_only[s]})}")
     finally:
         numbers["rest"], numbers["response"] = saved
-        P.anatomy_response.cache_clear()
+        anatomy_response.cache_clear()
     return {"held_out_model_contrast": _summary(scores),
             "held_out_model_contrast_per_expression": _per_expression(scores, names),
             "held_out_population_contrast": _summary(population_only), "held_out_model_pairs": pairs}
@@ -312,7 +317,7 @@ def render_timing(n: int = 100) -> dict:
     times = []
     for k in range(n):
         s = time.perf_counter()
-        P.render(people[k % 4], P.random_expression(rng), 16 + (k % 60))
+        P.render(people[k % 4], random_expression(rng), 16 + (k % 60))
         times.append(time.perf_counter() - s)
     return {"render_ms_median": 1000 * float(np.median(times)), "render_ms_p95": 1000 * float(np.quantile(times, 0.95))}
 
@@ -342,10 +347,10 @@ def main(argv=None) -> int:
     real = load_real(args.data)
     if args.fit:
         start = time.perf_counter()
-        write_fit(P.FIT_FILE, fit_anatomy(real))
-        P.anatomy_fit.cache_clear()
-        P.anatomy_response.cache_clear()
-        print(f"fitted {len(P.anatomy_curves())} anatomy curves in {time.perf_counter() - start:.1f} s -> {P.FIT_FILE}")
+        write_fit(FIT_FILE, fit_anatomy(real))
+        anatomy_fit.cache_clear()
+        anatomy_response.cache_clear()
+        print(f"fitted {len(anatomy_curves())} anatomy curves in {time.perf_counter() - start:.1f} s -> {FIT_FILE}")
     figures, pictures = teacher_realism(real, LPIPS.from_npz(args.lpips_weights))
     figures["timing"] = render_timing()
     if args.held_out:

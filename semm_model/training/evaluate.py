@@ -56,6 +56,7 @@ from ..landmarks import LANDMARKS_RC
 from ..model import DetailModel
 from ..regions import BAND_PX, cheeks_and_chin, feature_band, skin_ring
 from ..teacher import procedural as P
+from ..teacher.sampling import sample_identity
 from ..vocabulary import KEY_EXPRESSIONS, key_expression
 from ..wrinkle_lines import extract_lines, line_scores
 from .facescape import FaceScapeFolder
@@ -389,7 +390,7 @@ def procedural_change_correlation(model, identities: int = 12, age: float = 30.0
     scores: dict[str, list[float]] = {k: [] for k in variants}
     zero = np.zeros(51, np.float32)
     for i in range(identities):
-        person = P.sample_identity(np.random.default_rng(PROCEDURAL_SEED + i))
+        person = sample_identity(np.random.default_rng(PROCEDURAL_SEED + i))
         neutral, lines = P.render(person, zero, age, features=0.0)
         code = model.encode(neutral, lines=P.lifetime_lines(person, age, now=lines), age=age)  # as a generated face
         rest = {key: m.frame(code, zero, age, features=0.0) for key, m in variants.items()}

@@ -19,6 +19,9 @@ from ..change_model import PERSON_SIZE, REFERENCE_AGE, SIZE, ChangeModel, age_re
 from ..image_ops import gaussian_blur
 from ..model import DetailModel
 from ..teacher import procedural as P
+from ..teacher.anatomy import ANATOMY_SHARPNESS, anatomy_response, residue_curves
+from ..teacher.expressions import mirror_channels, random_expression
+from ..teacher.sampling import sample_identity
 from ..vocabulary import N_CHANNELS
 
 PERSON_RIDGE = 10.0  # the person parts, fitted per cell from few pairs, shrunk: on real faces, whose extracted
@@ -56,7 +59,7 @@ def _single_channel(rng: np.random.Generator) -> np.ndarray:
 
     e = np.zeros(N_CHANNELS, np.float32)
     e[int(rng.integers(N_CHANNELS))] = rng.uniform(0.3, 1.0)
-    return np.maximum(e, P.mirror_channels(e)) if rng.uniform() < 0.5 else e
+    return np.maximum(e, mirror_channels(e)) if rng.uniform() < 0.5 else e
 
 
 def anatomy_change() -> tuple[np.ndarray, np.ndarray]:
@@ -65,9 +68,9 @@ def anatomy_change() -> tuple[np.ndarray, np.ndarray]:
     anatomy gains average to ANATOMY_SHARPNESS, so its mean over people needs no sampling (a fit from a
     few hundred pairs carried their per-person gains as noise): the curves' bases (`anatomy_bases`)
     weighted by their fitted change per channel."""
-    _, per_channel = P.anatomy_response()
-    residue, bases = P.residue_curves(), P.anatomy_bases()
-    return tuple(np.tensordot(per_channel[layer].T, bases[layer], 1) * np.float32(P.ANATOMY_SHARPNESS)
+    _, per_channel = anatomy_response()
+    residue, bases = residue_curves(), P.anatomy_bases()
+    return tuple(np.tensordot(per_channel[layer].T, bases[layer], 1) * np.float32(ANATOMY_SHARPNESS)
                  for layer in (~residue, residue))
 
 
@@ -85,13 +88,13 @@ def fit(pairs: int = 1200, identities: int = 150, seed: int = 0, ridge: float = 
     """
 
     rng = np.random.default_rng(seed)
-    people = [P.sample_identity(np.random.default_rng(seed * 100_003 + i)) for i in range(identities)]
+    people = [sample_identity(np.random.default_rng(seed * 100_003 + i)) for i in range(identities)]
     zero = np.zeros(N_CHANNELS, np.float32)
     start = time.perf_counter()
     samples, gram, rhs = [], np.zeros((N_CHANNELS, N_CHANNELS)), np.zeros((N_CHANNELS, SIZE * SIZE))
     for k in range(FAMILY_PAIRS * pairs):
         person, age = people[k % identities], float(rng.uniform(*EXPRESSION_AGES))
-        e = P.random_expression(rng) if k % 2 else _single_channel(rng)
+        e = random_expression(rng) if k % 2 else _single_channel(rng)
         rest = P.render(person, e, age, anatomy=False)[0] - P.render(person, zero, age, anatomy=False)[0]
         active = np.flatnonzero(e)
         gram[np.ix_(active, active)] += np.outer(e[active], e[active])

@@ -35,6 +35,8 @@ from ..model import DetailModel
 from ..networks import SEMM
 from ..numbers import checked
 from ..teacher import procedural
+from ..teacher.expressions import random_expression
+from ..teacher.sampling import sample_identity
 from ..wrinkle_lines import extract_lines
 from .facescape import FaceScapeFolder
 
@@ -94,9 +96,9 @@ class ProceduralPairs:
     def batch(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         p, rows = self.p, []
         for _ in range(self.cfg.batch):
-            face = p.sample_identity(rng)
-            e1 = np.zeros(51, np.float32) if rng.random() < 0.5 else p.random_expression(rng)
-            e2 = p.random_expression(rng)
+            face = sample_identity(rng)
+            e1 = np.zeros(51, np.float32) if rng.random() < 0.5 else random_expression(rng)
+            e2 = random_expression(rng)
             a1 = float(rng.uniform(18, 75))
             a2 = a1 if rng.random() < 0.3 else float(rng.uniform(18, 75))
             d1, l1 = p.render(face, e1, a1)
