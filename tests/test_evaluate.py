@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from semm_model.training import evaluate
+from semm_model.training import evaluate, metrics
 from semm_model.training.facescape import FaceScapeFolder, canonical_expression
 from semm_model.detail_maps import write_png16
 from semm_model.errors import CheckpointError, DetailMapError, InputError
@@ -116,11 +116,11 @@ def test_loader_errors(tmp_path):
 
 def test_metric_helpers():
     d, lines = _face(0)
-    assert evaluate.l1(d, d) == 0
-    assert evaluate.l1(d + 0.5 * (d != 0), d) == pytest.approx(0.5)  # face region only
+    assert metrics.l1(d, d) == 0
+    assert metrics.l1(d + 0.5 * (d != 0), d) == pytest.approx(0.5)  # face region only
     target = d + 0.05 * (d != 0) * np.sin(np.arange(256) / 5)[None]
-    assert evaluate.change_correlation(target, d, target, d) == pytest.approx(1.0)
-    assert evaluate.change_correlation(d, d, target, d) == 0.0  # the static copy has no change
+    assert metrics.change_correlation(target, d, target, d) == pytest.approx(1.0)
+    assert metrics.change_correlation(d, d, target, d) == 0.0  # the static copy has no change
     edited, added, removed = evaluate.edit_line_map(lines > 0, d != 0)
     assert added.any() and removed.any()
     assert not (added & (lines > 0)).any() and not (edited & removed).any()

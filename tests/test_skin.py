@@ -11,7 +11,8 @@ from semm_model.teacher import procedural as P
 from semm_model.teacher.sampling import sample_identity
 from semm_model.teacher.skin import face_mask
 from semm_model.training import calibrate_teacher
-from semm_model.training.evaluate import contrast_correlation, look_figures
+from semm_model.training.evaluate import look_figures
+from semm_model.training.metrics import contrast_correlation
 from semm_model.identity import IdentityMaps
 from semm_model.image_ops import gaussian_blur
 from semm_model.detail_maps import MM_PER_MODEL_UNIT

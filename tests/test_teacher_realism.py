@@ -7,7 +7,7 @@ import pytest
 from conftest import shared
 from semm_model.teacher.anatomy import anatomy_curves, anatomy_fit, anatomy_response
 from semm_model.training import calibrate_teacher
-from semm_model.training.evaluate import change_correlation
+from semm_model.training.metrics import change_correlation
 
 BEFORE_NEAREST_LPIPS = 0.333  # the teacher before the fit (this repo's history), same measure
 

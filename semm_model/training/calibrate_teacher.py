@@ -7,7 +7,7 @@ identities with fixed seeds at age 30:
 
 - nearest-neighbour LPIPS: for each real neutral, the smallest LPIPS to a procedural neutral; beside it
   the smallest LPIPS to another real neutral;
-- teacher contrast correlation (`evaluate.contrast_correlation`): per subject, the teacher's mean change
+- teacher contrast correlation (`metrics.contrast_correlation`): per subject, the teacher's mean change
   over the identities at each key expression minus its mean over them, against the subject's real maps minus
   theirs; overall, on the feature band and on the skin, per expression; beside it the other subjects' real
   mean (leave one out), and with `--held-out` the teacher fitted without the subject;
@@ -40,12 +40,11 @@ from ..teacher.expressions import random_expression
 from ..teacher.sampling import sample_identity
 from ..teacher.skin import face_mask
 from ..vocabulary import KEY_EXPRESSIONS
-from .evaluate import (CHANGE_SIGMA, change_correlation, contrast_correlation, leave_one_out_change_correlation,
-                       leave_one_out_contrast, smoothed_change)
+from .metrics import (CHANGE_SIGMA, NEUTRAL, change_correlation, contrast_correlation, leave_one_out_change_correlation,
+                      leave_one_out_contrast, smoothed_change)
 from .facescape import FaceScapeFolder
 
 SHARED = Path(__file__).resolve().parents[3] / "shared" / "data"  # the team's data beside a checkout
-NEUTRAL = "1_neutral"
 FIT_IDENTITIES = 24
 FIT_AGE = 30.0
 RIDGE = 1e-3

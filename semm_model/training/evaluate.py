@@ -1,5 +1,7 @@
 """Evaluate a detail model on a FaceScape-format folder: the paper's metrics, beside the static-copy baseline.
 
+Here the per-subject loop and the command line; the metrics are `metrics`, the table and the grid `reports`.
+
     python -m semm_model.training.evaluate --data DIR [--ids A,B] [--model PATH | random:small] \\
         --lpips-weights lpips_alex_v0.1.npz [--json OUT] [--out DIR] [--quick] [--threads N]
 
@@ -50,7 +52,6 @@ from tqdm import tqdm
 
 from ..distance_field import LINE_VALUE, TRUNCATION
 from ..errors import SEMMError
-from ..high_pass import high_pass
 from ..image_ops import distance_to, gaussian_blur
 from ..landmarks import LANDMARKS_RC
 from ..model import DetailModel
@@ -61,13 +62,13 @@ from ..vocabulary import KEY_EXPRESSIONS, key_expression
 from ..wrinkle_lines import extract_lines, line_scores
 from .facescape import FaceScapeFolder
 from .lpips import LPIPS
+from .metrics import (CHANGE_SIGMA, CONTRAST_REGIONS, NEUTRAL, change_correlation, contrast_correlation, finite_mean,
+                      l1, leave_one_out_change_correlation, leave_one_out_contrast, wrinkle_energy)
+from .reports import json_ready, markdown_table, write_grid
 
-NEUTRAL = "1_neutral"
 AGES = (20, 30, 40, 50, 60, 70)
 GRID_EXPRESSIONS = ("2_smile", "4_anger", "19_brow_raiser")
 LINE_TOLERANCE = 2.0
-CHANGE_SIGMA = 3.0  # px, the smoothing of the change and contrast correlations
-CONTRAST_REGIONS = ("overall", "feature_band", "skin")
 SUMMARY_KEYS = (
     "recon_lpips", "recon_l1",
     "edit_lpips_from_neutral", "edit_l1_from_neutral", "static_lpips_from_neutral", "static_l1_from_neutral",
@@ -79,86 +80,6 @@ SUMMARY_KEYS = (
 )
 
 
-# ---------------------------------------------------------------------------------------------- metrics
-
-def l1(prediction: np.ndarray, target: np.ndarray) -> float:
-    """Mean absolute difference over the face region (pixels where `target` is non-zero)."""
-    face = target != 0
-    return float(np.abs(prediction - target)[face].mean()) if face.any() else float("nan")
-
-
-def smoothed_change(after: np.ndarray, before: np.ndarray, face: np.ndarray, sigma: float = CHANGE_SIGMA) -> np.ndarray:
-    """gauss(sigma px) of (after - before) * face: a change as position-aware signal, scan noise smoothed."""
-
-    return cv2.GaussianBlur(((after - before) * face).astype(np.float32), (0, 0), sigma)
-
-
-def pearson(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> float:
-    """Pearson r of `a` and `b` over `where`; 0 when either is constant there (no change scores 0)."""
-    a, b = a[where].astype(np.float64), b[where].astype(np.float64)
-    a, b = a - a.mean(), b - b.mean()
-    denom = np.sqrt((a * a).sum() * (b * b).sum())
-    return float((a * b).sum() / denom) if denom > 1e-20 else 0.0
-
-
-def change_correlation(prediction: np.ndarray, prediction_neutral: np.ndarray, target: np.ndarray,
-                       neutral: np.ndarray) -> float:
-    """The change correlation: Pearson r over face = (neutral != 0) & (target != 0) of the smoothed real
-    change (target - neutral) and the smoothed predicted change (prediction - prediction_neutral, both from
-    one code). Using the model's own neutral means forgetting the input earns nothing."""
-    face = (neutral != 0) & (target != 0)
-    real = smoothed_change(target, neutral, face)
-    return pearson(real, smoothed_change(prediction, prediction_neutral, face), face)
-
-
-def contrasts(maps: np.ndarray) -> np.ndarray:
-    """Each map (E, H, W) minus the mean of all E: what one expression adds to the subject's own mean
-    expression. A neutral scan's noise, in every `target - neutral`, cancels here."""
-    maps = np.asarray(maps, np.float64)  # exact for equal maps: their contrasts are exactly 0
-    return maps - maps.mean(0, keepdims=True)
-
-
-def contrast_regions(face: np.ndarray) -> dict[str, np.ndarray]:
-    """The measure's pixel sets: the face, its feature band (FaceScape's base-mesh residue) and its skin."""
-    band = feature_band(BAND_PX)
-    return {"overall": face, "feature_band": face & band, "skin": face & ~band}
-
-
-def contrast_correlation(predictions: np.ndarray, targets: np.ndarray, face: np.ndarray | None = None
-                         ) -> dict[str, list[float]]:
-    """Per region (`contrast_regions`), per expression: Pearson r of the smoothed contrasts (gauss
-    CHANGE_SIGMA px of `contrasts` times the face) of the predicted and the real maps (E, H, W) of one
-    subject's key expressions. `face`: the pixels non-zero in every real map (default)."""
-    face = (np.asarray(targets) != 0).all(0) if face is None else face
-    smooth = lambda c: np.stack([cv2.GaussianBlur((x * face).astype(np.float32), (0, 0), CHANGE_SIGMA)  # noqa: E731
-                                 for x in c])
-    real, pred = smooth(contrasts(targets)), smooth(contrasts(predictions))
-    return {name: [pearson(p, r, where) for p, r in zip(pred, real)]
-            for name, where in contrast_regions(face).items()}
-
-
-def leave_one_out_contrast(maps: dict, ids: list[str], expressions: list[str]) -> dict[str, dict[str, list[float]]]:
-    """Per subject, `contrast_correlation` of the other subjects' mean contrast as the prediction: what
-    knowing only "where this expression changes faces, against their mean" scores. `maps`: {(s, e): map}."""
-    faces = {s: np.all([maps[(s, e)] != 0 for e in expressions], 0) for s in ids}
-    own = {s: contrasts(np.stack([maps[(s, e)] for e in expressions])) * faces[s] for s in ids}
-    out = {}
-    for s in ids:
-        others = [own[t] for t in ids if t != s]
-        if others:
-            out[s] = contrast_correlation(np.mean(others, 0), np.stack([maps[(s, e)] for e in expressions]), faces[s])
-    return out
-
-
-def wrinkle_energy(displacement: np.ndarray, face: np.ndarray) -> float:
-    """Mean squared high-pass displacement (model units squared) over `face`."""
-
-    return float((high_pass(displacement)[face] ** 2).mean())
-
-
-def _mean(values) -> float | None:
-    values = [v for v in values if v is not None and np.isfinite(v)]
-    return float(np.mean(values)) if values else None
 
 
 # ---------------------------------------------------------------------------------------------- structure
@@ -294,8 +215,8 @@ def evaluate_subject(model, lpips, data: FaceScapeFolder, subject: str, all_to_a
 
     def summary(selected: list[dict], suffix: str) -> None:
         for key in ("edit_lpips", "edit_l1", "static_lpips", "static_l1"):
-            res[f"{key}_{suffix}"] = _mean(r[key] for r in selected)
-        res["change_correlation" + ("" if suffix == "from_neutral" else "_all")] = _mean(
+            res[f"{key}_{suffix}"] = finite_mean(r[key] for r in selected)
+        res["change_correlation" + ("" if suffix == "from_neutral" else "_all")] = finite_mean(
             r["change_correlation"] for r in selected)
 
     from_neutral = [r for r in rows if r["source"] == NEUTRAL]
@@ -332,7 +253,7 @@ def subject_contrast(model, code, names: list[str], maps: np.ndarray) -> dict:
         return {}
     frames = np.stack([model.frame(code, expression=key_expression(names[i])) for i in keys])
     scores = contrast_correlation(frames, maps[keys])
-    out = {f"contrast_{region}": _mean(values) for region, values in scores.items()}
+    out = {f"contrast_{region}": finite_mean(values) for region, values in scores.items()}
     out["per_expression_contrast"] = {names[i]: {region: scores[region][k] for region in scores}
                                       for k, i in enumerate(keys)}
     return out
@@ -411,21 +332,6 @@ def reference_change_correlation(data: FaceScapeFolder, ids: list[str]) -> dict[
     return leave_one_out_change_correlation(maps, ids)
 
 
-def leave_one_out_change_correlation(maps: dict, ids: list[str]) -> dict[str, dict[str, float]]:
-    """`reference_change_correlation` on maps already read: {(subject, expression): map}."""
-    changes = {}
-    for (s, e), y in maps.items():
-        n = maps.get((s, NEUTRAL))
-        if e != NEUTRAL and n is not None:
-            changes[(s, e)] = (y, n, (y - n) * ((y != 0) & (n != 0)))
-    out: dict[str, dict[str, float]] = {s: {} for s in ids}
-    for (s, e), (y, n, _) in changes.items():
-        others = [c for (t, f), (_, _, c) in changes.items() if f == e and t != s]
-        if others:
-            out[s][e] = change_correlation(np.mean(others, 0), np.zeros_like(n), y, n)
-    return out
-
-
 def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, all_to_all: bool = True,
              show_progress: bool = True) -> tuple[dict, list[list[tuple[str, np.ndarray]]]]:
     """Every figure per subject and overall (JSON-ready), and the picture grid's rows."""
@@ -442,19 +348,19 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
     for s, scores in reference_contrast(data, ids).items():
         names = scores.pop("expressions")
         for region, values in scores.items():
-            per_subject[s][f"reference_contrast_{region}"] = _mean(values)
+            per_subject[s][f"reference_contrast_{region}"] = finite_mean(values)
             for name, v in zip(names, values):
                 per_subject[s].setdefault("per_expression_contrast", {}).setdefault(name, {})[
                     f"reference_{region}"] = v
     reference = reference_change_correlation(data, ids)
     for s in ids:
-        per_subject[s]["reference_change_correlation"] = _mean(reference[s].values())
+        per_subject[s]["reference_change_correlation"] = finite_mean(reference[s].values())
         for name, r in reference[s].items():
             per_subject[s]["per_expression_from_neutral"].setdefault(name, {})["reference_change_correlation"] = r
     overall: dict = {}
     for key in SUMMARY_KEYS:
         values = [r.get(key) for r in per_subject.values()]
-        overall[key] = _mean([float(v) for v in values if v is not None])
+        overall[key] = finite_mean([float(v) for v in values if v is not None])
     overall.update({
         "subjects": list(ids), "all_to_all": all_to_all, "seconds": round(time.perf_counter() - start, 1),
         "conventions": {
@@ -482,85 +388,6 @@ def evaluate(model, lpips, data: FaceScapeFolder, ids: list[str] | None = None, 
         "per_subject": per_subject,
     })
     return overall, grid
-
-
-# ---------------------------------------------------------------------------------------------- reports
-
-_COLUMNS = (
-    ("contrast", "contrast_overall"), ("contrast (others' mean)", "reference_contrast_overall"),
-    ("contrast band", "contrast_feature_band"), ("band (others' mean)", "reference_contrast_feature_band"),
-    ("contrast skin", "contrast_skin"), ("skin (others' mean)", "reference_contrast_skin"),
-    ("recon LPIPS", "recon_lpips"), ("recon L1", "recon_l1"),
-    ("edit LPIPS (neutral)", "edit_lpips_from_neutral"), ("static LPIPS (neutral)", "static_lpips_from_neutral"),
-    ("edit L1 (neutral)", "edit_l1_from_neutral"), ("static L1 (neutral)", "static_l1_from_neutral"),
-    ("change corr (old)", "change_correlation"), ("change corr (old, others' mean)", "reference_change_correlation"),
-    ("edit LPIPS (all)", "edit_lpips_all"), ("static LPIPS (all)", "static_lpips_all"),
-    ("age monotonic", "age_monotonic"), ("line F1", "line_f1"), ("line F1 (DF)", "line_f1_distance_field"),
-    ("line F1 (static)", "line_f1_static"),
-)
-
-
-def _cell(value) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    return f"{value:.4f}"
-
-
-def markdown_table(result: dict) -> str:
-    """The per-subject and overall figures as a Markdown table."""
-    lines = ["| subject | " + " | ".join(c for c, _ in _COLUMNS) + " |", "|---" * (len(_COLUMNS) + 1) + "|"]
-    for s, r in result["per_subject"].items():
-        lines.append(f"| {s} | " + " | ".join(_cell(r.get(k)) for _, k in _COLUMNS) + " |")
-    lines.append("| **overall** | " + " | ".join(_cell(result.get(k)) for _, k in _COLUMNS) + " |")
-    per: dict[str, list[dict]] = {}
-    for r in result["per_subject"].values():
-        for e, v in r.get("per_expression_from_neutral", {}).items():
-            per.setdefault(e, []).append({**v, **r.get("per_expression_contrast", {}).get(e, {})})
-    if per:
-        keys = [k for region in CONTRAST_REGIONS for k in (region, f"reference_{region}")]
-        keys += ["change_correlation", "reference_change_correlation"]
-        lines += ["", "| expression | contrast | others' mean | band | others' mean | skin | others' mean "
-                  "| change corr (old) | others' mean |", "|---" + "|---:" * len(keys) + "|"]
-        lines += [f"| {e} | " + " | ".join(_cell(_mean(x.get(k) for x in v)) for k in keys) + " |"
-                  for e, v in per.items()]
-    procedural = [k for k in ("procedural_change_correlation", "procedural_population_change_correlation")
-                  if k in result]
-    if procedural:
-        lines += ["", "| unseen procedural identities, against the teacher's exact change | |", "|---|---:|"]
-        lines += [f"| {k.replace('_', ' ')} | {_cell(result[k])} |" for k in procedural]
-    return "\n".join(lines) + "\n"
-
-
-def write_grid(path: Path, grid: list[list[tuple[str, np.ndarray]]]) -> None:
-    """One row per subject: neutral input, then (prediction, real) for a few expressions; 0.5 + d, clipped."""
-
-    grid = [row for row in grid if row]
-    if not grid:
-        return
-    width = max(len(row) for row in grid)
-    size, header = 256, 20
-    canvas = np.full((len(grid) * (size + header), width * size), 255, np.uint8)
-    for r, row in enumerate(grid):
-        for c, (label, tile) in enumerate(row):
-            y, x = r * (size + header), c * size
-            canvas[y + header:y + header + size, x:x + size] = np.clip((0.5 + tile) * 255, 0, 255).astype(np.uint8)
-            cv2.putText(canvas, label, (x + 4, y + 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, 0, 1, cv2.LINE_AA)
-    if not cv2.imwrite(str(path), canvas):
-        raise SEMMError(f"could not write {path}")
-
-
-def _json_ready(value):
-    if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return None if not np.isfinite(value) else float(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 # ---------------------------------------------------------------------------------------------- command line
@@ -610,7 +437,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.procedural > 0:
             result.update(procedural_change_correlation(model, args.procedural))
         result["model"] = args.model or "bundled default"
-        result = _json_ready(result)
+        result = json_ready(result)
         table = markdown_table(result)
         print(table, end="")
         if args.json:
