@@ -14,7 +14,8 @@ import numpy as np
 
 from .errors import InputError
 from .numbers import FRAME_LIMIT, checked
-from .vocabulary import N_CHANNELS, channel_index
+from .key_names import channel_index
+from .vocabulary import N_CHANNELS
 
 
 @dataclass

@@ -11,7 +11,8 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .vocabulary import CHANNELS, match_shape_keys
+from .key_names import match_shape_keys
+from .vocabulary import CHANNELS
 
 
 @dataclass

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import vocabulary
+from . import key_names, vocabulary
 from .change_model import SIZE, compose
 from .detail_maps import MM_PER_MODEL_UNIT
 from .errors import InputError
@@ -122,7 +122,7 @@ class FaceBasis:
     def inputs(self, expression: "Expression | None" = None, age: float | None = None) -> np.ndarray:
         """x (52,): the expression clamped to 0..1 as `DetailModel.frame` does, then years from the basis' age."""
         e = (np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None
-             else np.clip(vocabulary.expression_vector(expression), 0.0, 1.0))
+             else np.clip(key_names.expression_vector(expression), 0.0, 1.0))
         return np.r_[e.astype(np.float64), 0.0 if age is None else vocabulary.check_age(age) - self.age]
 
     def weights(self, expression: "Expression | None" = None, age: float | None = None) -> np.ndarray:

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from . import vocabulary
+from . import key_names, vocabulary
 from .change_model import (PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, age_reach, compose, line_depth,
                            line_weight)
 from .config import ModelConfig, get_config
@@ -480,7 +480,7 @@ class DetailModel:
         """The change model's inputs: the expression clamped to 0..1 (warned once), the years from the code's
         age, the checked residue strength."""
         e = (np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None
-             else vocabulary.expression_vector(expression))
+             else key_names.expression_vector(expression))
         if e.min() < 0 or e.max() > 1:  # the change model is linear: -10 or 1e6 would extrapolate wildly
             if not self._warned_range:
                 warnings.warn(f"expression values outside 0..1 (here {e.min():.3g} to {e.max():.3g}) are clamped "
@@ -501,9 +501,9 @@ class DetailModel:
 
     def expression_condition(self, expression: Expression) -> np.ndarray:
         """The T_exp condition for a 51-channel expression: the 29 official columns, or all 51."""
-        vec = vocabulary.expression_vector(expression)
+        vec = key_names.expression_vector(expression)
         if self.config.num_expression == len(vocabulary.PAPER_COLUMNS):
-            return vocabulary.paper_condition(vec).astype(np.float32)
+            return key_names.paper_condition(vec).astype(np.float32)
         if self.config.num_expression == len(vec):
             return vec.astype(np.float32)
         raise InputError(f"this model reads {self.config.num_expression} expression columns, which fits no "

@@ -8,7 +8,8 @@ import pytest
 
 from semm_model.capture import parse_timecode, read_capture
 from semm_model import InputError
-from semm_model.vocabulary import CHANNELS, channel_index
+from semm_model.key_names import channel_index
+from semm_model.vocabulary import CHANNELS
 
 from conftest import make_face, shared
 

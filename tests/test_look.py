@@ -4,7 +4,7 @@ brows, no cell grid in the change (measures: `semm_model.training.look`)."""
 import numpy as np
 import pytest
 
-from semm_model import DetailModel, vocabulary
+from semm_model import DetailModel, key_names, vocabulary
 from semm_model.identity import IdentityMaps
 from semm_model.teacher import procedural as P
 from semm_model.teacher.sampling import sample_identity
@@ -46,7 +46,7 @@ def test_the_teachers_frown_cuts_no_box_between_the_brows():
     """The anatomy's mean frown change has no straight edge along a row between the brows (its glabella lines
     ended bluntly on the same rows: 2.8-3.8 before, against the map turned 30 or 45 degrees)."""
     skin, _ = anatomy_change()
-    frown = np.tensordot(vocabulary.expression_vector(FROWN), skin, 1)
+    frown = np.tensordot(key_names.expression_vector(FROWN), skin, 1)
     for length in (16, 32):
         for angle in (30.0, 45.0):
             assert look.row_edge_ratio(frown, look.glabella_box(), length, angle) < 2.0, (length, angle)

@@ -1,4 +1,5 @@
-"""Tests for semm_model.vocabulary: channels, name matching, key expressions, expression vectors and age."""
+"""Tests for semm_model.vocabulary (channels, key expressions, age) and semm_model.key_names (name matching,
+expression vectors)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semm_model import vocabulary as voc
+from semm_model import key_names, vocabulary as voc
 from semm_model.errors import InputError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -78,7 +79,7 @@ def test_key_expressions():
     assert voc.KEY_EXPRESSIONS["2_smile"][0] == 0
     with pytest.raises(ValueError):
         voc.KEY_EXPRESSIONS["2_smile"][0] = 1  # read-only rows
-    cond = voc.paper_condition(voc.key_expression("2_smile"))
+    cond = key_names.paper_condition(voc.key_expression("2_smile"))
     assert cond.shape == (29,) and cond[15] == cond[16] == np.float32(0.6) and np.count_nonzero(cond) == 2
 
 
@@ -92,43 +93,43 @@ def test_key_expression_unknown(bad):
 def test_arkit_variants(channel):
     for prefix in PREFIXES:
         for name in _side_variants(channel.arkit, channel.facescape):
-            assert voc.channel_index(prefix + name) == channel.index, prefix + name
+            assert key_names.channel_index(prefix + name) == channel.index, prefix + name
 
 
 @pytest.mark.parametrize("channel", voc.CHANNELS, ids=lambda c: c.facescape)
 def test_facescape_names(channel):
     for name in (channel.facescape, channel.facescape.lower(), channel.facescape.upper(),
                  "BS_" + channel.facescape, "blendShape1." + channel.facescape, channel.facescape + ".001"):
-        assert voc.channel_index(name) == channel.index, name
+        assert key_names.channel_index(name) == channel.index, name
 
 
 def test_special_names():
-    assert voc.channel_index("BrowsU_C") == voc.channel_index("browInnerUp_C") == 16
-    assert voc.channel_index("BrowsU_L") == 17  # FaceScape outer brow, not half of browInnerUp
-    assert voc.channel_index("EyeOpen_L") == 8 == voc.channel_index("eyeWideLeft")
-    assert voc.channel_index("Puff_R") == voc.channel_index("cheekPuff_Left") == 48
-    assert voc.channel_index("ChinUpperRaise") == 45 and voc.channel_index("LipsPucker") == 40
-    assert voc.channel_index("Sneer_L") == 46 and voc.channel_index("JawFwd") == 23
-    assert voc.channel_index("A25_Jaw_Open") == 19  # Character Creator style
+    assert key_names.channel_index("BrowsU_C") == key_names.channel_index("browInnerUp_C") == 16
+    assert key_names.channel_index("BrowsU_L") == 17  # FaceScape outer brow, not half of browInnerUp
+    assert key_names.channel_index("EyeOpen_L") == 8 == key_names.channel_index("eyeWideLeft")
+    assert key_names.channel_index("Puff_R") == key_names.channel_index("cheekPuff_Left") == 48
+    assert key_names.channel_index("ChinUpperRaise") == 45 and key_names.channel_index("LipsPucker") == 40
+    assert key_names.channel_index("Sneer_L") == 46 and key_names.channel_index("JawFwd") == 23
+    assert key_names.channel_index("A25_Jaw_Open") == 19  # Character Creator style
 
 
 @pytest.mark.parametrize("name", ["tongueOut", "TongueOut", "blendShape1.tongueOut", "tongue_out", "", "Left",
                                   "L", "eyeBlink", "BrowsU", "jaw_L", "mouth_R", "foo", "eyeBlinkMiddle", "123"])
 def test_no_channel(name):
-    assert voc.channel_index(name) is None
+    assert key_names.channel_index(name) is None
 
 
 def test_non_string_name():
     with pytest.raises(InputError, match="strings"):
-        voc.channel_index(3)
+        key_names.channel_index(3)
 
 
 @needs_shared
 def test_ict_facekit_names():
     names = [str(n) for n in np.load(SHARED / "ict_facekit/expression_deltas.npz")["names"]]
     assert len(names) == 53
-    assert voc.unmatched(names) == []
-    matched = voc.match_shape_keys(names)
+    assert key_names.unmatched(names) == []
+    matched = key_names.match_shape_keys(names)
     assert sorted(matched) == list(range(51))
     assert matched[16] == [("browInnerUp_L", 0.5), ("browInnerUp_R", 0.5)]
     assert matched[48] == [("cheekPuff_L", 0.5), ("cheekPuff_R", 0.5)]
@@ -143,28 +144,30 @@ def test_ict_facekit_names():
 
 def test_match_shape_keys_and_unmatched():
     names = ["Key 1", "Basis", "eyeBlinkLeft", "tongueOut", "browInnerUp", "EyeBlinkRight", "Body.eyeBlinkLeft"]
-    assert voc.match_shape_keys(names) == {0: [("eyeBlinkLeft", 0.5), ("Body.eyeBlinkLeft", 0.5)],
+    assert key_names.match_shape_keys(names) == {0: [("eyeBlinkLeft", 0.5), ("Body.eyeBlinkLeft", 0.5)],
                                            1: [("EyeBlinkRight", 1.0)], 16: [("browInnerUp", 1.0)]}
-    assert voc.unmatched(names) == ["Key 1", "Basis", "tongueOut"]
-    assert voc.match_shape_keys([]) == {}
+    assert key_names.unmatched(names) == ["Key 1", "Basis", "tongueOut"]
+    assert key_names.match_shape_keys([]) == {}
 
 
 def test_expression_vector_from_mapping():
-    v = voc.expression_vector({"eyeBlinkLeft": 1, "MouthSmile_R": 0.25, "blendShape1.jawOpen": 0.5, "tongueOut": 1})
+    v = key_names.expression_vector({"eyeBlinkLeft": 1, "MouthSmile_R": 0.25, "blendShape1.jawOpen": 0.5,
+                                     "tongueOut": 1})
     assert v.dtype == np.float32 and v.shape == (51,)
     assert v[0] == 1 and v[31] == 0.25 and v[19] == 0.5 and np.count_nonzero(v) == 3
-    halves = voc.expression_vector({"browInnerUp_L": 1.0, "browInnerUp_R": 0.5})
+    halves = key_names.expression_vector({"browInnerUp_L": 1.0, "browInnerUp_R": 0.5})
     assert halves[16] == 0.75 and np.count_nonzero(halves) == 1
-    assert voc.expression_vector({"cheekPuff_L": 0.4})[48] == np.float32(0.4)
-    assert not voc.expression_vector({}).any()
+    assert key_names.expression_vector({"cheekPuff_L": 0.4})[48] == np.float32(0.4)
+    assert not key_names.expression_vector({}).any()
 
 
 def test_expression_vector_from_sequence():
     seq = np.linspace(0, 1, 51)
-    v = voc.expression_vector(list(seq))
+    v = key_names.expression_vector(list(seq))
     np.testing.assert_allclose(v, seq, rtol=1e-6)
     assert v.dtype == np.float32
-    np.testing.assert_array_equal(voc.expression_vector(tuple(voc.key_expression("grin"))), voc.key_expression(16))
+    np.testing.assert_array_equal(key_names.expression_vector(tuple(voc.key_expression("grin"))),
+                                  voc.key_expression(16))
 
 
 @pytest.mark.parametrize("values, message", [
@@ -185,25 +188,25 @@ def test_expression_vector_from_sequence():
 ])
 def test_expression_vector_errors(values, message):
     with pytest.raises(InputError, match=message):
-        voc.expression_vector(values)
+        key_names.expression_vector(values)
 
 
 def test_paper_condition_round_trip():
     rng = np.random.default_rng(0)
     x29 = rng.random(29).astype(np.float32)
-    full = voc.expand_paper_condition(x29)
+    full = key_names.expand_paper_condition(x29)
     assert full.shape == (51,) and full.dtype == np.float32
     np.testing.assert_array_equal(full[list(voc.PAPER_COLUMNS)], x29)
     assert not np.delete(full, voc.PAPER_COLUMNS).any()
-    np.testing.assert_array_equal(voc.paper_condition(full), x29)
+    np.testing.assert_array_equal(key_names.paper_condition(full), x29)
     batch = rng.random((4, 29))
-    np.testing.assert_allclose(voc.paper_condition(voc.expand_paper_condition(batch)), batch, rtol=1e-6)
-    assert voc.paper_condition({"mouthSmileLeft": 0.6})[15] == np.float32(0.6)
+    np.testing.assert_allclose(key_names.paper_condition(key_names.expand_paper_condition(batch)), batch, rtol=1e-6)
+    assert key_names.paper_condition({"mouthSmileLeft": 0.6})[15] == np.float32(0.6)
     for bad in ([0.0] * 51, 1.0, [float("nan")] * 29):
         with pytest.raises(InputError):
-            voc.expand_paper_condition(bad)
+            key_names.expand_paper_condition(bad)
     with pytest.raises(InputError, match="51 values"):
-        voc.paper_condition(np.zeros((3, 29)))
+        key_names.paper_condition(np.zeros((3, 29)))
 
 
 def test_age_round_trip():

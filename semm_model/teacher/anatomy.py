@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..key_names import channel_index
 from ..landmarks import LANDMARKS_RC
-from ..vocabulary import CHANNELS, KEY_EXPRESSIONS, channel_index
+from ..vocabulary import CHANNELS, KEY_EXPRESSIONS
 from .constants import MID_COL, landmark as _L
 from .drives import UPPER_FACE_CHANNELS
 from .elements import Element, arc, bezier, build_template, mirror

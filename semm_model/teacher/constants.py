@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..key_names import channel_index
 from ..landmarks import LANDMARKS_RC
-from ..vocabulary import channel_index
 
 
 SIZE = 256
