@@ -7,8 +7,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model.canonical_frame import (GLTF_TO_BLENDER, REQUIRED_LANDMARKS, LandmarkError, canonical_uv,
-                                        landmark_vertices, read_landmark_file)
+from semm_model.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv
+from semm_model.landmark_files import GLTF_TO_BLENDER, landmark_vertices, read_landmark_file
 
 from .landmarks import PROPERTY, _triangles, _vertices, assign, assigned, make_semm_uv, selected_vertex
 from .rig import blend_path

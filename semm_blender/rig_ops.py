@@ -6,7 +6,7 @@ from pathlib import Path
 
 import bpy
 
-from semm_model.canonical_frame import read_landmark_file
+from semm_model.landmark_files import read_landmark_file
 from semm_model.detail_maps import write_map
 
 from . import rig

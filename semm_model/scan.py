@@ -22,15 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, SNAP_HELP as LANDMARK_FILE_HELP, LandmarkError,
-                              face_region, fit_canonical_uv, landmark_vertices as canonical_landmark_vertices,
-                              read_landmark_file, require_landmarks)
+from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, LandmarkError, face_region, fit_canonical_uv,
+                              require_landmarks)
 from .detail_maps import MAP_SIZE, MAP_SIZES, MM_PER_MODEL_UNIT, check_size, write_map
 from . import gltf_mesh
 from .errors import SEMMError
 from .numbers import argument, checked
 from .high_pass import GAUSSIAN_SIGMA, high_pass
 from .image_ops import gaussian_kernel
+from .landmark_files import (SNAP_HELP as LANDMARK_FILE_HELP, landmark_vertices as canonical_landmark_vertices,
+                             read_landmark_file)
 from .landmarks import LANDMARKS_UV
 from .optional import fft, ndimage, sparse, spatial, trimesh
 
@@ -80,7 +81,7 @@ def load_scan(path) -> "trimesh.Trimesh":  # noqa: F821
 
 
 def landmark_vertices(mesh, landmarks: dict) -> dict[str, int]:
-    """Landmarks as vertex ids of the scan (`canonical_frame.landmark_vertices`, shared with Blender's
+    """Landmarks as vertex ids of the scan (`landmark_files.landmark_vertices`, shared with Blender's
     `semm.import_landmarks`): ids checked, points snapped, a point far off the scan refused."""
     require_landmarks(landmarks, LANDMARK_FILE_HELP)
     return canonical_landmark_vertices(mesh.vertices, mesh.faces, landmarks, "scan")

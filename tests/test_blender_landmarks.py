@@ -10,8 +10,8 @@ bpy = pytest.importorskip("bpy")
 import bmesh  # noqa: E402
 
 from semm_blender import landmarks as mesh_landmarks  # noqa: E402  (`landmarks` names the dicts here)
-from semm_model.canonical_frame import (REQUIRED_LANDMARKS, canonical_uv, front_visible,  # noqa: E402
-                                        read_landmark_file, signed_area)
+from semm_model.canonical_frame import REQUIRED_LANDMARKS, canonical_uv, front_visible, signed_area  # noqa: E402
+from semm_model.landmark_files import read_landmark_file  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
@@ -179,7 +179,7 @@ def test_a_points_file_the_scan_snaps_is_snapped_the_same_in_blender(tmp_path):
     """Issue 30: `semm.import_landmarks` refused the `NAME X Y Z` file `semm_model.scan` accepts. The points
     are in the OBJ's own axes (Y up, as the scan reads it); Blender's importer turned the mesh Z up, so the
     operator snaps them after (x, y, z) -> (x, -z, y) with y_up, and says so when y_up is left off."""
-    from semm_model.canonical_frame import GLTF_TO_BLENDER
+    from semm_model.landmark_files import GLTF_TO_BLENDER
     from semm_model.scan import landmark_vertices, load_scan
     ob, marks = ict_face()
     scan = load_scan(shared("ict_facekit", "face_only.obj"))

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from semm_model import png
-from semm_model.canonical_frame import LandmarkError, read_landmark_file
+from semm_model.canonical_frame import LandmarkError
+from semm_model.landmark_files import read_landmark_file
 from semm_model.capture import read_faceshift, read_live_link_csv
 from semm_model.config import ModelConfig
 from semm_model.detail_maps import read_exr, write_exr

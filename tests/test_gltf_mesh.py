@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semm_model.canonical_frame import LandmarkError, read_landmark_file
+from semm_model.canonical_frame import LandmarkError
+from semm_model.landmark_files import read_landmark_file
 from semm_model.gltf_mesh import GltfError, decompress, triangles
 
 REPO = Path(__file__).resolve().parents[1]
@@ -154,7 +155,8 @@ def test_devices_and_pipes_are_refused_as_files_buffers_and_landmarks(tmp_path):
     result = capped(f"""
 from pathlib import Path
 from semm_model.gltf_mesh import decompress, GltfError
-from semm_model.canonical_frame import read_landmark_file, LandmarkError
+from semm_model.canonical_frame import LandmarkError
+from semm_model.landmark_files import read_landmark_file
 from semm_model.scan import load_scan, ScanError
 folder = Path({str(tmp_path)!r})
 for call in (lambda: decompress(folder / "zero.glb", folder / "out.glb"), lambda: load_scan(folder / "zero.glb"),

@@ -249,7 +249,7 @@ def test_occlusion_is_exact_and_its_memory_stays_bounded():
 
 
 def test_loose_vertices_landmarks_in_other_units_and_duplicate_names(head, tmp_path):
-    from semm_model.canonical_frame import read_landmark_file
+    from semm_model.landmark_files import read_landmark_file
     mesh, landmarks = head
     loose = trimesh.Trimesh(np.vstack([mesh.vertices, [[5.0, 5.0, 5.0]]]), mesh.faces, process=False)
     assert np.array_equal(scan_to_displacement(loose, landmarks, mm_per_unit=1000.0),
