@@ -42,8 +42,8 @@ from skimage.filters import apply_hysteresis_threshold  # noqa: E402
 from skimage.morphology import skeletonize  # noqa: E402
 
 from semm_model import wrinkle_lines as wl  # noqa: E402
-from semm_model.detail_maps import read_png16  # noqa: E402
 from semm_model.image_ops import thin  # noqa: E402
+from semm_model.map_files import read_png16  # noqa: E402
 
 DEFAULT_DATA = ROOT.parent / "shared" / "data" / "facescape_sample"
 TARGET_RATIO = 4.0

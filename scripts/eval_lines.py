@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from semm_model.detail_maps import read_line_map, read_png16  # noqa: E402
+from semm_model.map_files import read_line_image, read_png16  # noqa: E402
 from semm_model.wrinkle_lines import extract_lines, line_scores, scores_from_counts  # noqa: E402
 
 COUNT_KEYS = ("predicted", "predicted_matched", "target", "target_matched")
@@ -50,7 +50,7 @@ def evaluate(data: Path, tolerance: float = 2, apply_high_pass: bool = True) -> 
         raise SystemExit(f"no dpmap/*.png with a matching mask_simp_v6/*.png under {data}")
     rows, seconds = [], 0.0
     for subject, dp, mask in pairs:
-        displacement, target = read_png16(dp), read_line_map(mask)
+        displacement, target = read_png16(dp), read_line_image(mask, exact=True)
         start = time.perf_counter()
         lines = extract_lines(displacement, apply_high_pass=apply_high_pass)
         seconds += time.perf_counter() - start

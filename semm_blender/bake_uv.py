@@ -19,7 +19,7 @@ import bpy
 import numpy as np
 
 from semm_model.bake_files import check_frame_range, check_writable
-from semm_model.detail_maps import write_exr_channels
+from semm_model.map_files import write_exr_channels
 from semm_model.numbers import checked
 
 from . import rig

@@ -19,7 +19,7 @@ import numpy as np
 from mathutils import Vector
 
 from semm_model.bake_files import frame_path
-from semm_model.detail_maps import read_exr
+from semm_model.map_files import read_exr
 
 from . import rig
 from .bake import bake_rig

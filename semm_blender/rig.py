@@ -22,10 +22,10 @@ import bpy
 import numpy as np
 
 from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_from_keys, join_keys, split_keys
-from semm_model.detail_maps import (LINE_WEIGHT_SCALE, MAP_SIZE, PNG_NEUTRAL, from_png16, identity_png,
-                                    quantised)
+from semm_model.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZE, PNG_NEUTRAL, from_png16, quantised
 from semm_model.errors import InputError, SEMMError
 from semm_model.frame_cache import MapCache, cache_key
+from semm_model.map_files import identity_png
 
 from . import frame_uv, skin_nodes
 
@@ -735,7 +735,7 @@ def set_images(nodes, label: str, image) -> None:
 def skin_tile_image(age: float) -> bpy.types.Image:
     """The seamless skin tile at `age` (whole years) as a packed half-float image, made once and shared by the
     rigs of that age (`skin_micro.skin_tile`, read by `skin_nodes`)."""
-    from semm_model.detail_maps import write_exr_channels
+    from semm_model.map_files import write_exr_channels
     from semm_model.skin_micro import TILE_PX, skin_tile
     years = int(round(age))
     name = f"SEMM skin tile {years}"

@@ -7,7 +7,7 @@ from pathlib import Path
 import bpy
 
 from semm_model.landmark_files import read_landmark_file
-from semm_model.detail_maps import write_map
+from semm_model.map_files import write_map
 
 from . import rig
 from .reporting import ReportingOperator, needs_rig

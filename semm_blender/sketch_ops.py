@@ -9,8 +9,7 @@ import bpy
 import numpy as np
 
 from semm_model import png
-from semm_model.detail_maps import atomic_write
-from semm_model.line_maps import read_line_image
+from semm_model.map_files import atomic_write, read_line_image
 
 from . import rig, sketch
 from .reporting import ReportingOperator

@@ -28,9 +28,9 @@ import OpenEXR
 
 from . import png
 from .canonical_frame import frame_mm
-from .detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, identity_png, image_shape,
-                          read_map, write_exr_channels, write_map)
+from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_map
 from .errors import InputError, SEMMError
+from .map_files import atomic_write, identity_png, image_shape, read_map, write_exr_channels, write_map
 from .numbers import FRAME_LIMIT
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
@@ -265,7 +265,7 @@ def write_fields(directory, frame: int, fields: np.ndarray) -> Path:
 
 
 def write_identity(directory, detail: np.ndarray, line_weight: np.ndarray) -> Path:
-    """A layered bake's identity image (`detail_maps.identity_png`), written once; atomic."""
+    """A layered bake's identity image (`map_files.identity_png`), written once; atomic."""
     path = Path(directory) / IDENTITY_FILE
     atomic_write(path, identity_png(detail, line_weight))
     return path

@@ -17,8 +17,8 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from .config import CONFIGS, ModelConfig
-from .detail_maps import file_sha256, honour_umask
 from .errors import CheckpointError, InputError
+from .map_files import file_sha256, honour_umask
 
 FORMAT = "semm-detail-model"
 FORMAT_VERSION = 1

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .detail_maps import write_png16
 from .errors import SEMMError
 from .identity import IdentityMaps
+from .map_files import write_png16
 from .model import DetailModel
 from .preview import grid, shade, write_png
 from .vocabulary import key_expression

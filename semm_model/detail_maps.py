@@ -1,4 +1,5 @@
-"""Displacement maps in the canonical detail frame: validation and 16-bit PNG / EXR files.
+"""Displacement maps in the canonical detail frame: their conventions (sizes, model units, the 16-bit
+encoding) and the checks a map passes where it enters the library; resampling between sizes. Files: `map_files`.
 
 Model units: d = (png16 - 32768) / 32768, positive outward along the normal. Array row 0 is the
 top of the face. Every reader returns float32 in model units and every writer takes the same: the canonical
@@ -7,23 +8,14 @@ top of the face. Every reader returns float32 in model units and every writer ta
 
 from __future__ import annotations
 
-import hashlib
-import os
-import struct
-import tempfile
-from pathlib import Path
-
 import numpy as np
-import OpenEXR
 
-from . import png
 from .errors import DetailMapError, InputError
 
 MAP_SIZE = 256
 MAP_SIZES = (256, 512, 1024, 2048, 4096)  # an identity's own detail: square powers of two, 256 to 4K
 PNG_NEUTRAL = 32768
 MM_PER_MODEL_UNIT = 3.0  # FaceScape's maps: a deep wrinkle of about 0.6 mm is about 0.2 model units
-EXR_MAX_BYTES = 1 << 28  # an EXR's channels, decoded as float32, may take at most 256 MiB (RGBA at 4096)
 
 
 def check_size(size: int, what: str = "a map size") -> int:
@@ -71,34 +63,6 @@ def check_shape(shape: tuple, name: str, size: int | None = MAP_SIZE) -> None:
                              f"resample it to the canonical {size} x {size} frame first")
 
 
-def image_shape(path: str | os.PathLike, max_bytes: int = EXR_MAX_BYTES) -> tuple[int, int]:
-    """(height, width) of a PNG or EXR file from its header alone (IHDR, dataWindow), so a wrong size costs no
-    decoding; DetailMapError for an unreadable header, or an EXR whose channels in all its parts would take
-    more than `max_bytes` as float32."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            head = f.read(24)
-        if head.startswith(png.SIGNATURE):
-            if head[12:16] != b"IHDR":
-                raise ValueError("no IHDR")
-            width, height = struct.unpack(">II", head[16:24])
-            return height, width
-        with OpenEXR.File(str(path), header_only=True) as f:  # (its headers empty once it is closed)
-            windows = [(part.header["dataWindow"], len(part.header["channels"])) for part in f.parts]
-        shapes = [(int(high[0]) - int(low[0]) + 1, int(high[1]) - int(low[1]) + 1) for (low, high), _ in windows]
-        samples = sum(w * h * n for (w, h), (_, n) in zip(shapes, windows))
-    except (OSError, RuntimeError, ValueError, KeyError, TypeError, struct.error):
-        raise DetailMapError(f"{path}: not a readable PNG or EXR image (truncated or another format?)") from None
-    if not shapes or min(min(s) for s in shapes) <= 0:
-        raise DetailMapError(f"{path}: its EXR header gives it no pixels; choose a map with some")
-    if 4 * samples > max_bytes:
-        raise DetailMapError(f"{path}: its {shapes[0][0]} x {shapes[0][1]} pixels would take "
-                             f"{4 * samples / 2**20:.0f} MiB to read, more than the {max_bytes / 2**20:g} MiB a "
-                             f"map may take; resample it to at most {MAP_SIZES[-1]} x {MAP_SIZES[-1]}")
-    return shapes[0][1], shapes[0][0]
-
-
 def check_line_map(array, name: str = "line map") -> np.ndarray:
     """Return a binary line map as bool (256, 256); accepts bool, 0/1 or 0/255 arrays."""
     a = np.asarray(array)
@@ -111,105 +75,6 @@ def check_line_map(array, name: str = "line map") -> np.ndarray:
     if not np.issubdtype(a.dtype, np.number) or not np.isfinite(a).all():
         raise DetailMapError(f"{name}: expected a binary mask (0/1 or 0/255), got dtype {a.dtype}")
     return a > (127 if a.max() > 1 else 0.5)
-
-
-def _require_file(path: Path, what: str) -> Path:
-    path = Path(path)
-    if not path.is_file():
-        raise DetailMapError(f"{what} not found: {path}")
-    return path
-
-
-def read_png16(path: str | os.PathLike, size: int | None = MAP_SIZE) -> np.ndarray:
-    """Read a 16-bit greyscale PNG displacement map (neutral 32768) into model units (`check_map`'s `size`)."""
-
-    path = _require_file(Path(path), "displacement map")
-    check_shape(image_shape(path), str(path), size)
-    try:
-        raw = png.decode(path.read_bytes(), str(path))
-    except DetailMapError as exc:
-        raise DetailMapError(f"{exc}: not a readable PNG image (truncated or another format?)") from None
-    if raw.dtype != np.uint16:
-        raise DetailMapError(
-            f"{path}: is {raw.dtype} but displacement maps are 16-bit PNG (neutral 32768); "
-            "an 8-bit image has too little depth for wrinkles"
-        )
-    if raw.ndim == 3:
-        if not (raw[..., :1] == raw[..., :3]).all():
-            raise DetailMapError(f"{path}: has colour channels; a displacement map is greyscale")
-        raw = raw[..., 0]
-    return check_map((raw.astype(np.float32) - PNG_NEUTRAL) / PNG_NEUTRAL, str(path), size)
-
-
-def write_png16(path: str | os.PathLike, displacement) -> None:
-    """Write model units to a 16-bit PNG (neutral 32768), clipping to the PNG range; atomic; any MAP_SIZES."""
-
-    atomic_write(Path(path), png.encode(to_png16(check_map(displacement, size=None)), level=1, up=True))
-
-
-def read_exr(path: str | os.PathLike, size: int | None = MAP_SIZE) -> np.ndarray:
-    """Read a single-channel (or first channel of an RGB) EXR displacement map in model units."""
-
-    path = _require_file(Path(path), "displacement map")
-    check_shape(image_shape(path), str(path), size)
-    try:
-        with OpenEXR.File(str(path)) as f:
-            channels = f.channels()
-            for name in ("Y", "R", "displacement", *channels.keys()):
-                if name in channels:
-                    pixels = np.array(channels[name].pixels)
-                    break
-    except Exception as exc:
-        raise DetailMapError(f"{path}: not a readable EXR file ({exc})") from None
-    if pixels.ndim == 3:  # interleaved RGB(A) channel
-        pixels = pixels[..., 0]
-    return check_map(pixels, str(path), size)
-
-
-def write_exr(path: str | os.PathLike, displacement, channel: str = "Y") -> None:
-    """Write model units to a float32 single-channel EXR (ZIP compressed); atomic; any MAP_SIZES."""
-    write_exr_channels(path, {channel: check_map(displacement, size=None)})
-
-
-def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray], half: bool = False) -> None:
-    """Write image channels of any size (`"RGB"` may be H x W x 3) to a ZIP-compressed EXR, float32 or
-    `half` floats; atomic."""
-
-    path = Path(path)
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    data = {k: np.ascontiguousarray(v, np.float16 if half else np.float32) for k, v in channels.items()}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".exr")
-    os.close(fd)
-    try:
-        with OpenEXR.File(header, data) as f:
-            f.write(tmp)
-        honour_umask(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def read_map(path: str | os.PathLike, size: int | None = MAP_SIZE) -> np.ndarray:
-    """Read a displacement map by extension: .png (16-bit) or .exr; `size` as `check_map`'s (None: any)."""
-    suffix = Path(path).suffix.lower()
-    if suffix == ".png":
-        return read_png16(path, size)
-    if suffix == ".exr":
-        return read_exr(path, size)
-    raise DetailMapError(f"{path}: unknown displacement map format {suffix!r}; use .png (16-bit) or .exr")
-
-
-def write_map(path: str | os.PathLike, displacement) -> None:
-    """Write a displacement map by extension: .png (16-bit) or .exr."""
-    suffix = Path(path).suffix.lower()
-    if suffix == ".png":
-        write_png16(path, displacement)
-    elif suffix == ".exr":
-        write_exr(path, displacement)
-    else:
-        raise DetailMapError(f"{path}: unknown displacement map format {suffix!r}; use .png or .exr")
 
 
 def downsample(displacement: np.ndarray, size: int = MAP_SIZE) -> np.ndarray:
@@ -289,64 +154,3 @@ def from_png16(values: np.ndarray) -> np.ndarray:
 def quantised(values: np.ndarray) -> np.ndarray:
     """`values` as a 16-bit PNG holds them (so a live rig and its reopened file show the same map)."""
     return from_png16(to_png16(values))
-
-
-def identity_png(detail: np.ndarray, line_weight: np.ndarray) -> bytes:
-    """A face's identity image: a 16-bit RGB PNG, R its map, G its line weight / LINE_WEIGHT_SCALE (what a
-    shader composing frames reads, `change_model.compose`), B 0."""
-    d = check_map(detail, "the identity's map", size=None)
-    rgb = np.zeros(d.shape + (3,), np.uint16)
-    rgb[..., 0], rgb[..., 1] = to_png16(d), to_png16(np.asarray(line_weight) / LINE_WEIGHT_SCALE)
-    return png.encode(rgb, level=1, up=True)
-
-
-def read_identity_png(path: str | os.PathLike, size: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(map, line weight) from an identity image written by `identity_png`, `size` square (None: any of
-    MAP_SIZES), checked from its header before it is decoded."""
-    path = _require_file(Path(path), "identity image")
-    check_shape(image_shape(path), str(path), size)
-    raw = png.decode(path.read_bytes(), str(path))
-    if raw.dtype != np.uint16 or raw.ndim != 3:
-        raise DetailMapError(f"{path}: not an identity image (a 16-bit RGB PNG)")
-    return check_map(from_png16(raw[..., 0]), str(path), size), from_png16(raw[..., 1]) * LINE_WEIGHT_SCALE
-
-
-def read_line_map(path: str | os.PathLike) -> np.ndarray:
-    """Read a wrinkle-line mask image (lines = 255, or any non-zero) as bool (256, 256)."""
-
-    path = _require_file(Path(path), "line map")
-    raw = png.decode(path.read_bytes(), str(path))
-    if raw.ndim == 3:
-        raw = raw[..., :3].max(axis=-1)
-    return check_line_map(raw > 0, str(path))
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """The SHA-256 of a file, read a MiB at a time (model files are checked against it when loaded)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def honour_umask(path: str | os.PathLike) -> None:
-    """Give a file the mode a plain `open` would (0666 less the umask): `mkstemp` makes it 0600, which a
-    render node running as another user cannot read."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write bytes to a temporary file beside `path`, then rename, so readers never see half a file."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        honour_umask(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

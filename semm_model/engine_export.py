@@ -25,10 +25,10 @@ import OpenEXR
 from . import continuation, vocabulary
 from .bake_files import BakeFolder, remove_stale_temporaries
 from .change_model import SIZE, compose
-from .detail_maps import (LINE_WEIGHT_SCALE, MAP_SIZES, MM_PER_MODEL_UNIT, atomic_write, check_map,
-                          identity_png, image_shape, read_identity_png, write_exr_channels)
+from .detail_maps import LINE_WEIGHT_SCALE, MAP_SIZES, MM_PER_MODEL_UNIT, check_map
 from .errors import DetailMapError, InputError
 from .face_basis import FIELDS, N_INPUTS, RGBA, FaceBasis
+from .map_files import atomic_write, identity_png, image_shape, read_identity_png, write_exr_channels
 from .numbers import checked
 
 FORMAT_VERSION = 1

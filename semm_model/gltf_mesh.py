@@ -21,9 +21,9 @@ from urllib.parse import unquote
 
 import numpy as np
 
-from .detail_maps import atomic_write
 from .errors import InputError, SEMMError
 from .files import inside, read_regular
+from .map_files import atomic_write
 from .numbers import checked
 
 MESHOPT = ("EXT_meshopt_compression", "KHR_meshopt_compression")

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .detail_maps import (MAP_SIZE, check_line_map, check_map, check_size, downsample, read_map, upsample,
-                          upsample_smooth)
+from .detail_maps import MAP_SIZE, check_line_map, check_map, check_size, downsample, upsample, upsample_smooth
 from .errors import InputError
 from .line_edit import edited_map, upsampled
+from .map_files import read_map
 from .regions import edge_fade
 from .vocabulary import N_CHANNELS
 from .wrinkle_lines import extract_lines

@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import base64
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from . import png
 from .detail_maps import MAP_SIZE
 from .errors import DetailMapError, InputError
 from .image_ops import dilate, draw_line, open_, resize_area, resize_linear, thin
@@ -227,14 +225,3 @@ def lines_from_gray(gray: np.ndarray) -> np.ndarray:
     mask = g > (lo + hi) / 2
     thick = dilate(open_(mask))
     return np.where(thick, thin(mask), mask)
-
-
-def read_line_image(path) -> np.ndarray:
-    """A painted line-map PNG file (any size, grey or colour, white lines on black) as a line map."""
-    path = Path(path)
-    if not path.is_file():
-        raise DetailMapError(f"line-map image not found: {path}")
-    try:
-        return lines_from_gray(png.decode(path.read_bytes(), str(path)))
-    except DetailMapError as exc:
-        raise DetailMapError(f"{exc}; save the line map as a PNG") from None

@@ -25,8 +25,8 @@ import numpy as np
 
 from .change_model import PREFIX as CHANGE_PREFIX
 from .config import ModelConfig
-from .detail_maps import file_sha256
 from .errors import BackendError, CheckpointError, InputError
+from .map_files import file_sha256
 
 FORMAT = "semm-onnx-graphs"
 FORMAT_VERSION = 2  # 2: model.json holds a SHA-256 of every file it loads

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import png
-from .detail_maps import atomic_write
+from .map_files import atomic_write
 
 FONT_FILE = Path(__file__).with_name("preview_font.png")  # scripts/make_preview_font.py: Hershey Simplex, 0.4
 FIRST, LAST = 32, 126  # printable ASCII; anything else is drawn as "?"

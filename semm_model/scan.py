@@ -24,7 +24,7 @@ import numpy as np
 
 from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, LandmarkError, face_region, fit_canonical_uv,
                               require_landmarks)
-from .detail_maps import MAP_SIZE, MAP_SIZES, MM_PER_MODEL_UNIT, check_size, write_map
+from .detail_maps import MAP_SIZE, MAP_SIZES, MM_PER_MODEL_UNIT, check_size
 from . import gltf_mesh
 from .errors import SEMMError
 from .numbers import argument, checked
@@ -33,6 +33,7 @@ from .image_ops import gaussian_kernel
 from .landmark_files import (SNAP_HELP as LANDMARK_FILE_HELP, landmark_vertices as canonical_landmark_vertices,
                              read_landmark_file)
 from .landmarks import LANDMARKS_UV
+from .map_files import write_map
 from .optional import fft, ndimage, sparse, spatial, trimesh
 
 SMOOTHING_ITERATIONS = 100  # more keeps wider details in the offsets (the high-pass removes the rest)

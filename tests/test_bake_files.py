@@ -12,8 +12,8 @@ import pytest
 from bounded import exr_of_zeros, run_capped
 from semm_model.bake_files import (LOCK, MANIFEST, BakeFolder, BakeFolderError, BakeManifest, check_frame_range,
                                    check_writable, frame_bytes, remove_stale_temporaries, write_fields, write_frame)
-from semm_model.detail_maps import write_exr_channels
 from semm_model.errors import InputError
+from semm_model.map_files import write_exr_channels
 
 
 def test_the_write_probe_never_follows_a_link(tmp_path):

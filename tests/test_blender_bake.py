@@ -12,7 +12,8 @@ from conftest import make_face, small_model
 bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
 from semm_model.bake_files import frame_path  # noqa: E402
-from semm_model.detail_maps import downsample, read_exr, read_png16, write_exr  # noqa: E402
+from semm_model.detail_maps import downsample  # noqa: E402
+from semm_model.map_files import read_exr, read_png16, write_exr  # noqa: E402
 
 
 pytestmark = pytest.mark.usefixtures("blender")

@@ -10,7 +10,7 @@ bpy = pytest.importorskip("bpy")
 from semm_blender import rig  # noqa: E402
 from semm_model.bake_files import IDENTITY_FILE, frame_path  # noqa: E402
 from semm_model.change_model import compose  # noqa: E402
-from semm_model.detail_maps import read_exr, read_identity_png, write_exr  # noqa: E402
+from semm_model.map_files import read_exr, read_identity_png, write_exr  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 

@@ -114,7 +114,7 @@ def test_errors_are_clear_and_never_break_playback():
 
 
 def test_identity_from_a_map_file_and_re_encoding(tmp_path):
-    from semm_model.detail_maps import write_png16
+    from semm_model.map_files import write_png16
     rng = np.random.default_rng(4)
     d = rng.normal(0, 0.05, (256, 256)).astype(np.float32)
     d[100:103, 40:200] -= 0.3
@@ -316,7 +316,7 @@ def test_a_head_without_shape_keys_gets_the_51_expression_keys():
 
 
 def test_setup_again_keeps_the_detail_size_a_scan_identity_was_made_at(tmp_path):
-    from semm_model.detail_maps import write_map
+    from semm_model.map_files import write_map
     ob = make_face()
     bpy.ops.semm.setup_rig()
     write_map(tmp_path / "scan_detail.exr", np.zeros((256, 256), np.float32))  # Identity from Scan at 256

@@ -75,7 +75,7 @@ def test_faceshift_clip_keys_fast_and_bakes_different_maps(blender, tmp_path):
     frames = sorted({int(a) + 1, int(b) * 20 + 1})
     from semm_blender.bake import bake_rig
     from semm_model.bake_files import frame_path
-    from semm_model.detail_maps import read_exr
+    from semm_model.map_files import read_exr
     for f in frames:
         bake_rig(ob, str(tmp_path), f, f, use_baked=False)
     maps = [read_exr(frame_path(tmp_path, f, "OPEN_EXR"), size=None) for f in frames]

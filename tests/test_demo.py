@@ -7,7 +7,7 @@ import pytest
 
 from semm_model import DetailModel, png, preview
 from semm_model.demo import SHOTS, main
-from semm_model.detail_maps import read_png16
+from semm_model.map_files import read_png16
 
 
 def test_demo_writes_the_picture_and_one_map_per_shot(tmp_path):

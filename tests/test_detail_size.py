@@ -7,12 +7,12 @@ import pytest
 from bounded import exr_of_zeros, run_capped
 from semm_model import DetailModel
 from semm_model.change_model import compose
-from semm_model.detail_maps import (downsample, read_exr, read_identity_png, read_png16, upsample, upsample_smooth,
-                                    identity_png, write_exr, write_png16)
+from semm_model.detail_maps import downsample, upsample, upsample_smooth
 from semm_model.errors import DetailMapError, InputError
 from semm_model.identity import IdentityMaps
 from semm_model.image_ops import draw_polyline
 from semm_model.line_edit import sketch_depth, smooth_edited
+from semm_model.map_files import identity_png, read_exr, read_identity_png, read_png16, write_exr, write_png16
 from semm_model.regions import MM_PER_PX, wrinkle_valley
 from semm_model.vocabulary import KEY_EXPRESSIONS
 

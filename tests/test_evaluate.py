@@ -11,8 +11,8 @@ import pytest
 
 from semm_model.training import evaluate, metrics
 from semm_model.training.facescape import FaceScapeFolder, canonical_expression
-from semm_model.detail_maps import write_png16
 from semm_model.errors import CheckpointError, DetailMapError, InputError
+from semm_model.map_files import write_png16
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 KEYS = ("recon_lpips", "recon_l1", "edit_lpips_from_neutral", "edit_l1_from_neutral", "edit_lpips_all",

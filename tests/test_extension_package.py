@@ -162,7 +162,7 @@ def _session(mode: str, out: Path, cwd: Path, zip_path: Path | None = None) -> d
 
 def test_the_linux_zip_works_in_a_stock_blender_as_the_torch_path_does(extension_zip, tmp_path):
     from semm_model.bake_files import frame_path
-    from semm_model.detail_maps import read_map
+    from semm_model.map_files import read_map
     installed = _session("installed", tmp_path / "installed", tmp_path, extension_zip)
     assert installed["backend"] == "onnx" and installed["loaded"] == []
     assert all(m.startswith(installed["user"]) for m in installed["modules"])  # the zip's copies

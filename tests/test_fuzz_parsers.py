@@ -14,8 +14,8 @@ from semm_model.canonical_frame import LandmarkError
 from semm_model.landmark_files import read_landmark_file
 from semm_model.capture import read_faceshift, read_live_link_csv
 from semm_model.config import ModelConfig
-from semm_model.detail_maps import read_exr, write_exr
 from semm_model.errors import SEMMError
+from semm_model.map_files import read_exr, write_exr
 from semm_model.model import DetailCode
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

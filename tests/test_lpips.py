@@ -34,7 +34,7 @@ def net() -> LPIPS:
 
 
 def _map(subject: str, expression: str) -> np.ndarray:
-    from semm_model.detail_maps import read_png16
+    from semm_model.map_files import read_png16
 
     return read_png16(_need(SAMPLE) / subject / "dpmap" / f"{expression}.png")
 

@@ -127,7 +127,7 @@ def test_keys_or_shapes_that_fit_no_architecture(tmp_path):
 def resave(path, state):
     """Write changed weights as a file saved so would be: its config's checksum matching them."""
     from safetensors.torch import save_file
-    from semm_model.detail_maps import file_sha256
+    from semm_model.map_files import file_sha256
     save_file(state, str(path))
     meta = json.loads(path.with_suffix(".json").read_text())
     path.with_suffix(".json").write_text(json.dumps({**meta, "weights_sha256": file_sha256(path)}))
@@ -163,7 +163,7 @@ def test_written_files_honour_the_umask(tmp_path, small, umask):
     import os
     import stat
 
-    from semm_model.detail_maps import write_exr, write_png16
+    from semm_model.map_files import write_exr, write_png16
 
     old = os.umask(umask)
     try:

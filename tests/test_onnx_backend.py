@@ -129,7 +129,7 @@ def test_graphs_beside_the_model_file_are_found_and_stale_ones_refused(tmp_path)
     np.savez(folder / "arrays.npz", **arrays)  # edited numbers, a valid file
     with pytest.raises(CheckpointError, match="arrays.npz does not match its checksum"):
         DetailModel.load(path, backend="onnx")
-    from semm_model.detail_maps import file_sha256
+    from semm_model.map_files import file_sha256
     np.savez_compressed(folder / "arrays.npz", **arrays, bomb=np.zeros(80_000_000, np.float32))  # 320 MB in 300 kB
     meta = json.loads((folder / "model.json").read_text())
     meta["files"]["arrays.npz"] = file_sha256(folder / "arrays.npz")  # its checksum made to match
@@ -198,7 +198,7 @@ def test_onnx_path_runs_without_torch(default_pair, tmp_path):
 
 def _rewrite_arrays(folder, write) -> None:
     """`arrays.npz` replaced by what `write(path)` makes, its checksum in model.json made to match."""
-    from semm_model.detail_maps import file_sha256
+    from semm_model.map_files import file_sha256
     write(folder / "arrays.npz")
     meta = json.loads((folder / "model.json").read_text())
     meta["files"]["arrays.npz"] = file_sha256(folder / "arrays.npz")
@@ -243,7 +243,7 @@ def test_graphs_whose_change_model_was_scaled_are_refused(default_pair, tmp_path
 def test_a_model_file_with_absurd_weights_is_refused(tmp_path):
     from safetensors.numpy import load_file, save_file
     from semm_model.checkpoints import config_path
-    from semm_model.detail_maps import file_sha256
+    from semm_model.map_files import file_sha256
     path = DetailModel.random("tiny", seed=1).save(tmp_path / "tiny.safetensors")
     state = load_file(str(path))
     key = next(k for k in state if k.startswith("G.") and np.abs(state[k]).max() > 0.1)

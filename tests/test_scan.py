@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from semm_model.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv
-from semm_model.detail_maps import MM_PER_MODEL_UNIT, downsample, read_map
+from semm_model.detail_maps import MM_PER_MODEL_UNIT, downsample
 from semm_model.errors import InputError
+from semm_model.map_files import read_map
 from semm_model.scan import ScanError, scan_to_displacement
 
 trimesh = pytest.importorskip("trimesh")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from semm_model.detail_maps import read_line_map, read_png16
 from semm_model.errors import DetailMapError, InputError
+from semm_model.map_files import read_line_image, read_png16
 from semm_model.wrinkle_lines import extract_lines, line_scores, scores_from_counts
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -128,7 +128,7 @@ def test_real_data_f1():
         mask = dp.parent.parent / "mask_simp_v6" / dp.name
         if not mask.is_file():
             continue
-        s = line_scores(extract_lines(read_png16(dp)), read_line_map(mask), tolerance=2)
+        s = line_scores(extract_lines(read_png16(dp)), read_line_image(mask, exact=True), tolerance=2)
         totals += [s[k] for k in keys]
         n += 1
     if n == 0:

@@ -22,8 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..detail_maps import read_line_map, read_png16
 from ..errors import DetailMapError, InputError
+from ..map_files import read_line_image, read_png16
 from ..vocabulary import KEY_EXPRESSIONS, key_expression
 
 DISPLACEMENT_DIR = "dpmap"
@@ -140,7 +140,7 @@ class FaceScapeFolder:
         if not path.is_file():
             raise DetailMapError(f"line mask not found: {path}; every {DISPLACEMENT_DIR}/{stem}.png needs a "
                                  f"{LINES_DIR}/{stem}.png beside it (lines non-zero)")
-        return read_line_map(path)
+        return read_line_image(path, exact=True)
 
     def samples(self, subjects: list[str] | None = None) -> Iterator[Sample]:
         """Every (subject, expression, displacement, lines, age), subjects and expressions in order."""
