@@ -20,7 +20,7 @@ import numpy as np
 
 from semm_model.bake_files import check_frame_range, check_writable
 from semm_model.map_files import write_exr_channels
-from semm_model.numbers import checked
+from semm_model.input_checks import checked
 
 from . import rig
 from .bake import bake_folder

@@ -13,7 +13,7 @@ import numpy as np
 
 from semm_model.capture import read_capture
 from semm_model.channel_mapping import auto_mapping
-from semm_model.numbers import checked
+from semm_model.input_checks import checked
 from semm_model.key_names import channel_index
 
 from .rig import RigError, blend_path, key_path, mapping, require_local

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import bpy
 
-from semm_model.numbers import FRAME_LIMIT, argument
+from semm_model.input_checks import FRAME_LIMIT, argument
 
 from . import register, rig
 from .bake import bake_rig

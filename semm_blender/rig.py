@@ -24,7 +24,7 @@ import numpy as np
 from semm_model.channel_mapping import ChannelSource, auto_mapping, expression_from_keys, join_keys, split_keys
 from semm_model.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZE, PNG_NEUTRAL, from_png16, quantised
 from semm_model.errors import InputError, SEMMError
-from semm_model.frame_cache import MapCache, cache_key
+from semm_model.field_cache import MapCache, cache_key
 from semm_model.map_files import identity_png
 
 from . import frame_uv, skin_nodes

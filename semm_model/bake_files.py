@@ -31,7 +31,7 @@ from .canonical_frame import frame_mm
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_map
 from .errors import InputError, SEMMError
 from .map_files import atomic_write, identity_png, image_shape, read_map, write_exr_channels, write_map
-from .numbers import FRAME_LIMIT
+from .input_checks import FRAME_LIMIT
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .numbers import FRAME_LIMIT, checked
+from .input_checks import FRAME_LIMIT, checked
 from .key_names import channel_index
 from .vocabulary import N_CHANNELS
 

@@ -58,8 +58,3 @@ def expression_from_keys(mapping: Sequence[ChannelSource], values: Mapping[str, 
         if src.keys:
             out[src.index] = src.gain * sum(float(values.get(k, 0.0)) for k in src.keys) / len(src.keys)
     return np.clip(out, 0.0, 1.0)
-
-
-def unmapped(mapping: Sequence[ChannelSource]) -> list[str]:
-    """ARKit names of the channels no shape key drives (shown in the panel)."""
-    return [src.name for src in mapping if not src.keys]

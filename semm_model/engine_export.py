@@ -29,7 +29,7 @@ from .detail_maps import LINE_WEIGHT_SCALE, MAP_SIZES, MM_PER_MODEL_UNIT, check_
 from .errors import DetailMapError, InputError
 from .face_basis import FIELDS, N_INPUTS, RGBA, FaceBasis
 from .map_files import atomic_write, identity_png, image_shape, read_identity_png, write_exr_channels
-from .numbers import checked
+from .input_checks import checked
 
 FORMAT_VERSION = 1
 ENGINE_FILE = "semm_engine.json"

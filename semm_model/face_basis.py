@@ -24,7 +24,7 @@ from . import key_names, vocabulary
 from .change_model import SIZE, compose
 from .detail_maps import MM_PER_MODEL_UNIT
 from .errors import InputError
-from .numbers import checked
+from .input_checks import checked
 
 if TYPE_CHECKING:
     from .model import DetailCode, DetailModel, Expression

@@ -24,7 +24,7 @@ import numpy as np
 from .errors import InputError, SEMMError
 from .files import inside, read_regular
 from .map_files import atomic_write
-from .numbers import checked
+from .input_checks import checked
 
 MESHOPT = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -115,7 +115,7 @@ def _list(spec: dict, key: str, path, kind=list):
 
 
 def _int(spec: dict, key: str, what: str, default=None, lo: int = 0, hi: int = MAX_FILE_BYTES) -> int:
-    """A whole number of the file in [lo, hi] (`numbers.checked`: its InputError becomes GltfError)."""
+    """A whole number of the file in [lo, hi] (`input_checks.checked`: its InputError becomes GltfError)."""
     return checked(spec.get(key, default), f"{what}'s {key}", lo, hi, integer=True)
 
 

@@ -35,7 +35,7 @@ from .detail_maps import MAP_SIZE, check_line_map, check_map, downsample
 from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
 from .errors import BackendError, CheckpointError, DetailMapError, InputError
 from .identity import IdentityMaps
-from .numbers import checked
+from .input_checks import checked
 from .line_edit import edited_map
 from .line_maps import apply_sketch
 from .onnx_graphs import OnnxNetworks, folder_for

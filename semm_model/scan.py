@@ -27,7 +27,7 @@ from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, LandmarkError,
 from .detail_maps import MAP_SIZE, MAP_SIZES, MM_PER_MODEL_UNIT, check_size
 from . import gltf_mesh
 from .errors import SEMMError
-from .numbers import argument, checked
+from .input_checks import argument, checked
 from .high_pass import GAUSSIAN_SIGMA, high_pass
 from .image_ops import gaussian_kernel
 from .landmark_files import (SNAP_HELP as LANDMARK_FILE_HELP, landmark_vertices as canonical_landmark_vertices,

@@ -15,7 +15,7 @@ import numpy as np
 from .detail_maps import MAP_SIZES, MM_PER_MODEL_UNIT, downsample, upsample, upsample_rows, upsample_smooth
 from .errors import InputError
 from .landmarks import LANDMARKS_RC
-from .numbers import checked
+from .input_checks import checked
 from .regions import MM_PER_PX, SIZE, distance_to_features
 from .vocabulary import AGE_LIMITS
 

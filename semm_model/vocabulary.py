@@ -11,7 +11,7 @@ from types import MappingProxyType
 import numpy as np
 
 from .errors import InputError
-from .numbers import checked
+from .input_checks import checked
 
 N_CHANNELS = 51
 

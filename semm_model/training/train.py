@@ -33,7 +33,7 @@ from ..errors import SEMMError
 from ..line_edit import smooth_edited
 from ..model import DetailModel
 from ..networks import SEMM
-from ..numbers import checked
+from ..input_checks import checked
 from ..teacher import procedural
 from ..teacher.expressions import random_expression
 from ..teacher.sampling import sample_identity
@@ -68,7 +68,7 @@ class TrainConfig:
     threads: int = 0  # CPU threads for torch; 0 = torch's default (all cores)
 
     def __post_init__(self) -> None:
-        """Every number checked before anything is built (`numbers.checked`): --batch 0 or --steps -5 is one
+        """Every number checked before anything is built (`input_checks.checked`): --batch 0 or --steps -5 is one
         sentence, not a traceback from deep inside torch."""
         limits = {"steps": (1, 10**9), "batch": (1, 4096), "save_every": (1, 10**9), "threads": (0, 1024),
                   "seed": (0, 2**32 - 1)}

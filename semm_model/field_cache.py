@@ -1,8 +1,8 @@
-"""Cache of decoded detail maps keyed on rounded inputs, so equal frames never recompute.
+"""Cache of a frame's change fields keyed on rounded inputs, so equal frames never recompute.
 
-Plain Python (no bpy). Inputs are rounded (expression to 1/1000, age to 1/100 year) before they form the
-key: differences below that are invisible in a 256 x 256 map, and rounding makes cache hits reliable
-across F-curve evaluation noise.
+What it holds: the field pixels the rig writes each frame (`rig`'s `CACHE`). Plain Python (no bpy). Inputs
+are rounded (expression to 1/1000, age to 1/100 year) before they form the key: differences below that are
+invisible in a 256 x 256 map, and rounding makes cache hits reliable across F-curve evaluation noise.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ def cache_key(identity: bytes, expression: np.ndarray, age: float, features: flo
 
 
 class MapCache:
-    """Least-recently-used cache of maps; `get(key, compute)` computes on a miss."""
+    """Least-recently-used cache of arrays (a frame's field pixels); `get(key, compute)` computes on a miss."""
 
     def __init__(self, capacity: int = 256):
         self.capacity = capacity
