@@ -232,7 +232,7 @@ def normal_map(displacement: np.ndarray, depth_mm: float = MM_PER_MODEL_UNIT) ->
     """Tangent-space normal map (N, N, 3) in [0, 1] (OpenGL convention, +Y up) of a displacement map (any
     MAP_SIZES) in model units shown `depth_mm` millimetres deep per unit, on an adult face (`frame_mm`
     across): in millimetres on both axes, so the normals are the same on any head and at any size."""
-    height = check_map(displacement, size=None) * np.float32(depth_mm)
+    height = np.asarray(displacement, np.float32) * np.float32(depth_mm)  # a frame of the model's: checked
     dy, dx = np.gradient(height, np.float32(frame_mm() / height.shape[0]))  # rows grow downwards: +v is -row
     n = np.stack([-dx, dy, np.ones_like(height)], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .detail_maps import MAP_SIZE, check_line_map
+from .detail_maps import MAP_SIZE
 from .image_ops import distance_to
 
 TRUNCATION = 0.05
@@ -17,7 +17,7 @@ LINE_VALUE = -0.1
 
 def distance_field(lines) -> np.ndarray:
     """Distance-field channel (256, 256) float32 in [-0.1, 0] from a binary wrinkle-line map."""
-    lines = check_line_map(lines)
+    lines = np.asarray(lines, bool)  # checked where it entered (`DetailModel.encode`)
     if not lines.any():
         return np.zeros((MAP_SIZE, MAP_SIZE), np.float32)
     dist = distance_to(lines, limit=TRUNCATION * MAP_SIZE) / MAP_SIZE

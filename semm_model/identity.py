@@ -51,7 +51,7 @@ class IdentityMaps:
         fine = self.displacement if self.detail is None else self.detail
         if lines is None or np.array_equal(lines, self.lines):
             return fine
-        return edited_map(fine, self.lines, lines, age=self.age)
+        return edited_map(fine, self.lines, check_line_map(lines, "lines after"), age=self.age)
 
     def resized(self, size: int) -> "IdentityMaps":
         """The same identity with its detail at `size` (any MAP_SIZES): its finest map block-averaged or

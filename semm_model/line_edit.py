@@ -4,13 +4,16 @@ An edited line map says where wrinkles should be, while the displacement map sti
 Around the line pixels that were drawn or erased the displacement is blended into a blur of itself, so only
 the line map says what belongs there, and the model (trained on such inputs, see `train.py`) fills the
 region in from it: a drawn line becomes a valley, an erased one flattens.
+
+The maps come checked (by `DetailModel` and `IdentityMaps`, where they enter the library): these steps only
+take them as float32 maps and bool line maps.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_line_map, check_map, downsample, upsample, upsample_smooth
+from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, downsample, upsample, upsample_smooth
 from .image_ops import distance_to, gaussian_blur
 from .change_model import REFERENCE_AGE, own_line_depth
 from .regions import wrinkle_ageing, wrinkle_depth_mm, wrinkle_valley
@@ -21,7 +24,7 @@ EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, na
 
 def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.ndarray:
     """Soft mask (float32 0..1, 256 x 256): 1 within `radius` px of a line pixel that differs, 0 beyond 2x."""
-    changed = check_line_map(lines_before, "lines before") ^ check_line_map(lines_after, "lines after")
+    changed = np.asarray(lines_before, bool) ^ np.asarray(lines_after, bool)
     if not changed.any():
         return np.zeros(changed.shape, np.float32)
     dist = distance_to(changed, limit=2 * radius)
@@ -31,7 +34,7 @@ def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.nd
 def smooth_edited(displacement, lines_before, lines_after) -> np.ndarray:
     """`displacement` (256, or finer: any `MAP_SIZES`) with the region around the changed lines (256 x 256)
     replaced by its blur (see module doc); a finer map takes its 256 version's blur, upsampled."""
-    d = check_map(displacement, size=None)
+    d = np.asarray(displacement, np.float32)
     w = edit_region(lines_before, lines_after)
     if not w.any():
         return d.copy()
@@ -53,7 +56,7 @@ def edited_map(displacement, lines_before, lines_after, depth=None, age: float |
     deep (model units, or a 256 map of them; default `sketch_depth(age)`), as wide as a real one of its region,
     the tissue beside it raised (`regions.wrinkle_valley`); erased lines are left smoothed flat. 0 stays 0
     outside the face. A finer map gets its valleys drawn at its size."""
-    before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")
+    before, after = np.asarray(lines_before, bool), np.asarray(lines_after, bool)
     d = smooth_edited(displacement, before, after)
     drawn = after & ~before
     depth = np.broadcast_to(np.float32(sketch_depth(age) if depth is None else depth), (MAP_SIZE, MAP_SIZE))
@@ -65,7 +68,7 @@ def upsampled(displacement, lines, size: int) -> np.ndarray:
     """A 256 map at `size`, smoothly upsampled, its own wrinkles' valleys drawn again at that size: each line
     pixel's depth (the map's local mean less the map there) times the crisp valley at `size` replaces the
     same depth times the 256 valley, upsampled. Lines the map does not show (yet) stay as they were."""
-    d, lines = check_map(displacement), check_line_map(lines)
+    d, lines = np.asarray(displacement, np.float32), np.asarray(lines, bool)
     out = upsample_smooth(d, size)
     if size == MAP_SIZE or not lines.any():
         return out

@@ -142,8 +142,8 @@ def write_map(path: str | os.PathLike, displacement) -> None:
 
 def identity_png(detail: np.ndarray, line_weight: np.ndarray) -> bytes:
     """A face's identity image: a 16-bit RGB PNG, R its map, G its line weight / LINE_WEIGHT_SCALE (what a
-    shader composing frames reads, `change_model.compose`), B 0."""
-    d = check_map(detail, "the identity's map", size=None)
+    shader composing frames reads, `change_model.compose`), B 0. The map comes checked (an identity's)."""
+    d = np.asarray(detail, np.float32)
     rgb = np.zeros(d.shape + (3,), np.uint16)
     rgb[..., 0], rgb[..., 1] = to_png16(d), to_png16(np.asarray(line_weight) / LINE_WEIGHT_SCALE)
     return png.encode(rgb, level=1, up=True)

@@ -400,10 +400,11 @@ class DetailModel:
         (drawn lines become valleys, erased ones flatten; see `semm_model.line_edit`). A finer map is edited at
         its size too (its valleys drawn there), its 256 version as before."""
         fine = check_map(displacement, "displacement", size=None)
+        before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")
         if fine.shape[0] == MAP_SIZE:
-            return self.encode(edited_map(fine, lines_before, lines_after, age=age), lines=lines_after, age=age)
-        code = self.encode(edited_map(downsample(fine), lines_before, lines_after, age=age), lines=lines_after, age=age)
-        return code.with_detail(edited_map(fine, lines_before, lines_after, age=age))
+            return self.encode(edited_map(fine, before, after, age=age), lines=after, age=age)
+        code = self.encode(edited_map(downsample(fine), before, after, age=age), lines=after, age=age)
+        return code.with_detail(edited_map(fine, before, after, age=age))
 
     def encode_identity(self, identity, lines=None) -> DetailCode:
         """An `identity.IdentityMaps` as a code (with its finer `detail` where it has one): with its own lines,

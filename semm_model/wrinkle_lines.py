@@ -27,7 +27,7 @@ def valley_strength(surface, sigmas: Sequence[float] = SIGMAS, gamma: float = GA
     Hessian is positive there; ridges and flat skin give zero. Units: model units (scale-normalised).
     """
 
-    h = check_map(surface, "surface")
+    h = np.asarray(surface, np.float32)  # `extract_lines` checked it
     best = np.zeros_like(h)
     for s in sigmas:
         hxx, hyy, hxy = (k / 4 for k in second_derivatives(gaussian_blur(h, s, border="reflect")))  # 3x3 Sobel: x4
