@@ -222,7 +222,7 @@ def held_out_model_contrast(real: dict, pairs: int = 400, identities: int = 80, 
 def write_fit(path: Path, fit: dict) -> None:
     """anatomy_fit.json: the fitted numbers (one per curve and key expression), a curve a line."""
     about = ("Numbers fitted by `python -m semm_model.training.calibrate_teacher --fit` to the FaceScape sample "
-             "(8 subjects x 20 key expressions): per curve of `procedural.anatomy_curves()`, its signed depth at "
+             "(8 subjects x 20 key expressions): per curve of `anatomy.anatomy_curves()`, its signed depth at "
              "rest (`rest`) and its depth change under each key expression (`response`: a row per curve, a column "
              "per `expressions`), in model units. Generated; do not edit by hand.")
 
