@@ -334,8 +334,6 @@ def untangle(uv: np.ndarray, reference: np.ndarray, tris: np.ndarray, fixed: np.
     return uv
 
 
-
-
 def plausibility_problems(local_points: dict[str, np.ndarray]) -> list[str]:
     """What looks wrong about landmarks given in the face frame (x to the subject's left, y up, z to the
     viewer): a quick geometric check that a preset fits the mesh and that hand-assigned points are in order."""

@@ -69,7 +69,6 @@ def finish(d: np.ndarray, mask: np.ndarray, norm: np.ndarray, fade: np.ndarray) 
     return (np.where(mask, d, 0.0) * fade).astype(np.float32)
 
 
-
 # ---- rendering -----------------------------------------------------------------------------------------------
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:

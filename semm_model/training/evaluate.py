@@ -80,8 +80,6 @@ SUMMARY_KEYS = (
 )
 
 
-
-
 # ---------------------------------------------------------------------------------------------- structure
 
 def _feature_region(shape: tuple[int, int], pad: int = 4) -> np.ndarray:

@@ -104,7 +104,6 @@ def leave_one_out_change_correlation(maps: dict, ids: list[str]) -> dict[str, di
     return out
 
 
-
 def finite_mean(values) -> float | None:
     values = [v for v in values if v is not None and np.isfinite(v)]
     return float(np.mean(values)) if values else None
