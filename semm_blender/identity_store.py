@@ -14,7 +14,8 @@ import hashlib
 import bpy
 import numpy as np
 
-from semm_model.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZE, from_png16, identity_png, quantised
+from semm_model.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZE, from_png16, quantised
+from semm_model.map_files import identity_png
 from semm_model.errors import InputError
 
 from .blender_data import RigError, blend_path, face_materials, image_pixels, packed_image, release_image

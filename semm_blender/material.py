@@ -168,7 +168,7 @@ def set_images(nodes, label: str, image) -> None:
 def skin_tile_image(age: float) -> bpy.types.Image:
     """The seamless skin tile at `age` (whole years) as a packed half-float image, made once and shared by the
     rigs of that age (`skin_micro.skin_tile`, read by `skin_nodes`)."""
-    from semm_model.detail_maps import write_exr_channels
+    from semm_model.map_files import write_exr_channels
     from semm_model.skin_micro import TILE_PX, skin_tile
     years = int(round(age))
     name = f"SEMM skin tile {years}"

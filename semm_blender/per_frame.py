@@ -11,7 +11,7 @@ import numpy as np
 
 from semm_model.channel_mapping import expression_from_keys
 from semm_model.detail_maps import MAP_SIZE
-from semm_model.frame_cache import cache_key
+from semm_model.field_cache import cache_key
 
 from .blender_data import RigError
 from .identity_store import code_digest, identity, stored_code

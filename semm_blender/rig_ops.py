@@ -6,8 +6,8 @@ from pathlib import Path
 
 import bpy
 
-from semm_model.canonical_frame import read_landmark_file
-from semm_model.detail_maps import write_map
+from semm_model.landmark_files import read_landmark_file
+from semm_model.map_files import write_map
 
 from . import blender_data, identity_store, material, rig, rig_settings
 from .reporting import ReportingOperator, needs_rig

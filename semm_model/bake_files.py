@@ -28,10 +28,10 @@ import OpenEXR
 
 from . import png
 from .canonical_frame import frame_mm
-from .detail_maps import (MAP_SIZE, MM_PER_MODEL_UNIT, atomic_write, check_map, identity_png, image_shape,
-                          read_map, write_exr_channels, write_map)
+from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_map
 from .errors import InputError, SEMMError
-from .numbers import FRAME_LIMIT
+from .map_files import atomic_write, identity_png, image_shape, read_map, write_exr_channels, write_map
+from .input_checks import FRAME_LIMIT
 
 FORMATS = {"OPEN_EXR": ".exr", "PNG16": ".png"}
 DISPLACEMENT_PREFIX = "semm_disp_"
@@ -232,7 +232,7 @@ def normal_map(displacement: np.ndarray, depth_mm: float = MM_PER_MODEL_UNIT) ->
     """Tangent-space normal map (N, N, 3) in [0, 1] (OpenGL convention, +Y up) of a displacement map (any
     MAP_SIZES) in model units shown `depth_mm` millimetres deep per unit, on an adult face (`frame_mm`
     across): in millimetres on both axes, so the normals are the same on any head and at any size."""
-    height = check_map(displacement, size=None) * np.float32(depth_mm)
+    height = np.asarray(displacement, np.float32) * np.float32(depth_mm)  # a frame of the model's: checked
     dy, dx = np.gradient(height, np.float32(frame_mm() / height.shape[0]))  # rows grow downwards: +v is -row
     n = np.stack([-dx, dy, np.ones_like(height)], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
@@ -265,7 +265,7 @@ def write_fields(directory, frame: int, fields: np.ndarray) -> Path:
 
 
 def write_identity(directory, detail: np.ndarray, line_weight: np.ndarray) -> Path:
-    """A layered bake's identity image (`detail_maps.identity_png`), written once; atomic."""
+    """A layered bake's identity image (`map_files.identity_png`), written once; atomic."""
     path = Path(directory) / IDENTITY_FILE
     atomic_write(path, identity_png(detail, line_weight))
     return path

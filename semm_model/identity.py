@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .detail_maps import (MAP_SIZE, check_line_map, check_map, check_size, downsample, read_map, upsample,
-                          upsample_smooth)
+from .detail_maps import MAP_SIZE, check_line_map, check_map, check_size, downsample, upsample, upsample_smooth
 from .errors import InputError
 from .line_edit import edited_map, upsampled
+from .map_files import read_map
 from .regions import edge_fade
 from .vocabulary import N_CHANNELS
 from .wrinkle_lines import extract_lines
@@ -51,7 +51,7 @@ class IdentityMaps:
         fine = self.displacement if self.detail is None else self.detail
         if lines is None or np.array_equal(lines, self.lines):
             return fine
-        return edited_map(fine, self.lines, lines, age=self.age)
+        return edited_map(fine, self.lines, check_line_map(lines, "lines after"), age=self.age)
 
     def resized(self, size: int) -> "IdentityMaps":
         """The same identity with its detail at `size` (any MAP_SIZES): its finest map block-averaged or
@@ -97,8 +97,9 @@ class IdentityMaps:
 def _generated(seed: int, age: float, features: float) -> IdentityMaps:
     """The teacher's person for `seed` at rest: the one place the runtime loads the teacher, when first asked."""
     from .teacher import procedural
+    from .teacher.sampling import sample_identity
 
-    person = procedural.sample_identity(np.random.default_rng(seed))
+    person = sample_identity(np.random.default_rng(seed))
     displacement, lines = procedural.render(person, np.zeros(N_CHANNELS, np.float32), age, features=features,
                                             fine=0.0)
     lines = lines | procedural.lifetime_lines(person, age)  # so age deepens where this face's lines will come

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from . import vocabulary
+from . import key_names, vocabulary
 from .change_model import (PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, age_reach, compose, line_depth,
                            line_weight)
 from .config import ModelConfig, get_config
@@ -35,7 +35,7 @@ from .detail_maps import MAP_SIZE, check_line_map, check_map, downsample
 from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
 from .errors import BackendError, CheckpointError, DetailMapError, InputError
 from .identity import IdentityMaps
-from .numbers import checked
+from .input_checks import checked
 from .line_edit import edited_map
 from .line_maps import apply_sketch
 from .onnx_graphs import OnnxNetworks, folder_for
@@ -400,10 +400,11 @@ class DetailModel:
         (drawn lines become valleys, erased ones flatten; see `semm_model.line_edit`). A finer map is edited at
         its size too (its valleys drawn there), its 256 version as before."""
         fine = check_map(displacement, "displacement", size=None)
+        before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")
         if fine.shape[0] == MAP_SIZE:
-            return self.encode(edited_map(fine, lines_before, lines_after, age=age), lines=lines_after, age=age)
-        code = self.encode(edited_map(downsample(fine), lines_before, lines_after, age=age), lines=lines_after, age=age)
-        return code.with_detail(edited_map(fine, lines_before, lines_after, age=age))
+            return self.encode(edited_map(fine, before, after, age=age), lines=after, age=age)
+        code = self.encode(edited_map(downsample(fine), before, after, age=age), lines=after, age=age)
+        return code.with_detail(edited_map(fine, before, after, age=age))
 
     def encode_identity(self, identity, lines=None) -> DetailCode:
         """An `identity.IdentityMaps` as a code (with its finer `detail` where it has one): with its own lines,
@@ -418,7 +419,7 @@ class DetailModel:
         (`line_maps.SurfaceStroke`s) drawn in from `draw` and rubbed out by `erase`. One call for a sketch:
         nothing is encoded when nothing changed."""
         if not isinstance(identity, IdentityMaps):
-            raise InputError(f"edit_lines needs the face's identity.IdentityMaps (`rig.identity`, "
+            raise InputError(f"edit_lines needs the face's identity.IdentityMaps (`identity_store.identity_source`, "
                              f"`identity.from_maps`), not {type(identity).__name__}")
         before = identity.lines if before is None else check_line_map(before, "the current line map")
         after = apply_sketch(before, draw, erase) if after is None else check_line_map(after, "the line map")
@@ -480,7 +481,7 @@ class DetailModel:
         """The change model's inputs: the expression clamped to 0..1 (warned once), the years from the code's
         age, the checked residue strength."""
         e = (np.zeros(vocabulary.N_CHANNELS, np.float32) if expression is None
-             else vocabulary.expression_vector(expression))
+             else key_names.expression_vector(expression))
         if e.min() < 0 or e.max() > 1:  # the change model is linear: -10 or 1e6 would extrapolate wildly
             if not self._warned_range:
                 warnings.warn(f"expression values outside 0..1 (here {e.min():.3g} to {e.max():.3g}) are clamped "
@@ -501,9 +502,9 @@ class DetailModel:
 
     def expression_condition(self, expression: Expression) -> np.ndarray:
         """The T_exp condition for a 51-channel expression: the 29 official columns, or all 51."""
-        vec = vocabulary.expression_vector(expression)
+        vec = key_names.expression_vector(expression)
         if self.config.num_expression == len(vocabulary.PAPER_COLUMNS):
-            return vocabulary.paper_condition(vec).astype(np.float32)
+            return key_names.paper_condition(vec).astype(np.float32)
         if self.config.num_expression == len(vec):
             return vec.astype(np.float32)
         raise InputError(f"this model reads {self.config.num_expression} expression columns, which fits no "

@@ -4,9 +4,11 @@ brows, no cell grid in the change (measures: `semm_model.training.look`)."""
 import numpy as np
 import pytest
 
-from semm_model import DetailModel, vocabulary
+from semm_model import DetailModel, key_names, vocabulary
 from semm_model.identity import IdentityMaps
 from semm_model.teacher import procedural as P
+from semm_model.teacher.sampling import sample_identity
+from semm_model.teacher.skin import face_mask
 from semm_model.training import look
 from semm_model.training.fit_change import anatomy_change
 
@@ -33,10 +35,10 @@ def test_the_teachers_fine_lines_stay_fine_at_70():
     70 and doubled the relief between the lines (18 -> 35 um for seed 3)."""
     z = np.zeros(vocabulary.N_CHANNELS, np.float32)
     for seed in (3, 5):
-        person = P.sample_identity(np.random.default_rng(seed))
+        person = sample_identity(np.random.default_rng(seed))
         lines = P.lifetime_lines(person, 30.0)
         relief = [look.lump_relief_um(P.render(person, z, a, features=0.0, fine=0.0)[0], lines,
-                                      P.face_mask(person.edge_jitter)) for a in (30.0, 70.0)]
+                                      face_mask(person.edge_jitter)) for a in (30.0, 70.0)]
         assert relief[1] <= 1.3 * relief[0], (seed, relief)
 
 
@@ -44,7 +46,7 @@ def test_the_teachers_frown_cuts_no_box_between_the_brows():
     """The anatomy's mean frown change has no straight edge along a row between the brows (its glabella lines
     ended bluntly on the same rows: 2.8-3.8 before, against the map turned 30 or 45 degrees)."""
     skin, _ = anatomy_change()
-    frown = np.tensordot(vocabulary.expression_vector(FROWN), skin, 1)
+    frown = np.tensordot(key_names.expression_vector(FROWN), skin, 1)
     for length in (16, 32):
         for angle in (30.0, 45.0):
             assert look.row_edge_ratio(frown, look.glabella_box(), length, angle) < 2.0, (length, angle)

@@ -33,8 +33,10 @@ from ..errors import SEMMError
 from ..line_edit import smooth_edited
 from ..model import DetailModel
 from ..networks import SEMM
-from ..numbers import checked
+from ..input_checks import checked
 from ..teacher import procedural
+from ..teacher.expressions import random_expression
+from ..teacher.sampling import sample_identity
 from ..wrinkle_lines import extract_lines
 from .facescape import FaceScapeFolder
 
@@ -66,7 +68,7 @@ class TrainConfig:
     threads: int = 0  # CPU threads for torch; 0 = torch's default (all cores)
 
     def __post_init__(self) -> None:
-        """Every number checked before anything is built (`numbers.checked`): --batch 0 or --steps -5 is one
+        """Every number checked before anything is built (`input_checks.checked`): --batch 0 or --steps -5 is one
         sentence, not a traceback from deep inside torch."""
         limits = {"steps": (1, 10**9), "batch": (1, 4096), "save_every": (1, 10**9), "threads": (0, 1024),
                   "seed": (0, 2**32 - 1)}
@@ -94,9 +96,9 @@ class ProceduralPairs:
     def batch(self, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         p, rows = self.p, []
         for _ in range(self.cfg.batch):
-            face = p.sample_identity(rng)
-            e1 = np.zeros(51, np.float32) if rng.random() < 0.5 else p.random_expression(rng)
-            e2 = p.random_expression(rng)
+            face = sample_identity(rng)
+            e1 = np.zeros(51, np.float32) if rng.random() < 0.5 else random_expression(rng)
+            e2 = random_expression(rng)
             a1 = float(rng.uniform(18, 75))
             a2 = a1 if rng.random() < 0.3 else float(rng.uniform(18, 75))
             d1, l1 = p.render(face, e1, a1)
