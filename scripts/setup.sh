@@ -10,6 +10,6 @@ fi
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 # torch is pinned to 2.13.0 (a CPU build); a looser requirement can pull a multi-GB CUDA build.
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -e ".[dev]"
-.venv/bin/python scripts/export_onnx.py  # the bundled model's ONNX graphs into semm_model/weights/default.onnx/ (not in git)
-.venv/bin/python scripts/fetch_assets.py  # CC0 template-face assets into assets/anny (semm.add_template_face)
+.venv/bin/python scripts/build/export_onnx.py  # the bundled model's ONNX graphs into semm_model/weights/default.onnx/ (not in git)
+.venv/bin/python scripts/build/fetch_assets.py  # CC0 template-face assets into assets/anny (semm.add_template_face)
 .venv/bin/python -c "import semm_model, torch, bpy, onnxruntime; print('setup: ok (torch', torch.__version__ + ', ONNX Runtime', onnxruntime.__version__ + ', Blender', bpy.app.version_string + ')')"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import bpy
 
-from semm_model.bake_files import (FORMATS, IDENTITY_FILE, BakeFolder, BakeManifest, check_frame_range, frame_bytes,
+from semm_model.io.bake_files import (FORMATS, IDENTITY_FILE, BakeFolder, BakeManifest, check_frame_range, frame_bytes,
                                    frame_path, inputs_digest, remove_stale_temporaries, write_fields, write_frame,
                                    write_identity)
 

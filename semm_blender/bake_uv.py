@@ -18,8 +18,8 @@ import bmesh
 import bpy
 import numpy as np
 
-from semm_model.bake_files import check_frame_range, check_writable
-from semm_model.map_files import write_exr_channels
+from semm_model.io.bake_files import check_frame_range, check_writable
+from semm_model.io.map_files import write_exr_channels
 from semm_model.input_checks import checked
 
 from . import blender_data, material

@@ -11,7 +11,7 @@ import uuid
 import bpy
 import numpy as np
 
-from semm_model.detail_maps import MAP_SIZE
+from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.errors import SEMMError
 
 

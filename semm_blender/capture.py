@@ -1,4 +1,4 @@
-"""A capture (parsed by `semm_model.capture`) becomes shape-key keyframes; its operator is in `capture_ops`.
+"""A capture (parsed by `semm_model.io.capture`) becomes shape-key keyframes; its operator is in `capture_ops`.
 
 One F-curve per shape key, filled in bulk (`keyframe_points.add` + `foreach_set`), through the same name
 mapping as the rig (the object's channel table when it is rigged, else matched from the key names).
@@ -11,10 +11,10 @@ from typing import Mapping
 import bpy
 import numpy as np
 
-from semm_model.capture import read_capture
-from semm_model.channel_mapping import auto_mapping
+from semm_model.io.capture import read_capture
+from semm_model.face.channel_mapping import auto_mapping
 from semm_model.input_checks import checked
-from semm_model.key_names import channel_index
+from semm_model.face.key_names import channel_index
 
 from .blender_data import RigError, blend_path, key_path, require_local
 from .rig_settings import mapping

@@ -18,8 +18,8 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from semm_model.bake_files import frame_path
-from semm_model.map_files import read_exr
+from semm_model.io.bake_files import frame_path
+from semm_model.io.map_files import read_exr
 
 from . import material, per_frame, session
 from .bake import bake_rig
@@ -337,7 +337,7 @@ def sketch_wrinkles(ob) -> None:
 
 def _grey(path: Path) -> np.ndarray:
     """A render (8-bit PNG) as uint8 grey, weighted as OpenCV's and Blender's luminance (0.299, 0.587, 0.114)."""
-    from semm_model import png
+    from semm_model.io import png
 
     image = png.decode(path.read_bytes(), path.name)
     return image if image.ndim == 2 else np.round(image[..., :3] @ (0.299, 0.587, 0.114)).astype(np.uint8)
@@ -345,8 +345,8 @@ def _grey(path: Path) -> np.ndarray:
 
 def contact_sheet(out: Path) -> Path:
     """One row per rendered frame: in skin, in clay, and the baked map as shaded relief."""
-    from semm_model.image_ops import resize_area, resize_linear
-    from semm_model.preview import grid, shade, write_png
+    from semm_model.maps.image_ops import resize_area, resize_linear
+    from semm_model.maps.preview import grid, shade, write_png
 
     tiles, labels = [], []
     for frame in RENDER_FRAMES:
@@ -361,7 +361,7 @@ def contact_sheet(out: Path) -> Path:
 
 def closeup_sheet(out: Path, rows: list[tuple[str, str]]) -> Path:
     """The close-ups side by side: one row per (file name, caption) of `rows`, one column per region."""
-    from semm_model.preview import grid, write_png
+    from semm_model.maps.preview import grid, write_png
 
     tiles = [[_grey(out / f"{name}_{k}.png") for k in range(len(CLOSEUP_REGIONS))] for name, _ in rows]
     labels = [[f"{caption}: {region}" if k == 0 else region for k, region in enumerate(CLOSEUP_REGIONS)]

@@ -1,5 +1,5 @@
 """The material's frame coordinates in nodes: the `SEMM` UV continued above the canonical frame, and the fade
-that ends the detail (`semm_model.continuation`, whose numpy functions these nodes transcribe one to one).
+that ends the detail (`semm_model.maps.continuation`, whose numpy functions these nodes transcribe one to one).
 
 `frame_uvs` gives three UV sockets: the two copies the face's own images are read at (A, B, with A's weight)
 and the continuous one the change's smooth fields are read at; `blend` mixes two copies of an image's value
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from semm_model import continuation as C
+from semm_model.maps import continuation as C
 
 class Nodes:
     """Makes labelled nodes in one node tree (`prefix` + label), linking sockets and setting plain values."""

@@ -14,8 +14,8 @@ import hashlib
 import bpy
 import numpy as np
 
-from semm_model.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZE, from_png16, quantised
-from semm_model.map_files import identity_png
+from semm_model.maps.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZE, from_png16, quantised
+from semm_model.io.map_files import identity_png
 from semm_model.errors import InputError
 
 from .blender_data import RigError, blend_path, face_materials, image_pixels, packed_image, release_image
@@ -37,7 +37,7 @@ def identity_source(ob: bpy.types.Object):
 
 def sketched_lines(ob: bpy.types.Object) -> np.ndarray | None:
     """The line map the identity was encoded with in place of its source's (a sketch's, an import's), or None."""
-    from semm_model.line_maps import unpack_lines
+    from semm_model.maps.line_maps import unpack_lines
     return unpack_lines(ob.semm.identity_lines) if ob.semm.identity_lines else None
 
 
@@ -59,7 +59,7 @@ def encode_identity(ob: bpy.types.Object, lines: np.ndarray | None = None) -> No
 def store_identity(ob: bpy.types.Object, code, lines: np.ndarray | None) -> None:
     """Store `code` on the object (saved in the .blend) with the line map it carries (None: the source's own).
     The code and line map it replaces are kept, so `restore_previous_identity` undoes the change."""
-    from semm_model.line_maps import pack_lines
+    from semm_model.maps.line_maps import pack_lines
     s = ob.semm
     s.identity_code_previous, s.identity_lines_previous = s.identity_code, s.identity_lines
     s.identity_code = base64.b64encode(code.to_bytes()).decode("ascii")
@@ -116,7 +116,7 @@ def identity(ob: bpy.types.Object, digest: bytes | None = None):
     """The object's DetailCode with the face's detail at its detail size, as its identity image holds it (read
     back once per code and size): what the composed map, the shader rig and an engine export use. Refused when
     the image is not this identity's (`sync_identity_image` makes it, when the identity changes)."""
-    from semm_model.detail_maps import check_map
+    from semm_model.maps.detail_maps import check_map
     digest = code_digest(ob) if digest is None else digest
     code = stored_code(ob, digest)
     image, size = ob.semm.identity_image, detail_size(ob)

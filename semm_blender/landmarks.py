@@ -1,5 +1,5 @@
 """Any face onto the canonical frame: landmarks (a preset, a file, or assigned by hand in Edit Mode) -> the
-`SEMM` UV layer (`semm_model.canonical_frame`). The mesh's own UV layers are never changed.
+`SEMM` UV layer (`semm_model.face.canonical_frame`). The mesh's own UV layers are never changed.
 
 Its operators (`landmarks_ops`): `semm.assign_landmark`, `semm.import_landmarks`, `semm.clear_landmarks`, `semm.make_semm_uv`.
 Landmarks live on the object as the ID property `semm_landmarks` (name -> vertex index), saved in the .blend.
@@ -11,8 +11,8 @@ import bmesh
 import bpy
 import numpy as np
 
-from semm_model import template_face
-from semm_model.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame, fit_canonical_uv,
+from semm_model.face import template_face
+from semm_model.face.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame, fit_canonical_uv,
                                         plausibility_problems)
 
 from .blender_data import UV_LAYER, read_array

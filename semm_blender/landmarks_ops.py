@@ -7,8 +7,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv
-from semm_model.landmark_files import GLTF_TO_BLENDER, landmark_vertices, read_landmark_file
+from semm_model.face.canonical_frame import REQUIRED_LANDMARKS, LandmarkError, canonical_uv
+from semm_model.face.landmark_files import GLTF_TO_BLENDER, landmark_vertices, read_landmark_file
 
 from .landmarks import PROPERTY, _triangles, _vertices, assign, assigned, make_semm_uv, selected_vertex
 from .blender_data import blend_path
@@ -37,7 +37,7 @@ class SEMM_OT_assign_landmark(ReportingOperator, bpy.types.Operator):
 
 class SEMM_OT_import_landmarks(ReportingOperator, bpy.types.Operator):
     """Read landmarks from a text file (`NAME VERTEX_ID` or `NAME X Y Z` lines, or 68 vertex ids in iBUG
-    order), as `semm_model.scan` does: points snap to the nearest vertex, in world space"""
+    order), as `semm_model.face.scan` does: points snap to the nearest vertex, in world space"""
 
     bl_idname = "semm.import_landmarks"
     bl_label = "Import Landmarks"
@@ -45,7 +45,7 @@ class SEMM_OT_import_landmarks(ReportingOperator, bpy.types.Operator):
     filepath: bpy.props.StringProperty(subtype="FILE_PATH", options={"PATH_SUPPORTS_BLEND_RELATIVE"})
     y_up: bpy.props.BoolProperty(
         name="glTF Axes (Y Up)", default=False,
-        description="The points are in a glTF or OBJ file's own axes (Y up), as semm_model.scan reads the file; "
+        description="The points are in a glTF or OBJ file's own axes (Y up), as semm_model.face.scan reads the file; "
                     "Blender's importers turned that file Z up, (x, y, z) to (x, -z, y)")
 
     def invoke(self, context, event):

@@ -13,7 +13,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model.detail_maps import LINE_WEIGHT_SCALE, PNG_NEUTRAL
+from semm_model.maps.detail_maps import LINE_WEIGHT_SCALE, PNG_NEUTRAL
 
 from . import frame_uv, skin_nodes
 from .blender_data import UV_LAYER, RigError, face_materials, other_rigs, packed_image
@@ -168,8 +168,8 @@ def set_images(nodes, label: str, image) -> None:
 def skin_tile_image(age: float) -> bpy.types.Image:
     """The seamless skin tile at `age` (whole years) as a packed half-float image, made once and shared by the
     rigs of that age (`skin_micro.skin_tile`, read by `skin_nodes`)."""
-    from semm_model.map_files import write_exr_channels
-    from semm_model.skin_micro import TILE_PX, skin_tile
+    from semm_model.io.map_files import write_exr_channels
+    from semm_model.maps.skin_micro import TILE_PX, skin_tile
     years = int(round(age))
     name = f"SEMM skin tile {years}"
     if bpy.data.images.get(name) is not None:

@@ -9,9 +9,9 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from semm_model.channel_mapping import expression_from_keys
-from semm_model.detail_maps import MAP_SIZE
-from semm_model.field_cache import cache_key
+from semm_model.face.channel_mapping import expression_from_keys
+from semm_model.maps.detail_maps import MAP_SIZE
+from semm_model.maps.field_cache import cache_key
 
 from .blender_data import RigError
 from .identity_store import code_digest, identity, stored_code

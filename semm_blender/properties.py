@@ -6,7 +6,7 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
-from semm_model.detail_maps import MM_PER_MODEL_UNIT
+from semm_model.maps.detail_maps import MM_PER_MODEL_UNIT
 from semm_model.errors import SEMMError
 
 from . import identity_store, material, rig, rig_settings

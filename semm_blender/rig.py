@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import bpy
 
-from semm_model.channel_mapping import auto_mapping, join_keys
-from semm_model.detail_maps import MAP_SIZE
+from semm_model.face.channel_mapping import auto_mapping, join_keys
+from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.errors import SEMMError
 
 from . import identity_store, material, per_frame, shader_rig
@@ -146,6 +146,6 @@ def default_detail_size(ob: bpy.types.Object) -> str:
 def measure_face(ob: bpy.types.Object) -> float:
     """The face's mesh units per millimetre, from where its SEMM layout puts the eye corners (see
     `canonical_frame.units_per_mm`)."""
-    from semm_model.canonical_frame import units_per_mm
+    from semm_model.face.canonical_frame import units_per_mm
     co, tv, corner_uv = mesh_triangles(ob.data)
     return units_per_mm(corner_uv, co[tv])

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import bpy
 
-from semm_model.landmark_files import read_landmark_file
-from semm_model.map_files import write_map
+from semm_model.face.landmark_files import read_landmark_file
+from semm_model.io.map_files import write_map
 
 from . import blender_data, identity_store, material, rig, rig_settings
 from .reporting import ReportingOperator, needs_rig
@@ -70,7 +70,7 @@ class SEMM_OT_identity_from_scan(ReportingOperator, bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def run(self, context, ob):
-        from semm_model.scan import scan_to_displacement
+        from semm_model.face.scan import scan_to_displacement
         blender_data.require_local(ob, "give it an identity from a scan")
         scan = Path(blender_data.blend_path(self.filepath, "a scan file (OBJ, PLY or GLB)"))
         out = Path(blender_data.blend_path(self.output, "a map file")) if self.output else scan.with_name(scan.stem + "_detail.exr")

@@ -10,7 +10,7 @@ import math
 
 import bpy
 
-from semm_model.channel_mapping import ChannelSource, split_keys
+from semm_model.face.channel_mapping import ChannelSource, split_keys
 
 from .blender_data import RigError
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from semm_model.field_cache import MapCache
+from semm_model.maps.field_cache import MapCache
 
 
 _model = None

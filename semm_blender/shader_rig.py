@@ -18,9 +18,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model.detail_maps import MAP_SIZE
+from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.face_basis import FIELDS, FaceBasis
-from semm_model.map_files import write_exr_channels
+from semm_model.io.map_files import write_exr_channels
 
 from . import frame_uv, per_frame, session
 from .blender_data import (RigError, face_materials, key_path, owner_id, packed_image, release_image, require_local,

@@ -14,9 +14,9 @@ import numpy as np
 from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
-from semm_model.canonical_frame import surface_points
-from semm_model.detail_maps import MAP_SIZE
-from semm_model.line_maps import SurfaceStroke, lines_from_gray, stroke_on_surface
+from semm_model.face.canonical_frame import surface_points
+from semm_model.maps.detail_maps import MAP_SIZE
+from semm_model.maps.line_maps import SurfaceStroke, lines_from_gray, stroke_on_surface
 
 from . import blender_data, identity_store, rig, session
 from .blender_data import RigError

@@ -8,8 +8,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model import png
-from semm_model.map_files import atomic_write, read_line_image
+from semm_model.io import png
+from semm_model.io.map_files import atomic_write, read_line_image
 
 from . import identity_store, rig, sketch
 from .blender_data import RigError, blend_path

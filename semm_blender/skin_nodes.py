@@ -2,14 +2,14 @@
 reach (scalp, ears, temples, neck), so no region boundary shows; the SEMM map's own micro detail takes over
 where it is present (`frame_uv.fade` mixes the two).
 
-A seamless tile of the skin (`semm_model.skin_micro.skin_tile`: its densities and depths, which that module
+A seamless tile of the skin (`semm_model.maps.skin_micro.skin_tile`: its densities and depths, which that module
 cites) read by box projection in object space, so no UV layout or seam is needed: three texture reads, a
 fraction of the cost of procedural cellular noise.
 """
 
 from __future__ import annotations
 
-from semm_model.skin_micro import TILE_MM
+from semm_model.maps.skin_micro import TILE_MM
 
 BOX_BLEND = 0.3  # the box projection's blend between faces: no seam where the surface turns
 

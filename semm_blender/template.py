@@ -1,4 +1,4 @@
-"""The CC0 template head (MakeHuman + Face Units, `semm_model.template_face`) as a ready-to-rig Blender object
+"""The CC0 template head (MakeHuman + Face Units, `semm_model.face.template_face`) as a ready-to-rig Blender object
 with 52 ARKit shape keys and both UV layers. Its operator is in `template_ops`."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from semm_model import template_face
+from semm_model.face import template_face
 
 from .blender_data import UV_LAYER
 

@@ -21,6 +21,6 @@ def __getattr__(name: str):
         from . import model
         return getattr(model, name)
     if name == "ModelConfig":
-        from .config import ModelConfig
+        from .net.config import ModelConfig
         return ModelConfig
     raise AttributeError(f"module 'semm_model' has no attribute {name!r}")

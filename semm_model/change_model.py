@@ -30,10 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .detail_maps import upsample_smooth
+from .maps.detail_maps import upsample_smooth
 from .errors import InputError
-from .image_ops import distance_to, gaussian_blur
-from .regions import WRINKLE_AGEING_PER_YEAR, ageing_weight, edge_fade, feature_band, wrinkle_valley
+from .maps.image_ops import distance_to, gaussian_blur
+from .maps.regions import WRINKLE_AGEING_PER_YEAR, ageing_weight, edge_fade, feature_band, wrinkle_valley
 from .vocabulary import N_CHANNELS
 
 SIZE = 256

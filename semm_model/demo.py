@@ -17,9 +17,9 @@ import numpy as np
 
 from .errors import SEMMError
 from .identity import IdentityMaps
-from .map_files import write_png16
+from .io.map_files import write_png16
 from .model import DetailModel
-from .preview import grid, shade, write_png
+from .maps.preview import grid, shade, write_png
 from .vocabulary import key_expression
 
 SHOTS = ["1_neutral", "2_smile", "19_brow_raiser", "20_brow_lower", "18_eye_closed"]

@@ -22,13 +22,14 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
-from . import continuation, vocabulary
-from .bake_files import BakeFolder, remove_stale_temporaries
+from .maps import continuation
+from . import vocabulary
+from .io.bake_files import BakeFolder, remove_stale_temporaries
 from .change_model import SIZE, compose
-from .detail_maps import LINE_WEIGHT_SCALE, MAP_SIZES, MM_PER_MODEL_UNIT, check_map
+from .maps.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZES, MM_PER_MODEL_UNIT, check_map
 from .errors import DetailMapError, InputError
 from .face_basis import FIELDS, N_INPUTS, RGBA, FaceBasis
-from .map_files import atomic_write, identity_png, image_shape, read_identity_png, write_exr_channels
+from .io.map_files import atomic_write, identity_png, image_shape, read_identity_png, write_exr_channels
 from .input_checks import checked
 
 FORMAT_VERSION = 1
@@ -101,7 +102,7 @@ def _document(basis: FaceBasis, keys: dict[int, str], mm: float, size: int, text
             "packing": basis.packing,
             "continuation": {"what": "above the canonical frame (a head's v > 1 - band[0]/256) the identity is "
                                      "read at two copies and blended, the basis at a mirrored v, and the frame "
-                                     "is multiplied by a fade: semm_model.continuation (copies, blend, frame_v, "
+                                     "is multiplied by a fade: semm_model.maps.continuation (copies, blend, frame_v, "
                                      "fade) is the reference", "band_rows": list(continuation.BAND),
                              "fade_rows": list(continuation.FADE_ROWS),
                              "stagger": [list(s) for s in continuation.STAGGER],

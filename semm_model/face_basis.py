@@ -20,9 +20,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import key_names, vocabulary
+from .face import key_names
+from . import vocabulary
 from .change_model import SIZE, compose
-from .detail_maps import MM_PER_MODEL_UNIT
+from .maps.detail_maps import MM_PER_MODEL_UNIT
 from .errors import InputError
 from .input_checks import checked
 

@@ -1,7 +1,7 @@
 """A face's identity before it is encoded: its neutral displacement map, its wrinkle-line map and its age.
 
 One home for where identities come from, whatever the front end: a generated (procedural) person, or a map
-file such as a scan's (`semm_model.scan`). `DetailModel.encode_identity` turns one into a code. Above 256 an
+file such as a scan's (`semm_model.face.scan`). `DetailModel.encode_identity` turns one into a code. Above 256 an
 identity also holds its own detail at N x N (`detail`): a file's own pixels, or a generated face's map
 upsampled with its micro detail (pores, fine lines) drawn at N; the model sees the 256 version.
 """
@@ -15,13 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .detail_maps import MAP_SIZE, check_line_map, check_map, check_size, downsample, upsample, upsample_smooth
+from .maps.detail_maps import MAP_SIZE, check_line_map, check_map, check_size, downsample, upsample, upsample_smooth
 from .errors import InputError
-from .line_edit import edited_map, upsampled
-from .map_files import read_map
-from .regions import edge_fade
+from .maps.line_edit import edited_map, upsampled
+from .io.map_files import read_map
+from .maps.regions import edge_fade
 from .vocabulary import N_CHANNELS
-from .wrinkle_lines import extract_lines
+from .maps.wrinkle_lines import extract_lines
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,7 +112,7 @@ def _generated(seed: int, age: float, features: float) -> IdentityMaps:
 def _generated_detail(maps: IdentityMaps, seed: int, age: float, size: int) -> IdentityMaps:
     """`maps` with its detail at `size`: the map upsampled with its lines drawn again at `size`
     (`line_edit.upsampled`), plus the micro detail inside the face (`skin_micro`, MICRO_STRENGTH)."""
-    from .skin_micro import MICRO_STRENGTH, micro_detail
+    from .maps.skin_micro import MICRO_STRENGTH, micro_detail
     support = maps.displacement != 0
     detail = upsampled(maps.displacement, maps.lines, size) * upsample(support.astype(np.float32), size)
     detail += np.float32(MICRO_STRENGTH) * micro_detail(seed, size, age, mask=support) * upsample(edge_fade(support), size)

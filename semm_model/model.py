@@ -6,7 +6,7 @@ map it was made from, its line map and age. Encoding runs once per identity; eac
 has one, else the networks' `decode(edit(...)) - decode(code)`), so a face keeps every pore of its own map
 at rest. The generator's noise is fixed per model (seeded), so equal inputs give equal maps every time.
 
-The networks run on torch, or on ONNX Runtime from graphs exported by `scripts/export_onnx.py`
+The networks run on torch, or on ONNX Runtime from graphs exported by `scripts/build/export_onnx.py`
 (`load(..., backend="onnx")`, the default where torch is not installed; see `onnx_graphs`). torch is
 imported only for the torch backend, so the ONNX path, `frame` and `change` run on numpy alone.
 """
@@ -27,23 +27,24 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from . import key_names, vocabulary
+from .face import key_names
+from . import vocabulary
 from .change_model import (PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, age_reach, compose, line_depth,
                            line_weight)
-from .config import ModelConfig, get_config
-from .detail_maps import MAP_SIZE, check_line_map, check_map, downsample
-from .distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
+from .net.config import ModelConfig, get_config
+from .maps.detail_maps import MAP_SIZE, check_line_map, check_map, downsample
+from .maps.distance_field import LINE_VALUE, distance_field as make_distance_field, lines_from_distance_field
 from .errors import BackendError, CheckpointError, DetailMapError, InputError
 from .identity import IdentityMaps
 from .input_checks import checked
-from .line_edit import edited_map
-from .line_maps import apply_sketch
-from .onnx_graphs import OnnxNetworks, folder_for
-from .regions import edge_fade
-from .wrinkle_lines import extract_lines
+from .maps.line_edit import edited_map
+from .maps.line_maps import apply_sketch
+from .net.onnx_graphs import OnnxNetworks, folder_for
+from .maps.regions import edge_fade
+from .maps.wrinkle_lines import extract_lines
 
 if TYPE_CHECKING:
-    from .networks import SEMM
+    from .net.networks import SEMM
 
 DEFAULT_WEIGHTS = "default.safetensors"
 NOISE_PREFIX = "noise."
@@ -230,7 +231,7 @@ class DetailModel:
         if isinstance(net, OnnxNetworks):
             self._nets, self.net = net, None
         else:
-            from .networks import Inference
+            from .net.networks import Inference
             self._nets = Inference(net)
             self.net = self._nets.net  # the torch SEMM (None on the onnx backend)
         self.config: ModelConfig = self._nets.cfg
@@ -252,7 +253,7 @@ class DetailModel:
         anything else is read as an official SEMM `.pth` state dict (recognised by its keys).
 
         `backend` "torch" (the default where torch imports) or "onnx": ONNX Runtime on the graphs that
-        `scripts/export_onnx.py` wrote to `<stem>.onnx/` beside the file, or to the folder `path` names.
+        `scripts/build/export_onnx.py` wrote to `<stem>.onnx/` beside the file, or to the folder `path` names.
         `threads` caps ONNX Runtime's threads per call (torch's are `torch.set_num_threads`)."""
         requested, backend = backend, default_backend() if backend is None else backend
         if backend not in BACKENDS:
@@ -278,8 +279,8 @@ class DetailModel:
         if path.is_dir():
             raise CheckpointError(f"{path} is a folder, not a model file: load ONNX graphs with backend='onnx'")
         torch = _torch()
-        from .checkpoints import load_checkpoint, select_weights
-        from .networks import SEMM
+        from .net.checkpoints import load_checkpoint, select_weights
+        from .net.networks import SEMM
         config, state, meta = load_checkpoint(path)
         net = SEMM(config)
         weights = select_weights(state, with_discriminator=False)
@@ -313,7 +314,7 @@ class DetailModel:
     def random(cls, config: str | ModelConfig = "small", seed: int = 0) -> "DetailModel":
         """An untrained model with seeded random weights (for tests, and for rigging before training)."""
         _torch().manual_seed(seed)
-        from .networks import SEMM
+        from .net.networks import SEMM
         cfg = get_config(config) if isinstance(config, str) else config
         return cls(SEMM(cfg), info={"training": "none (random initialisation)", "seed": seed}, noise_seed=seed)
 
@@ -322,7 +323,7 @@ class DetailModel:
         if self.net is None:
             raise BackendError("saving a model file needs the torch networks; load the model with backend='torch'")
         torch = _torch()
-        from .checkpoints import save_checkpoint
+        from .net.checkpoints import save_checkpoint
         state = {k: v for k, v in self.net.state_dict().items() if not k.startswith("D.")}
         state.update({f"{NOISE_PREFIX}{i:02d}": torch.from_numpy(n) for i, n in enumerate(self.noise_maps)})
         if self.change_model is not None:
@@ -397,7 +398,7 @@ class DetailModel:
     def encode_line_edit(self, displacement, lines_before, lines_after, age: float | None = None) -> DetailCode:
         """Encode a line-map edit: `displacement` with its own lines `lines_before`, to carry `lines_after`
         instead; the code remembers the map smoothed where lines changed, with valleys along the drawn lines
-        (drawn lines become valleys, erased ones flatten; see `semm_model.line_edit`). A finer map is edited at
+        (drawn lines become valleys, erased ones flatten; see `semm_model.maps.line_edit`). A finer map is edited at
         its size too (its valleys drawn there), its 256 version as before."""
         fine = check_map(displacement, "displacement", size=None)
         before, after = check_line_map(lines_before, "lines before"), check_line_map(lines_after, "lines after")

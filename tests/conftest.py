@@ -1,15 +1,11 @@
-"""Shared test fixtures: where ../shared lives (skipping with the reason when it is absent), and Blender
-with the add-on registered and a small seeded model."""
+"""Fixtures and settings every test folder needs: thread counts under xdist, Blender's user config kept out
+of ~/.config, the template face's assets."""
 
 import os
 import tempfile
-from pathlib import Path
 
-import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
 # before any test imports bpy: keep Blender's user config out of ~/.config
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="semm_blender_user_"))
 if os.environ.get("PYTEST_XDIST_WORKER"):  # one worker per core (pyproject's addopts): one thread each, set
@@ -18,122 +14,11 @@ if os.environ.get("PYTEST_XDIST_WORKER"):  # one worker per core (pyproject's ad
     os.environ.setdefault("SEMM_THREADS", "1")
 
 
-def shared(*parts: str) -> Path:
-    """A path under ../shared/data; skips the test with the reason when it is not there."""
-    path = SHARED_DATA.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"{path} not found: these tests read the team's shared data (../shared/data), "
-                    "which a fresh clone does not have")
-    return path
-
-
-def small_model(seed: int = 2):
-    """A seeded tiny model whose noise inputs are switched on, so its maps visibly vary with the inputs."""
-    from semm_model import DetailModel
-    model = DetailModel.random("tiny", seed=seed)
-    for layer in model.net.G.noise_layers():
-        layer.weight.data.fill_(0.3)
-    return model
-
-
-@pytest.fixture(scope="module")
-def blender():
-    """bpy with the add-on registered for one test module, the rig running on `small_model()`."""
-    bpy = pytest.importorskip("bpy")
-    import semm_blender
-    from semm_blender import session
-    semm_blender.register()
-    session.set_model(small_model())
-    yield bpy
-    session.set_model(None)
-    semm_blender.unregister()
-
-
-@pytest.fixture
-def empty_scene(blender):
-    """An empty scene and an empty map cache for the test (`pytestmark = usefixtures("empty_scene")`)."""
-    from semm_blender import session
-    blender.ops.wm.read_homefile(use_empty=True)
-    session.FIELD_CACHE.clear()
-
-
 @pytest.fixture(scope="session")
 def template_assets():
     """The template face's asset folder; skips the test, naming the fetch command, when it is not there."""
-    from semm_model.template_face import TemplateAssetsMissing, require_assets
+    from semm_model.face.template_face import TemplateAssetsMissing, require_assets
     try:
         return require_assets()
     except TemplateAssetsMissing as exc:
         pytest.skip(str(exc))
-
-
-def shown_map(ob):
-    """The map the material shows now, composed in numpy from its two images as its nodes compose them."""
-    from semm_blender.blender_data import RigError, image_pixels
-    from semm_model.change_model import compose
-    from semm_model.detail_maps import LINE_WEIGHT_SCALE, from_png16
-    s = ob.semm
-    if s.identity_image is None or s.image is None:
-        raise RigError(f"{ob.name}'s detail images were deleted; run Setup Wrinkle Rig again to recreate them")
-    own = image_pixels(s.identity_image)
-    fields = np.ascontiguousarray(image_pixels(s.image)[..., :3].transpose(2, 0, 1))
-    return compose(fields, from_png16(own[..., 0]), from_png16(own[..., 1]) * LINE_WEIGHT_SCALE)
-
-
-def detail_pixels(ob):
-    """The map the rig's material shows (`shown_map`, from its images) at 256 x 256, model units, row 0 at
-    the top of the canonical frame."""
-    from semm_model.detail_maps import downsample
-    return downsample(shown_map(ob))
-
-
-def shown_fields(ob, mat=None):
-    """The fields (3, 256, 256) the shader rig's nodes compute now, evaluated in numpy from its node graph
-    (the nodes it builds, Value nodes as their drivers left them, textures from their images' pixels)."""
-    from semm_blender.blender_data import RigError, image_pixels
-    from semm_blender.shader_rig import FIELDS_NODE
-    from semm_model.detail_maps import MAP_SIZE
-    nt = (mat or ob.data.materials[0]).node_tree
-
-    def value(socket):
-        if not socket.is_linked:
-            v = socket.default_value
-            return np.float32(v) if isinstance(v, float) else np.array(v, np.float32)[:, None, None]
-        link = socket.links[0]
-        n, out = link.from_node, list(link.from_node.outputs).index(link.from_socket)
-        if n.type == "VALUE":
-            return np.float32(n.outputs[0].default_value)
-        if n.type == "TEX_IMAGE":  # its Alpha (its Color goes through a Separate Color)
-            return image_pixels(n.image)[..., 3]
-        if n.type == "SEPARATE_COLOR":
-            return image_pixels(n.inputs[0].links[0].from_node.image)[..., out]
-        if n.type == "SEPXYZ":
-            return value(n.inputs[0])[out]
-        if n.type == "COMBXYZ":
-            return np.stack(np.broadcast_arrays(*(value(s) for s in n.inputs[:3])))
-        if n.type == "VECT_MATH" and n.operation == "MULTIPLY_ADD":
-            return value(n.inputs[0]) * value(n.inputs[1]) + value(n.inputs[2])
-        raise RigError(f"the shader rig has a node it does not build: {n.name}")
-
-    return np.broadcast_to(value(nt.nodes[FIELDS_NODE].inputs[0]), (3, MAP_SIZE, MAP_SIZE)).astype(np.float32)
-
-
-def model_loaded() -> bool:
-    """Whether a model is in memory this session (a baked sequence plays without one)."""
-    from semm_blender import session
-    return session._model is not None
-
-
-def make_face(name="Face", uv="SEMM", keys=("browInnerUp", "mouthSmile_L", "mouthSmile_R", "jawOpen")):
-    """A 0.2 m grid whose UVs stand in for a SEMM layer, with a Basis and the given shape keys at 0."""
-    import bpy
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=32, y_subdivisions=32, size=0.2, calc_uvs=uv is not None)
-    ob = bpy.context.active_object
-    ob.name = name
-    if uv:
-        ob.data.uv_layers[0].name = uv
-    if keys:
-        ob.shape_key_add(name="Basis")
-        for k in keys:
-            ob.shape_key_add(name=k).value = 0.0
-    return ob

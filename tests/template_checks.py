@@ -5,9 +5,9 @@ from collections import defaultdict
 
 import numpy as np
 
-from semm_model.canonical_frame import (JAW, LANDMARK_TARGETS, ThinPlateSpline, canonical_uv, signed_area,
+from semm_model.face.canonical_frame import (JAW, LANDMARK_TARGETS, ThinPlateSpline, canonical_uv, signed_area,
                                         vertex_normals)
-from semm_model.template_face import (ObjMesh, TemplateFace, _eyeballs, _front_visible, _head_tris, cylinder,
+from semm_model.face.template_face import (ObjMesh, TemplateFace, _eyeballs, _front_visible, _head_tris, cylinder,
                                       project)
 
 

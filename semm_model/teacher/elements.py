@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..image_ops import distance_to, draw_polyline, gaussian_blur
+from ..maps.image_ops import distance_to, draw_polyline, gaussian_blur
 from .constants import MID_COL, SIZE, WRINKLE_DEPTH
 
 

@@ -34,9 +34,9 @@ import dataclasses
 
 import numpy as np
 
-from ..high_pass import GAUSSIAN_SIGMA
-from ..image_ops import gaussian_blur, thin
-from ..regions import edge_fade
+from ..maps.high_pass import GAUSSIAN_SIGMA
+from ..maps.image_ops import gaussian_blur, thin
+from ..maps.regions import edge_fade
 from ..vocabulary import AGE_MIN, N_CHANNELS
 from .anatomy import (ANATOMY_LINE_DEPTH, anatomy_curves, anatomy_response, anatomy_templates, copy_pixels,
                       residue_curves)

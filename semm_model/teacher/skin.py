@@ -7,9 +7,9 @@ import functools
 
 import numpy as np
 
-from ..high_pass import GAUSSIAN_SIGMA
-from ..image_ops import distance_to, gaussian_blur
-from ..regions import edge_fade
+from ..maps.high_pass import GAUSSIAN_SIGMA
+from ..maps.image_ops import distance_to, gaussian_blur
+from ..maps.regions import edge_fade
 from .anatomy import anatomy_curves
 from .constants import (FACE_EDGE_LEFT, FACE_EDGE_RIGHT, FACE_EDGE_ROWS, MID_COL, SIZE, SKIN_KMIN, SKIN_ROLLOFF,
                         SMOOTH_TEXTURE_PX, TEXTURE_EDGE_PX, TEXTURE_EDGE_STD, TEXTURE_GAIN, TEXTURE_KURTOSIS,

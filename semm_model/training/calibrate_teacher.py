@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..regions import BAND_PX, feature_band
+from ..maps.regions import BAND_PX, feature_band
 from ..teacher import procedural as P
 from ..teacher.anatomy import (ANATOMY_SHARPNESS, FIT_FILE, anatomy_curves, anatomy_fit, anatomy_response,
                               channel_response, residue_curves)

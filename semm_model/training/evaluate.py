@@ -50,16 +50,16 @@ import torch
 from scipy import ndimage
 from tqdm import tqdm
 
-from ..distance_field import LINE_VALUE, TRUNCATION
+from ..maps.distance_field import LINE_VALUE, TRUNCATION
 from ..errors import SEMMError
-from ..image_ops import distance_to, gaussian_blur
+from ..maps.image_ops import distance_to, gaussian_blur
 from ..landmarks import LANDMARKS_RC
 from ..model import DetailModel
-from ..regions import BAND_PX, cheeks_and_chin, feature_band, skin_ring
+from ..maps.regions import BAND_PX, cheeks_and_chin, feature_band, skin_ring
 from ..teacher import procedural as P
 from ..teacher.sampling import sample_identity
 from ..vocabulary import KEY_EXPRESSIONS, key_expression
-from ..wrinkle_lines import extract_lines, line_scores
+from ..maps.wrinkle_lines import extract_lines, line_scores
 from .facescape import FaceScapeFolder
 from .lpips import LPIPS
 from .metrics import (CHANGE_SIGMA, CONTRAST_REGIONS, NEUTRAL, change_correlation, contrast_correlation, finite_mean,

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import DetailMapError, InputError
-from ..map_files import read_line_image, read_png16
+from ..io.map_files import read_line_image, read_png16
 from ..vocabulary import KEY_EXPRESSIONS, key_expression
 
 DISPLACEMENT_DIR = "dpmap"

@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from ..change_model import PERSON_SIZE, REFERENCE_AGE, SIZE, ChangeModel, age_reach, line_weight, upsample_cells
-from ..image_ops import gaussian_blur
+from ..maps.image_ops import gaussian_blur
 from ..model import DetailModel
 from ..teacher import procedural as P
 from ..teacher.anatomy import ANATOMY_SHARPNESS, anatomy_response, residue_curves

@@ -1,4 +1,4 @@
-"""Measures of the look (DESIGN.md "The look") on maps of any size, shared by `scripts/bench_look.py` and the tests.
+"""Measures of the look (DESIGN.md "The look") on maps of any size, shared by `scripts/bench/bench_look.py` and the tests.
 
 Why: a close-up is judged by eye, but the next change needs numbers to compare: lumps between the lines,
 straight axis-aligned edges (boxes), a cell grid in the change, line cross-sections, the forehead's fade.
@@ -11,10 +11,10 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import SEMMError
-from ..image_ops import distance_to, gaussian_blur
+from ..maps.image_ops import distance_to, gaussian_blur
 from ..landmarks import LANDMARKS_RC
-from ..detail_maps import MM_PER_MODEL_UNIT
-from ..regions import MM_PER_PX, cheeks_and_chin
+from ..maps.detail_maps import MM_PER_MODEL_UNIT
+from ..maps.regions import MM_PER_PX, cheeks_and_chin
 
 MM_PER_PX_256 = 0.84  # the 256 frame's pixel on an average face (issue 29: 2-8 mm = 2.4-9.5 px at 256)
 MM_PER_UNIT = 3.0  # the rig's default Depth: one model unit displaces 3 mm
@@ -217,10 +217,10 @@ def sketched_crow(model, identity, poses: dict[str, tuple[dict | None, float]]) 
 
 
 def continued_fade_rise(model, code, expression=None, age=None, rows_above: int = 90) -> float:
-    """`max_rise` of what the forehead's continuation (`semm_model.continuation`) keeps of the face's own
+    """`max_rise` of what the forehead's continuation (`semm_model.maps.continuation`) keeps of the face's own
     1-4 mm wrinkle energy, against the distance from its top, on the template head's scale: a fade, not a seam."""
-    from semm_model import continuation as C
-    from semm_model.detail_maps import upsample_smooth
+    from semm_model.maps import continuation as C
+    from semm_model.maps.detail_maps import upsample_smooth
     fields = np.stack([upsample_smooth(x, code.size, "b-spline") for x in model.fields(code, expression, age, 0.0)])
     top = (rows_above + int(C.BAND[0])) * code.size // 256
     whole = C.continued(code.detail, rows_above, fields, code.detail_line_weight, faded=False)[:top]

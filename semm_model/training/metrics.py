@@ -6,8 +6,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..high_pass import high_pass
-from ..regions import BAND_PX, feature_band
+from ..maps.high_pass import high_pass
+from ..maps.regions import BAND_PX, feature_band
 
 NEUTRAL = "1_neutral"
 CHANGE_SIGMA = 3.0  # px, the smoothing of the change and contrast correlations

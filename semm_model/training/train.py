@@ -27,17 +27,17 @@ from torch import nn
 from tqdm import tqdm
 
 from .. import vocabulary
-from ..config import get_config
-from ..distance_field import distance_field
+from ..net.config import get_config
+from ..maps.distance_field import distance_field
 from ..errors import SEMMError
-from ..line_edit import smooth_edited
+from ..maps.line_edit import smooth_edited
 from ..model import DetailModel
-from ..networks import SEMM
+from ..net.networks import SEMM
 from ..input_checks import checked
 from ..teacher import procedural
 from ..teacher.expressions import random_expression
 from ..teacher.sampling import sample_identity
-from ..wrinkle_lines import extract_lines
+from ..maps.wrinkle_lines import extract_lines
 from .facescape import FaceScapeFolder
 
 
