@@ -14,7 +14,7 @@ import numpy as np
 from semm_model.io.capture import read_capture
 from semm_model.face.channel_mapping import auto_mapping
 from semm_model.input_checks import checked
-from semm_model.face.key_names import channel_index
+from semm_model.key_names import channel_index
 
 from .blender_data import RigError, blend_path, key_path, require_local
 from .rig_settings import mapping

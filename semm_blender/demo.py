@@ -346,7 +346,7 @@ def _grey(path: Path) -> np.ndarray:
 def contact_sheet(out: Path) -> Path:
     """One row per rendered frame: in skin, in clay, and the baked map as shaded relief."""
     from semm_model.maps.image_ops import resize_area, resize_linear
-    from semm_model.maps.preview import grid, shade, write_png
+    from semm_model.io.preview import grid, shade, write_png
 
     tiles, labels = [], []
     for frame in RENDER_FRAMES:
@@ -361,7 +361,7 @@ def contact_sheet(out: Path) -> Path:
 
 def closeup_sheet(out: Path, rows: list[tuple[str, str]]) -> Path:
     """The close-ups side by side: one row per (file name, caption) of `rows`, one column per region."""
-    from semm_model.maps.preview import grid, write_png
+    from semm_model.io.preview import grid, write_png
 
     tiles = [[_grey(out / f"{name}_{k}.png") for k in range(len(CLOSEUP_REGIONS))] for name, _ in rows]
     labels = [[f"{caption}: {region}" if k == 0 else region for k, region in enumerate(CLOSEUP_REGIONS)]

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import bpy
 
-from semm_model.face.canonical_frame import EYE_CORNERS_MM
+from semm_model.maps.detail_maps import EYE_CORNERS_MM
 
 from . import rig_settings
 

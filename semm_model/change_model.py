@@ -32,14 +32,14 @@ import numpy as np
 
 from .maps.detail_maps import upsample_smooth
 from .errors import InputError
-from .maps.image_ops import distance_to, gaussian_blur
+from .maps.image_ops import distance_to
+from .maps.line_edit import own_line_depth
 from .maps.regions import WRINKLE_AGEING_PER_YEAR, ageing_weight, edge_fade, feature_band, wrinkle_valley
 from .vocabulary import N_CHANNELS
 
 SIZE = 256
 LIMIT = 16.0  # maps are in [-1, 1]: no field or gain changes a map by 16 of them (the default's reach 1.05)
 PERSON_SIZE = 64  # the person part varies smoothly: stored at 64 x 64, upsampled cubically
-REFERENCE_AGE = 30.0  # the age a code is taken to show when nobody says (FaceScape's sample: 22 to 35)
 PREFIX = "change."
 
 
@@ -55,17 +55,6 @@ def upsample_cells(cells: np.ndarray) -> np.ndarray:
     """A person part's 64 x 64 cells at SIZE, cubic (Catmull-Rom: through the cells, slopes continuous).
     Bilinear had slope kinks on the 4-px cell grid, which shading shows as straight axis-aligned edges."""
     return upsample_smooth(cells, SIZE)
-
-
-def own_line_depth(displacement: np.ndarray, lines: np.ndarray) -> np.ndarray:
-    """(256, 256) model units (>= 0): each line pixel's own depth (the map's local mean less the map there),
-    spread smoothly along and across its line (no beads at the pixels' steps); zeros without lines."""
-    if lines is None or not np.any(lines):
-        return np.zeros((SIZE, SIZE), np.float32)
-    d = np.asarray(displacement, np.float32)
-    depth = np.where(lines, np.maximum(gaussian_blur(d, 3.0, border="reflect") - d, 0.0), 0.0)
-    _, nearest = distance_to(np.asarray(lines, bool), with_nearest=True, limit=12)
-    return gaussian_blur(depth.ravel()[np.maximum(nearest, 0)].reshape(d.shape).astype(np.float32), 2.5)
 
 
 def line_depth(displacement: np.ndarray, lines: np.ndarray | None) -> np.ndarray:

@@ -19,7 +19,7 @@ from .errors import SEMMError
 from .identity import IdentityMaps
 from .io.map_files import write_png16
 from .model import DetailModel
-from .maps.preview import grid, shade, write_png
+from .io.preview import grid, shade, write_png
 from .vocabulary import key_expression
 
 SHOTS = ["1_neutral", "2_smile", "19_brow_raiser", "20_brow_lower", "18_eye_closed"]

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .face import key_names
+from . import key_names
 from . import vocabulary
 from .change_model import SIZE, compose
 from .maps.detail_maps import MM_PER_MODEL_UNIT

@@ -27,9 +27,10 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from .face import key_names
+from . import key_names
 from . import vocabulary
-from .change_model import (PREFIX as CHANGE_PREFIX, REFERENCE_AGE, ChangeModel, age_reach, compose, line_depth,
+from .vocabulary import REFERENCE_AGE
+from .change_model import (PREFIX as CHANGE_PREFIX, ChangeModel, age_reach, compose, line_depth,
                            line_weight)
 from .net.config import ModelConfig, get_config
 from .maps.detail_maps import MAP_SIZE, check_line_map, check_map, downsample

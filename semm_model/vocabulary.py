@@ -118,6 +118,7 @@ AGE_MIN = 16  # years at network value 0 (FaceScape's youngest subjects)
 AGE_SPAN = 52  # years per network unit, so 1.0 is 68 years
 AGE_MAX = AGE_MIN + AGE_SPAN
 AGE_LIMITS = (0.0, 120.0)  # plausible years; outside this range is an input error
+REFERENCE_AGE = 30.0  # the age a code is taken to show when nobody says (FaceScape's sample: 22 to 35)
 N_AGE_GROUPS = 7
 # The checkpoint's discriminator holds these 7 centres in its `age_cluster` buffer, (i + 0.5) / 7 in network
 # units, and scores an age with the head whose centre is nearest: i.e. 7 equal-width bins over 16..68 years.

@@ -1,4 +1,4 @@
-"""Write `semm_model/maps/preview_font.png`, the glyphs `preview.grid` captions with: printable ASCII in OpenCV's
+"""Write `semm_model/io/preview_font.png`, the glyphs `preview.grid` captions with: printable ASCII in OpenCV's
 Hershey Simplex (public domain) at scale 0.4, anti-aliased, one cell of CELL_W x CELL_H a glyph.
 
     .venv/bin/python scripts/build/make_preview_font.py
@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from semm_model.io import png  # noqa: E402
-from semm_model.maps.preview import BASELINE, CELL_H, CELL_W, FIRST, FONT_FILE, LAST  # noqa: E402
+from semm_model.io.preview import BASELINE, CELL_H, CELL_W, FIRST, FONT_FILE, LAST  # noqa: E402
 
 
 def main() -> int:

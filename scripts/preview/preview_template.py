@@ -49,7 +49,7 @@ def wrinkles(size: int = 512, age: float = 75.0, seed: int = 3) -> np.ndarray:
 
     from semm_model.teacher.procedural import render as render_map
     from semm_model.teacher.sampling import sample_identity
-    from semm_model.maps.preview import shade
+    from semm_model.io.preview import shade
 
     displacement, _ = render_map(sample_identity(np.random.default_rng(seed)), np.zeros(51, np.float32), age)
     relief = cv2.resize(shade(displacement, relief=20.0), (size, size), interpolation=cv2.INTER_CUBIC)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import SEMMError
 from ..landmarks import LANDMARKS_UV
+from ..maps.detail_maps import EYE_CORNERS_MM
 
 # Landmark name -> the iBUG-68 points whose mean is its canonical position (LANDMARKS_UV). iBUG's 36-41 and
 # 48 are the subject's right (-X in base.obj), shown at small u. The inner-lip points 60-67 are not used one
@@ -36,7 +37,6 @@ REQUIRED_LANDMARKS: dict[str, str] = {
     "45": "left eye, outer corner", "30": "nose tip", "48": "mouth, right corner", "54": "mouth, left corner",
     "19": "right brow, middle", "24": "left brow, middle", "8": "chin"}
 INNER_LIPS = tuple(str(i) for i in range(60, 68))  # open and closed mouths put these far from the mean face's
-EYE_CORNERS_MM = 90.0  # an adult's outer eye-corner distance (36 to 45): the ruler for faces of unknown units
 # The face region real maps cover, in pixels of the 256 px frame: a superellipse (centre x, centre y, half
 # width, half height above and below the centre, exponent) fitted to the FaceScape sample's neutral maps
 # (IoU 0.976 with their mean coverage; the maps agree with each other to 0.990). Ears and neck lie outside.
@@ -65,11 +65,6 @@ def face_region(size: int = 256) -> np.ndarray:
     y, x = np.mgrid[0:size, 0:size] + 0.5
     half_height = np.where(y < cy, above, below)
     return (np.abs(x - cx) / half_width) ** exponent + (np.abs(y - cy) / half_height) ** exponent <= 1
-
-
-def frame_mm() -> float:
-    """The canonical frame's width on an adult face in millimetres (about 214): its eye corners are 90 mm apart."""
-    return EYE_CORNERS_MM / float(np.linalg.norm(canonical_uv("45") - canonical_uv("36")))
 
 
 def surface_points(corner_uv: np.ndarray, corner_points: np.ndarray, targets) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .key_names import match_shape_keys
+from ..key_names import match_shape_keys
 from ..vocabulary import CHANNELS
 
 

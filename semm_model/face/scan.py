@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .canonical_frame import (EYE_CORNERS_MM, REQUIRED_LANDMARKS, LandmarkError, face_region, fit_canonical_uv,
+from .canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, face_region, fit_canonical_uv,
                               require_landmarks)
-from ..maps.detail_maps import MAP_SIZE, MAP_SIZES, MM_PER_MODEL_UNIT, check_size
+from ..maps.detail_maps import EYE_CORNERS_MM, MAP_SIZE, MAP_SIZES, MM_PER_MODEL_UNIT, check_size
 from ..io import gltf_mesh
 from ..errors import SEMMError
 from ..input_checks import argument, checked

@@ -27,8 +27,7 @@ import numpy as np
 import OpenEXR
 
 from . import png
-from ..face.canonical_frame import frame_mm
-from ..maps.detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_map
+from ..maps.detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, check_map, frame_mm
 from ..errors import InputError, SEMMError
 from .map_files import atomic_write, identity_png, image_shape, read_map, write_exr_channels, write_map
 from ..input_checks import FRAME_LIMIT

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..input_checks import FRAME_LIMIT, checked
-from ..face.key_names import channel_index
+from ..key_names import channel_index
 from ..vocabulary import N_CHANNELS
 
 

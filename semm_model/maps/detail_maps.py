@@ -11,11 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DetailMapError, InputError
+from ..landmarks import LANDMARKS_UV
 
 MAP_SIZE = 256
 MAP_SIZES = (256, 512, 1024, 2048, 4096)  # an identity's own detail: square powers of two, 256 to 4K
 PNG_NEUTRAL = 32768
 MM_PER_MODEL_UNIT = 3.0  # FaceScape's maps: a deep wrinkle of about 0.6 mm is about 0.2 model units
+EYE_CORNERS_MM = 90.0  # an adult's outer eye-corner distance (36 to 45): the ruler for faces of unknown units
 
 
 def check_size(size: int, what: str = "a map size") -> int:
@@ -154,3 +156,8 @@ def from_png16(values: np.ndarray) -> np.ndarray:
 def quantised(values: np.ndarray) -> np.ndarray:
     """`values` as a 16-bit PNG holds them (so a live rig and its reopened file show the same map)."""
     return from_png16(to_png16(values))
+
+
+def frame_mm() -> float:
+    """The canonical frame's width on an adult face in millimetres (about 214): its eye corners are 90 mm apart."""
+    return EYE_CORNERS_MM / float(np.linalg.norm(LANDMARKS_UV[45] - LANDMARKS_UV[36]))

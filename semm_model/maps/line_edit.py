@@ -15,11 +15,22 @@ import numpy as np
 
 from .detail_maps import MAP_SIZE, MM_PER_MODEL_UNIT, downsample, upsample, upsample_smooth
 from .image_ops import distance_to, gaussian_blur
-from ..change_model import REFERENCE_AGE, own_line_depth
 from .regions import wrinkle_ageing, wrinkle_depth_mm, wrinkle_valley
+from ..vocabulary import REFERENCE_AGE
 
 EDIT_RADIUS = 4.0  # pixels around a changed line pixel that are smoothed fully, fading out over as many again
 EDIT_SIGMA = 3.0  # the blur that replaces them: wider than a wrinkle valley, narrower than the face's folds
+
+
+def own_line_depth(displacement: np.ndarray, lines: np.ndarray) -> np.ndarray:
+    """(256, 256) model units (>= 0): each line pixel's own depth (the map's local mean less the map there),
+    spread smoothly along and across its line (no beads at the pixels' steps); zeros without lines."""
+    if lines is None or not np.any(lines):
+        return np.zeros((MAP_SIZE, MAP_SIZE), np.float32)
+    d = np.asarray(displacement, np.float32)
+    depth = np.where(lines, np.maximum(gaussian_blur(d, 3.0, border="reflect") - d, 0.0), 0.0)
+    _, nearest = distance_to(np.asarray(lines, bool), with_nearest=True, limit=12)
+    return gaussian_blur(depth.ravel()[np.maximum(nearest, 0)].reshape(d.shape).astype(np.float32), 2.5)
 
 
 def edit_region(lines_before, lines_after, radius: float = EDIT_RADIUS) -> np.ndarray:

@@ -23,7 +23,7 @@ FEATURE_POLYGONS: dict[str, tuple[int, ...]] = {
     "nose": tuple(range(30, 36))}
 BAND_PX = 8.0  # the measures' feature band: the polygons dilated this far
 FADE_PX = 12.0  # the detail fades to 0 over the outer 12 px (10 mm) of its region
-MM_PER_PX = 214.0 / SIZE  # the frame is about 214 mm wide (canonical_frame.frame_mm)
+MM_PER_PX = 214.0 / SIZE  # the frame is about 214 mm wide (detail_maps.frame_mm)
 
 
 def polygon_mask(points_rc: np.ndarray, size: int = SIZE) -> np.ndarray:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..face.key_names import channel_index
+from ..key_names import channel_index
 from ..landmarks import LANDMARKS_RC
 from ..vocabulary import CHANNELS, KEY_EXPRESSIONS
 from .constants import MID_COL, landmark as _L

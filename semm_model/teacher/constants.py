@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..face.key_names import channel_index
+from ..key_names import channel_index
 from ..landmarks import LANDMARKS_RC
 
 

@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from ..change_model import PERSON_SIZE, REFERENCE_AGE, SIZE, ChangeModel, age_reach, line_weight, upsample_cells
+from ..vocabulary import REFERENCE_AGE
+from ..change_model import PERSON_SIZE, SIZE, ChangeModel, age_reach, line_weight, upsample_cells
 from ..maps.image_ops import gaussian_blur
 from ..model import DetailModel
 from ..teacher import procedural as P

@@ -166,7 +166,8 @@ def _world_depth(ob):
 
 def test_a_head_in_any_units_and_scale_gets_the_same_wrinkle_depth_in_millimetres():
     from mathutils import Matrix
-    from semm_model.face.canonical_frame import EYE_CORNERS_MM, canonical_uv
+    from semm_model.face.canonical_frame import canonical_uv
+    from semm_model.maps.detail_maps import EYE_CORNERS_MM
     metres = make_face("Metres")
     bpy.ops.semm.setup_rig()
     eyes = 0.2 * np.linalg.norm(canonical_uv("45") - canonical_uv("36"))  # the 0.2 m grid's "eye corners"

@@ -8,7 +8,7 @@ import pytest
 
 from semm_model.io.capture import parse_timecode, read_capture
 from semm_model import InputError
-from semm_model.face.key_names import channel_index
+from semm_model.key_names import channel_index
 from semm_model.vocabulary import CHANNELS
 
 from helpers import make_face, shared

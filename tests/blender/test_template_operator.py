@@ -82,7 +82,7 @@ def test_setup_rig_maps_the_arkit_keys(face):
     assert mapped["jawOpen"] == "jawOpen" and mapped["mouthSmileLeft"] == "mouthSmileLeft"
     # its size is measured where its layout puts the eye corners (its landmark vertices), not on the back of
     # the head or in the eye sockets that a frontal layout also covers there
-    from semm_model.face.canonical_frame import EYE_CORNERS_MM
+    from semm_model.maps.detail_maps import EYE_CORNERS_MM
     co = read(ob.data.vertices, "co", 3)
     eyes = np.linalg.norm(co[face.landmarks["45"]] - co[face.landmarks["36"]])
     assert ob.semm.units_per_mm * EYE_CORNERS_MM == pytest.approx(eyes, rel=1e-3)

@@ -7,7 +7,7 @@ import pytest
 
 from semm_model import DetailModel
 from semm_model.io import png
-from semm_model.maps import preview
+from semm_model.io import preview
 from semm_model.demo import SHOTS, main
 from semm_model.io.map_files import read_png16
 

@@ -12,7 +12,7 @@ from semm_model.teacher.sampling import sample_identity
 from semm_model.teacher.skin import face_mask
 from semm_model.training.fit_change import fit
 from semm_model.model import DetailCode
-from semm_model.face.key_names import channel_index
+from semm_model.key_names import channel_index
 from test_default_model import CHIN, FOREHEAD, energy
 
 ZERO = np.zeros(51, np.float32)

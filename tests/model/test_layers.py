@@ -19,8 +19,9 @@ TRAINING_ONLY = ("torch", "cv2", "scipy", "skimage", "tqdm", "PIL", "trimesh")
 # "semm_model"), or single modules for the shared facts at the bottom.
 FLOORS = [
     ("the shared facts", {"semm_model.errors", "semm_model.input_checks", "semm_model.optional",
-                          "semm_model.vocabulary", "semm_model.landmarks"}),
-    ("file formats and 2-D maps", {"semm_model.io", "semm_model.maps"}),
+                          "semm_model.vocabulary", "semm_model.key_names", "semm_model.landmarks"}),
+    ("2-D maps", {"semm_model.maps"}),
+    ("file formats", {"semm_model.io"}),
     ("face geometry", {"semm_model.face"}),
     ("the network backends", {"semm_model.net"}),
     ("what users import", {"semm_model"}),
@@ -32,9 +33,6 @@ FLOORS = [
 # identity loads the teacher, lazily, when first asked.
 KNOWN_CLIMBS = {
     ("semm_model.identity", "semm_model.teacher"),  # the generated person
-    ("semm_model.io.bake_files", "semm_model.face.canonical_frame"),  # frame_mm: the frame's size in a bake
-    ("semm_model.io.capture", "semm_model.face.key_names"),  # a capture stream's names matched to channels
-    ("semm_model.maps.line_edit", "semm_model.change_model"),  # REFERENCE_AGE, own_line_depth
     ("semm_model.net.onnx_graphs", "semm_model.change_model"),  # PREFIX: the change model's tensor names
 }
 
@@ -203,6 +201,8 @@ def test_the_library_imports_only_downward():
     known = [(m, n) for m, n in climbs if any(m == a and (n == b or n.startswith(b + ".")) for a, b in KNOWN_CLIMBS)]
     new = [f"{m} ({FLOORS[floor[m]][0]}) -> {n} ({FLOORS[floor[n]][0]})" for m, n in climbs if (m, n) not in known]
     assert not new, "imports that climb a floor:\n" + "\n".join(new)
+    stale = [(a, b) for a, b in KNOWN_CLIMBS if not any(m == a and (n == b or n.startswith(b + ".")) for m, n in climbs)]
+    assert not stale, f"climbs listed in KNOWN_CLIMBS that the code no longer makes (remove them): {stale}"
 
 
 def test_the_add_on_never_imports_the_training_wing_even_lazily():

@@ -1,4 +1,4 @@
-"""Tests for semm_model.vocabulary (channels, key expressions, age) and semm_model.face.key_names (name matching,
+"""Tests for semm_model.vocabulary (channels, key expressions, age) and semm_model.key_names (name matching,
 expression vectors)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semm_model.face import key_names
+from semm_model import key_names
 from semm_model import vocabulary as voc
 from semm_model.errors import InputError
 

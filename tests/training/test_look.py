@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from semm_model import DetailModel, vocabulary
-from semm_model.face import key_names
+from semm_model import key_names
 from semm_model.identity import IdentityMaps
 from semm_model.teacher import procedural as P
 from semm_model.teacher.sampling import sample_identity

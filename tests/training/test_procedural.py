@@ -8,7 +8,7 @@ from semm_model.teacher.expressions import random_expression
 from semm_model.teacher.sampling import sample_identity
 from semm_model.teacher.skin import face_mask
 from semm_model.landmarks import LANDMARKS_RC
-from semm_model.face.key_names import channel_index
+from semm_model.key_names import channel_index
 from semm_model.vocabulary import N_CHANNELS, key_expression
 from semm_model.maps.wrinkle_lines import extract_lines, line_scores
 

@@ -9,8 +9,8 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ..errors import InputError
-from ..vocabulary import CHANNELS, N_CHANNELS, PAPER_COLUMNS
+from .errors import InputError
+from .vocabulary import CHANNELS, N_CHANNELS, PAPER_COLUMNS
 
 
 # ---- matching shape-key / capture names to channels ----------------------------------------------------

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import png
-from ..io.map_files import atomic_write
+from . import png
+from .map_files import atomic_write
 
 FONT_FILE = Path(__file__).with_name("preview_font.png")  # scripts/build/make_preview_font.py: Hershey Simplex, 0.4
 FIRST, LAST = 32, 126  # printable ASCII; anything else is drawn as "?"
