@@ -44,7 +44,7 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
         check_frame_range(frame_start, frame_end, frame_bytes(file_format, normals, size, layered), folder.path)
         remove_stale_temporaries(folder.path)
         if layered:
-            code = identity_store.identity(ob)
+            code = identity_store.detailed_code(ob)
             write_identity(folder.path, code.detail, code.detail_line_weight)
         counts = _bake_frames(ob, str(folder.path), range(frame_start, frame_end + 1), file_format, normals,
                               overwrite, progress, layered)

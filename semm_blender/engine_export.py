@@ -10,7 +10,7 @@ from pathlib import Path
 from semm_model.face_basis import FaceBasis
 
 from . import session
-from .identity_store import identity
+from .identity_store import detailed_code
 from .rig_settings import mapping, setting
 
 
@@ -18,7 +18,7 @@ def export_engine(ob, directory: str, components: int | None = None) -> Path:
     """`engine_export.write` for the face: its basis of `components` (None: all 52), its identity at its detail
     size, each channel named by its first mapped shape key; returns the JSON's path."""
     from semm_model import engine_export
-    code = identity(ob)
+    code = detailed_code(ob)
     basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
     names = {src.index: src.keys[0] for src in mapping(ob) if src.keys}
     return engine_export.write(directory, basis, code.detail, code.detail_line_weight, names,

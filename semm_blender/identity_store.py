@@ -2,7 +2,7 @@
 
 The identity image (the face's map and line weight at its detail size, packed) is made when the identity
 changes (`store_identity`, `restore_previous_identity`, `sync_identity_image`), never while a frame is read:
-`stored_code` decodes, `identity` reads the image back.
+`stored_code` decodes, `detailed_code` reads the image back.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def stored_code(ob: bpy.types.Object, digest: bytes | None = None):
     return found
 
 
-def identity(ob: bpy.types.Object, digest: bytes | None = None):
+def detailed_code(ob: bpy.types.Object, digest: bytes | None = None):
     """The object's DetailCode with the face's detail at its detail size, as its identity image holds it (read
     back once per code and size): what the composed map, the shader rig and an engine export use. Refused when
     the image is not this identity's (`sync_identity_image` makes it, when the identity changes)."""

@@ -14,7 +14,7 @@ from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.maps.field_cache import cache_key
 
 from .blender_data import RigError
-from .identity_store import code_digest, identity, stored_code
+from .identity_store import code_digest, detailed_code, stored_code
 from .material import check_images
 from .rig_settings import mapping, setting, shape_key_values
 from .session import FIELD_CACHE, model
@@ -56,7 +56,7 @@ def current_map(ob: bpy.types.Object, inputs: tuple[tuple, np.ndarray] | None = 
     age: the identity image's map composed with the current fields, as the material composes them."""
     from semm_model.change_model import compose
     key = frame_inputs(ob) if inputs is None else inputs
-    code = identity(ob, key[0][0])
+    code = detailed_code(ob, key[0][0])
     return compose(current_fields(ob, key), code.detail, code.detail_line_weight)
 
 

@@ -25,7 +25,7 @@ from semm_model.io.map_files import write_exr_channels
 from . import frame_uv, per_frame, session
 from .blender_data import (RigError, face_materials, key_path, owner_id, packed_image, release_image, require_local,
                            require_own_mesh)
-from .identity_store import identity
+from .identity_store import detailed_code
 from .material import MATERIAL_NODE_PREFIX, make_own
 from .rig_settings import detail_size, mapping, setting, shape_key_values
 
@@ -56,7 +56,7 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     require_own_mesh(ob, "make it a shader rig")
     make_own(ob)
     materials = rig_materials(ob)
-    code = identity(ob)
+    code = detailed_code(ob)
     basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
     remove(ob)
     ob[AGE_PROPERTY] = setting(ob, "age")

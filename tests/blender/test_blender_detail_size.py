@@ -42,7 +42,7 @@ def test_a_generated_face_gets_a_1024_identity_image_and_the_change_stays_256():
     nodes = ob.data.materials[0].node_tree.nodes
     assert nodes["SEMM Identity"].image == s.identity_image and nodes["SEMM Detail"].image == s.image
     bpy.context.scene.frame_set(1)
-    code = identity_store.identity(ob)
+    code = identity_store.detailed_code(ob)
     assert np.array_equal(shown_map(ob), code.detail)  # at rest: the identity at 1024, exactly
     bpy.context.scene.frame_set(4)
     smile = shown_map(ob)
