@@ -1,1 +1,1 @@
-"""Face geometry: the canonical frame's warp, landmark files, the template face, shape-key channels and names, scans."""
+"""Face geometry: the canonical frame's warp, landmark files, the template face, shape-key channels, scans."""

@@ -1,1 +1,1 @@
-"""Detail maps in the canonical frame: their conventions and checks, image operations, regions, wrinkle lines, skin detail, previews."""
+"""Detail maps in the canonical frame: their conventions and checks, image operations, regions, wrinkle lines, skin detail."""
