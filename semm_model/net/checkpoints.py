@@ -18,7 +18,7 @@ from safetensors.torch import load_file, save_file
 
 from .config import CONFIGS, ModelConfig
 from ..errors import CheckpointError, InputError
-from ..io.map_files import file_sha256, honour_umask
+from ..io.map_files import atomic_path, atomic_write, file_sha256
 
 FORMAT = "semm-detail-model"
 FORMAT_VERSION = 1
@@ -38,16 +38,11 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, torch.Tensor], con
     if path.suffix != ".safetensors":
         raise CheckpointError(f"{path}: model files are saved as .safetensors")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp),
-              metadata={"format": FORMAT})
-    honour_umask(tmp)
-    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), **(info or {}),
-            "weights_sha256": file_sha256(tmp)}
-    os.replace(tmp, path)
-    cfg_tmp = config_path(path).with_name(f".{config_path(path).name}.tmp")
-    cfg_tmp.write_text(json.dumps(meta, indent=2) + "\n")
-    os.replace(cfg_tmp, config_path(path))
+    with atomic_path(path, ".tmp") as tmp:
+        save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, tmp, metadata={"format": FORMAT})
+        meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), **(info or {}),
+                "weights_sha256": file_sha256(tmp)}
+    atomic_write(config_path(path), (json.dumps(meta, indent=2) + "\n").encode())
     return path
 
 
