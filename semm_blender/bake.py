@@ -17,7 +17,7 @@ import bpy
 
 from semm_model.io.bake_files import (FORMATS, IDENTITY_FILE, BakeFolder, BakeManifest, check_frame_range, frame_bytes,
                                    frame_path, inputs_digest, remove_stale_temporaries, write_fields, write_frame,
-                                   write_identity)
+                                   write_identity, write_normal_map)
 
 from . import blender_data, identity_store, material, per_frame, rig_settings, session
 from .blender_data import RigError
@@ -55,8 +55,9 @@ def bake_rig(ob: bpy.types.Object, directory: str, frame_start: int, frame_end: 
 
 def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: bool, overwrite: bool,
                  progress, layered: bool) -> dict:
-    """The frame loop: each frame's map is made here while a writer thread compresses the one before (zlib
-    and OpenEXR leave the interpreter lock), so a bake at 2048 keeps both cores busy."""
+    """The frame loop: each frame's map is made here while writer threads compress the one before (zlib,
+    OpenEXR and numpy leave the interpreter lock), its normal map computed and written beside its
+    displacement, so a bake at 2048 keeps both cores busy; a frame is recorded once all its files are written."""
     scene = bpy.context.scene
     manifest = BakeManifest(directory)
     size = rig_settings.detail_size(ob)
@@ -66,7 +67,7 @@ def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: b
     t0 = time.perf_counter()
     written, pending = 0, deque()
     try:
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="semm-bake") as writer:
+        with ThreadPoolExecutor(max_workers=2 if normals else 1, thread_name_prefix="semm-bake") as writer:
             for i, frame in enumerate(frames):
                 scene.frame_set(frame)
                 inputs = per_frame.frame_inputs(ob)
@@ -74,22 +75,28 @@ def _bake_frames(ob, directory: str, frames: range, file_format: str, normals: b
                 digest = inputs_digest(model, inputs[0], file_format, normals, depth if normals else None)
                 if overwrite or not manifest.is_current(frame, digest, file_format, normals, layered, size):
                     if layered:
-                        job = writer.submit(write_fields, directory, frame, per_frame.current_fields(ob, inputs))
+                        jobs = [writer.submit(write_fields, directory, frame, per_frame.current_fields(ob, inputs))]
                     else:
-                        job = writer.submit(write_frame, directory, frame, per_frame.current_map(ob, inputs), file_format,
-                                            normals, depth)
-                    pending.append((frame, digest, job))
+                        displacement = per_frame.current_map(ob, inputs)
+                        jobs = [writer.submit(write_frame, directory, frame, displacement, file_format)]
+                        if normals:
+                            jobs.append(writer.submit(write_normal_map, frame_path(directory, frame, file_format,
+                                                                                   normal=True),
+                                                      displacement, file_format, depth))
+                    pending.append((frame, digest, jobs))
                     written += 1
                     print(f"SEMM bake {ob.name}: frame {frame} ({i + 1}/{len(frames)})", file=sys.stderr)
-                while pending and (len(pending) > 1 or pending[0][2].done()):
-                    done, digest_done, job = pending.popleft()
-                    job.result()  # a failed write stops the bake here
+                while pending and (len(pending) > 1 or all(job.done() for job in pending[0][2])):
+                    done, digest_done, jobs = pending.popleft()
+                    for job in jobs:
+                        job.result()  # a failed write stops the bake here
                     manifest.record(done, digest_done)
                 if progress:
                     progress(i + 1, len(frames))
             while pending:
-                done, digest_done, job = pending.popleft()
-                job.result()
+                done, digest_done, jobs = pending.popleft()
+                for job in jobs:
+                    job.result()
                 manifest.record(done, digest_done)
     finally:
         manifest.save()

@@ -109,11 +109,12 @@ def write_exr(path: str | os.PathLike, displacement, channel: str = "Y") -> None
     write_exr_channels(path, {channel: check_map(displacement, size=None)})
 
 
-def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray], half: bool = False) -> None:
-    """Write image channels of any size (`"RGB"` may be H x W x 3) to a ZIP-compressed EXR, float32 or
-    `half` floats; atomic."""
+def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray], half: bool = False,
+                       compression=OpenEXR.ZIP_COMPRESSION) -> None:
+    """Write image channels of any size (`"RGB"` may be H x W x 3) to an EXR (ZIP-compressed, or another
+    lossless `compression`), float32 or `half` floats; atomic."""
 
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header = {"compression": compression, "type": OpenEXR.scanlineimage}
     data = {k: np.ascontiguousarray(v, np.float16 if half else np.float32) for k, v in channels.items()}
     with atomic_path(Path(path), suffix=".exr") as tmp, OpenEXR.File(header, data) as f:
         f.write(tmp)
