@@ -326,10 +326,10 @@ def write_identity(directory, detail: np.ndarray, line_weight: np.ndarray) -> Pa
 
 def write_normal_map(path: Path, displacement: np.ndarray, file_format: str,
                      depth_mm: float = MM_PER_MODEL_UNIT) -> None:
-    """A frame's normal map (`normal_map`) as a 16-bit RGB PNG (zlib level 1, Up filter) or a half-float RGB
-    EXR (NORMAL_EXR_COMPRESSION), encoded as it is computed; atomic."""
+    """A frame's normal map (`normal_map`) as a 16-bit RGB PNG (zlib level 1, Up filter, run-length matches)
+    or a half-float RGB EXR (NORMAL_EXR_COMPRESSION), encoded as it is computed; atomic."""
     if file_format == "PNG16":
-        atomic_write(path, png.encode(normal_map(displacement, depth_mm, np.uint16), level=1, up=True))
+        atomic_write(path, png.encode(normal_map(displacement, depth_mm, np.uint16), level=1, up=True, rle=True))
         return
     write_exr_channels(path, {"RGB": normal_map(displacement, depth_mm, np.float16)}, half=True,
                        compression=NORMAL_EXR_COMPRESSION)

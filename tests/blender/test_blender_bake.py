@@ -4,14 +4,16 @@ and clear errors."""
 import os
 
 import numpy as np
+import OpenEXR
 import pytest
 
 from bounded import exr_of_zeros
 from helpers import make_face, model_loaded, small_model
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import blender_data, per_frame, session  # noqa: E402
-from semm_model.io.bake_files import frame_path  # noqa: E402
+from semm_blender import blender_data, per_frame, rig_settings, session  # noqa: E402
+from semm_blender.bake import bake_rig  # noqa: E402
+from semm_model.io.bake_files import frame_path, normal_map  # noqa: E402
 from semm_model.maps.detail_maps import downsample  # noqa: E402
 from semm_model.io.map_files import read_exr, read_png16, write_exr  # noqa: E402
 
@@ -86,6 +88,22 @@ def test_png16_and_normal_maps(animated_face, tmp_path):
     assert n.dtype == np.uint16 and n.shape == (1024, 1024, 3)  # at the generated face's detail size
     v = n[..., ::-1].astype(np.float64) / 65535 * 2 - 1
     assert np.allclose(np.linalg.norm(v, axis=-1), 1, atol=1e-3) and (v[..., 2] > 0).all()
+    depth = rig_settings.setting(ob, "depth_mm")
+    assert np.array_equal(n[..., ::-1], normal_map(per_frame.current_map(ob), depth, np.uint16))
+
+
+def test_exr_normal_maps_are_each_frames_normals_in_half_floats_and_resume(animated_face, tmp_path):
+    ob = animated_face
+    counts = bake_rig(ob, str(tmp_path), 1, 4, "OPEN_EXR", normals=True, use_baked=False)
+    assert counts["written"] == 4
+    depth = rig_settings.setting(ob, "depth_mm")
+    for frame in (1, 4):  # written beside the displacement, by the second writer thread
+        bpy.context.scene.frame_set(frame)
+        with OpenEXR.File(str(frame_path(tmp_path, frame, "OPEN_EXR", normal=True))) as f:
+            stored = np.array(f.channels()["RGB"].pixels)
+        assert np.array_equal(stored, normal_map(per_frame.current_map(ob), depth, np.float16))
+    assert not list(tmp_path.glob(".*"))
+    assert bake_rig(ob, str(tmp_path), 1, 4, "OPEN_EXR", normals=True, use_baked=False)["skipped"] == 4
 
 
 def test_the_baked_sequence_renders_without_the_model(animated_face, tmp_path):

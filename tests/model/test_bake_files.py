@@ -7,13 +7,17 @@ import os
 import shutil
 
 import numpy as np
+import OpenEXR
 import pytest
 
 from bounded import exr_of_zeros, run_capped
+from semm_model.io import png
 from semm_model.io.bake_files import (LOCK, MANIFEST, BakeFolder, BakeFolderError, BakeManifest, check_frame_range,
-                                   check_writable, frame_bytes, remove_stale_temporaries, write_fields, write_frame)
+                                   check_writable, frame_bytes, normal_map, remove_stale_temporaries, write_fields,
+                                   write_frame)
 from semm_model.errors import InputError
 from semm_model.io.map_files import write_exr_channels
+from semm_model.maps.detail_maps import MM_PER_MODEL_UNIT, frame_mm
 
 
 def test_the_write_probe_never_follows_a_link(tmp_path):
@@ -110,3 +114,48 @@ def test_a_resumed_bake_redoes_frames_of_another_size_from_their_headers(tmp_pat
             "print(m.is_current(5, 'd', 'OPEN_EXR', normals=False, layered=True))")
     result = run_capped(code, 1 << 30)
     assert result.returncode == 0 and result.stdout.strip() == "False", result.stderr[-400:]
+
+
+def reference_normals(displacement, depth_mm):
+    """The tangent-space normals by definition: np.gradient's central differences in millimetres, normalised
+    by np.linalg.norm, mapped to [0, 1] (float32 throughout)."""
+    height = displacement.astype(np.float32) * np.float32(depth_mm)
+    dy, dx = np.gradient(height, np.float32(frame_mm() / height.shape[0]))
+    n = np.stack([-dx, dy, np.ones_like(height)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return (n * 0.5 + 0.5).astype(np.float32)
+
+
+def wrinkled_map(size, seed=0):
+    """A map with a frame's features: a smooth bulge, sharp furrows and fine noise, in model units."""
+    rng = np.random.default_rng(seed)
+    v, u = np.mgrid[0:size, 0:size] / size
+    furrows = -0.2 * np.exp(-((v - 0.3 - 0.05 * np.sin(12 * u)) * 80) ** 2)
+    return (0.1 * np.exp(-((u - 0.5) ** 2 + (v - 0.6) ** 2) * 8) + furrows
+            + 0.002 * rng.standard_normal((size, size))).astype(np.float32)
+
+
+@pytest.mark.parametrize("size", [256, 1024])
+def test_normal_maps_are_the_heights_gradient_normals_stored_exactly(tmp_path, size):
+    d = wrinkled_map(size)
+    for depth in (MM_PER_MODEL_UNIT, 0.6):
+        ref = reference_normals(d, depth)
+        assert normal_map(d, depth).tobytes() == ref.tobytes()  # bit for bit, computed in blocks of rows
+        assert normal_map(d, depth, np.float16).tobytes() == ref.astype(np.float16).tobytes()
+        assert normal_map(d, depth, np.uint16).tobytes() == np.rint(ref * 65535).astype(np.uint16).tobytes()
+    ref = reference_normals(d, MM_PER_MODEL_UNIT)
+    write_frame(tmp_path, 1, d, "OPEN_EXR", normals=True)
+    with OpenEXR.File(str(tmp_path / "semm_normal_0001.exr")) as f:  # what a renderer reads: the half floats
+        stored = np.array(f.channels()["RGB"].pixels)
+    assert stored.dtype == np.float16 and np.array_equal(stored, ref.astype(np.float16))
+    write_frame(tmp_path, 1, d, "PNG16", normals=True)
+    stored = png.decode((tmp_path / "semm_normal_0001.png").read_bytes())
+    assert np.array_equal(stored, np.rint(ref * 65535).astype(np.uint16))  # 16-bit: within 1 / 131070
+    assert not list(tmp_path.glob(".*"))
+
+
+def test_a_normal_map_of_a_map_too_small_or_an_unknown_type_is_refused():
+    with pytest.raises(InputError, match="at least 2 x 2"):
+        normal_map(np.zeros((1, 1), np.float32))
+    with pytest.raises(InputError, match="float32, float16 or uint16"):
+        normal_map(np.zeros((4, 4), np.float32), dtype=np.uint8)

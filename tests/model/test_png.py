@@ -6,7 +6,8 @@
 - files Pillow writes. Pillow's encoder picks each row's filter itself: with Pillow 13 its files hold None,
   Sub, Up and Paeth rows (Paeth on nearly every row of a smooth picture, a mix on noise), and Average rows only
   when saved with optimize=True; `test_which_filters_pillows_files_hold` records that;
-- png.encode's files (every zlib level, with and without the Up filter) read back by Pillow;
+- png.encode's files (every zlib level, with and without the Up filter and run-length matching) read back
+  by Pillow;
 - the refusals a hostile file meets that tests/model/test_image_ops.py (the 16384 x 16384 header, the inflate bomb,
   truncation; skipped without OpenCV) and tests/model/test_fuzz_parsers.py (random mutations) do not pin down.
 """
@@ -196,15 +197,16 @@ def test_which_filters_pillows_files_hold():
     assert {1, 2, 4} <= used[False] and used[True] <= {0, 1, 2, 3, 4}, used
 
 
+@pytest.mark.parametrize("rle", [False, True])
 @pytest.mark.parametrize("up", [False, True])
 @pytest.mark.parametrize("level", [0, 1, 6, 9])
 @pytest.mark.parametrize("shape, dtype", [((23, 17), np.uint8), ((23, 17, 3), np.uint8), ((23, 17, 4), np.uint8),
                                           ((23, 17), np.uint16), ((9, 31, 3), np.uint16), ((1, 5, 4), np.uint16),
                                           ((6, 1), np.uint8)])
-def test_encode_round_trips_through_pillow(shape, dtype, level, up):
+def test_encode_round_trips_through_pillow(shape, dtype, level, up, rle):
     rng = np.random.default_rng(level)
     image = rng.integers(0, np.iinfo(dtype).max, shape, endpoint=True).astype(dtype)
-    data = png.encode(image, level=level, up=up)
+    data = png.encode(image, level=level, up=up, rle=rle)
     assert set(_filter_bytes(data).tolist()) == {2 if up else 0}
     assert np.array_equal(png.decode(data), image)
     theirs = _pillow(data)
