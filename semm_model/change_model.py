@@ -25,8 +25,10 @@ FADE_PX of the face's map (`regions.edge_fade`), so it ends softly. Fitted to th
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,8 +36,12 @@ from .maps.detail_maps import upsample_smooth
 from .errors import InputError
 from .maps.image_ops import distance_to
 from .maps.line_edit import own_line_depth
-from .maps.regions import WRINKLE_AGEING_PER_YEAR, ageing_weight, edge_fade, feature_band, wrinkle_valley
+from .maps.regions import (WRINKLE_AGEING_PER_YEAR, ageing_weight, edge_fade, feature_band, region_masks,
+                           wrinkle_valley)
 from .vocabulary import N_CHANNELS
+
+if TYPE_CHECKING:
+    from .region_strengths import RegionStrengths
 
 SIZE = 256
 LIMIT = 16.0  # maps are in [-1, 1]: no field or gain changes a map by 16 of them (the default's reach 1.05)
@@ -108,25 +114,34 @@ class ChangeModel:
 
     def predict(self, expression: np.ndarray, years: float, displacement: np.ndarray,
                 weight: np.ndarray, fade: np.ndarray | None = None, features: float = 1.0,
-                reach: np.ndarray | None = None, depth: np.ndarray | None = None) -> np.ndarray:
+                reach: np.ndarray | None = None, depth: np.ndarray | None = None,
+                regions: "RegionStrengths | None" = None) -> np.ndarray:
         """The change (256, 256) float32 for the 51-vector `expression`, `years` from the code's age, the
         code's own map, its `line_weight`, its `regions.edge_fade` (computed when not given), its lines'
         `age_reach` (None: the whole map ages) and `line_depth`, with the base-mesh residue layer at
-        `features` (0..1): `compose` of `fields`."""
+        `features` (0..1), weighted by `regions` where given: `compose` of `fields`."""
         fade = edge_fade(displacement != 0) if fade is None else fade
-        smooth, lines, own = self.fields(expression, years, fade, features, reach, depth)
+        smooth, lines, own = self.fields(expression, years, fade, features, reach, depth, regions)
         return smooth + lines * weight + own * displacement
 
     def fields(self, expression: np.ndarray, years: float, fade: np.ndarray, features: float = 1.0,
-               reach: np.ndarray | None = None, depth: np.ndarray | None = None) -> np.ndarray:
+               reach: np.ndarray | None = None, depth: np.ndarray | None = None,
+               regions: "RegionStrengths | None" = None) -> np.ndarray:
         """The change as three (256, 256) float32 fields, each faded out by `fade`: what it adds anywhere, what
         it adds per unit of line weight, and per unit of the face's own map (with age, only within `reach`
         of its lines, `age_reach`; None: everywhere; and its lines by WRINKLE_AGEING_PER_YEAR of their own
         `line_depth` a year, where given). They vary smoothly, so a map of any size composes its
-        frame from them upsampled (`compose`), keeping its own lines and pores crisp."""
+        frame from them upsampled (`compose`), keeping its own lines and pores crisp. `regions`
+        (`region_strengths.RegionStrengths`) weights the expression's and the age's parts by region; None or
+        all 1: untouched."""
         e = np.asarray(expression, np.float32).reshape(N_CHANNELS)
         active = np.flatnonzero(e)
         out = np.zeros((3, SIZE, SIZE), np.float32)
+        if regions is not None and not regions.is_default:
+            ageing = self.fields(np.zeros(N_CHANNELS, np.float32), years, fade, features, reach, depth)
+            moving = self.fields(e, 0.0, fade, features, reach, depth) if active.size else out
+            expression_gain, age_gain = regions.gains(e, self.region_drive)
+            return (moving * expression_gain + ageing * age_gain).astype(np.float32)
         if active.size:
             out[0] = np.tensordot(e[active], self.population[active], 1)
             if features:
@@ -140,6 +155,16 @@ class ChangeModel:
                 out[1] -= np.float32(years * WRINKLE_AGEING_PER_YEAR) * depth
             out[2] += np.float32(years * self.age_detail) * (np.float32(1.0) if reach is None else reach)
         return out * fade
+
+    @functools.cached_property
+    def region_drive(self) -> np.ndarray:
+        """(51, regions) 0..1: how much each channel drives each region of `regions.region_masks` at full
+        activation, against the channel that drives it most (the mask-weighted mean size of its population
+        change); a region's activation is the most its active channels drive it (`RegionStrengths`)."""
+        masks = region_masks().reshape(len(region_masks()), -1).astype(np.float64)
+        size = np.abs(self.population.reshape(N_CHANNELS, -1)).astype(np.float64) @ masks.T
+        top = size.max(0)
+        return np.where(top > 0, size / np.where(top > 0, top, 1.0), 0.0)
 
     def population_only(self) -> "ChangeModel":
         """The same model without its person parts (own lines and own detail): "where faces change" alone."""

@@ -43,6 +43,7 @@ from .maps.line_maps import apply_sketch
 from .net.onnx_graphs import OnnxNetworks, folder_for
 from .maps.regions import edge_fade
 from .maps.wrinkle_lines import extract_lines
+from .region_strengths import RegionStrengths
 
 if TYPE_CHECKING:
     from .net.networks import SEMM
@@ -441,43 +442,48 @@ class DetailModel:
         return DetailCode(structure[0], texture[0])
 
     def frame(self, code: DetailCode, expression: Expression | None = None, age: float | None = None,
-              features: float = 1.0) -> np.ndarray:
+              features: float = 1.0, regions: RegionStrengths | None = None) -> np.ndarray:
         """The map the rig shows (`code.size` square) float32: the code's own map (its `decode` when it
         remembers none), plus, for an expression and/or an age in years, the predicted change from it;
         `features` (0..1) scales the change's base-mesh residue layer (lid, lip and nostril outlines: 1 for
         FaceScape's topology, 0 for a mesh that models its own features). A code with finer `detail` gets
         that map plus the change `fields` upsampled (`change_model.compose`): its own pores stay, and the
-        lines the change deepens are valleys drawn at its size."""
+        lines the change deepens are valleys drawn at its size. `regions` weights the change by region
+        (`region_strengths.RegionStrengths`); never the map at rest."""
         base = code.displacement if code.displacement is not None else self.decode(code)
         if expression is None and age is None:
             return np.array(base if code.detail is None else code.detail, np.float32)
         if code.detail is None:
-            return (base + self.change(code, expression, age, features)).astype(np.float32)
-        return compose(self.fields(code, expression, age, features), code.detail, code.detail_line_weight)
+            return (base + self.change(code, expression, age, features, regions)).astype(np.float32)
+        return compose(self.fields(code, expression, age, features, regions), code.detail, code.detail_line_weight)
 
     def change(self, code: DetailCode, expression: Expression | None = None, age: float | None = None,
-               features: float = 1.0) -> np.ndarray:
+               features: float = 1.0, regions: RegionStrengths | None = None) -> np.ndarray:
         """The predicted change (256, 256) of the code's map for an expression and/or an age in years, with
         the base-mesh residue layer at `features`: the model file's `ChangeModel` where it has one, else
-        `decode(edit(code, ...)) - decode(code)` (whose residue is not apart: `features` does not apply)."""
+        `decode(edit(code, ...)) - decode(code)` (whose residue is not apart: `features` does not apply; nor
+        do `regions`' curves, which need the change model's drive: their strengths do)."""
+        regions = _checked_regions(regions)
         if self.change_model is None or code.displacement is None:
-            return self.decode(self.edit(code, expression, age)) - self.decode(code)
+            out = self.decode(self.edit(code, expression, age)) - self.decode(code)
+            return out if regions is None else (out * regions.gains(np.zeros(vocabulary.N_CHANNELS))[1]).astype(np.float32)
         e, years, features = self._change_inputs(code, expression, age, features)
         return self.change_model.predict(e, years, code.displacement, code.line_weight, code.fade, features,
-                                         code.age_reach, code.line_depth)
+                                         code.age_reach, code.line_depth, regions)
 
     def fields(self, code: DetailCode, expression: Expression | None = None, age: float | None = None,
-               features: float = 1.0) -> np.ndarray:
+               features: float = 1.0, regions: RegionStrengths | None = None) -> np.ndarray:
         """The change as three smooth (256, 256) fields (`ChangeModel.fields`): added anywhere, per unit of
         line weight, per unit of the face's own map. A map of any size composes its frame from them
         (`change_model.compose`); the rig's material does the same on the GPU, so a frame writes only these.
-        Without a change model, the networks' `change` is the first field."""
+        Without a change model, the networks' `change` is the first field. `regions` weights them by region."""
+        regions = _checked_regions(regions)
         if self.change_model is None or code.displacement is None:
             out = np.zeros((3, MAP_SIZE, MAP_SIZE), np.float32)
-            out[0] = self.change(code, expression, age, features)
+            out[0] = self.change(code, expression, age, features, regions)
             return out
         e, years, features = self._change_inputs(code, expression, age, features)
-        return self.change_model.fields(e, years, code.fade, features, code.age_reach, code.line_depth)
+        return self.change_model.fields(e, years, code.fade, features, code.age_reach, code.line_depth, regions)
 
     def _change_inputs(self, code: DetailCode, expression, age, features) -> tuple[np.ndarray, float, float]:
         """The change model's inputs: the expression clamped to 0..1 (warned once), the years from the code's
@@ -522,3 +528,13 @@ class DetailModel:
                              f"expects {s_shape} + ({cfg.texture_dim},): was it made by another model?")
         return (np.ascontiguousarray(code.structure, np.float32)[None],
                 np.ascontiguousarray(code.texture, np.float32)[None])
+
+
+def _checked_regions(regions) -> RegionStrengths | None:
+    """`regions` when it is a RegionStrengths that changes anything, None for none or all 1 (the change as it
+    was, bit for bit); an InputError for anything else."""
+    if regions is None:
+        return None
+    if not isinstance(regions, RegionStrengths):
+        raise InputError(f"regions must be a RegionStrengths, not {type(regions).__name__}")
+    return None if regions.is_default else regions

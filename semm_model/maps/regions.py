@@ -322,3 +322,46 @@ def _splat(points: np.ndarray, weight: np.ndarray, n: int) -> np.ndarray:
             weights.append(weight * wr * wc)
     out = np.bincount(np.concatenate(index), weights=np.concatenate(weights), minlength=n * n)
     return out.reshape(n, n).astype(np.float32)
+
+
+# The regions an animator shapes the change by (`region_strengths.RegionStrengths`): `_zones`' regions under
+# the names animators use (Reallusion's CC Blender Tools' wrinkle regions), plus the nose and the neck the
+# frame's lower edge covers. Subject-right is the frame's left half (iBUG's 36 is the right eye's outer corner).
+STRENGTH_REGIONS: dict[str, str | None] = {
+    "forehead": "forehead", "glabella": "glabella", "crow_right": "crow_r", "crow_left": "crow_l",
+    "lower_lid_right": "undereye_r", "lower_lid_left": "undereye_l", "nose": None, "cheek_right": "cheek_r",
+    "cheek_left": "cheek_l", "nasolabial_right": "nasolabial_r", "nasolabial_left": "nasolabial_l",
+    "mouth": "perioral", "chin": "chin", "neck": None}
+REGION_SHARPNESS = 3.0  # the zones' Gaussians to this power before they are normalised: regions that meet
+#   over a few mm (assumed) instead of the wide blends `_by_region` uses for widths and depths
+
+
+def _strength_zones() -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
+    """STRENGTH_REGIONS' centres and spreads (px): `_zones` (unchanged: widths and depths keep them), the nose
+    along the bridge to the tip, the neck beside and below the chin at the frame's lower edge."""
+    zones, L = _zones(), LANDMARKS_RC
+    extra = {"nose": (tuple(map(float, L[27:36].mean(0))), (22.0, 10.0)),
+             "neck": ((266.0, float(L[8, 1])), (14.0, 90.0))}
+    return {name: zones[zone] if zone else extra[name] for name, zone in STRENGTH_REGIONS.items()}
+
+
+def _unshaped_zones() -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
+    """Zones no region strength covers, which hold their pixels against the regions around them: the eyes
+    and upper lids (no region of STRENGTH_REGIONS; without them the wide cheek zone took the upper lids)."""
+    L = LANDMARKS_RC
+    return {f"eye_{side}": (tuple(map(float, L[a:a + 6].mean(0) - [4, 0])), (7.0, 16.0))
+            for side, a in (("r", 36), ("l", 42))}
+
+
+@functools.lru_cache(maxsize=1)
+def region_masks() -> np.ndarray:
+    """Float32 (len(STRENGTH_REGIONS), 256, 256), read-only: each region's smooth share of every pixel, 0..1,
+    summing to at most 1 (the zones' sharpened Gaussians normalised, with `_unshaped_zones`' among them: the
+    eyes belong to none): no hard box edges, so a region's strength changes the change without a seam."""
+    rows, cols = np.mgrid[0:SIZE, 0:SIZE] + 0.5
+    g = np.stack([np.exp(-0.5 * REGION_SHARPNESS * (((rows - r) / sr) ** 2 + ((cols - c) / sc) ** 2))
+                  for (r, c), (sr, sc) in (*_strength_zones().values(), *_unshaped_zones().values())])
+    out = (g / (g.sum(0) + 1e-12))[:len(STRENGTH_REGIONS)].astype(np.float32)
+    out /= np.maximum(out.sum(0), 1.0)  # float32 rounding never lifts the sum past 1
+    out.flags.writeable = False
+    return out
