@@ -6,6 +6,7 @@ from __future__ import annotations
 import bpy
 
 from semm_model.maps.detail_maps import EYE_CORNERS_MM
+from semm_model.region_strengths import REGIONS
 
 from . import rig_settings
 
@@ -38,6 +39,22 @@ def shape_key_hint(ob) -> str | None:
     if keys is not None and len(keys.key_blocks) > 1:
         return None
     return "No shape keys: the wrinkles follow age only; add the 51 expression keys, then sculpt or key them"
+
+
+def draw_regions(layout, regions) -> None:
+    """The collapsible box of the change's weights by region: the overall strength, then each region's
+    strength and curve (all keyframable: hover and press I)."""
+    box = layout.box()
+    row = box.row()
+    row.prop(regions, "show", icon="TRIA_DOWN" if regions.show else "TRIA_RIGHT", emboss=False)
+    row.prop(regions, "strength", text="Overall")
+    if not regions.show:
+        return
+    for name in REGIONS:
+        row = box.row(align=True)
+        row.label(text=name.replace("_", " ").capitalize())
+        row.prop(getattr(regions, name), "strength", text="")
+        row.prop(getattr(regions, name), "curve", text="Curve")
 
 
 class SEMM_PT_rig(bpy.types.Panel):
@@ -81,6 +98,7 @@ class SEMM_PT_rig(bpy.types.Panel):
         layout.label(text=depth_text(ob))
         if displacement_hint(ob):
             layout.label(text=displacement_hint(ob), icon="MOD_SUBSURF")
+        draw_regions(layout, s.regions)
         box = layout.box()
         box.prop(s, "identity_source")
         if s.identity_source == "FILE":

@@ -16,15 +16,18 @@ from semm_model.maps.field_cache import cache_key
 from .blender_data import RigError
 from .identity_store import code_digest, detailed_code, stored_code
 from .material import check_images
-from .rig_settings import mapping, setting, shape_key_values
+from .rig_settings import mapping, region_strengths, setting, shape_key_values
 from .session import FIELD_CACHE, model
 
 
 def frame_inputs(ob: bpy.types.Object) -> tuple[tuple, np.ndarray]:
     """What the current frame's map depends on besides the model: (a hashable key of the identity code's
-    digest, the rounded expression and age; the expression itself)."""
+    digest, the rounded expression and age, and the region weights where they are not all 1; the expression
+    itself)."""
     expression = expression_from_keys(mapping(ob), shape_key_values(ob))
-    return cache_key(code_digest(ob), expression, setting(ob, "age"), setting(ob, "features")), expression
+    key = cache_key(code_digest(ob), expression, setting(ob, "age"), setting(ob, "features"))
+    regions = region_strengths(ob)
+    return (key if regions.is_default else key + (regions.key(),)), expression
 
 
 def current_fields(ob: bpy.types.Object, inputs: tuple[tuple, np.ndarray] | None = None) -> np.ndarray:
@@ -39,7 +42,8 @@ def _field_pixels(ob: bpy.types.Object, inputs: tuple[tuple, np.ndarray] | None 
     key, expression = frame_inputs(ob) if inputs is None else inputs
     m = model()
     return FIELD_CACHE.get(key, lambda: field_pixels(m.fields(stored_code(ob, key[0]), expression=expression,
-                                                              age=setting(ob, "age"), features=key[3])))
+                                                              age=setting(ob, "age"), features=key[3],
+                                                              regions=region_strengths(ob))))
 
 
 def field_pixels(fields: np.ndarray) -> np.ndarray:

@@ -7,9 +7,10 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        StringProperty)
 
 from semm_model.maps.detail_maps import MM_PER_MODEL_UNIT
+from semm_model import region_strengths
 from semm_model.errors import SEMMError
 
-from . import identity_store, material, rig, rig_settings
+from . import identity_store, material, per_frame, rig, rig_settings
 
 def strength(s: "SEMMSettings") -> float:
     """Mesh units of displacement per model unit (`rig_settings.displacement_scale`); 0 while Depth is not a number."""
@@ -49,6 +50,43 @@ class SEMMChannel(bpy.types.PropertyGroup):
                                                           "backslash in a key's name: type \\, or \\\\)")
     gain: FloatProperty(name="Gain", default=1.0, min=0.0, max=rig_settings.GAIN_MAX, soft_max=2.0,
                         description="Multiplies the key value (captures are often over- or under-driven)")
+
+
+def _regions_changed(group, context) -> None:
+    """A region weight moved in the panel: a live rig writes its frame now (playback and keys need nothing:
+    the frame handler reads them); a shader rig takes them when it is made again."""
+    ob = group.id_data
+    if ob.semm.is_rig and ob.semm.live and not ob.semm.shader_rig:
+        try:
+            per_frame.write(ob)
+        except SEMMError as exc:  # said on the panel, not as a traceback
+            ob.semm.last_error = str(exc)
+
+
+class SEMMRegion(bpy.types.PropertyGroup):
+    """One region's weights on the change (`region_strengths.RegionStrengths`): a strength and a power curve."""
+
+    strength: FloatProperty(name="Strength", default=1.0, min=0.0, max=region_strengths.STRENGTH_MAX,
+                            update=_regions_changed, description="How strongly this region's wrinkles change: 0 none, 1 as the model makes "
+                                        "them, 2 double (the face at rest stays)")
+    curve: FloatProperty(name="Curve", default=1.0, min=region_strengths.CURVE_MIN, max=region_strengths.CURVE_MAX,
+                         update=_regions_changed, description="A power on the region's activation: above 1 its wrinkles come in late, "
+                                     "below 1 early; 1 as the channels drive them")
+
+
+def _region_pointers() -> dict:
+    """One PointerProperty per region of `region_strengths.REGIONS`, named as it (e.g. `regions.forehead`)."""
+    return {name: PointerProperty(type=SEMMRegion, name=name.replace("_", " ").capitalize())
+            for name in region_strengths.REGIONS}
+
+
+SEMMRegions = type("SEMMRegions", (bpy.types.PropertyGroup,), {
+    "__doc__": "The change's weights by region: an overall strength and one `SEMMRegion` per region.",
+    "__annotations__": {
+        "strength": FloatProperty(name="Overall strength", default=1.0, min=0.0, max=region_strengths.STRENGTH_MAX,
+                                  update=_regions_changed, description="Multiplies every region's change (0-2); the face at rest stays"),
+        "show": BoolProperty(name="Region strength", default=False, description="Show the per-region weights"),
+        **_region_pointers()}})
 
 
 class SEMMSettings(bpy.types.PropertyGroup):
@@ -102,12 +140,14 @@ class SEMMSettings(bpy.types.PropertyGroup):
     image: PointerProperty(name="Detail image", type=bpy.types.Image,
                            description="The change's three fields (RGB), written on every frame change")
     channels: CollectionProperty(type=SEMMChannel)
+    regions: PointerProperty(type=SEMMRegions, name="Regions",
+                             description="The change's strength by region (forehead, crow's feet, ...), keyframable")
     last_error: StringProperty(name="Last error", options={"HIDDEN"})
     uid: StringProperty(options={"HIDDEN"}, description="The rig's own id, which tags what it owns (`blender_data.owner_id`)")
     uid_session: StringProperty(options={"HIDDEN"}, description="The session id of the object holding `uid`")
 
 
-CLASSES = (SEMMChannel, SEMMSettings)
+CLASSES = (SEMMChannel, SEMMRegion, SEMMRegions, SEMMSettings)
 
 
 def register() -> None:

@@ -11,6 +11,7 @@ import math
 import bpy
 
 from semm_model.face.channel_mapping import ChannelSource, split_keys
+from semm_model.region_strengths import REGIONS, RegionStrengths
 
 from .blender_data import RigError
 
@@ -58,3 +59,21 @@ def setting(ob: bpy.types.Object, name: str) -> float:
 def displacement_scale(ob: bpy.types.Object) -> float:
     """Mesh units of displacement per model unit: Depth times the face's measured mesh units per millimetre."""
     return setting(ob, "depth_mm") * (ob.semm.units_per_mm or METRES)
+
+
+def _clamped(owner, name: str, what: str) -> float:
+    """`owner`'s number property `name` clamped to its limits, refused (naming `what`) when not a number."""
+    value, prop = getattr(owner, name), owner.bl_rna.properties[name]
+    if not math.isfinite(value):
+        raise RigError(f"{what} is {value} (set by an F-curve key or a script); key a number between "
+                       f"{prop.hard_min:g} and {prop.hard_max:g}")
+    return min(max(value, prop.hard_min), prop.hard_max)
+
+
+def region_strengths(ob: bpy.types.Object) -> RegionStrengths:
+    """The rig's per-region weights on the change (`object.semm.regions`), clamped as the panel clamps."""
+    r = ob.semm.regions
+    return RegionStrengths(
+        _clamped(r, "strength", f"{ob.name}'s overall strength"),
+        {n: _clamped(getattr(r, n), "strength", f"{ob.name}'s {n} strength") for n in REGIONS},
+        {n: _clamped(getattr(r, n), "curve", f"{ob.name}'s {n} curve") for n in REGIONS})
