@@ -31,11 +31,19 @@ from .errors import DetailMapError, InputError
 from .face_basis import FIELDS, N_INPUTS, RGBA, FaceBasis
 from .io.map_files import atomic_write, identity_png, image_shape, read_identity_png, write_exr_channels
 from .input_checks import checked
+from .maps.regions import region_masks
+from .region_strengths import ACTIVATION_FLOOR, REGIONS, RegionStrengths
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: an optional "regions" block (per-region strength); an export without one is written as 1
 ENGINE_FILE = "semm_engine.json"
 IDENTITY_FILE = "semm_identity.png"
 TEXTURE_FILE = "semm_basis_{}.exr"
+REGION_FILE = "semm_regions_{}.exr"  # the region masks, 4 a texture (R, G, B, A) in the regions' order
+REGION_FORMULA = ("per region r (names order): act_r = max over channels c of w_c * drive[c][r] (1 for every r "
+                  "when drive is null); g_r = strength_r * max(act_r, 0.001) ** (curve_r - 1); h_r = strength_r; "
+                  "G = overall * (1 + sum_r mask_r * (g_r - 1)), H = overall * (1 + sum_r mask_r * (h_r - 1)), "
+                  "mask_r from its texture channel (256, same coordinates as the basis); the fields become "
+                  "G * sum_k (mixing[k][0..50] @ w) * C_k + H * (mean + sum_k mixing[k][51] * years * C_k)")
 FORMULA = ("x = [w_0 .. w_50, years]: w_c the weight of channel c's shape key clamped to 0..1 (0 without one), "
            "years = age - age_reference; a = mixing @ x (one weight per component); for each field F of S, P, D: "
            "F = sum_k a_k * (component k's F channel) + (the mean's F channel, where packed); up() = cubic B-spline "
@@ -52,12 +60,16 @@ class EngineExportError(InputError):
 
 
 def write(directory: str | os.PathLike, basis: FaceBasis, detail: np.ndarray, line_weight: np.ndarray,
-          names: Mapping[int, str], mm_per_unit: float = MM_PER_MODEL_UNIT) -> Path:
+          names: Mapping[int, str], mm_per_unit: float = MM_PER_MODEL_UNIT, regions: RegionStrengths | None = None,
+          region_drive: np.ndarray | None = None) -> Path:
     """Write the face's engine export to `directory` (made if needed; relative to the working folder, never
     empty nor a link): its identity image from `detail` and `line_weight` (N x N, e.g. the code's `detail` and
     `detail_line_weight`), the basis' textures and the JSON, whose shape-key names are `names` (channel index
     -> the face's shape-key name). The folder is held as a bake holds its own (`BakeFolder`), and its JSON is
-    removed first and written last, atomically, so a folder with one is a complete export."""
+    removed first and written last, atomically, so a folder with one is a complete export. With `regions`
+    (`RegionStrengths`) it also holds the region masks and their weights (format version 2; without, the
+    files are as version 1 wrote them), and `region_drive` ((51, regions), `ChangeModel.region_drive`; None:
+    the curves do nothing, as for a model without a change model) for the curves."""
     if not str(directory).strip():
         raise EngineExportError("the output folder is empty; name the folder to write the engine export into")
     directory = Path(directory).absolute()
@@ -71,6 +83,13 @@ def write(directory: str | os.PathLike, basis: FaceBasis, detail: np.ndarray, li
     if mm <= 0:
         raise InputError(f"mm_per_unit (the rig's Depth) is {mm:g}, so the export would show no wrinkles; set a "
                          f"depth above 0 mm per unit ({MM_PER_MODEL_UNIT:g} is FaceScape's) and export again")
+    if regions is not None and not isinstance(regions, RegionStrengths):
+        raise InputError(f"regions must be a RegionStrengths, not {type(regions).__name__}")
+    drive = None if region_drive is None else np.asarray(region_drive, np.float64)
+    if drive is not None and (drive.shape != (vocabulary.N_CHANNELS, len(REGIONS)) or not np.isfinite(drive).all()
+                              or drive.min() < 0 or drive.max() > 1):
+        raise InputError(f"region_drive must be finite (51, {len(REGIONS)}) values 0..1 "
+                         "(ChangeModel.region_drive), not of shape {np.shape(region_drive)}")
     with BakeFolder(directory, "engine export"):
         remove_stale_temporaries(directory)
         (directory / ENGINE_FILE).unlink(missing_ok=True)
@@ -83,14 +102,31 @@ def write(directory: str | os.PathLike, basis: FaceBasis, detail: np.ndarray, li
         while (directory / TEXTURE_FILE.format(stale)).is_file():
             (directory / TEXTURE_FILE.format(stale)).unlink()
             stale += 1
-        atomic_write(directory / ENGINE_FILE, json.dumps(_document(basis, keys, mm, detail.shape[0], textures),
-                                                         indent=1).encode())
+        doc = _document(basis, keys, mm, detail.shape[0], textures)
+        masks = []
+        if regions is not None:
+            m = region_masks()
+            for i in range(0, len(REGIONS), 4):
+                planes = np.zeros((SIZE, SIZE, 4), np.float16)
+                planes[..., :len(m[i:i + 4])] = m[i:i + 4].transpose(1, 2, 0)
+                masks.append(REGION_FILE.format(i // 4))
+                write_exr_channels(directory / masks[-1], {"RGBA": planes}, half=True)
+            doc["format_version"] = 2
+            doc["regions"] = {"formula": REGION_FORMULA, "names": list(REGIONS), "masks": masks,
+                              "strength": regions.strength, "strengths": [regions.strengths[r] for r in REGIONS],
+                              "curves": [regions.curves[r] for r in REGIONS],
+                              "drive": None if drive is None else drive.tolist()}
+        stale = len(masks)
+        while (directory / REGION_FILE.format(stale)).is_file():
+            (directory / REGION_FILE.format(stale)).unlink()
+            stale += 1
+        atomic_write(directory / ENGINE_FILE, json.dumps(doc, indent=1).encode())
     return directory / ENGINE_FILE
 
 
 def _document(basis: FaceBasis, keys: dict[int, str], mm: float, size: int, textures: list[str]) -> dict:
     """The JSON of an export (what `read` checks)."""
-    return {"format": "semm_engine", "format_version": FORMAT_VERSION, "formula": FORMULA,
+    return {"format": "semm_engine", "format_version": 1, "formula": FORMULA,
             "channels": [{"index": c.index, "shape_key": keys.get(c.index), "arkit": c.arkit,
                           "faceshift": c.facescape} for c in vocabulary.CHANNELS],
             "inputs": "x: the 51 channels' weights in `channels` order, then years = age - age_reference",
@@ -110,9 +146,11 @@ def _document(basis: FaceBasis, keys: dict[int, str], mm: float, size: int, text
                              "edge_fade_px": continuation.EDGE_FADE_PX}}
 
 
-def evaluate(directory: str | os.PathLike, weights: Mapping[str, float], age: float) -> np.ndarray:
+def evaluate(directory: str | os.PathLike, weights: Mapping[str, float], age: float,
+             regions: RegionStrengths | None = None) -> np.ndarray:
     """The frame (N x N float32, model units) for shape-key `weights` (name -> value) and `age` in years, from
-    the export's files alone."""
+    the export's files alone; with its region weights (its "regions" block), or `regions` instead (as an
+    engine animates them; an export without region masks takes none but the defaults)."""
     doc, directory = read(directory), Path(directory)
     keys: dict[str, list[int]] = {}
     for c in doc["channels"]:
@@ -128,12 +166,33 @@ def evaluate(directory: str | os.PathLike, weights: Mapping[str, float], age: fl
     for name, value in weights.items():
         x[keys[name]] = np.clip(checked(value, f"the weight of shape key {name!r}"), 0.0, 1.0)
     x[-1] = vocabulary.check_age(age) - doc["age_reference"]
-    a = np.asarray(doc["mixing"], np.float64) @ x
+    if regions is not None and not isinstance(regions, RegionStrengths):
+        raise InputError(f"regions must be a RegionStrengths, not {type(regions).__name__}")
+    block = doc.get("regions")
+    if regions is None and block is not None:
+        regions = RegionStrengths(block["strength"], dict(zip(REGIONS, block["strengths"])),
+                                  dict(zip(REGIONS, block["curves"])))
+    if regions is not None and not regions.is_default and block is None:
+        raise EngineExportError(f"{directory} holds no region masks, so region strengths cannot apply: export it "
+                                "again with its regions")
+    mixing = np.asarray(doc["mixing"], np.float64)
     textures = [_read_texture(directory / name) for name in doc["textures"]]
-    fields = np.zeros((3, SIZE, SIZE), np.float32)
-    for p in doc["packing"]:
-        plane = textures[p["texture"]][..., RGBA.index(p["channel"])]
-        fields[FIELDS.index(p["field"])] += plane if p["component"] == "mean" else np.float32(a[p["component"]]) * plane
+    if regions is None or regions.is_default:
+        fields = _fields(doc, textures, mixing @ x, True)
+    else:
+        moving = x.copy()
+        moving[-1] = 0.0
+        masks = np.concatenate([_read_texture(directory / name) for name in block["masks"]], axis=2)
+        masks = masks.transpose(2, 0, 1)[:len(REGIONS)]
+        drive = None if block["drive"] is None else np.asarray(block["drive"], np.float64)
+        act = (np.ones(len(REGIONS)) if drive is None
+               else np.clip((x[:-1, None] * drive).max(0, initial=0.0), 0.0, 1.0))
+        s = np.array([regions.strengths[r] for r in REGIONS])
+        p = np.array([regions.curves[r] for r in REGIONS])
+        gain = [np.float32(regions.strength) * (np.float32(1.0) + np.tensordot((g - 1.0).astype(np.float32), masks, 1))
+                for g in (s * np.maximum(act, ACTIVATION_FLOOR) ** (p - 1.0), s)]
+        fields = (gain[0] * _fields(doc, textures, mixing @ moving, False)
+                  + gain[1] * _fields(doc, textures, mixing @ (x - moving), True)).astype(np.float32)
     path, size = directory / doc["identity"]["file"], doc["identity"]["size"]
     try:
         detail, weight = read_identity_png(path, size)
@@ -141,6 +200,18 @@ def evaluate(directory: str | os.PathLike, weights: Mapping[str, float], age: fl
         raise EngineExportError(f"{path} is not the {size} x {size} identity image {ENGINE_FILE} lists ({exc}): "
                                 "write the export again") from None
     return compose(fields, detail, weight)
+
+
+def _fields(doc: dict, textures: list[np.ndarray], a: np.ndarray, mean: bool) -> np.ndarray:
+    """sum_k a_k C_k (3, 256, 256) float32 from the export's textures, plus the mean where `mean`."""
+    fields = np.zeros((3, SIZE, SIZE), np.float32)
+    for p in doc["packing"]:
+        plane = textures[p["texture"]][..., RGBA.index(p["channel"])]
+        if p["component"] != "mean":
+            fields[FIELDS.index(p["field"])] += np.float32(a[p["component"]]) * plane
+        elif mean:
+            fields[FIELDS.index(p["field"])] += plane
+    return fields
 
 
 def read(directory: str | os.PathLike) -> dict:
@@ -230,7 +301,28 @@ def read(directory: str | os.PathLike) -> dict:
     held = {(p["component"], p["field"]) for p in packing}
     need(len(slots) == len(held) == len(packing) and {p["component"] for p in packing} - {"mean"} == set(range(k)),
          '"packing"', packing, "each component's fields once each, in distinct texture channels")
-    missing_files = [f for f in [identity["file"], *textures] if not (directory / f).is_file()]
+    block = get(doc, "regions")
+    masks = []
+    if block is not missing:
+        need(version >= 2 and isinstance(block, dict), '"regions"', block, "an object (format version 2)")
+        need(get(block, "names") == list(REGIONS), "regions' names", get(block, "names"),
+             f"the {len(REGIONS)} regions {', '.join(REGIONS[:3])}, ...")
+        need(_number(get(block, "strength")) and 0 <= block["strength"] <= 2, "regions' strength",
+             get(block, "strength"), "a strength 0..2")
+        for name, lo, hi in (("strengths", 0.0, 2.0), ("curves", 0.25, 2.0)):
+            values = get(block, name)
+            need(isinstance(values, list) and len(values) == len(REGIONS) and all(
+                _number(v) and lo <= v <= hi for v in values), f"regions' {name}", values,
+                 f"{len(REGIONS)} numbers {lo:g}..{hi:g}")
+        drive = get(block, "drive")
+        need(drive is None or (isinstance(drive, list) and len(drive) == vocabulary.N_CHANNELS and all(
+            isinstance(row, list) and len(row) == len(REGIONS) and all(_number(v) and 0 <= v <= 1 for v in row)
+            for row in drive)), "regions' drive", drive, f"null or 51 rows of {len(REGIONS)} numbers 0..1")
+        masks = get(block, "masks")
+        need(isinstance(masks, list) and len(masks) == -(-len(REGIONS) // 4) and all(map(_plain, masks))
+             and len(set(masks)) == len(masks) and not set(masks) & {identity["file"], *textures},
+             "regions' masks", masks, f"{-(-len(REGIONS) // 4)} distinct plain file names, none another's")
+    missing_files = [f for f in [identity["file"], *textures, *masks] if not (directory / f).is_file()]
     if missing_files:
         raise EngineExportError(f"{directory} lacks {', '.join(missing_files[:5])}, which {ENGINE_FILE} lists: write "
                                 "the export again")

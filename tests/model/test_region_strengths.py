@@ -94,3 +94,36 @@ def test_round_trip_and_refusals():
                 dict(strengths={"ears": 1.0}), dict(curves={"chin": float("nan")})):
         with pytest.raises(InputError):
             RegionStrengths(**bad)
+
+
+def test_the_engine_export_carries_the_regions_and_evaluate_matches_the_frame(model, tmp_path):
+    from semm_model import vocabulary
+    from semm_model.engine_export import ENGINE_FILE, EngineExportError, evaluate, write
+    from semm_model.face_basis import FaceBasis
+    from semm_model.identity import IdentityMaps
+    code = model.encode_identity(IdentityMaps.generated(3, age=35.0, size=512))
+    basis = FaceBasis.from_code(model, code)
+    names = {c.index: c.arkit for c in vocabulary.CHANNELS}
+    e = key_expression("brow raiser") * 0.6 + key_expression("smile") * 0.8
+    weights = {names[i]: float(v) for i, v in enumerate(e) if v}
+    plain = tmp_path / "plain"
+    write(plain, basis, code.detail, code.detail_line_weight, names)
+    doc = json.loads((plain / ENGINE_FILE).read_text())
+    assert doc["format_version"] == 1 and "regions" not in doc  # without regions: as before
+    shaped = RegionStrengths(1.2, {"forehead": 0.0, "crow_left": 2.0}, {"mouth": 0.5, "cheek_right": 2.0})
+    out = tmp_path / "regions"
+    write(out, basis, code.detail, code.detail_line_weight, names, regions=shaped,
+          region_drive=model.change_model.region_drive)
+    doc = json.loads((out / ENGINE_FILE).read_text())
+    assert doc["format_version"] == 2 and doc["regions"]["names"] == list(REGIONS)
+    want = model.frame(code, e, 62.0, regions=shaped)
+    assert np.abs(want - model.frame(code, e, 62.0)).max() > 0.02  # the regions matter here
+    assert np.abs(evaluate(out, weights, 62.0) - want).max() < 2e-3
+    other = RegionStrengths(strengths={"chin": 0.5})  # an engine animating them: the file's masks, new weights
+    assert np.abs(evaluate(out, weights, 62.0, regions=other) - model.frame(code, e, 62.0, regions=other)).max() < 2e-3
+    with pytest.raises(EngineExportError, match="no region masks"):
+        evaluate(plain, weights, 62.0, regions=other)
+    doc["regions"]["curves"][0] = 5.0
+    (out / ENGINE_FILE).write_text(json.dumps(doc))
+    with pytest.raises(EngineExportError, match="regions' curves"):
+        evaluate(out, weights, 62.0)
