@@ -81,3 +81,23 @@ def test_two_exports_into_one_folder_at_once_leave_a_complete_export(saved_face,
     doc = engine_export.read(out)
     assert doc["components"] == 52 and all((out / name).is_file() for name in doc["textures"])
     assert engine_export.evaluate(out, {}, 40.0).shape == (256, 256)
+
+
+def test_an_export_carries_the_rigs_region_strengths_and_evaluates_to_its_frame(tmp_path):
+    ob = make_face()
+    bpy.ops.semm.setup_rig()
+    s = ob.semm
+    s.detail_size = "256"
+    for name, value in (("browInnerUp", 0.8), ("mouthSmile_L", 0.6), ("mouthSmile_R", 0.6)):
+        ob.data.shape_keys.key_blocks[name].value = value
+    s.age = 55.0
+    s.regions.forehead.strength, s.regions.mouth.curve, s.regions.strength = 0.0, 0.5, 1.5
+    from semm_blender import per_frame
+    from semm_blender.engine_export import export_engine
+    shown = per_frame.current_map(ob)
+    path = export_engine(ob, str(tmp_path / "out"))
+    doc = engine_export.read(path.parent)
+    assert doc["regions"]["strengths"][0] == 0.0 and doc["regions"]["strength"] == 1.5
+    weights = {kb.name: kb.value for kb in ob.data.shape_keys.key_blocks[1:] if kb.name in
+               {c["shape_key"] for c in doc["channels"]}}
+    assert abs(engine_export.evaluate(path.parent, weights, 55.0) - shown).max() < 2e-3

@@ -12,7 +12,7 @@ from bounded import exr_of_zeros, run_capped
 from semm_model import DetailModel, InputError, vocabulary
 from semm_model.io.bake_files import BakeFolder, BakeFolderError
 from semm_model.change_model import compose
-from semm_model.engine_export import ENGINE_FILE, EngineExportError, evaluate, write
+from semm_model.engine_export import ENGINE_FILE, FORMAT_VERSION, EngineExportError, evaluate, write
 from semm_model.errors import SEMMError
 from semm_model.face_basis import N_INPUTS, FaceBasis, random_inputs
 from semm_model.identity import IdentityMaps
@@ -109,7 +109,7 @@ def test_engine_export_refusals(basis, code, tmp_path):
     assert evaluate(tmp_path, {"blink_L": 1.0}, 35.0).shape == (512, 512)
     path = tmp_path / ENGINE_FILE
     doc = json.loads(path.read_text())
-    path.write_text(json.dumps({**doc, "format_version": 2}))
+    path.write_text(json.dumps({**doc, "format_version": FORMAT_VERSION + 1}))
     with pytest.raises(EngineExportError, match="newer"):
         evaluate(tmp_path, {}, 30.0)
     path.write_text(json.dumps(doc))
