@@ -92,6 +92,20 @@ def key_path(name: str) -> str:
     return f'key_blocks["{bpy.utils.escape_identifier(name)}"]'
 
 
+def channelbag(ob):
+    """The F-curves of the object's action in its own slot (Blender 5 keeps them per slot), or None."""
+    from bpy_extras import anim_utils
+    ad = ob.animation_data
+    return anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot) if ad and ad.action else None
+
+
+def driver_variable(drv, name: str, id_type: str, target, path: str) -> None:
+    """A single-property variable `name` of driver `drv`, reading `path` of the ID `target` (of `id_type`)."""
+    v = drv.variables.new()
+    v.name, v.type = name, "SINGLE_PROP"
+    v.targets[0].id_type, v.targets[0].id, v.targets[0].data_path = id_type, target, path
+
+
 def read_array(collection, attr: str, dtype, width: int) -> np.ndarray:
     """`collection.foreach_get(attr)` as a (len, width) array."""
     out = np.empty(len(collection) * width, dtype)

@@ -10,7 +10,7 @@ from semm_model.maps.detail_maps import MM_PER_MODEL_UNIT
 from semm_model import region_strengths
 from semm_model.errors import SEMMError
 
-from . import identity_store, material, per_frame, rig, rig_settings
+from . import identity_store, material, per_frame, rig, rig_settings, shader_regions
 
 def strength(s: "SEMMSettings") -> float:
     """Mesh units of displacement per model unit (`rig_settings.displacement_scale`); 0 while Depth is not a number."""
@@ -54,9 +54,14 @@ class SEMMChannel(bpy.types.PropertyGroup):
 
 def _regions_changed(group, context) -> None:
     """A region weight moved in the panel: a live rig writes its frame now (playback and keys need nothing:
-    the frame handler reads them); a shader rig takes them when it is made again."""
+    the frame handler reads them); a shader rig's custom properties take them (its drivers read those)."""
     ob = group.id_data
-    if ob.semm.is_rig and ob.semm.live and not ob.semm.shader_rig:
+    if ob.semm.is_rig and ob.semm.shader_rig:  # its drivers read the weights from custom properties
+        try:
+            ob.semm.last_error = shader_regions.apply_settings(ob)
+        except SEMMError as exc:
+            ob.semm.last_error = str(exc)
+    elif ob.semm.is_rig and ob.semm.live:
         try:
             per_frame.write(ob)
         except SEMMError as exc:  # said on the panel, not as a traceback

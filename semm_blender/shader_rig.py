@@ -3,8 +3,9 @@
 The live material's composition stays; its three field sockets are fed from `SHADER + "fields"`, which sums
 mean + sum_k a_k C_k from the basis' half-float textures (packed EXRs). a = M x is done in vector math nodes,
 three components a node (x_i times M's column, added up), x from one Value node per mapped channel, driven by a
-simple expression over its shape keys (`clamp(gain*(k0+k1)/2, 0, 1)`), and one for years (`age - ref`): the
-Blender driver evaluator runs them without Python, so the saved .blend renders where SEMM is not installed.
+simple expression over its shape keys (`clamp(gain*(k0+k1)/2, 0, 1)`); the age's part and the region weights
+are `shader_regions`' (years `age - ref` among them). The Blender driver evaluator runs them without Python, so
+the saved .blend renders where SEMM is not installed.
 Gains are baked into the expressions (change one: make the shader rig again); age is read from the object's
 own custom property `AGE_PROPERTY` (set from the rig's age; `semm.age` is SEMM's, which a Blender without it
 cannot read: a driver would take it as 0); the age's keyframes are copied to it when the shader rig is made.
@@ -21,10 +22,11 @@ import numpy as np
 from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.face_basis import FIELDS, FaceBasis
 from semm_model.io.map_files import write_exr_channels
+from semm_model.maps.regions import region_masks
 
-from . import frame_uv, per_frame, session
-from .blender_data import (RigError, face_materials, key_path, owner_id, packed_image, release_image, require_local,
-                           require_own_mesh)
+from . import frame_uv, per_frame, session, shader_regions
+from .blender_data import (RigError, channelbag, driver_variable, face_materials, key_path, owner_id, packed_image, release_image,
+                           require_local, require_own_mesh)
 from .identity_store import detailed_code
 from .material import MATERIAL_NODE_PREFIX, make_own
 from .rig_settings import detail_size, mapping, setting, shape_key_values
@@ -60,18 +62,33 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
     remove(ob)
     ob[AGE_PROPERTY] = setting(ob, "age")
-    _follow_age(ob)
+    shader_regions.copy_settings(ob)
+    for source, prop in {"semm.age": AGE_PROPERTY, **shader_regions.property_names()}.items():
+        _follow_keys(ob, source, prop)
     ob.update_tag()  # a new custom property reaches the evaluated object (which drivers read) only when tagged
     inputs = channel_expressions(ob)
     cubic = detail_size(ob) != MAP_SIZE  # as the live Detail texture: up() is the cubic B-spline
     try:
-        images = _images(ob, basis)
+        images = _images(ob, basis.textures(), "basis")
+        per_year, per_year_scale = shader_regions.age_part(basis)
+        model = session.model()
+        needs = shader_regions.level(ob)
+        region_images = _images(ob, shader_regions.textures(per_year, None if needs == "NONE" else region_masks()),
+                                "regions")
+        drive = model.change_model.region_drive if model.change_model is not None else None
         for mat in materials:
-            _build(ob, mat.node_tree, basis, images, inputs, cubic)
+            nt = mat.node_tree
+            _build(ob, nt, basis, images, inputs, cubic)
+            fields = nt.nodes[FIELDS_NODE].inputs[0]
+            weighted = shader_regions.build(ob, nt, fields.links[0].from_socket, nt.nodes[
+                MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], region_images, cubic, inputs, drive,
+                AGE_PROPERTY, basis.age, per_year_scale, needs)
+            nt.links.new(weighted, fields)
     except BaseException:  # no half-built graph, no orphaned basis images
         remove(ob)
         raise
     ob.semm.shader_rig, ob.semm.live, ob.semm.shader_components = True, False, basis.size
+    ob.semm.last_error = ""  # a hint to make it again is answered
     return basis
 
 
@@ -103,16 +120,15 @@ def rig_materials(ob) -> list:
     return out
 
 
-def _follow_age(ob) -> None:
-    """Copy the age's keyframes (`semm.age`) to AGE_PROPERTY, so the shader rig ages over a shot as the live
-    rig does (the years driver reads that property; keys made later on `semm.age` need the rig made again)."""
-    from bpy_extras import anim_utils
-    ad = ob.animation_data
-    bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot) if ad and ad.action else None
-    source = bag.fcurves.find("semm.age") if bag is not None else None
+def _follow_keys(ob, source_path: str, prop: str) -> None:
+    """Copy the keyframes of `source_path` (`semm.age`, a region weight) to the custom property `prop`, so the
+    shader rig ages and shapes its regions over a shot as the live rig does (its drivers read those
+    properties; keys made later on `semm.age` or `semm.regions` need the rig made again)."""
+    bag = channelbag(ob)
+    source = bag.fcurves.find(source_path) if bag is not None else None
     if source is None:
         return
-    path = f'["{AGE_PROPERTY}"]'
+    path = f'["{prop}"]'
     if bag.fcurves.find(path) is not None:
         bag.fcurves.remove(bag.fcurves.find(path))
     copy = bag.fcurves.new(path)
@@ -149,17 +165,19 @@ def remove(ob) -> None:
                 nt.animation_data.drivers.remove(fc)
         for node in [n for n in nt.nodes if n.name.startswith(SHADER)]:
             nt.nodes.remove(node)
+    shader_regions.remove(ob)
     uid = owner_id(ob)
     for image in [im for im in bpy.data.images if im.get(IMAGE_TAG) in (uid, ob.name)]:  # name: older files
         release_image(ob, image)
 
 
-def _images(ob, basis: FaceBasis) -> list[bpy.types.Image]:
-    """The basis' textures as Non-Color, channel-packed images, each a half-float RGBA EXR packed in the .blend."""
+def _images(ob, textures: list[np.ndarray], what: str) -> list[bpy.types.Image]:
+    """RGBA float16 `textures` (the basis', the regions') as Non-Color, channel-packed images named by `what`,
+    each a half-float RGBA EXR packed in the .blend."""
     out, uid = [], owner_id(ob)
     with tempfile.TemporaryDirectory(prefix="semm_basis_") as tmp:
-        for i, texture in enumerate(basis.textures()):
-            name = f"SEMM basis {ob.name} {i}"
+        for i, texture in enumerate(textures):
+            name = f"SEMM {what} {ob.name} {i}"
             path = Path(tmp) / f"{i}.exr"
             write_exr_channels(path, {"RGBA": texture}, half=True)  # EXR row 0 is the image's top, as the frame's
             # A is a field like R, G, B: never multiplied into them
@@ -199,13 +217,13 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
         nt.links.new(tex.outputs["Color"], split.inputs["Color"])
         planes[i] = [*split.outputs[:3], tex.outputs["Alpha"]]
     held = {(p["component"], p["field"]): planes[p["texture"]]["RGBA".index(p["channel"])] for p in basis.packing}
-    xs = [(i, expr, keys, f"x {i}") for i, expr, keys in inputs] + [(-1, f"age-{basis.age!r}", [], "years")]
+    xs = [(i, expr, keys, f"x {i}") for i, expr, keys in inputs]  # years: `shader_regions` adds the age part
     values = []
     for row, (index, expression, keys, label) in enumerate(xs):
         value = node("ShaderNodeValue", label, (-3400, 400 + 60 * row))
         values.append((value.outputs[0], index))
     a = []
-    for g in range(0, basis.size, 3):  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
+    for g in range(0, basis.size, 3) if values else ():  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
         acc = None
         for row, (x, index) in enumerate(values):
             column = np.zeros(3)
@@ -222,7 +240,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
         for f, socket in zip(FIELDS, mean.inputs):
             nt.links.new(held[("mean", f)], socket)
         total = mean.outputs[0]
-    for k in range(basis.size):
+    for k in range(len(a)):
         comp = node("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * k))
         for f, socket in zip(FIELDS, comp.inputs):
             nt.links.new(held[(k, f)], socket)
@@ -236,13 +254,5 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
         drv = socket.driver_add("default_value").driver
         drv.type = "SCRIPTED"
         for j, key in enumerate(keys):
-            _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
-        if index < 0:
-            _variable(drv, "age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')
+            driver_variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
         drv.expression = expression
-
-
-def _variable(drv, name: str, id_type: str, target, path: str) -> None:
-    v = drv.variables.new()
-    v.name, v.type = name, "SINGLE_PROP"
-    v.targets[0].id_type, v.targets[0].id, v.targets[0].data_path = id_type, target, path

@@ -64,16 +64,25 @@ def shown_fields(ob, mat=None):
         n, out = link.from_node, list(link.from_node.outputs).index(link.from_socket)
         if n.type == "VALUE":
             return np.float32(n.outputs[0].default_value)
-        if n.type == "TEX_IMAGE":  # its Alpha (its Color goes through a Separate Color)
-            return image_pixels(n.image)[..., 3]
+        if n.type == "TEX_IMAGE":  # its Color (RGB) or its Alpha
+            pixels = image_pixels(n.image)
+            return pixels[..., :3].transpose(2, 0, 1) if out == 0 else pixels[..., 3]
         if n.type == "SEPARATE_COLOR":
             return image_pixels(n.inputs[0].links[0].from_node.image)[..., out]
         if n.type == "SEPXYZ":
             return value(n.inputs[0])[out]
         if n.type == "COMBXYZ":
-            return np.stack(np.broadcast_arrays(*(value(s) for s in n.inputs[:3])))
+            xyz = np.stack(np.broadcast_arrays(*(np.asarray(value(s)) for s in n.inputs[:3])))
+            return xyz.reshape(3, 1, 1) if xyz.ndim == 1 else xyz
         if n.type == "VECT_MATH" and n.operation == "MULTIPLY_ADD":
             return value(n.inputs[0]) * value(n.inputs[1]) + value(n.inputs[2])
+        if n.type == "VECT_MATH" and n.operation == "DOT_PRODUCT":
+            return (value(n.inputs[0]) * value(n.inputs[1])).sum(0)
+        if n.type == "VECT_MATH" and n.operation == "SCALE":
+            return value(n.inputs[0]) * value(n.inputs["Scale"])
+        if n.type == "MATH" and n.operation in ("ADD", "SUBTRACT"):
+            a, b = value(n.inputs[0]), value(n.inputs[1])
+            return a + b if n.operation == "ADD" else a - b
         raise RigError(f"the shader rig has a node it does not build: {n.name}")
 
     return np.broadcast_to(value(nt.nodes[FIELDS_NODE].inputs[0]), (3, MAP_SIZE, MAP_SIZE)).astype(np.float32)

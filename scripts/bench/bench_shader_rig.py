@@ -6,6 +6,7 @@ a shader rig (drivers only, no handler), in Blender.
 The face is a grid with `--keys` ARKit-named shape keys, each keyed on its own ramp so every frame has a new
 expression (the live rig misses its cache on every frame); the medians are of `scene.frame_set` over
 `--frames` frames. Also: the time to make the shader rig and its packed textures' bytes (the .blend's growth).
+`--regions` gives the face region weights: a strength (gain maps) or a curve too (drivers of its activations).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ def main(argv=None) -> int:
     p.add_argument("--keys", type=int, default=51, help="ARKit-named shape keys on the face (1..51)")
     p.add_argument("--components", type=int, nargs="+", default=[8, 52])
     p.add_argument("--detail-size", choices=["256", "512", "1024", "2048", "4096"], default="2048")
+    p.add_argument("--regions", choices=["NONE", "STRENGTHS", "CURVES"], default="NONE",
+                   help="region weights to carry: none, a strength, or a curve too (its activations' drivers)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
 
@@ -42,6 +45,10 @@ def main(argv=None) -> int:
     ob = rigged_grid(bpy, {c.arkit: [(1, 0.0), (args.frames + 2, 0.3 + 0.7 * ((i * 7) % 11) / 10)]
                            for i, c in enumerate(CHANNELS[:args.keys])})
     ob.semm.detail_size = args.detail_size
+    if args.regions != "NONE":
+        ob.semm.regions.forehead.strength = 0.5
+    if args.regions == "CURVES":
+        ob.semm.regions.mouth.curve = 0.5
     scene = bpy.context.scene
 
     def median_frame_ms() -> float:
@@ -51,6 +58,7 @@ def main(argv=None) -> int:
 
     mapped = sum(1 for c in ob.semm.channels if c.shape_keys)
     result = {"frames": args.frames, "mapped_channels": mapped, "detail_size": int(args.detail_size),
+              "regions": args.regions,
               "live_ms": median_frame_ms(), "shader": {}}
     ob.semm.live = False
     result["no_wrinkles_ms"] = median_frame_ms()  # the shape keys alone: what both modes pay anyway
@@ -68,7 +76,7 @@ def main(argv=None) -> int:
     shader_rig.use_live_rig(ob)
     result["live_again_ms"] = median_frame_ms()
     print(f"{mapped} mapped channels, {args.detail_size} identity, median scene.frame_set of {args.frames} frames: "
-          f"live {result['live_ms']:.2f} ms (again {result['live_again_ms']:.2f} ms); handler off (shape keys "
+          f"regions {args.regions}: live {result['live_ms']:.2f} ms (again {result['live_again_ms']:.2f} ms); handler off (shape keys "
           f"only) {result['no_wrinkles_ms']:.2f} ms")
     for k, r in result["shader"].items():
         print(f"  shader rig K={k}: {r['frame_ms']:.2f} ms per frame, {r['nodes']} nodes, {r['drivers']} drivers, "

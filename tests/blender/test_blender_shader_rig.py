@@ -12,12 +12,13 @@ import pytest
 from helpers import make_face, shown_fields, shown_map
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import blender_data, identity_store, per_frame, rig_settings, session, shader_rig  # noqa: E402
+from semm_blender import blender_data, identity_store, per_frame, rig_settings, session, shader_regions, shader_rig  # noqa: E402
 from semm_blender.engine_export import export_engine  # noqa: E402
 from semm_model import engine_export  # noqa: E402
 from semm_model.change_model import compose  # noqa: E402
 from semm_model.face.channel_mapping import expression_from_keys  # noqa: E402
 from semm_model.face_basis import FaceBasis  # noqa: E402
+from semm_model.region_strengths import REGIONS  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 KEYS = ("mouthSmile_L", "mouthSmile_R", "browInnerUp", "jawOpen")
@@ -59,7 +60,7 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
         scale = float(np.abs(want).max()) + 1e-3
         assert np.abs(got - want).max() <= 2e-3 * scale + 1e-4, frame  # half-float textures
     ob.semm.detail_size = "512"  # a new identity image: the basis is made again, read cubic as the fields are
-    assert ob.semm.shader_rig and len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 39
+    assert ob.semm.shader_rig and len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 39 + 1  # and the age field
     nodes = ob.data.materials[0].node_tree.nodes
     textures = [n for n in nodes if n.name.startswith(shader_rig.SHADER + "basis") and n.type == "TEX_IMAGE"]
     assert {n.interpolation for n in textures} == {"Cubic"}
@@ -67,7 +68,7 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
     fields = per_frame.current_fields(ob)
     assert np.abs(got - fields).max() <= 2e-3 * np.abs(fields).max() + 1e-4
     assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"}
-    assert len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 6  # 8 x 3 planes, 4 a texture
+    assert len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 6 + 1  # 8 x 3 planes 4 a texture, the age field
     basis = FaceBasis.from_code(session.model(), identity_store.detailed_code(ob), components=8, features=ob.semm.features)
     for frame in FRAMES:
         got = shown(ob, frame)
@@ -88,7 +89,9 @@ def test_drivers_are_simple_the_handler_skips_the_face_and_live_comes_back(tmp_p
     bpy.ops.semm.use_shader_rig(components=8)
     nt = ob.data.materials[0].node_tree
     drivers = list(nt.animation_data.drivers)
-    assert len(drivers) == len(KEYS) + 1  # one per mapped channel and one for years
+    regions = [fc for fc in drivers if fc.data_path.startswith(f'nodes["{shader_regions.NODE}')]
+    assert len(drivers) - len(regions) == len(KEYS)  # one per mapped channel
+    assert len(regions) == 1  # years (region weights all 1: no gain nodes)
     assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in drivers)
     bpy.context.scene.frame_set(9)
     assert np.array_equal(np.array(ob.semm.image.pixels), live)  # the fields image is untouched
@@ -127,13 +130,18 @@ print("RESULT" + json.dumps(out))
 
 def test_a_saved_shader_rig_plays_in_a_blender_without_semm(tmp_path):
     ob = animated_face()
+    for frame, strength in ((1, 0.5), (9, 1.8)):  # keyed region weights play there too
+        ob.semm.regions.strength = ob.semm.regions.forehead.strength = strength
+        ob.semm.regions.keyframe_insert("strength", frame=frame)
+        ob.semm.regions.forehead.keyframe_insert("strength", frame=frame)
+    ob.semm.regions.mouth.curve = 0.6
     bpy.ops.semm.use_shader_rig(components=8)
     nt = ob.data.materials[0].node_tree
     want = {}
     for frame in FRAMES:
         bpy.context.scene.frame_set(frame)
         want[str(frame)] = {n.name: n.outputs[0].default_value for n in nt.nodes if n.type == "VALUE"}
-    assert len({v["SEMM Shader years"] for v in want.values()}) == 1 and want["5"] != want["9"]  # they follow the keys
+    assert len({v[shader_regions.NODE + "years"] for v in want.values()}) == 1 and want["5"] != want["9"]  # they follow the keys
     scene = bpy.context.scene
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     cam.data.type, cam.data.ortho_scale, cam.location = "ORTHO", 0.25, (0.0, 0.0, 0.5)
@@ -204,7 +212,8 @@ def test_a_shader_rig_ages_with_the_age_keys():
 def basis_images(ob):
     """The images the face's shader-rig texture nodes read."""
     return [n.image for m in ob.data.materials for n in m.node_tree.nodes
-            if n.type == "TEX_IMAGE" and n.name.startswith(shader_rig.SHADER)]
+            if n.type == "TEX_IMAGE" and n.name.startswith(shader_rig.SHADER)
+            and not n.name.startswith(shader_regions.NODE)]
 
 
 def test_live_rig_on_a_shift_d_copy_leaves_the_original_shader_rig_as_it_was():
@@ -298,7 +307,8 @@ def test_shape_keys_named_with_quotes_commas_and_backslashes_drive_every_path(tm
         kb.value = 0.8
     assert bpy.ops.semm.use_shader_rig(components=52) == {"FINISHED"}
     drivers = ob.data.materials[0].node_tree.animation_data.drivers
-    assert len(drivers) == 4 and all(fc.driver.is_valid for fc in drivers)
+    assert len([fc for fc in drivers if not fc.data_path.startswith(f'nodes["{shader_regions.NODE}')]) == 3
+    assert all(fc.driver.is_valid and fc.driver.is_simple_expression for fc in drivers)  # the regions' read them too
     got, want = shown(ob, 1), per_frame.current_fields(ob)
     assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-4
     for kb in ob.data.shape_keys.key_blocks[1:]:
@@ -343,3 +353,69 @@ def test_a_mapping_from_before_the_escaping_keeps_a_key_named_with_a_comma():
     ob.semm.channels[19].shape_keys = "jawOpen,mouth,SmileLeft"  # a list, as typed: split at its commas
     found = {src.index: src.keys for src in rig_settings.mapping(ob)}
     assert found[30] == ("mouth,SmileLeft",) and found[19] == ("jawOpen", "mouth", "SmileLeft")
+
+
+def test_a_shader_rig_shapes_its_regions_as_the_live_rig_keys_and_panel_included():
+    ob = animated_face()
+    r = ob.semm.regions
+    for frame, forehead, overall in ((1, 0.0, 1.5), (9, 1.0, 0.8)):
+        r.forehead.strength, r.strength = forehead, overall
+        r.forehead.keyframe_insert("strength", frame=frame)
+        r.keyframe_insert("strength", frame=frame)
+    r.mouth.curve, r.cheek_right.strength, r.crow_left.curve = 0.5, 1.7, 2.0
+    assert bpy.ops.semm.use_shader_rig(components=52) == {"FINISHED"}
+    for frame in (1, 5, 9):
+        got = shown(ob, frame)
+        want = per_frame.current_fields(ob)
+        assert np.abs(got - want).max() <= 2e-3 * (float(np.abs(want).max()) + 1e-3) + 1e-4, frame
+    plain = np.abs(want - shown_fields_without_regions(ob)).max()
+    assert plain > 1e-2 * np.abs(want).max()  # the regions matter at frame 9
+    r.cheek_right.strength = 0.0  # in the panel: the shader rig takes it without being made again
+    got, want = shown(ob, 9), per_frame.current_fields(ob)
+    assert np.abs(got - want).max() <= 2e-3 * (float(np.abs(want).max()) + 1e-3) + 1e-4
+    assert ob[shader_regions.PROPERTY.format("cheek_right_strength")] == 0.0
+
+
+def shown_fields_without_regions(ob):
+    """The shader rig's fields before the region weights (the socket the region nodes weight)."""
+    nt = ob.data.materials[0].node_tree
+    weighted = nt.nodes[shader_regions.NODE + "weighted fields"]
+    probe = nt.nodes.new("ShaderNodeSeparateXYZ")
+    try:
+        nt.links.new(weighted.inputs[0].links[0].from_socket, probe.inputs[0])
+        nt.links.new(weighted.inputs[0].links[0].from_socket, nt.nodes[shader_rig.FIELDS_NODE].inputs[0])
+        return shown_fields(ob)
+    finally:
+        nt.links.new(weighted.outputs[0], nt.nodes[shader_rig.FIELDS_NODE].inputs[0])
+        nt.nodes.remove(probe)
+
+
+def test_a_shader_rig_builds_only_the_region_nodes_its_weights_need_and_says_when_to_remake_it():
+    ob = animated_face()
+    assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"}
+    assert shader_regions.built_level(ob) == "NONE" and shader_regions.ACTIVATION not in ob
+    ob.semm.regions.cheek_left.strength = 1.4  # strengths need gain maps the rig was made without
+    assert "press Use Shader Rig again" in ob.semm.last_error
+    assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"}
+    assert shader_regions.built_level(ob) == "STRENGTHS" and not ob.semm.last_error
+    basis = FaceBasis.from_code(session.model(), identity_store.detailed_code(ob), components=8,
+                                features=ob.semm.features)
+
+    def basis_frame():  # K = 8 is the basis' frame, not the live one; curves 1: one gain map for both parts
+        values = rig_settings.shape_key_values(ob)
+        e = expression_from_keys(rig_settings.mapping(ob), values)
+        gain = rig_settings.region_strengths(ob).gains(e)[1]
+        return basis.fields(e, ob.semm.age) * gain
+
+    got = shown(ob, 9)
+    assert np.abs(got - basis_frame()).max() <= 2e-3 * (float(np.abs(got).max()) + 1e-3) + 1e-4
+    ob.semm.regions.cheek_left.strength = 0.3  # within what it has: taken at once
+    assert not ob.semm.last_error
+    got = shown(ob, 9)
+    assert np.abs(got - basis_frame()).max() <= 2e-3 * (float(np.abs(got).max()) + 1e-3) + 1e-4
+    ob.semm.regions.nose.curve = 1.5
+    assert "again" in ob.semm.last_error
+    assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"}
+    assert shader_regions.built_level(ob) == "CURVES" and len(ob[shader_regions.ACTIVATION]) >= len(REGIONS)
+    assert bpy.ops.semm.use_live_rig() == {"FINISHED"}
+    assert shader_regions.ACTIVATION not in ob and not [fc for fc in ob.animation_data.drivers]

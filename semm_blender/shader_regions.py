@@ -1,0 +1,237 @@
+"""The shader rig's region weights: `object.semm.regions` in nodes and drivers, as `RegionStrengths` shapes the
+live change.
+
+fields' = G (x) F + H (x) years A: F the shader rig's sum over the channels (and the basis' mean), A the basis'
+field per year of age, G and H the expression's and the age's gain maps, G = o (1 + sum_r mask_r (g_r - 1)) and
+H = o (1 + sum_r mask_r (s_r - 1)), the masks three a texture (RGB). The age is kept apart from F, not taken
+out of it: a curve below 1 makes g_r large where a region is at rest, which would magnify F's rounding. (A basis
+with a mean, fitted to networks without a change model, has no region drive: then G = H and the split is exact.)
+Each region's g_r - 1 and s_r - 1 is one simple driver (its activation a max over the object's `ACTIVATION`
+entries, each driven from the shape keys themselves as the channels' drivers read them), over custom properties `PROPERTY` holds (a Blender without SEMM cannot read
+`semm.regions`), which take the panel's values and keys; all weights 1 give the shader rig's fields exactly.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from semm_model.face_basis import FaceBasis
+from semm_model.region_strengths import ACTIVATION_FLOOR, REGIONS
+
+from .blender_data import channelbag, driver_variable, face_materials, key_path
+from .material import MATERIAL_NODE_PREFIX
+from .rig_settings import region_strengths
+
+NODE = MATERIAL_NODE_PREFIX + "Shader regions "  # its nodes' names (the shader rig's prefix: removed with it)
+PROPERTY = "semm_region_{}"  # the object's custom properties the drivers read: overall, then <region>_strength|curve
+MASKS_PER_TEXTURE = 3  # R, G, B: a Vector Math dot product takes three
+LEVELS = ("NONE", "STRENGTHS", "CURVES")  # `level`: what the nodes weight
+ACTIVATION = "semm_region_activation"  # the object's float array of driven partial activations (max of a few
+#   channels each), which the region drivers read: one driver's expression could not hold all 51 channels
+EXPRESSION_CHARS = 255  # a driver's expression holds 255 characters (DNA's char expression[256])
+
+
+def property_names() -> dict[str, str]:
+    """`semm.regions`' data paths (from the object) -> the custom property each is copied to."""
+    out = {"semm.regions.strength": PROPERTY.format("overall")}
+    for name in REGIONS:
+        for what in ("strength", "curve"):
+            out[f"semm.regions.{name}.{what}"] = PROPERTY.format(f"{name}_{what}")
+    return out
+
+
+def copy_settings(ob) -> None:
+    """Set the custom properties from the rig's region weights (clamped as the live rig clamps them)."""
+    r = region_strengths(ob)
+    ob[PROPERTY.format("overall")] = r.strength
+    for name in REGIONS:
+        ob[PROPERTY.format(f"{name}_strength")] = r.strengths[name]
+        ob[PROPERTY.format(f"{name}_curve")] = r.curves[name]
+    ob.update_tag()
+
+
+def age_part(basis: FaceBasis) -> tuple[np.ndarray, float]:
+    """The basis' field per year of age (3, 256, 256), scaled to a largest value of 1 for half floats, and that
+    scale."""
+    rest = basis.fields()
+    step = 1.0 if basis.age + 1.0 <= 120.0 else -1.0
+    per_year = (basis.fields(None, basis.age + step) - rest) / np.float32(step)
+    scale = float(np.abs(per_year).max()) or 1.0
+    return (per_year / np.float32(scale)).astype(np.float32), scale
+
+
+def textures(per_year: np.ndarray, masks: np.ndarray | None) -> list[np.ndarray]:
+    """The RGBA float16 (256, 256, 4) images the nodes read: the age field, then the masks three a texture
+    (where the regions are weighted)."""
+    planes = [] if masks is None else list(masks) + [np.zeros_like(masks[0])] * (-len(masks) % MASKS_PER_TEXTURE)
+    rgb = [per_year] + [np.stack(planes[i:i + 3]) for i in range(0, len(planes), 3)]
+    zero = np.zeros((1, *per_year.shape[1:]), np.float32)
+    return [np.concatenate([t, zero]).transpose(1, 2, 0).astype(np.float16) for t in rgb]
+
+
+def level(ob) -> str:
+    """What the face's region weights need in nodes (LEVELS): nothing while all are 1 and unkeyed; gain maps
+    while only strengths differ or are keyed; the activations' drivers once a curve does (they cost the most
+    per frame)."""
+    r, bag = region_strengths(ob), channelbag(ob)
+    keyed = {fc.data_path for fc in bag.fcurves} if bag is not None else set()
+    if any(v != 1.0 for v in r.curves.values()) or any(p.startswith("semm.regions.") and p.endswith(".curve")
+                                                        for p in keyed):
+        return "CURVES"
+    if not r.is_default or any(p.startswith("semm.regions.") for p in keyed):
+        return "STRENGTHS"
+    return "NONE"
+
+
+def built_level(ob) -> str:
+    """What the face's shader rig weights (LEVELS), read from its nodes."""
+    nodes = [n.name for m in face_materials(ob) for n in m.node_tree.nodes]
+    return ("CURVES" if NODE + "expression overall" in nodes else "STRENGTHS" if NODE + "strength overall" in nodes
+            else "NONE")
+
+
+def apply_settings(ob) -> str:
+    """Give a shader rig the panel's region weights (`copy_settings`); '' or the sentence saying the rig must
+    be made again because they now need more nodes than it has."""
+    copy_settings(ob)
+    if LEVELS.index(level(ob)) <= LEVELS.index(built_level(ob)):
+        return ""
+    return (f"{ob.name}'s shader rig was made without these region weights; press Use Shader Rig again to "
+            "apply them")
+
+
+def gain_expressions(channels: list[tuple[int, str, list[str]]], drive: np.ndarray | None
+                     ) -> tuple[list[tuple[str, list[int]]], list[tuple[str, list[str]]], list[str]]:
+    """The region drivers' expressions: per region (the expression of o (g_r - 1), the `ACTIVATION` entries it
+    reads as a0, a1, ..), each `ACTIVATION` entry's (expression, the shape keys it reads as k0, k1, ..), and per
+    region the expression of o (s_r - 1); o, s, p are the overall strength and the region's strength and curve.
+    g_r = s max(a_r, floor) ** (p - 1), a_r = min(max(0, d_c e_c ..), 1) over the channels c that drive the
+    region at least the floor (`ChangeModel.region_drive`; none: a_r = 1), e_c each channel's own driver
+    expression; a driver's expression holds at most EXPRESSION_CHARS, so a_r is a max over entries of a few."""
+    gains, entries = [], []
+    for r in range(len(REGIONS)):
+        if drive is None:
+            gains.append(("o*(s-1)", []))
+            continue
+        terms = [(f"{float(drive[c, r]):.6g}*", expression, names) for c, expression, names in channels
+                 if drive[c, r] >= ACTIVATION_FLOOR]  # below the floor a term never lifts a_r past it
+        mine = []
+        while terms:
+            text, keys = "", []
+            while terms and len(text) + len(_term(*terms[0], len(keys))) + 8 <= EXPRESSION_CHARS:
+                text += "," + _term(*terms[0], len(keys))
+                keys += terms.pop(0)[2]
+            mine.append(len(entries))
+            entries.append((f"max(0{text})", keys))
+        act = "max(0," + ",".join(f"a{j}" for j in range(len(mine))) + ")" if mine else "0"
+        gains.append((f"o*(s*pow(max(min({act},1),{ACTIVATION_FLOOR!r}),p-1)-1)", mine))
+    return gains, entries, ["o*(s-1)"] * len(REGIONS)
+
+
+def _term(scale: str, expression: str, names: list[str], first: int) -> str:
+    """One channel's d_c e_c in an activation entry, its keys numbered from `first`."""
+    return scale + re.sub(r"\bk(\d+)\b", lambda m: f"k{first + int(m.group(1))}", expression)
+
+
+def remove(ob) -> None:
+    """Remove the activation drivers and entries from the object (the shader rig's nodes go with its own)."""
+    ad = ob.animation_data
+    if ad is not None:
+        for fc in [fc for fc in ad.drivers if fc.data_path == f'["{ACTIVATION}"]']:
+            ad.drivers.remove(fc)
+    if ACTIVATION in ob:
+        del ob[ACTIVATION]
+
+
+def build(ob, nt, fields, uv, images, cubic: bool, channels, drive, age_property: str, age_reference: float,
+          age_scale: float, needs: str) -> object:
+    """The nodes in `nt` that add the age's part to `fields` (the shader rig's S, P, D summed over its
+    channels) and weight both by region as far as `needs` (LEVELS) asks; returns the socket of the result.
+    `images`: `textures` as images; `channels`: the shader rig's channel drivers."""
+    def node(kind, label, at, **props):
+        n = nt.nodes.new(kind)
+        n.name = n.label = NODE + label
+        n.location = at
+        for key, value in props.items():
+            setattr(n, key, value)
+        return n
+
+    def link(a, b):
+        nt.links.new(a, b)
+
+    def driven(socket, expression, variables):
+        drv = socket.driver_add("default_value").driver
+        drv.type = "SCRIPTED"
+        for name, id_type, target, path in variables:
+            driver_variable(drv, name, id_type, target, path)
+        drv.expression = expression
+
+    def own(name):
+        return [("o", "OBJECT", ob, f'["{PROPERTY.format("overall")}"]')] + ([] if name is None else [
+            ("s", "OBJECT", ob, f'["{PROPERTY.format(name + "_strength")}"]'),
+            ("p", "OBJECT", ob, f'["{PROPERTY.format(name + "_curve")}"]')])
+
+    def gain(which, expressions, reads, row):
+        """o (1 + sum_r mask_r w_r) from driven weights w_r (`expressions`, reading `ACTIVATION` at `reads`)."""
+        overall = node("ShaderNodeValue", f"{which} overall", (-1500, row))
+        driven(overall.outputs[0], "o", own(None))
+        total = overall.outputs[0]
+        for t in range(len(texels) - 1):
+            at = row - 100 - 60 * t
+            weights = node("ShaderNodeCombineXYZ", f"{which} weights {t}", (-1500, at))
+            dot = node("ShaderNodeVectorMath", f"{which} dot {t}", (-1350, at), operation="DOT_PRODUCT")
+            link(texels[1 + t], dot.inputs[0])
+            link(weights.outputs[0], dot.inputs[1])
+            add = node("ShaderNodeMath", f"{which} sum {t}", (-1200, at), operation="ADD")
+            link(total, add.inputs[0])
+            link(dot.outputs["Value"], add.inputs[1])
+            total = add.outputs[0]
+            for c, r in enumerate(range(MASKS_PER_TEXTURE * t, min(MASKS_PER_TEXTURE * (t + 1), len(REGIONS)))):
+                driven(weights.inputs[c], expressions[r], own(REGIONS[r]) + [
+                    (f"a{j}", "OBJECT", ob, f'["{ACTIVATION}"][{i}]') for j, i in enumerate(reads[r])])
+        return total
+
+    texels = []
+    for i, image in enumerate(images):
+        tex = node("ShaderNodeTexImage", f"texture {i}", (-1700, -900 - 220 * i), image=image,
+                   interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
+        link(uv, tex.inputs["Vector"])
+        texels.append(tex.outputs["Color"])
+    years = node("ShaderNodeValue", "years", (-1500, -700))
+    driven(years.outputs[0], f"(age-{age_reference!r})*{age_scale!r}", [("age", "OBJECT", ob, f'["{age_property}"]')])
+    if needs != "CURVES":  # one gain map for both parts (G = H), or none
+        out = node("ShaderNodeVectorMath", "with age", (-1050, -700), operation="MULTIPLY_ADD")
+        link(texels[0], out.inputs[0])
+        link(years.outputs[0], out.inputs[1])
+        link(fields, out.inputs[2])
+        if needs == "NONE":
+            return out.outputs[0]
+        weighted = node("ShaderNodeVectorMath", "weighted fields", (-900, -700), operation="SCALE")
+        link(out.outputs[0], weighted.inputs[0])
+        link(gain("strength", ["o*(s-1)"] * len(REGIONS), [[]] * len(REGIONS), -800), weighted.inputs["Scale"])
+        return weighted.outputs[0]
+    expression_gains, entries, age_gains = gain_expressions(channels, drive)
+    remove(ob)
+    if entries:
+        ob[ACTIVATION] = [0.0] * len(entries)
+        for i, (expression, keys) in enumerate(entries):
+            drv = ob.driver_add(f'["{ACTIVATION}"]', i).driver
+            drv.type = "SCRIPTED"
+            for j, key in enumerate(keys):
+                driver_variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
+            drv.expression = expression
+    g = gain("expression", [e for e, _ in expression_gains], [r for _, r in expression_gains], -800)
+    h = gain("age", age_gains, [[]] * len(REGIONS), -1300)
+    ageing = node("ShaderNodeVectorMath", "ageing", (-1200, -1800), operation="SCALE")
+    link(texels[0], ageing.inputs[0])
+    link(years.outputs[0], ageing.inputs["Scale"])
+    weighted_age = node("ShaderNodeVectorMath", "ageing weighted", (-1050, -1700), operation="SCALE")
+    link(ageing.outputs[0], weighted_age.inputs[0])
+    link(h, weighted_age.inputs["Scale"])
+    out = node("ShaderNodeVectorMath", "weighted fields", (-900, -700), operation="MULTIPLY_ADD")
+    link(fields, out.inputs[0])
+    link(g, out.inputs[1])
+    link(weighted_age.outputs[0], out.inputs[2])
+    return out.outputs[0]
