@@ -9,7 +9,7 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import blender_data, identity_store, material, per_frame, session, shader_rig
+from . import blender_data, deformation, identity_store, material, per_frame, session, shader_rig
 from .blender_data import RigError
 
 
@@ -66,6 +66,7 @@ def _redraw_views() -> None:
 def on_load(*_args) -> None:
     """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""
     session.FIELD_CACHE.clear()
+    deformation.PREPARED.clear()  # the objects' session ids are new: each face prepares again on first use
     for ob in [ob for ob in rigs(bpy.context.scene) if ob.library is None]:
         if ob.semm.uid:  # it holds its id this session: a copy made from it gets a new one
             blender_data.owner_id(ob)

@@ -8,7 +8,7 @@ import bpy
 from semm_model.maps.detail_maps import EYE_CORNERS_MM
 from semm_model.region_strengths import REGIONS
 
-from . import rig_settings
+from . import deformation, rig_settings
 
 SUBDIVISION_HINT = ("Displacement moves the mesh's vertices: add a Subdivision Surface modifier (Adaptive in Cycles) "
                     "for wrinkles finer than the mesh; the bump shows them until then")
@@ -130,7 +130,12 @@ class SEMM_PT_rig(bpy.types.Panel):
         row.operator("semm.use_live_rig", text="Live rig")
         box.operator("semm.export_engine", text="Export for engine", icon="EXPORT")
         box = layout.box()
-        if shape_key_hint(ob):
+        box.prop(s, "source")
+        if s.source == "DEFORMATION":
+            shown = deformation.shown_channels(ob)
+            box.label(text="Inferred: " + (", ".join(f"{n} {w:.2f}" for n, w in shown) if shown else "at rest"),
+                      icon="MOD_SIMPLEDEFORM")
+        elif shape_key_hint(ob):
             box.label(text=shape_key_hint(ob), icon="INFO")
             box.operator("semm.add_expression_keys")
         unmapped = [c.name for c in s.channels if not c.shape_keys]

@@ -1,4 +1,4 @@
-"""Per frame: the rig's shape keys and age -> the change's three fields -> the fields image the material reads.
+"""Per frame: the rig's shape keys (or its mesh's strain) and age -> the change's three fields -> the fields image the material reads.
 
 What the frame handler runs (`write`), cached per rounded inputs (`session.FIELD_CACHE`), and the detail map
 the material composes from it (`current_map`), which a bake writes.
@@ -13,6 +13,7 @@ from semm_model.face.channel_mapping import expression_from_keys
 from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.maps.field_cache import cache_key
 
+from . import deformation
 from .blender_data import RigError
 from .identity_store import code_digest, detailed_code, stored_code
 from .material import check_images
@@ -23,8 +24,12 @@ from .session import FIELD_CACHE, model
 def frame_inputs(ob: bpy.types.Object) -> tuple[tuple, np.ndarray]:
     """What the current frame's map depends on besides the model: (a hashable key of the identity code's
     digest, the rounded expression and age, and the region weights where they are not all 1; the expression
-    itself)."""
-    expression = expression_from_keys(mapping(ob), shape_key_values(ob))
+    itself). The expression comes from the shape keys, or with `object.semm.source` 'DEFORMATION' from the
+    evaluated mesh's strain (`deformation.expression`)."""
+    if ob.semm.source == "DEFORMATION":
+        expression = deformation.expression(ob)
+    else:
+        expression = expression_from_keys(mapping(ob), shape_key_values(ob))
     key = cache_key(code_digest(ob), expression, setting(ob, "age"), setting(ob, "features"))
     regions = region_strengths(ob)
     return (key if regions.is_default else key + (regions.key(),)), expression

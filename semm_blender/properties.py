@@ -10,7 +10,8 @@ from semm_model.maps.detail_maps import MM_PER_MODEL_UNIT
 from semm_model import region_strengths
 from semm_model.errors import SEMMError
 
-from . import identity_store, material, per_frame, rig, rig_settings
+from .blender_data import RigError
+from . import deformation, identity_store, material, per_frame, rig, rig_settings
 
 def strength(s: "SEMMSettings") -> float:
     """Mesh units of displacement per model unit (`rig_settings.displacement_scale`); 0 while Depth is not a number."""
@@ -33,6 +34,26 @@ def _features_changed(s, context) -> None:
 
 def _code_changed(s, context) -> None:
     s.identity_digest = identity_store.digest_of(s.identity_code)
+
+
+def _source_changed(s, context) -> None:
+    """The channels' source changed: the strain setup is made again (or dropped) and a live rig writes its frame;
+    a shader rig's drivers read shape keys, so it says it cannot follow the mesh's strain."""
+    ob = s.id_data
+    deformation.forget(ob)
+    if not s.is_rig:
+        return
+    try:
+        if s.shader_rig and s.source == "DEFORMATION":
+            raise RigError(f"{ob.name} is a shader rig, whose drivers read shape keys; switch to the "
+                              "live rig (Live rig) for channels from the deformation")
+        if s.source == "DEFORMATION":
+            deformation.prepare(ob)
+        if s.live and not s.shader_rig:
+            per_frame.write(ob)
+        s.last_error = ""
+    except SEMMError as exc:  # said on the panel, not as a traceback
+        s.last_error = str(exc)
 
 
 def _detail_size_changed(s, context) -> None:
@@ -97,6 +118,11 @@ class SEMMSettings(bpy.types.PropertyGroup):
                                          "drivers); the frame handler skips the face")
     shader_components: IntProperty(name="Components", default=8, min=1, max=52, options={"HIDDEN"},
                                    description="The shader rig's basis size (kept to remake it)")
+    source: EnumProperty(name="Channels from", default="SHAPE_KEYS", update=_source_changed, items=[
+        ("SHAPE_KEYS", "Shape keys", "The channel table's shape keys, by name"),
+        ("DEFORMATION", "Deformation", "The evaluated mesh's strain, whatever drives it (bones, shape keys of any "
+                                       "name, modifiers, a Mesh Sequence Cache): the channels are inferred")],
+                          description="Where the 51 expression channels come from each frame")
     age: FloatProperty(name="Age", default=30.0, min=0.0, max=120.0, soft_min=16.0, soft_max=80.0,
                        description="Age in years; keyframe it to age the face over a shot")
     depth_mm: FloatProperty(name="Depth", default=MM_PER_MODEL_UNIT, min=0.0, max=100.0, soft_max=10.0,

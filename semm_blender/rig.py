@@ -15,7 +15,7 @@ from semm_model.face.channel_mapping import auto_mapping, join_keys
 from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.errors import SEMMError
 
-from . import identity_store, material, per_frame, shader_rig
+from . import deformation, identity_store, material, per_frame, shader_rig
 from .blender_data import (UV_LAYER, RigError, blend_path, map_image, mesh_triangles, other_rigs, owner_id,
                            require_local, require_own_mesh)
 from .rig_settings import GENERATED_DETAIL_SIZE
@@ -44,7 +44,8 @@ def setup(ob: bpy.types.Object, notes: list | None = None) -> list[str]:
                        "make it from the face's landmarks (semm.make_semm_uv) or use the template face")
     warnings = []
     names = [kb.name for kb in me.shape_keys.key_blocks[1:]] if me.shape_keys else []
-    if not names:
+    deforming = ob.semm.source == "DEFORMATION"
+    if not names and not deforming:
         warnings.append(f"{ob.name} has no shape keys: the wrinkles follow age only until you add the 51 "
                         "expression keys (Add the 51 Expression Keys) and sculpt or key them")
     s = ob.semm
@@ -55,8 +56,9 @@ def setup(ob: bpy.types.Object, notes: list | None = None) -> list[str]:
         c.index, c.shape_keys, c.gain = src.index, join_keys(src.keys), src.gain
         c.name = src.name
     matched = sum(1 for c in s.channels if c.shape_keys)
-    if names and matched == 0:
-        warnings.append("no shape key name matched an expression channel; map them by hand in the panel")
+    if names and matched == 0 and not deforming:
+        warnings.append("no shape key name matched an expression channel; map them by hand in the panel, or set "
+                        "Channels from to Deformation (the channels are then read from the mesh's strain)")
     # FaceScape's own topology shows its base-mesh residue (lid, lip, nostril outlines) as its scans do;
     # a mesh that models its own features would get them engraved
     s.features = 1.0 if len(me.vertices) == FACESCAPE_VERTICES else 0.0
@@ -73,6 +75,8 @@ def setup(ob: bpy.types.Object, notes: list | None = None) -> list[str]:
     material.build(ob, None, s.image)
     identity_store.encode_identity(ob)  # makes the identity image, which the material's Identity node then reads
     material.apply_strength(ob)
+    if deforming:
+        deformation.prepare(ob)
     s.is_rig = True
     per_frame.write(ob)
     return warnings

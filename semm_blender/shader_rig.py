@@ -54,6 +54,9 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     stop its frame handler; returns the basis."""
     require_local(ob, "make it a shader rig")
     require_own_mesh(ob, "make it a shader rig")
+    if ob.semm.source == "DEFORMATION":
+        raise RigError(f"{ob.name}'s channels come from its deformation, which only the live rig measures (the "
+                       "shader rig's drivers read shape keys); set Channels from to Shape keys first")
     make_own(ob)
     materials = rig_materials(ob)
     code = detailed_code(ob)

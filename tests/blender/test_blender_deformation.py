@@ -1,0 +1,178 @@
+"""Channels from the deforming mesh (`object.semm.source = 'DEFORMATION'`), on the template face with the bundled
+default model: with every shape key renamed (K1, K2, ...) so no name matches, a smile, a brow raise and a frown
+give frames whose change correlates >= 0.8 with the same animation through the named keys; so does an Alembic
+export of it played on a copy with no shape keys (a Mesh Sequence Cache); a brow bone alone raises the
+forehead's wrinkles; a bake follows; what cannot be measured is said in one sentence."""
+
+import numpy as np
+import pytest
+
+from semm_model.maps.detail_maps import downsample
+
+bpy = pytest.importorskip("bpy")
+from semm_blender import bake, deformation, per_frame, session  # noqa: E402
+from semm_model.face.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
+from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
+
+SMILE = ("mouthSmileLeft", "mouthSmileRight")
+BROW_RAISE = ("browInnerUp", "browOuterUpLeft", "browOuterUpRight")
+FROWN = ("browDownLeft", "browDownRight")
+BROWS_UP = BROW_RAISE + ("eyeLookUpLeft", "eyeLookUpRight")  # FaceScape's brow raiser: EyeUp 0.8, the brows 0.4
+SHOT = ((SMILE, 1, 4, 7), (BROW_RAISE, 6, 9, 12), (FROWN, 11, 14, 17))  # keys: 0 at a, 1 at b, 0 at c
+FRAMES = range(1, 18)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def addon(blender):
+    try:
+        require_assets()
+    except TemplateAssetsMissing as exc:
+        pytest.skip(str(exc))
+    session.set_model(None)  # the bundled default
+    yield
+
+
+def template(renamed: bool = False, source: str = "SHAPE_KEYS"):
+    """The template face set up as a rig; `renamed`: its keys named K1, K2, ... first (no name matches)."""
+    bpy.ops.semm.add_template_face()
+    ob = bpy.context.active_object
+    names = {}
+    for i, kb in enumerate(ob.data.shape_keys.key_blocks[1:], 1):
+        names[kb.name] = f"K{i}" if renamed else kb.name
+        kb.name = names[kb.name]
+    ob.semm.source = source
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    return ob, names
+
+
+def animate(ob, names) -> None:
+    """Key the shot (`SHOT`) onto the face's keys, by their template names."""
+    blocks = ob.data.shape_keys.key_blocks
+    for keys, *frames in SHOT:
+        for key in keys:
+            kb = blocks[names[key]]
+            for frame, value in zip(frames, (0.0, 1.0, 0.0)):
+                kb.value = value
+                kb.keyframe_insert("value", frame=frame)
+
+
+def changes(obs) -> dict:
+    """Each face's map change (256 x 256) per frame of the shot: the frame minus the rest frame (1)."""
+    scene = bpy.context.scene
+    maps = {ob: {} for ob in obs}
+    for frame in FRAMES:
+        scene.frame_set(frame)
+        for ob in obs:
+            assert not ob.semm.last_error, ob.semm.last_error
+            maps[ob][frame] = downsample(per_frame.current_map(ob)).astype(np.float64)
+    return {ob: {f: m[f] - m[FRAMES[0]] for f in FRAMES[1:]} for ob, m in maps.items()}
+
+
+def correlations(got: dict, want: dict) -> dict:
+    """Pearson r of each frame's change against the reference's, where the reference changes."""
+    peak = max(np.abs(w).max() for w in want.values())
+    return {f: float(np.corrcoef(got[f].ravel(), w.ravel())[0, 1]) for f, w in want.items()
+            if np.abs(w).max() > 0.1 * peak}
+
+
+@pytest.fixture(scope="module")
+def shot(tmp_path_factory):
+    """The named template (Shape keys), its renamed twin (Deformation) and an Alembic copy (Deformation)."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = FRAMES[0], FRAMES[-1]
+    named, names = template()
+    animate(named, names)
+    renamed, new_names = template(renamed=True, source="DEFORMATION")
+    animate(renamed, new_names)
+    abc = str(tmp_path_factory.mktemp("alembic") / "shot.abc")
+    for ob in scene.objects:
+        ob.select_set(ob == named)
+    scene.frame_set(FRAMES[0])
+    assert bpy.ops.wm.alembic_export(filepath=abc, start=FRAMES[0], end=FRAMES[-1], selected=True) == {"FINISHED"}
+    before = set(scene.objects)
+    assert bpy.ops.wm.alembic_import(filepath=abc) == {"FINISHED"}  # at the rest frame: its mesh is the rest
+    cached = next(ob for ob in scene.objects if ob not in before)
+    bpy.context.view_layer.objects.active = cached
+    assert cached.data.shape_keys is None and [m.type for m in cached.modifiers] == ["MESH_SEQUENCE_CACHE"]
+    cached.semm.source = "DEFORMATION"
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    return named, renamed, cached, changes([named, renamed, cached])
+
+
+def test_renamed_keys_give_the_named_keys_wrinkles(shot):
+    named, renamed, _, change = shot
+    assert not any(c.shape_keys for c in renamed.semm.channels)  # no name matched
+    r = correlations(change[renamed], change[named])
+    assert len(r) >= 9 and min(r.values()) >= 0.8, r
+    bpy.context.scene.frame_set(4)  # the smile's peak: the panel's channels are the smile's
+    per_frame.write(renamed)
+    assert {n for n, _ in deformation.shown_channels(renamed)[:2]} == set(SMILE)
+
+
+def test_an_alembic_copy_with_no_shape_keys_gives_the_same_wrinkles(shot):
+    named, _, cached, change = shot
+    r = correlations(change[cached], change[named])
+    assert len(r) >= 9 and min(r.values()) >= 0.8, r
+
+
+def armature_face():
+    """The template with no shape keys and a bone that lifts the brows (vertex group by distance to them)."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.semm.add_template_face()
+    face = bpy.context.active_object
+    face.shape_key_clear()
+    from semm_blender.template import template_head
+    head = template_head()
+    co = head.blender_coords()
+    brows = co[[head.landmarks[k] for k in ("19", "21", "22", "24")]]
+    distance = np.linalg.norm(co[:, None] - brows[None], axis=2).min(1)
+    weight = np.exp(-0.5 * (distance / 0.012) ** 2) * (co[:, 2] < brows[:, 2].max() + 0.01)
+    group = face.vertex_groups.new(name="brow")
+    for i in np.flatnonzero(weight > 0.01):
+        group.add([int(i)], float(weight[i]), "REPLACE")
+    arm = bpy.data.armatures.new("Rig")
+    rig = bpy.data.objects.new("Rig", arm)
+    bpy.context.collection.objects.link(rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode="EDIT")
+    bone = arm.edit_bones.new("brow")
+    bone.head, bone.tail = brows.mean(0), brows.mean(0) + [0, 0, 0.02]  # up the face: its local y is up
+    bpy.ops.object.mode_set(mode="OBJECT")
+    face.modifiers.new("Armature", "ARMATURE").object = rig
+    bpy.context.view_layer.objects.active = face
+    face.semm.source = "DEFORMATION"
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    return face, rig.pose.bones["brow"]
+
+
+def test_a_brow_bone_alone_raises_the_foreheads_wrinkles(tmp_path):
+    face, bone = armature_face()
+    scene = bpy.context.scene
+    bone.location = (0, 0, 0)
+    bone.keyframe_insert("location", frame=1)
+    bone.location = (0, 0.008, 0)  # the brows 8 mm up
+    bone.keyframe_insert("location", frame=3)
+    scene.frame_set(1)
+    rest = downsample(per_frame.current_map(face)).astype(np.float64)
+    assert deformation.shown_channels(face) == []
+    scene.frame_set(3)
+    assert not face.semm.last_error, face.semm.last_error
+    raised = downsample(per_frame.current_map(face)).astype(np.float64)
+    shown = dict(deformation.shown_channels(face))
+    assert set(shown) & set(BROW_RAISE) and max(shown, key=shown.get) in BROWS_UP, shown
+    d = raised - rest
+    assert energy(d, FOREHEAD) > 3 * energy(d, CHIN) > 0, (energy(d, FOREHEAD), energy(d, CHIN))
+    scene.frame_start, scene.frame_end = 1, 3
+    counts = bake.bake_rig(face, str(tmp_path / "baked"), 1, 3, use_baked=False)  # the bake follows the bone
+    assert counts["written"] == 3
+
+
+def test_what_the_strain_cannot_read_is_said_in_one_sentence():
+    face, bone = armature_face()
+    face.modifiers.new("Subdivision", "SUBSURF").levels = 1
+    bpy.context.scene.frame_set(2)
+    assert "change its vertex count" in face.semm.last_error
+    with pytest.raises(Exception, match="only the live rig measures"):
+        from semm_blender import shader_rig
+        shader_rig.use_shader_rig(face)
