@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from semm_model.face_basis import FaceBasis
+from semm_model.vocabulary import CHANNELS
 
 from . import session
 from .identity_store import detailed_code
@@ -16,12 +17,17 @@ from .rig_settings import mapping, region_strengths, setting
 
 def export_engine(ob, directory: str, components: int | None = None) -> Path:
     """`engine_export.write` for the face: its basis of `components` (None: all 52), its identity at its detail
-    size, each channel named by its first mapped shape key, with its region weights (`object.semm.regions`)
-    where they are not all 1 (as the frame at export time has them); returns the JSON's path."""
+    size, each channel named by its first mapped shape key (with Channels from Deformation, every channel by its
+    ARKit name: an engine sets the channel weights it infers or captures), with its region weights
+    (`object.semm.regions`) where they are not all 1 (as the frame at export time has them); returns the JSON's
+    path."""
     from semm_model import engine_export
     code = detailed_code(ob)
     basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
-    names = {src.index: src.keys[0] for src in mapping(ob) if src.keys}
+    if ob.semm.source == "DEFORMATION":
+        names = {c.index: c.arkit for c in CHANNELS}
+    else:
+        names = {src.index: src.keys[0] for src in mapping(ob) if src.keys}
     regions, model = region_strengths(ob), session.model()
     shaped = not regions.is_default  # all 1: the export as before, no region masks
     return engine_export.write(directory, basis, code.detail, code.detail_line_weight, names,

@@ -41,6 +41,12 @@ def shape_key_hint(ob) -> str | None:
     return "No shape keys: the wrinkles follow age only; add the 51 expression keys, then sculpt or key them"
 
 
+def inferred_text(ob) -> str:
+    """The panel's line for a DEFORMATION rig: the strongest channels its last frame's strain inferred."""
+    shown = deformation.shown_channels(ob)
+    return "Inferred: " + (", ".join(f"{n} {w:.2f}" for n, w in shown) if shown else "none (at rest)")
+
+
 def draw_regions(layout, regions) -> None:
     """The collapsible box of the change's weights by region: the overall strength, then each region's
     strength and curve (all keyframable: hover and press I)."""
@@ -132,9 +138,7 @@ class SEMM_PT_rig(bpy.types.Panel):
         box = layout.box()
         box.prop(s, "source")
         if s.source == "DEFORMATION":
-            shown = deformation.shown_channels(ob)
-            box.label(text="Inferred: " + (", ".join(f"{n} {w:.2f}" for n, w in shown) if shown else "at rest"),
-                      icon="MOD_SIMPLEDEFORM")
+            box.label(text=inferred_text(ob), icon="MOD_SIMPLEDEFORM")
         elif shape_key_hint(ob):
             box.label(text=shape_key_hint(ob), icon="INFO")
             box.operator("semm.add_expression_keys")

@@ -7,8 +7,8 @@ it by the template's ARKit keys gives the channels, whatever drives the mesh.
 `StrainTopology` holds what a mesh's strain needs that never changes per frame (its triangles, their UV
 charts, rest metric and grid cells); `features(deformed)` is a fixed-length vector: per cell of a
 GRID x GRID grid over the frame and per frame direction (u, v), the area-weighted mean stretch and
-compression, as log stretch ratios (scale-free: the deformed length over the rest length along u or v of
-each triangle's deformation gradient in its UV chart). `StrainMap` holds the strain of each of the 51 keys
+compression, as strains (scale-free: the deformed length over the rest length, less 1, along u or v of each
+triangle's deformation gradient in its UV chart; not their log, so a key's strain grows as its value does). `StrainMap` holds the strain of each of the 51 keys
 alone and infers the weights that explain a frame's strain best: a ridge least squares, bounded to 0..1.
 """
 
@@ -91,29 +91,29 @@ class StrainTopology:
         starts = np.flatnonzero(np.r_[True, self.cell[1:] != self.cell[:-1]])
         object.__setattr__(self, "_starts", starts)
         object.__setattr__(self, "_cells", self.cell[starts])
-        object.__setattr__(self, "_half_weight", 0.5 * self.weight)
 
     def features(self, deformed: np.ndarray) -> np.ndarray:
         """The strain feature (N_FEATURES,) float64 of `deformed` (V, 3) against the rest shape: per cell,
-        stretch u, compression u, stretch v, compression v (area-weighted means of the log stretch ratio's
-        positive and negative parts; 0 in cells with no triangle)."""
+        stretch u, compression u, stretch v, compression v (area-weighted means of the strain's positive and
+        negative parts; 0 in cells with no triangle)."""
         x = np.asarray(deformed, np.float32).reshape(-1, 3)
         if len(x) != self.n_vertices:
             raise StrainError(f"the deformed mesh has {len(x)} vertices, its rest shape {self.n_vertices}; a "
                               "modifier that changes the vertex count (Subdivision Surface, say) hides the strain")
         products = _edge_products(x, self.corners)
-        s = np.empty((4, len(self.cell)), np.float32)  # log stretch u, v; then their sizes
+        s = np.empty((4, len(self.cell)), np.float32)  # strain along u, v; then their sizes
         for d in (0, 1):
             c = self.coefficients[d]
             s[d] = c[0] * products[0] + c[1] * products[1] + c[2] * products[2]
-        np.log(np.maximum(s[:2], 1e-30, out=s[:2]), out=s[:2])  # 2 log(stretch): the half weight halves it
+        np.sqrt(s[:2], out=s[:2])  # stretch ratios
         if not np.isfinite(s[:2]).all():
             raise StrainError("the deformed mesh has vertex positions that are not finite numbers")
-        s[:2] *= self._half_weight
+        s[:2] -= 1.0
+        s[:2] *= self.weight
         np.abs(s[:2], out=s[2:])
         sums = np.zeros((4, GRID * GRID), np.float32)
         sums[:, self._cells] = np.add.reduceat(s, self._starts, axis=1)
-        mean, size = sums[:2], sums[2:]  # a cell's mean log stretch and mean |log stretch|, per direction
+        mean, size = sums[:2], sums[2:]  # a cell's mean strain and mean |strain|, per direction
         return (0.5 * np.stack([size + mean, size - mean], axis=1)).T.reshape(-1).astype(np.float64)
 
 

@@ -10,9 +10,13 @@ import pytest
 from semm_model.maps.detail_maps import downsample
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import bake, deformation, per_frame, session  # noqa: E402
+from semm_blender import bake, deformation, panel, per_frame, session  # noqa: E402
 from semm_model.face.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
+from semm_model.vocabulary import CHANNELS  # noqa: E402
+from helpers import make_face  # noqa: E402
 from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
+
+CHANNELS_BY_NAME = {c.arkit: c.index for c in CHANNELS}
 
 SMILE = ("mouthSmileLeft", "mouthSmileRight")
 BROW_RAISE = ("browInnerUp", "browOuterUpLeft", "browOuterUpRight")
@@ -108,6 +112,8 @@ def test_renamed_keys_give_the_named_keys_wrinkles(shot):
     bpy.context.scene.frame_set(4)  # the smile's peak: the panel's channels are the smile's
     per_frame.write(renamed)
     assert {n for n, _ in deformation.shown_channels(renamed)[:2]} == set(SMILE)
+    assert "Inferred: mouthSmile" in panel.inferred_text(renamed)
+    assert deformation.PREPARED[renamed.session_uid].own_keys == 0  # the template's key strains
 
 
 def test_an_alembic_copy_with_no_shape_keys_gives_the_same_wrinkles(shot):
@@ -116,8 +122,55 @@ def test_an_alembic_copy_with_no_shape_keys_gives_the_same_wrinkles(shot):
     assert len(r) >= 9 and min(r.values()) >= 0.8, r
 
 
+def test_an_engine_export_of_a_deformation_rig_evaluates_to_its_frame(shot, tmp_path):
+    from semm_blender.engine_export import export_engine
+    from semm_model import engine_export
+    _, renamed, _, _ = shot
+    export_engine(renamed, str(tmp_path / "engine"))
+    assert {c["shape_key"] for c in engine_export.read(tmp_path / "engine")["channels"]} == {c.arkit for c in CHANNELS}
+    for frame in (4, 9):
+        bpy.context.scene.frame_set(frame)
+        weights = dict(zip([c.arkit for c in CHANNELS], deformation.channel_weights(renamed).tolist()))
+        got = engine_export.evaluate(tmp_path / "engine", weights, renamed.semm.age)
+        assert np.abs(got - per_frame.current_map(renamed)).max() <= 2e-3, frame
+
+
+def test_a_capture_keys_the_shape_keys_and_the_strain_follows(tmp_path):
+    from semm_blender.capture import import_capture
+    from test_capture import live_link_csv
+    bpy.ops.wm.read_homefile(use_empty=True)
+    ob, _ = template(source="DEFORMATION")
+    assert deformation.PREPARED[ob.session_uid].own_keys == 51  # matched keys: the face's own key strains
+    info = import_capture(ob, str(live_link_csv(tmp_path / "take.csv")), fps=60)  # a jawOpen ramp
+    bpy.context.scene.frame_set(info["first"])
+    assert per_frame.frame_inputs(ob)[1].max() < 1e-3
+    bpy.context.scene.frame_set(info["last"])
+    assert per_frame.frame_inputs(ob)[1][CHANNELS_BY_NAME["jawOpen"]] > 0.9
+    assert deformation.shown_channels(ob)[0][0] == "jawOpen"
+
+
+def test_a_faces_own_keys_are_what_its_strain_is_read_with():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    ob = make_face(keys=("browInnerUp", "mouthSmileLeft"))
+    co = np.array([v.co[:] for v in ob.data.vertices])
+    v = (co[:, 1] + 0.1) / 0.2  # the grid's UV v
+    top, right = v > 0.75, (v < 0.4) & (co[:, 0] > 0)
+    brow, smile = co.copy(), co.copy()
+    brow[top, 1] = -0.1 + 0.2 * (0.75 + 0.6 * (v[top] - 0.75))  # the top rows squeezed together
+    smile[right, 0] *= 1.3  # the lower right stretched sideways
+    for name, shape in (("browInnerUp", brow), ("mouthSmileLeft", smile)):
+        ob.data.shape_keys.key_blocks[name].data.foreach_set("co", shape.astype(np.float32).ravel())
+    ob.semm.source = "DEFORMATION"
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    assert deformation.PREPARED[ob.session_uid].own_keys == 2
+    ob.data.shape_keys.key_blocks["browInnerUp"].value = 0.7
+    w = deformation.channel_weights(ob)
+    assert abs(w[CHANNELS_BY_NAME["browInnerUp"]] - 0.7) < 0.05 and np.delete(w, CHANNELS_BY_NAME["browInnerUp"]).max() < 0.05
+
+
 def armature_face():
-    """The template with no shape keys and a bone that lifts the brows (vertex group by distance to them)."""
+    """The template with no shape keys, a head bone and a brow bone that lifts the brows (its vertex group
+    weighted by distance to them, the head's the rest)."""
     bpy.ops.wm.read_homefile(use_empty=True)
     bpy.ops.semm.add_template_face()
     face = bpy.context.active_object
@@ -127,17 +180,19 @@ def armature_face():
     co = head.blender_coords()
     brows = co[[head.landmarks[k] for k in ("19", "21", "22", "24")]]
     distance = np.linalg.norm(co[:, None] - brows[None], axis=2).min(1)
-    weight = np.exp(-0.5 * (distance / 0.012) ** 2) * (co[:, 2] < brows[:, 2].max() + 0.01)
-    group = face.vertex_groups.new(name="brow")
-    for i in np.flatnonzero(weight > 0.01):
-        group.add([int(i)], float(weight[i]), "REPLACE")
+    weight = np.exp(-0.5 * (distance / 0.012) ** 2)
+    groups = {name: face.vertex_groups.new(name=name) for name in ("brow", "head")}
+    for i in range(len(co)):  # the armature normalises the weights: the head holds what the brow bone does not
+        groups["brow"].add([i], float(weight[i]), "REPLACE")
+        groups["head"].add([i], float(1.0 - weight[i]), "REPLACE")
     arm = bpy.data.armatures.new("Rig")
     rig = bpy.data.objects.new("Rig", arm)
     bpy.context.collection.objects.link(rig)
     bpy.context.view_layer.objects.active = rig
     bpy.ops.object.mode_set(mode="EDIT")
-    bone = arm.edit_bones.new("brow")
-    bone.head, bone.tail = brows.mean(0), brows.mean(0) + [0, 0, 0.02]  # up the face: its local y is up
+    for name, at in (("head", co.mean(0)), ("brow", brows.mean(0))):
+        bone = arm.edit_bones.new(name)
+        bone.head, bone.tail = at, at + [0, 0, 0.02]  # up the face: its local y is up
     bpy.ops.object.mode_set(mode="OBJECT")
     face.modifiers.new("Armature", "ARMATURE").object = rig
     bpy.context.view_layer.objects.active = face
@@ -151,7 +206,7 @@ def test_a_brow_bone_alone_raises_the_foreheads_wrinkles(tmp_path):
     scene = bpy.context.scene
     bone.location = (0, 0, 0)
     bone.keyframe_insert("location", frame=1)
-    bone.location = (0, 0.008, 0)  # the brows 8 mm up
+    bone.location = (0, 0.005, 0)  # the brows 5 mm up (the template's browInnerUp: 5 mm)
     bone.keyframe_insert("location", frame=3)
     scene.frame_set(1)
     rest = downsample(per_frame.current_map(face)).astype(np.float64)

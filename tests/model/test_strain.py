@@ -44,13 +44,13 @@ def test_stretch_and_compression_land_in_their_cell_and_direction():
     x[:, 0] *= 1.1  # stretched along u everywhere
     f = cells(top.features(x))
     inner = f[2:-2, 2:-2]
-    np.testing.assert_allclose(inner[..., 0], np.log(1.1), rtol=1e-4)  # stretch u
+    np.testing.assert_allclose(inner[..., 0], 0.1, rtol=1e-4)  # stretch u
     assert np.abs(inner[..., 1:]).max() < 1e-6  # no compression u, nothing along v
     squeezed = rest.copy()
     top_rows = rest[:, 1] > 0.75  # compressed along v near the top of the frame (the forehead's rows)
     squeezed[top_rows, 1] = 0.75 + 0.8 * (rest[top_rows, 1] - 0.75)
     f = cells(top.features(squeezed))
-    np.testing.assert_allclose(f[1, 5:-5, 3], -np.log(0.8), rtol=1e-3)  # compression v, row 1 from the top
+    np.testing.assert_allclose(f[1, 5:-5, 3], 0.2, rtol=1e-3)  # compression v, row 1 from the top
     assert np.abs(f[S.GRID // 2:]).max() < 1e-6  # the lower half unstrained
 
 
