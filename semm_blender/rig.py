@@ -85,8 +85,11 @@ def setup(ob: bpy.types.Object, notes: list | None = None) -> list[str]:
 def refresh(ob: bpy.types.Object) -> None:
     """After a change of the rig's settings (identity, detail size, features, gains, keys): make its identity
     image where it is out of date, write its frame now and, on a shader rig, make its basis and drivers again
-    (the frame handler only writes frames)."""
+    (the frame handler only writes frames); a DEFORMATION rig's strain setup is made again (its rest shape or
+    channel table may have changed)."""
     identity_store.sync_identity_image(ob)
+    if ob.semm.source == "DEFORMATION":
+        deformation.prepare(ob)
     per_frame.write(ob)
     if ob.semm.shader_rig:
         shader_rig.use_shader_rig(ob, ob.semm.shader_components)

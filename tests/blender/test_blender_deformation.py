@@ -223,6 +223,22 @@ def test_a_brow_bone_alone_raises_the_foreheads_wrinkles(tmp_path):
     assert counts["written"] == 3
 
 
+def test_a_saved_deformation_rig_reopens_and_follows_its_bone(tmp_path):
+    face, bone = armature_face()
+    bone.location = (0, 0.005, 0)
+    bone.keyframe_insert("location", frame=5)
+    bone.location = (0, 0, 0)
+    bone.keyframe_insert("location", frame=1)
+    name = face.name
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "rig.blend"))
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "rig.blend"))  # its setup is made again on first use
+    face = bpy.data.objects[name]
+    assert face.semm.source == "DEFORMATION" and not face.semm.last_error
+    bpy.context.scene.frame_set(5)
+    assert not face.semm.last_error and "browInnerUp" in dict(deformation.shown_channels(face))
+    assert bpy.ops.semm.update() == {"FINISHED"}  # Update makes the strain setup again
+
+
 def test_what_the_strain_cannot_read_is_said_in_one_sentence():
     face, bone = armature_face()
     face.modifiers.new("Subdivision", "SUBSURF").levels = 1
