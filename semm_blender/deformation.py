@@ -99,13 +99,16 @@ def forget(ob: bpy.types.Object) -> None:
 
 
 def channel_weights(ob: bpy.types.Object, depsgraph=None) -> np.ndarray:
-    """The 51 weights (0..1) the evaluated mesh's strain infers for this frame, before the rig's gains."""
+    """The 51 weights (0..1) the evaluated mesh's strain infers for this frame, before the rig's gains, from
+    `depsgraph` (during a render, the render's: the view layer's is not evaluated for its frames)."""
     p = setup_for(ob)
     evaluated = ob.evaluated_get(depsgraph or bpy.context.evaluated_depsgraph_get()).data
     if len(evaluated.vertices) != p.topology.n_vertices:
-        raise RigError(f"{ob.name}'s modifiers change its vertex count ({p.topology.n_vertices} -> "
-                       f"{len(evaluated.vertices)}), so its strain cannot be read vertex by vertex; turn off a "
-                       "Subdivision Surface (or other topology) modifier in the viewport, or use the Shape keys source")
+        where = "render" if getattr(depsgraph, "mode", "VIEWPORT") == "RENDER" else "viewport"
+        raise RigError(f"{ob.name}'s modifiers change its vertex count in the {where} ({p.topology.n_vertices} -> "
+                       f"{len(evaluated.vertices)}), so its strain cannot be read vertex by vertex; turn the "
+                       f"Subdivision Surface (or other topology) modifier off in the {where} (Cycles' Adaptive "
+                       "Subdivision keeps the mesh), or use the Shape keys source")
     evaluated.attributes["position"].data.foreach_get("vector", p.buffer)  # 50x faster than vertices' "co"
     p.last = p.strain_map.infer(p.topology.features(p.buffer))
     return p.last

@@ -43,7 +43,7 @@ def on_frame_change(scene, depsgraph=None) -> None:
             if ob.semm.shader_rig:  # its drivers do its frame: only whether its nodes are still there
                 shader_rig.check(ob)
             else:
-                per_frame.write(ob)
+                per_frame.write(ob, depsgraph)  # a render's frame is in its own depsgraph, not the view layer's
             if ob.semm.last_error:
                 ob.semm.last_error = ""
         except Exception as exc:  # never break playback or a render

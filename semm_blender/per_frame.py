@@ -21,13 +21,14 @@ from .rig_settings import mapping, region_strengths, setting, shape_key_values
 from .session import FIELD_CACHE, model
 
 
-def frame_inputs(ob: bpy.types.Object) -> tuple[tuple, np.ndarray]:
+def frame_inputs(ob: bpy.types.Object, depsgraph=None) -> tuple[tuple, np.ndarray]:
     """What the current frame's map depends on besides the model: (a hashable key of the identity code's
     digest, the rounded expression and age, and the region weights where they are not all 1; the expression
     itself). The expression comes from the shape keys, or with `object.semm.source` 'DEFORMATION' from the
-    evaluated mesh's strain (`deformation.expression`)."""
+    evaluated mesh's strain (`deformation.expression`) in `depsgraph` (the frame handler's: a render's own;
+    None: the view layer's)."""
     if ob.semm.source == "DEFORMATION":
-        expression = deformation.expression(ob)
+        expression = deformation.expression(ob, depsgraph)
     else:
         expression = expression_from_keys(mapping(ob), shape_key_values(ob))
     key = cache_key(code_digest(ob), expression, setting(ob, "age"), setting(ob, "features"))
@@ -78,11 +79,11 @@ def write_fields(image: bpy.types.Image, pixels: np.ndarray) -> None:
     image.update()
 
 
-def write(ob: bpy.types.Object) -> None:
+def write(ob: bpy.types.Object, depsgraph=None) -> None:
     """Compute (or fetch from the cache) and write the object's change fields for its current frame. Shader image nodes read the new pixels without any
     depsgraph tag (only a Displace modifier would need `ob.update_tag()`), so none is sent."""
     if ob.semm.image is None:
         raise RigError(f"{ob.name}'s detail image was deleted; run Setup Wrinkle Rig again to recreate it")
     if not ob.semm.live:  # a baked rig's files (a live rig's images are packed or generated: per frame, no check)
         check_images(ob)
-    write_fields(ob.semm.image, _field_pixels(ob))
+    write_fields(ob.semm.image, _field_pixels(ob, frame_inputs(ob, depsgraph)))

@@ -239,11 +239,38 @@ def test_a_saved_deformation_rig_reopens_and_follows_its_bone(tmp_path):
     assert bpy.ops.semm.update() == {"FINISHED"}  # Update makes the strain setup again
 
 
+def test_an_animation_render_follows_the_bone_frame_by_frame(tmp_path):
+    face, bone = armature_face()
+    scene = bpy.context.scene
+    for frame, up in ((1, 0.0), (3, 0.005)):
+        bone.location = (0, 0, 0) if not up else (0, up, 0)
+        bone.keyframe_insert("location", frame=frame)
+    scene.frame_set(1)
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    scene.camera, camera.location, camera.rotation_euler = camera, (0, -0.6, 0.05), (np.pi / 2, 0, 0)
+    scene.render.engine, scene.cycles.samples = "CYCLES", 1
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.render.filepath, scene.frame_start, scene.frame_end = str(tmp_path / "f"), 1, 3
+    seen = {}
+
+    def after_the_rig(scene, depsgraph=None):  # runs after the rig's handler: what it inferred for the frame
+        if depsgraph.mode == "RENDER":  # (the frame restored after the render is the viewport's)
+            seen[scene.frame_current] = (face.semm.last_error, dict(deformation.shown_channels(face)))
+    bpy.app.handlers.frame_change_post.append(after_the_rig)
+    try:
+        bpy.ops.render.render(animation=True)
+    finally:
+        bpy.app.handlers.frame_change_post.remove(after_the_rig)
+    brow = [seen[f][1].get("browInnerUp", 0.0) for f in (1, 2, 3)]
+    assert not any(seen[f][0] for f in (1, 2, 3)) and brow[0] == 0.0 < brow[1] < brow[2], seen
+
+
 def test_what_the_strain_cannot_read_is_said_in_one_sentence():
     face, bone = armature_face()
     face.modifiers.new("Subdivision", "SUBSURF").levels = 1
     bpy.context.scene.frame_set(2)
-    assert "change its vertex count" in face.semm.last_error
+    assert "change its vertex count in the viewport" in face.semm.last_error
     with pytest.raises(Exception, match="only the live rig measures"):
         from semm_blender import shader_rig
         shader_rig.use_shader_rig(face)
