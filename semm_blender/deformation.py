@@ -107,8 +107,8 @@ def channel_weights(ob: bpy.types.Object, depsgraph=None) -> np.ndarray:
         where = "render" if getattr(depsgraph, "mode", "VIEWPORT") == "RENDER" else "viewport"
         raise RigError(f"{ob.name}'s modifiers change its vertex count in the {where} ({p.topology.n_vertices} -> "
                        f"{len(evaluated.vertices)}), so its strain cannot be read vertex by vertex; turn the "
-                       f"Subdivision Surface (or other topology) modifier off in the {where} (Cycles' Adaptive "
-                       "Subdivision keeps the mesh), or use the Shape keys source")
+                       f"Subdivision Surface (or other topology) modifier off in the {where}, or use the Shape keys "
+                       "source")
     evaluated.attributes["position"].data.foreach_get("vector", p.buffer)  # 50x faster than vertices' "co"
     p.last = p.strain_map.infer(p.topology.features(p.buffer))
     return p.last
