@@ -6,7 +6,9 @@ What a face's strain needs besides its positions (triangles, SEMM UVs, rest shap
 per mesh (`prepare`, at setup and when the source changes; after a file load on first use) and kept in
 `PREPARED`; a frame reads the evaluated vertex positions with one `foreach_get` of the `position` attribute
 into a kept buffer. The rig adds no modifier (its material displaces), so its own wrinkles never feed back
-into the strain; a modifier that changes the vertex count (Subdivision Surface) is refused in one sentence.
+into the strain. Under Subdivision Surface modifiers the strain is read from the subdivided mesh's first
+vertices, the coarse ones (against their positions at rest, which a copy shows at setup); another modifier
+that changes the vertex count is refused in one sentence.
 """
 
 from __future__ import annotations
@@ -28,11 +30,12 @@ SHOWN = 4  # the panel lists this many inferred channels (the strongest)
 
 @dataclass(eq=False)
 class Prepared:
-    """One face's strain setup: its topology, the map its strain is read with, the positions buffer and the
-    last channel weights inferred (what the panel shows)."""
+    """One face's strain setup: its topologies by evaluated vertex count (the mesh's own; under Subdivision
+    Surface modifiers, the same triangles with their limit positions at rest), the map its strain is read with,
+    the positions buffer and the last channel weights inferred (what the panel shows)."""
 
     signature: tuple
-    topology: StrainTopology
+    topologies: dict[int, StrainTopology]
     strain_map: StrainMap
     own_keys: int  # channels whose key strain is the face's own (measured from its shape keys)
     buffer: np.ndarray
@@ -42,10 +45,21 @@ class Prepared:
 PREPARED: dict[int, Prepared] = {}  # object session uid -> its setup
 
 
+SUBSURF_SETTINGS = ("subdivision_type", "use_limit_surface", "quality", "boundary_smooth", "use_creases",
+                    "uv_smooth")  # what a Subdivision Surface's coarse vertices' positions depend on, beside levels
+
+
 def signature(ob: bpy.types.Object) -> tuple:
-    """What a setup depends on that a frame can check for nothing: the mesh, its vertex and loop counts."""
+    """What a setup depends on that a frame can check for nothing: the mesh, its vertex and loop counts, and
+    its Subdivision Surface modifiers' levels where they are on."""
     me = ob.data
-    return (me.session_uid, len(me.vertices), len(me.loops))
+    return (me.session_uid, len(me.vertices), len(me.loops), _subdivisions(ob))
+
+
+def _subdivisions(ob: bpy.types.Object) -> tuple:
+    """Per Subdivision Surface modifier: its settings, viewport levels (0 where off) and render levels."""
+    return tuple((tuple(getattr(m, k) for k in SUBSURF_SETTINGS), m.levels * m.show_viewport,
+                  m.render_levels * m.show_render) for m in ob.modifiers if m.type == "SUBSURF")
 
 
 def prepare(ob: bpy.types.Object) -> Prepared:
@@ -61,11 +75,47 @@ def prepare(ob: bpy.types.Object) -> Prepared:
         rest, tv, corner_uv = mesh_triangles(me)
         topology = StrainTopology.prepare(rest, tv, corner_uv)
         strain_map, own = _face_map(ob, topology, rest)
+        topologies = {len(rest): topology}
+        for count, limit in _subdivided_rests(ob, rest).items():
+            topologies[count] = StrainTopology.prepare(limit, tv, corner_uv)
     except SEMMError as exc:
         raise RigError(f"{ob.name}: {exc}") from None
-    PREPARED[ob.session_uid] = p = Prepared(signature(ob), topology, strain_map, own,
-                                            np.empty(len(rest) * 3, np.float32), np.zeros(len(CHANNELS), np.float32))
+    PREPARED[ob.session_uid] = p = Prepared(signature(ob), topologies, strain_map, own,
+                                            np.empty(max(topologies) * 3, np.float32),
+                                            np.zeros(len(CHANNELS), np.float32))
     return p
+
+
+def _subdivided_rests(ob: bpy.types.Object, rest: np.ndarray) -> dict[int, np.ndarray]:
+    """{evaluated vertex count: the coarse vertices' rest positions there} under the face's Subdivision Surface
+    modifiers, at their viewport and at their render levels. A subdivided mesh keeps the coarse vertices
+    first, moved (to the limit surface by default): their strain is read against where its modifiers put
+    them at rest, which a copy of the undeformed mesh with those modifiers alone shows."""
+    found = _subdivisions(ob)
+    out = {}
+    for levels in {tuple(v for _, v, _ in found), tuple(r for _, _, r in found)}:
+        if not any(levels):
+            continue
+        copy = bpy.data.objects.new("SEMM rest", ob.data.copy())
+        try:
+            if copy.data.shape_keys is not None:
+                copy.shape_key_clear()
+            copy.data.vertices.foreach_set("co", rest.astype(np.float32).ravel())
+            bpy.context.scene.collection.objects.link(copy)
+            for m, level in zip((m for m in ob.modifiers if m.type == "SUBSURF"), levels):
+                if level:
+                    t = copy.modifiers.new(m.name, "SUBSURF")
+                    for k in SUBSURF_SETTINGS:
+                        setattr(t, k, getattr(m, k))
+                    t.levels = level
+            evaluated = copy.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+            out[len(evaluated.vertices)] = read_array(evaluated.attributes["position"].data, "vector", np.float32,
+                                                      3)[:len(rest)].astype(np.float64)
+        finally:
+            mesh = copy.data
+            bpy.data.objects.remove(copy)
+            bpy.data.meshes.remove(mesh)
+    return out
 
 
 def _face_map(ob: bpy.types.Object, topology: StrainTopology, rest: np.ndarray) -> tuple[StrainMap, int]:
@@ -87,10 +137,16 @@ def _face_map(ob: bpy.types.Object, topology: StrainTopology, rest: np.ndarray) 
     return (StrainMap(columns, base.ridge), own) if own else (base, 0)
 
 
-def setup_for(ob: bpy.types.Object) -> Prepared:
-    """The face's strain setup, made on first use (a file just opened) or when its mesh changed."""
+def setup_for(ob: bpy.types.Object, depsgraph=None) -> Prepared:
+    """The face's strain setup, made on first use (a file just opened) or when its mesh or subdivision changed;
+    never during a render (making it evaluates a copy of the face in the scene)."""
     p = PREPARED.get(ob.session_uid)
-    return p if p is not None and p.signature == signature(ob) else prepare(ob)
+    if p is not None and p.signature == signature(ob):
+        return p
+    if getattr(depsgraph, "mode", "VIEWPORT") == "RENDER":
+        raise RigError(f"{ob.name}'s mesh or Subdivision Surface modifiers changed since its strain was set up; "
+                       "press Update (or change the frame once) before rendering")
+    return prepare(ob)
 
 
 def forget(ob: bpy.types.Object) -> None:
@@ -101,16 +157,18 @@ def forget(ob: bpy.types.Object) -> None:
 def channel_weights(ob: bpy.types.Object, depsgraph=None) -> np.ndarray:
     """The 51 weights (0..1) the evaluated mesh's strain infers for this frame, before the rig's gains, from
     `depsgraph` (during a render, the render's: the view layer's is not evaluated for its frames)."""
-    p = setup_for(ob)
+    p = setup_for(ob, depsgraph)
     evaluated = ob.evaluated_get(depsgraph or bpy.context.evaluated_depsgraph_get()).data
-    if len(evaluated.vertices) != p.topology.n_vertices:
+    topology = p.topologies.get(len(evaluated.vertices))
+    if topology is None:
         where = "render" if getattr(depsgraph, "mode", "VIEWPORT") == "RENDER" else "viewport"
-        raise RigError(f"{ob.name}'s modifiers change its vertex count in the {where} ({p.topology.n_vertices} -> "
+        raise RigError(f"{ob.name}'s modifiers change its vertex count in the {where} ({min(p.topologies)} -> "
                        f"{len(evaluated.vertices)}), so its strain cannot be read vertex by vertex; turn the "
-                       f"Subdivision Surface (or other topology) modifier off in the {where}, or use the Shape keys "
-                       "source")
-    evaluated.attributes["position"].data.foreach_get("vector", p.buffer)  # 50x faster than vertices' "co"
-    p.last = p.strain_map.infer(p.topology.features(p.buffer))
+                       f"modifier that does (other than Subdivision Surface) off in the {where}, or use the Shape "
+                       "keys source")
+    buffer = p.buffer[:len(evaluated.vertices) * 3]
+    evaluated.attributes["position"].data.foreach_get("vector", buffer)  # 50x faster than vertices' "co"
+    p.last = p.strain_map.infer(topology.features(buffer[:topology.n_vertices * 3]))
     return p.last
 
 

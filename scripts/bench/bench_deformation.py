@@ -75,7 +75,7 @@ def main(argv=None) -> int:
         evaluated = ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
         evaluated.attributes["position"].data.foreach_get("vector", p_.buffer)
         t3 = time.perf_counter()
-        f = p_.topology.features(p_.buffer)
+        f = p_.topologies[len(ob.data.vertices)].features(p_.buffer)
         t4 = time.perf_counter()
         p_.strain_map.infer(f)
         t5 = time.perf_counter()
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     med = {k: round(float(statistics.median(rows[:, i])), 3) for i, k in
            enumerate(("shape_keys_frame_set_ms", "strain_and_inference_ms", "read_positions_ms", "features_ms",
                       "inference_ms"))}
-    out = {"vertices": len(ob.data.vertices), "triangles_measured": len(p_.topology.cell), "frames": n,
+    out = {"vertices": len(ob.data.vertices), "triangles_measured": len(p_.topologies[len(ob.data.vertices)].cell), "frames": n,
            "prepare_ms": round(prepare_ms, 1), **med, "target_ms": 5.0,
            "within_target": bool(med["strain_and_inference_ms"] <= 5.0), "cpus": os.cpu_count()}
     print(json.dumps(out, indent=1))

@@ -242,6 +242,8 @@ def test_a_saved_deformation_rig_reopens_and_follows_its_bone(tmp_path):
 def test_an_animation_render_follows_the_bone_frame_by_frame(tmp_path):
     face, bone = armature_face()
     scene = bpy.context.scene
+    sub = face.modifiers.new("Subdivision", "SUBSURF")  # subdivided in the render only: its own topology
+    sub.levels, sub.render_levels = 0, 1
     for frame, up in ((1, 0.0), (3, 0.005)):
         bone.location = (0, 0, 0) if not up else (0, up, 0)
         bone.keyframe_insert("location", frame=frame)
@@ -266,9 +268,27 @@ def test_an_animation_render_follows_the_bone_frame_by_frame(tmp_path):
     assert not any(seen[f][0] for f in (1, 2, 3)) and brow[0] == 0.0 < brow[1] < brow[2], seen
 
 
+def test_under_subdivision_surface_the_coarse_vertices_strain_as_without_it(tmp_path):
+    face, bone = armature_face()
+    scene = bpy.context.scene
+    bone.location = (0, 0.005, 0)
+    scene.frame_set(2)
+    plain = deformation.channel_weights(face).copy()
+    sub = face.modifiers.new("Subdivision", "SUBSURF")
+    sub.levels, sub.render_levels = 1, 2
+    scene.frame_set(3)  # the setup is made again for the subdivision, at both levels
+    assert not face.semm.last_error, face.semm.last_error
+    assert sorted(deformation.PREPARED[face.session_uid].topologies) == [4286, 17095, 68285]
+    assert np.abs(deformation.channel_weights(face) - plain).max() < 0.1
+    bone.location = (0, 0, 0)
+    scene.frame_set(4)
+    assert deformation.channel_weights(face).max() < 0.02  # at rest under the subdivision: nothing
+    assert not [o for o in bpy.data.objects if o.name.startswith("SEMM rest")]
+
+
 def test_what_the_strain_cannot_read_is_said_in_one_sentence():
     face, bone = armature_face()
-    face.modifiers.new("Subdivision", "SUBSURF").levels = 1
+    face.modifiers.new("Decimate", "DECIMATE").ratio = 0.5
     bpy.context.scene.frame_set(2)
     assert "change its vertex count in the viewport" in face.semm.last_error
     with pytest.raises(Exception, match="only the live rig measures"):
