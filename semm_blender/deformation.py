@@ -26,6 +26,7 @@ from .blender_data import UV_LAYER, RigError, mesh_triangles, read_array
 from .rig_settings import mapping
 
 SHOWN = 4  # the panel lists this many inferred channels (the strongest)
+AT_REST = 1e-3  # weights below this are float32 noise of a mesh at rest (~1e-5): 0, so rest is the identity
 
 
 @dataclass(eq=False)
@@ -168,8 +169,10 @@ def channel_weights(ob: bpy.types.Object, depsgraph=None) -> np.ndarray:
                        "keys source")
     buffer = p.buffer[:len(evaluated.vertices) * 3]
     evaluated.attributes["position"].data.foreach_get("vector", buffer)  # 50x faster than vertices' "co"
-    p.last = p.strain_map.infer(topology.features(buffer[:topology.n_vertices * 3]))
-    return p.last
+    w = p.strain_map.infer(topology.features(buffer[:topology.n_vertices * 3]))
+    w[w < AT_REST] = 0.0
+    p.last = w
+    return w
 
 
 def expression(ob: bpy.types.Object, depsgraph=None) -> np.ndarray:

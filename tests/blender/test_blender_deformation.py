@@ -12,6 +12,8 @@ from semm_model.maps.detail_maps import downsample
 bpy = pytest.importorskip("bpy")
 from semm_blender import bake, deformation, panel, per_frame, session  # noqa: E402
 from semm_model.face.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
+from semm_model.io.bake_files import frame_path  # noqa: E402
+from semm_model.io.map_files import read_exr  # noqa: E402
 from semm_model.vocabulary import CHANNELS  # noqa: E402
 from helpers import make_face  # noqa: E402
 from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
@@ -210,7 +212,7 @@ def test_a_brow_bone_alone_raises_the_foreheads_wrinkles(tmp_path):
     bone.keyframe_insert("location", frame=3)
     scene.frame_set(1)
     rest = downsample(per_frame.current_map(face)).astype(np.float64)
-    assert deformation.shown_channels(face) == []
+    assert deformation.shown_channels(face) == [] and not per_frame.frame_inputs(face)[1].any()  # rest: exact
     scene.frame_set(3)
     assert not face.semm.last_error, face.semm.last_error
     raised = downsample(per_frame.current_map(face)).astype(np.float64)
@@ -219,8 +221,10 @@ def test_a_brow_bone_alone_raises_the_foreheads_wrinkles(tmp_path):
     d = raised - rest
     assert energy(d, FOREHEAD) > 3 * energy(d, CHIN) > 0, (energy(d, FOREHEAD), energy(d, CHIN))
     scene.frame_start, scene.frame_end = 1, 3
-    counts = bake.bake_rig(face, str(tmp_path / "baked"), 1, 3, use_baked=False)  # the bake follows the bone
-    assert counts["written"] == 3
+    assert bake.bake_rig(face, str(tmp_path), 1, 3, use_baked=False)["written"] == 3  # the bake follows the bone
+    for frame, want in ((1, rest), (3, raised)):
+        got = downsample(read_exr(frame_path(tmp_path, frame, "OPEN_EXR"), size=None)).astype(np.float64)
+        assert np.abs(got - want).max() < 2e-3, frame  # half floats
 
 
 def test_a_saved_deformation_rig_reopens_and_follows_its_bone(tmp_path):
