@@ -295,6 +295,11 @@ def test_what_the_strain_cannot_read_is_said_in_one_sentence():
     face.modifiers.new("Decimate", "DECIMATE").ratio = 0.5
     bpy.context.scene.frame_set(2)
     assert "change its vertex count in the viewport" in face.semm.last_error
+    from semm_blender import shader_rig
     with pytest.raises(Exception, match="only the live rig measures"):
-        from semm_blender import shader_rig
         shader_rig.use_shader_rig(face)
+    face.modifiers.remove(face.modifiers["Decimate"])
+    face.semm.source = "SHAPE_KEYS"
+    shader_rig.use_shader_rig(face, 1)
+    face.semm.source = "DEFORMATION"  # a shader rig's drivers read shape keys: it says so
+    assert "is a shader rig, whose drivers read shape keys" in face.semm.last_error
