@@ -1,4 +1,5 @@
-"""Per frame: the rig's shape keys (or its mesh's strain) and age -> the change's three fields -> the fields image the material reads.
+"""Per frame: the rig's shape keys (or its mesh's strain) and age -> the change's three fields -> the fields
+image the material reads.
 
 What the frame handler runs (`write`), cached per rounded inputs (`session.FIELD_CACHE`), and the detail map
 the material composes from it (`current_map`), which a bake writes.

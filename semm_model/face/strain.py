@@ -5,11 +5,12 @@ folds where it compresses; measuring that strain in the canonical frame (the `SE
 it by the template's ARKit keys gives the channels, whatever drives the mesh.
 
 `StrainTopology` holds what a mesh's strain needs that never changes per frame (its triangles, their UV
-charts, rest metric and grid cells); `features(deformed)` is a fixed-length vector: per cell of a
-GRID x GRID grid over the frame and per frame direction (u, v), the area-weighted mean stretch and
+charts' coefficients over the rest shape, grid cells); `features(deformed)` is a fixed-length vector: per
+cell of a GRID x GRID grid over the frame and per frame direction (u, v), the area-weighted mean stretch and
 compression, as strains (scale-free: the deformed length over the rest length, less 1, along u or v of each
-triangle's deformation gradient in its UV chart; not their log, so a key's strain grows as its value does). `StrainMap` holds the strain of each of the 51 keys
-alone and infers the weights that explain a frame's strain best: a ridge least squares, bounded to 0..1.
+triangle's deformation gradient in its UV chart; not their log, so a key's strain grows as its value does).
+`StrainMap` holds the strain of each of the 51 keys alone and infers the weights that explain a frame's
+strain best: a ridge least squares, bounded to 0..1.
 """
 
 from __future__ import annotations
