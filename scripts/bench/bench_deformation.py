@@ -84,7 +84,8 @@ def main(argv=None) -> int:
     med = {k: round(float(statistics.median(rows[:, i])), 3) for i, k in
            enumerate(("shape_keys_frame_set_ms", "strain_and_inference_ms", "read_positions_ms", "features_ms",
                       "inference_ms"))}
-    out = {"vertices": len(ob.data.vertices), "triangles_measured": len(p_.topologies[len(ob.data.vertices)].cell), "frames": n,
+    measured = len(p_.topologies[len(ob.data.vertices)].cell)
+    out = {"vertices": len(ob.data.vertices), "triangles_measured": measured, "frames": n,
            "prepare_ms": round(prepare_ms, 1), **med, "target_ms": 5.0,
            "within_target": bool(med["strain_and_inference_ms"] <= 5.0), "cpus": os.cpu_count()}
     print(json.dumps(out, indent=1))

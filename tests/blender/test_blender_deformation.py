@@ -167,7 +167,8 @@ def test_a_faces_own_keys_are_what_its_strain_is_read_with():
     assert deformation.PREPARED[ob.session_uid].own_keys == 2
     ob.data.shape_keys.key_blocks["browInnerUp"].value = 0.7
     w = deformation.channel_weights(ob)
-    assert abs(w[CHANNELS_BY_NAME["browInnerUp"]] - 0.7) < 0.05 and np.delete(w, CHANNELS_BY_NAME["browInnerUp"]).max() < 0.05
+    brow = CHANNELS_BY_NAME["browInnerUp"]
+    assert abs(w[brow] - 0.7) < 0.05 and np.delete(w, brow).max() < 0.05
 
 
 def armature_face():
