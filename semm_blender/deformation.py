@@ -41,6 +41,7 @@ class Prepared:
     own_keys: int  # channels whose key strain is the face's own (measured from its shape keys)
     buffer: np.ndarray
     last: np.ndarray
+    last_keys: np.ndarray | None = None  # the keys' weights last inferred: where the next frame's solve starts
 
 
 PREPARED: dict[int, Prepared] = {}  # object session uid -> its setup
@@ -67,7 +68,7 @@ def prepare(ob: bpy.types.Object) -> Prepared:
     """Make (again) the face's strain setup from its mesh as it is, undeformed: the rest shape is its vertices'
     own positions (the basis), its triangles' SEMM UVs the canonical frame. The channels whose shape keys the
     rig maps take their key strain from the face's own keys (its proportions, not the template's); the rest
-    keep the template's (`strain.default_map`)."""
+    keep the shipped map's (`strain.default_map`: the template's and ICT-FaceKit's keys)."""
     me = ob.data
     if UV_LAYER not in me.uv_layers:
         raise RigError(f"{ob.name} has no '{UV_LAYER}' UV layer, which the strain is measured in; make it from "
@@ -120,22 +121,20 @@ def _subdivided_rests(ob: bpy.types.Object, rest: np.ndarray) -> dict[int, np.nd
 
 
 def _face_map(ob: bpy.types.Object, topology: StrainTopology, rest: np.ndarray) -> tuple[StrainMap, int]:
-    """The template's map with each mapped channel's key strain measured on the face's own keys (their mean,
-    each key against its own reference key), and how many channels that is."""
+    """The shipped map with each mapped channel's keys replaced by the face's own (its keys' mean, each against
+    its own reference key), and how many channels that is."""
     keys = ob.data.shape_keys
     base = default_map()
     if keys is None or not ob.semm.channels:
         return base, 0
-    columns, own = base.keys.copy(), 0
+    columns = {}
     for src in mapping(ob):
         blocks = [keys.key_blocks[k] for k in src.keys if k in keys.key_blocks]
-        if not blocks:
-            continue
-        offsets = [read_array(kb.data, "co", np.float32, 3) - read_array(kb.relative_key.data, "co", np.float32, 3)
-                   for kb in blocks]
-        columns[:, src.index] = topology.features(rest + np.mean(offsets, 0))
-        own += 1
-    return (StrainMap(columns, base.ridge), own) if own else (base, 0)
+        if blocks:
+            offsets = [read_array(kb.data, "co", np.float32, 3) - read_array(kb.relative_key.data, "co", np.float32,
+                                                                              3) for kb in blocks]
+            columns[src.index] = topology.features(rest + np.mean(offsets, 0))
+    return (base.replaced(columns), len(columns)) if columns else (base, 0)
 
 
 def setup_for(ob: bpy.types.Object, depsgraph=None) -> Prepared:
@@ -169,7 +168,8 @@ def channel_weights(ob: bpy.types.Object, depsgraph=None) -> np.ndarray:
                        "keys source")
     buffer = p.buffer[:len(evaluated.vertices) * 3]
     evaluated.attributes["position"].data.foreach_get("vector", buffer)  # 50x faster than vertices' "co"
-    w = p.strain_map.infer(topology.features(buffer[:topology.n_vertices * 3]))
+    p.last_keys = p.strain_map.key_weights(topology.features(buffer[:topology.n_vertices * 3]), p.last_keys)
+    w = p.strain_map.channel_weights(p.last_keys)
     w[w < AT_REST] = 0.0
     p.last = w
     return w

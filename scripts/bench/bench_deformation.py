@@ -6,7 +6,8 @@ it, beside the shape keys' own evaluation, on the template face subdivided to 30
 Target (issue 32): at most 5 ms per frame for a 30k-vertex face beside the shape keys' own evaluation. Each
 timed frame is a new pose (a smile and a brow raise keyed over the frames); the shape keys' evaluation is
 `scene.frame_set` with the rig not live (its handler does nothing); the strain is `deformation.expression`
-after it (the evaluated positions' `foreach_get`, the strain features, the bounded solve), split into its parts.
+after it (the evaluated positions' `foreach_get`, the strain features, the bounded solve started from the
+frame before's solution, as the rig does; and from nothing, as a first frame), split into its parts.
 Medians over the frames; the one-off setup (`deformation.prepare`) is timed too.
 """
 
@@ -77,13 +78,16 @@ def main(argv=None) -> int:
         t3 = time.perf_counter()
         f = p_.topologies[len(ob.data.vertices)].features(p_.buffer)
         t4 = time.perf_counter()
-        p_.strain_map.infer(f)
+        p_.strain_map.key_weights(f, p_.last_keys)  # as the rig solves: from the frame's own solution's support
         t5 = time.perf_counter()
-        rows.append([(t1 - t0) * 1000, (t2 - t1) * 1000, (t3 - t2) * 1000, (t4 - t3) * 1000, (t5 - t4) * 1000])
+        p_.strain_map.infer(f)  # from nothing (the first frame)
+        t6 = time.perf_counter()
+        rows.append([(t1 - t0) * 1000, (t2 - t1) * 1000, (t3 - t2) * 1000, (t4 - t3) * 1000, (t5 - t4) * 1000,
+                     (t6 - t5) * 1000])
     rows = np.array(rows[2:])
     med = {k: round(float(statistics.median(rows[:, i])), 3) for i, k in
            enumerate(("shape_keys_frame_set_ms", "strain_and_inference_ms", "read_positions_ms", "features_ms",
-                      "inference_ms"))}
+                      "inference_ms", "inference_cold_ms"))}
     measured = len(p_.topologies[len(ob.data.vertices)].cell)
     out = {"vertices": len(ob.data.vertices), "triangles_measured": measured, "frames": n,
            "prepare_ms": round(prepare_ms, 1), **med, "target_ms": 5.0,

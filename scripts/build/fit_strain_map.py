@@ -1,10 +1,11 @@
-"""Fit the strain map the DEFORMATION source infers channels with, from the template face's 51 ARKit keys.
+"""Fit the strain map the DEFORMATION source infers channels with, from the template face's 51 ARKit keys and
+ICT-FaceKit's (`semm_model.training.strain_fit`).
 
-    .venv/bin/python scripts/build/fit_strain_map.py [--out FILE]
+    .venv/bin/python scripts/build/fit_strain_map.py [--ict FOLDER] [--out FILE]
 
 Writes `semm_model/weights/strain_map.npz` (unless --out says): each key's strain alone at 1 in the canonical
-frame (`semm_model.face.strain`). It is shipped with the model so the rig needs no template assets at run
-time; tests/model/test_strain.py checks it is what this script makes from the assets.
+frame (`semm_model.face.strain`). It is shipped with the model so the rig needs neither the template's assets
+nor ICT-FaceKit at run time; tests/model/test_strain.py checks it is what this script makes from them.
 """
 
 from __future__ import annotations
@@ -15,14 +16,17 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from semm_model.face.strain import MAP_FILE, template_map  # noqa: E402
+from semm_model.face.strain import MAP_FILE  # noqa: E402
+from semm_model.training.strain_fit import ICT_FOLDER, shipped_map  # noqa: E402
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ict", type=Path, default=ICT_FOLDER, help="ICT-FaceKit's folder (face_only.obj, "
+                        "landmarks68_vertex_ids.txt, expression_deltas.npz)")
     parser.add_argument("--out", type=Path, default=MAP_FILE, help="where to write the map (.npz)")
     args = parser.parse_args(argv)
-    strain_map = template_map()
+    strain_map = shipped_map(ict_folder=args.ict)
     strain_map.save(args.out)
     print(f"strain map of {strain_map.keys.shape[1]} keys x {strain_map.keys.shape[0]} features -> {args.out} "
           f"({args.out.stat().st_size} bytes)")

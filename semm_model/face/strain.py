@@ -139,56 +139,84 @@ def _edge_products(x: np.ndarray, corners: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class StrainMap:
-    """Strain features -> the 51 channel weights: each channel's key strain (N_FEATURES, 51) and the ridge."""
+    """Strain features -> the 51 channel weights: key strains (N_FEATURES, A), one a column, each of the channel
+    `channels[a]` (a face's key alone at 1; a channel may have keys from several faces), and the ridge. A
+    frame's channel weight is the sum of its keys' weights (each 0..1), at most 1."""
 
-    keys: np.ndarray  # (N_FEATURES, 51) the strain of each channel's key alone at 1
+    keys: np.ndarray  # (N_FEATURES, A)
+    channels: np.ndarray | None = None  # (A,) channel index of each key; None: key a is channel a (A = 51)
     ridge: float = RIDGE
 
     def __post_init__(self) -> None:
         keys = np.array(self.keys, np.float64)
-        if keys.shape != (N_FEATURES, N_CHANNELS) or not np.isfinite(keys).all():
-            raise StrainError(f"a strain map's key strains must be finite ({N_FEATURES}, {N_CHANNELS}), not "
-                              f"{np.shape(self.keys)}; fit it again (StrainMap.fit)")
-        keys.flags.writeable = False
+        channels = np.arange(N_CHANNELS) if self.channels is None else np.array(self.channels, np.int64)
+        if (keys.ndim != 2 or keys.shape[0] != N_FEATURES or channels.shape != (keys.shape[1],)
+                or not np.isfinite(keys).all() or (len(channels) and not 0 <= channels.min() <= channels.max()
+                                                   < N_CHANNELS)):
+            raise StrainError(f"a strain map's key strains must be finite ({N_FEATURES}, keys) with a channel "
+                              f"index (0-{N_CHANNELS - 1}) per key, not {np.shape(self.keys)} and "
+                              f"{np.shape(channels)}; fit it again (StrainMap.fit)")
+        keys.flags.writeable = channels.flags.writeable = False
         object.__setattr__(self, "keys", keys)
+        object.__setattr__(self, "channels", channels)
         object.__setattr__(self, "ridge", checked(self.ridge, "the strain map's ridge", 0.0, 1e3))
         gram = keys.T @ keys
-        lam = self.ridge * max(float(np.trace(gram)) / N_CHANNELS, 1e-30)
-        object.__setattr__(self, "_gram", gram + lam * np.eye(N_CHANNELS))
+        lam = self.ridge * max(float(np.trace(gram)) / max(len(channels), 1), 1e-30)
+        object.__setattr__(self, "_gram", gram + lam * np.eye(len(channels)))
 
     @classmethod
     def fit(cls, topology: StrainTopology, rest: np.ndarray, offsets: dict[str, np.ndarray],
             ridge: float = RIDGE) -> "StrainMap":
-        """From a face's key offsets ({ARKit name: (V, 3)}, missing channels strain nothing) on `rest`."""
+        """From a face's key offsets ({ARKit name: (V, 3)}; the channels it has no key for have none) on `rest`."""
         rest = _array(rest, "rest positions", (-1, 3))
-        keys = np.zeros((N_FEATURES, N_CHANNELS))
-        for c in CHANNELS:
-            if c.arkit in offsets:
-                keys[:, c.index] = topology.features(rest + _array(offsets[c.arkit], c.arkit, rest.shape))
-        return cls(keys, ridge)
+        have = [c for c in CHANNELS if c.arkit in offsets]
+        keys = np.zeros((N_FEATURES, len(have)))
+        for k, c in enumerate(have):
+            keys[:, k] = topology.features(rest + _array(offsets[c.arkit], c.arkit, rest.shape))
+        return cls(keys, [c.index for c in have], ridge)
 
-    def infer(self, features: np.ndarray) -> np.ndarray:
+    @classmethod
+    def joined(cls, maps: list["StrainMap"], ridge: float = RIDGE) -> "StrainMap":
+        """The keys of several faces' maps in one: a channel is what any face's key for it explains."""
+        return cls(np.concatenate([m.keys for m in maps], 1), np.concatenate([m.channels for m in maps]), ridge)
+
+    def replaced(self, columns: dict[int, np.ndarray]) -> "StrainMap":
+        """This map with the given channels' keys ({channel: key strain (N_FEATURES,)}) instead of its own."""
+        keep = ~np.isin(self.channels, list(columns))
+        return StrainMap(np.concatenate([self.keys[:, keep], np.array(list(columns.values())).reshape(
+            -1, N_FEATURES).T], 1), np.concatenate([self.channels[keep], list(columns)]).astype(np.int64), self.ridge)
+
+    def infer(self, features: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
         """The 51 weights (float32, 0..1) whose keys' strains, added, explain `features` best: the ridge least
-        squares bounded to 0..1, solved exactly (`bounded_least_squares`)."""
+        squares over the keys' weights bounded to 0..1, solved exactly (`bounded_least_squares`), summed per
+        channel. `start`: the keys' weights of a similar strain (the frame before), which makes it quicker."""
+        return self.channel_weights(self.key_weights(features, start))
+
+    def key_weights(self, features: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+        """The keys' weights (A,) that `infer` sums per channel."""
         f = np.asarray(features, np.float64)
         if f.shape != (N_FEATURES,):
             raise StrainError(f"strain features must have shape ({N_FEATURES},), not {f.shape}")
-        return bounded_least_squares(self._gram, self.keys.T @ f).astype(np.float32)
+        return bounded_least_squares(self._gram, self.keys.T @ f, None if start is None else np.asarray(start) > 0)
+
+    def channel_weights(self, key_weights: np.ndarray) -> np.ndarray:
+        """The 51 channel weights (float32) of the keys' weights: each channel's sum, at most 1."""
+        return np.minimum(np.bincount(self.channels, key_weights, N_CHANNELS), 1.0).astype(np.float32)
 
     def save(self, path: Path) -> None:
-        """As a compressed .npz (the key strains as float32, the ridge)."""
-        np.savez_compressed(path, keys=self.keys.astype(np.float32), ridge=np.float64(self.ridge),
-                            grid=np.int64(GRID))
+        """As a compressed .npz (the key strains as float32, their channels, the ridge, the grid)."""
+        np.savez_compressed(path, keys=self.keys.astype(np.float32), channels=self.channels.astype(np.int16),
+                            ridge=np.float64(self.ridge), grid=np.int64(GRID))
 
     @classmethod
     def load(cls, path: Path = MAP_FILE) -> "StrainMap":
-        """A map `save` wrote (default: the template's, shipped with the model)."""
+        """A map `save` wrote (default: the one shipped with the model)."""
         try:
             with np.load(path) as data:
                 if int(data["grid"]) != GRID:
                     raise StrainError(f"{path} is a strain map for a {int(data['grid'])}-cell grid, this code "
                                       f"measures {GRID}; fit it again (scripts/build/fit_strain_map.py)")
-                return cls(data["keys"], float(data["ridge"]))
+                return cls(data["keys"], data["channels"], float(data["ridge"]))
         except (OSError, KeyError, ValueError) as exc:
             raise StrainError(f"{path} is not a strain map ({exc}); fit it again (scripts/build/fit_strain_map.py)"
                               ) from None
@@ -196,25 +224,34 @@ class StrainMap:
 
 @functools.lru_cache(maxsize=1)
 def default_map() -> StrainMap:
-    """The template's strain map, as shipped with the model (`MAP_FILE`)."""
+    """The strain map shipped with the model (`MAP_FILE`: the template's and ICT-FaceKit's keys)."""
     return StrainMap.load()
 
 
+def face_map(vertices: np.ndarray, triangles: np.ndarray, semm_uv: np.ndarray,
+             offsets: dict[str, np.ndarray]) -> StrainMap:
+    """A face's own strain map from its vertices, triangles, per-vertex SEMM UVs and ARKit key offsets."""
+    topology = StrainTopology.prepare(vertices, triangles, np.asarray(semm_uv)[triangles])
+    return StrainMap.fit(topology, vertices, offsets)
+
+
 def template_map(root: Path | None = None) -> StrainMap:
-    """The strain map fitted on the template face's 51 ARKit keys (needs the template's assets)."""
+    """The strain map of the template face's 51 ARKit keys (needs the template's assets)."""
     from .template_face import template
     face = template(root)
-    topology = StrainTopology.prepare(face.vertices, face.triangles(), face.semm_uv[face.triangles()])
-    return StrainMap.fit(topology, face.vertices, face.targets)
+    return face_map(face.vertices, face.triangles(), face.semm_uv, face.targets)
 
 
-def bounded_least_squares(gram: np.ndarray, b: np.ndarray, tol: float = 1e-10) -> np.ndarray:
+def bounded_least_squares(gram: np.ndarray, b: np.ndarray, free: np.ndarray | None = None,
+                          tol: float = 1e-10) -> np.ndarray:
     """argmin over 0 <= w <= 1 of w'Gw/2 - b'w for a positive definite G: a primal active set (Lawson and
     Hanson's NNLS with an upper bound), from w = 0 freeing the bound variable whose gradient pulls hardest
-    inward until none does; exact and deterministic. It starts with the variables the unbounded solution puts
-    above 0 free (most stay so), so a call takes a few small solves."""
+    inward until none does; exact, so deterministic whatever it starts from. It starts with `free` free (the
+    support of a similar problem's solution; default: where the unbounded solution is above 0), so a call
+    takes a few small solves."""
     n = len(b)
-    w, free = np.zeros(n), np.linalg.solve(gram, b) > 0.0
+    w = np.zeros(n)
+    free = np.linalg.solve(gram, b) > 0.0 if free is None else np.array(free, bool)
     for _ in range(3 * n):
         for _ in range(n):
             z = w.copy()

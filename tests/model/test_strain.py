@@ -1,10 +1,12 @@
 """Strain in the canonical frame and the channels inferred from it (`semm_model.face.strain`): stretch and
 compression land in the right cell and direction, free of rigid motion and scale; the bounded solve is exact;
-the shipped map is the template's; the template's key expressions come back from their strain alone."""
+the shipped map is the template's and ICT-FaceKit's keys; the key expressions of either face come back from
+their strain alone."""
 
 import numpy as np
 import pytest
 
+from helpers import shared
 from semm_model.errors import SEMMError
 from semm_model.face import strain as S
 from semm_model.vocabulary import CHANNELS, KEY_EXPRESSIONS, N_CHANNELS
@@ -100,10 +102,12 @@ def template(template_assets):
     return face, S.StrainTopology.prepare(face.vertices, tris, face.semm_uv[tris])
 
 
-def test_the_shipped_map_is_the_templates(template_assets):
-    shipped, fitted = S.StrainMap.load(), S.template_map(template_assets)
+def test_the_shipped_map_is_the_templates_and_icts_keys(template_assets):
+    from semm_model.training.strain_fit import shipped_map
+    shipped, fitted = S.StrainMap.load(), shipped_map(template_assets, shared("ict_facekit"))
+    assert np.array_equal(shipped.channels, fitted.channels) and len(shipped.channels) == 2 * N_CHANNELS
     np.testing.assert_allclose(shipped.keys, fitted.keys, atol=1e-6)  # else run scripts/build/fit_strain_map.py
-    assert S.MAP_FILE.stat().st_size < 200_000
+    assert S.MAP_FILE.stat().st_size < 300_000
 
 
 def test_the_templates_key_expressions_come_back_from_their_strain(template):
@@ -116,3 +120,25 @@ def test_the_templates_key_expressions_come_back_from_their_strain(template):
         if e.any():
             assert np.corrcoef(w, e)[0, 1] >= 0.95, name
             assert np.abs(w - e)[e > 0].max() <= 0.45, name
+
+
+def test_icts_key_expressions_come_back_from_their_strain_and_the_template_alone_reads_them_worse():
+    from semm_model.training.strain_fit import ict_face
+    vertices, tris, uv, offsets = ict_face(shared("ict_facekit"))
+    assert len(offsets) == N_CHANNELS  # all 51 channels matched from ICT's 53 names
+    top = S.StrainTopology.prepare(vertices, tris, uv[tris])
+    stacked = np.stack([offsets[c.arkit] for c in CHANNELS])
+    r = {label: [np.corrcoef(m.infer(top.features(vertices + np.tensordot(e, stacked, 1))), e)[0, 1]
+                 for e in KEY_EXPRESSIONS.values() if e.any()]
+         for label, m in (("shipped", S.default_map()), ("template", S.template_map()))}
+    assert min(r["shipped"]) >= 0.9 and np.mean(r["shipped"]) >= 0.98, r
+    assert np.mean(r["template"]) < 0.8  # one artist's keys read another's poorly: why both are shipped
+
+
+def test_the_bounded_solve_ends_where_it_ends_from_any_start():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(200, 102))
+    gram, b = a.T @ a + 0.1 * np.eye(102), a.T @ rng.normal(size=200) * 3
+    w = S.bounded_least_squares(gram, b)
+    for start in (np.zeros(102, bool), np.ones(102, bool), rng.random(102) < 0.5, w > 0):
+        np.testing.assert_allclose(S.bounded_least_squares(gram, b, start), w, atol=1e-9)

@@ -1,0 +1,44 @@
+"""The strain map shipped with the model (`semm_model/weights/strain_map.npz`), fitted from faces with ARKit
+keys: the template face (MakeHuman with the Face Units, CC0) and ICT-FaceKit's head (MIT, the team's
+`../shared/data/ict_facekit`). Two artists' keys: a face driven by neither's is read by whichever explains it.
+Build time only (`scripts/build/fit_strain_map.py`); the rig loads the file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..face.canonical_frame import fit_canonical_uv
+from ..face.channel_mapping import auto_mapping
+from ..face.landmark_files import read_landmark_file
+from ..face.strain import StrainMap, face_map, template_map
+from ..face.template_face import _tris, load_obj
+from ..vocabulary import CHANNELS
+
+ICT_FOLDER = Path(__file__).resolve().parents[3] / "shared" / "data" / "ict_facekit"
+
+
+def ict_face(folder: Path = ICT_FOLDER) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """ICT-FaceKit's face (`face_only.obj`) as (vertices, triangles, per-vertex SEMM UVs from its 68 landmarks
+    as the rig makes them, {ARKit name: offsets} from its 53 expression deltas matched as the rig matches
+    names, the split halves averaged)."""
+    folder = Path(folder)
+    mesh = load_obj(folder / "face_only.obj")
+    tris = _tris(mesh.faces)
+    fit = fit_canonical_uv(mesh.vertices, tris, read_landmark_file(folder / "landmarks68_vertex_ids.txt"))
+    with np.load(folder / "expression_deltas.npz") as data:
+        names, deltas = [str(n) for n in data["names"]], data["deltas"]
+    offsets = {CHANNELS[src.index].arkit: deltas[[names.index(k) for k in src.keys]].mean(0)
+               for src in auto_mapping(names) if src.keys}
+    return mesh.vertices, tris, fit.uv, offsets
+
+
+def ict_map(folder: Path = ICT_FOLDER) -> StrainMap:
+    """ICT-FaceKit's own strain map (`ict_face`)."""
+    return face_map(*ict_face(folder))
+
+
+def shipped_map(template_root: Path | None = None, ict_folder: Path = ICT_FOLDER) -> StrainMap:
+    """The template's keys and ICT-FaceKit's, in one map."""
+    return StrainMap.joined([template_map(template_root), ict_map(ict_folder)])
