@@ -15,7 +15,7 @@ from semm_model.face.template_face import TemplateAssetsMissing, require_assets 
 from semm_model.io.bake_files import frame_path  # noqa: E402
 from semm_model.io.map_files import read_exr  # noqa: E402
 from semm_model.vocabulary import CHANNELS  # noqa: E402
-from helpers import make_face  # noqa: E402
+from helpers import make_face, shared  # noqa: E402
 from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
 
 CHANNELS_BY_NAME = {c.arkit: c.index for c in CHANNELS}
@@ -51,15 +51,16 @@ def template(renamed: bool = False, source: str = "SHAPE_KEYS"):
     return ob, names
 
 
-def animate(ob, names) -> None:
-    """Key the shot (`SHOT`) onto the face's keys, by their template names."""
+def animate(ob, names, keys_of=None) -> None:
+    """Key the shot (`SHOT`) onto the face's keys: each channel's key by its template name in `names`, or the
+    keys `keys_of(channel)` names."""
     blocks = ob.data.shape_keys.key_blocks
-    for keys, *frames in SHOT:
-        for key in keys:
-            kb = blocks[names[key]]
-            for frame, value in zip(frames, (0.0, 1.0, 0.0)):
-                kb.value = value
-                kb.keyframe_insert("value", frame=frame)
+    for channels, *frames in SHOT:
+        for channel in channels:
+            for key in (keys_of(channel) if keys_of else [names[channel]]):
+                for frame, value in zip(frames, (0.0, 1.0, 0.0)):
+                    blocks[key].value = value
+                    blocks[key].keyframe_insert("value", frame=frame)
 
 
 def changes(obs) -> dict:
@@ -169,6 +170,41 @@ def test_a_faces_own_keys_are_what_its_strain_is_read_with():
     w = deformation.channel_weights(ob)
     brow = CHANNELS_BY_NAME["browInnerUp"]
     assert abs(w[brow] - 0.7) < 0.05 and np.delete(w, brow).max() < 0.05
+
+
+def ict_head(renamed: bool, source: str):
+    """ICT-FaceKit's head with its SEMM layer from its landmarks and its 53 expression keys (renamed K0, K1, ...
+    when asked), set up as a rig with the shot keyed through the keys each channel matches by name."""
+    from semm_model.face.channel_mapping import auto_mapping
+    from test_blender_landmarks import ict_face
+    ob, marks = ict_face()
+    assert bpy.ops.semm.import_landmarks(filepath=str(marks)) == {"FINISHED"}
+    assert bpy.ops.semm.make_semm_uv() == {"FINISHED"}
+    with np.load(shared("ict_facekit", "expression_deltas.npz")) as data:
+        names, deltas = [str(n) for n in data["names"]], data["deltas"]
+    ob.shape_key_add(name="Basis")
+    rest = np.array([v.co[:] for v in ob.data.vertices], np.float32)
+    for i, name in enumerate(names):
+        kb = ob.shape_key_add(name=f"K{i}" if renamed else name)
+        kb.data.foreach_set("co", (rest + deltas[i]).astype(np.float32).ravel())
+        kb.value = 0.0
+    ob.semm.source = source
+    assert bpy.ops.semm.setup_rig() == {"FINISHED"}
+    matched = {CHANNELS[src.index].arkit: src.keys for src in auto_mapping(names)}
+    animate(ob, {ch: None for keys, *_ in SHOT for ch in keys}, lambda ch: [
+        f"K{names.index(k)}" if renamed else k for k in matched[ch]])
+    return ob
+
+
+def test_on_icts_head_renamed_keys_give_the_named_keys_wrinkles():
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = FRAMES[0], FRAMES[-1]
+    named, renamed = ict_head(False, "SHAPE_KEYS"), ict_head(True, "DEFORMATION")
+    assert deformation.PREPARED[renamed.session_uid].own_keys == 0  # read with the shipped map (ICT's keys in it)
+    change = changes([named, renamed])
+    r = correlations(change[renamed], change[named])
+    assert len(r) >= 9 and min(r.values()) >= 0.8, r
 
 
 def armature_face():
