@@ -84,8 +84,9 @@ class SEMM_PT_rig(bpy.types.Panel):
             row = box.row(align=True)
             row.operator("semm.make_semm_uv")
             row.operator("semm.clear_landmarks", text="", icon="X")
+            layout.prop(s, "source")
             layout.operator("semm.setup_rig")
-            if shape_key_hint(ob):
+            if s.source == "SHAPE_KEYS" and shape_key_hint(ob):
                 layout.label(text=shape_key_hint(ob), icon="INFO")
                 layout.operator("semm.add_expression_keys")
             return

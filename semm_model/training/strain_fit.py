@@ -13,7 +13,7 @@ from ..face.canonical_frame import fit_canonical_uv
 from ..face.channel_mapping import auto_mapping
 from ..face.landmark_files import read_landmark_file
 from ..face.strain import StrainMap, face_map, template_map
-from ..face.template_face import _tris, load_obj
+from ..face.template_face import load_obj
 from ..vocabulary import CHANNELS
 
 ICT_FOLDER = Path(__file__).resolve().parents[3] / "shared" / "data" / "ict_facekit"
@@ -25,7 +25,7 @@ def ict_face(folder: Path = ICT_FOLDER) -> tuple[np.ndarray, np.ndarray, np.ndar
     names, the split halves averaged)."""
     folder = Path(folder)
     mesh = load_obj(folder / "face_only.obj")
-    tris = _tris(mesh.faces)
+    tris = np.concatenate([mesh.faces[:, [0, 1, 2]], mesh.faces[:, [0, 2, 3]]])  # its quads split
     fit = fit_canonical_uv(mesh.vertices, tris, read_landmark_file(folder / "landmarks68_vertex_ids.txt"))
     with np.load(folder / "expression_deltas.npz") as data:
         names, deltas = [str(n) for n in data["names"]], data["deltas"]
