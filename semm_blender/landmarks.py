@@ -15,6 +15,7 @@ from semm_model.face import template_face
 from semm_model.face.canonical_frame import (REQUIRED_LANDMARKS, LandmarkError, canonical_uv, face_frame, fit_canonical_uv,
                                         plausibility_problems)
 
+from . import deformation
 from .blender_data import UV_LAYER, read_array
 from .rig import FACESCAPE_VERTICES
 from .template import template_head
@@ -94,6 +95,7 @@ def make_semm_uv(ob: bpy.types.Object) -> list[str]:
     if active is not None and active != UV_LAYER:
         me.uv_layers.active = me.uv_layers[active]  # the mesh's own layout stays the active one
     me.update()
+    deformation.forget(ob)  # a deformation rig's strain is read in the new layout from its next frame
     return report
 
 

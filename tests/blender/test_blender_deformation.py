@@ -205,6 +205,9 @@ def test_on_icts_head_renamed_keys_give_the_named_keys_wrinkles():
     change = changes([named, renamed])
     r = correlations(change[renamed], change[named])
     assert len(r) >= 9 and min(r.values()) >= 0.8, r
+    bpy.context.view_layer.objects.active = renamed
+    assert bpy.ops.semm.make_semm_uv() == {"FINISHED"}  # a new layout: its strain setup is made again
+    assert renamed.session_uid not in deformation.PREPARED
 
 
 def armature_face():
