@@ -45,8 +45,8 @@ def _source_changed(s, context) -> None:
         return
     try:
         if s.shader_rig and s.source == "DEFORMATION":
-            raise RigError(f"{ob.name} is a shader rig, whose drivers read shape keys; switch to the "
-                              "live rig (Live rig) for channels from the deformation")
+            raise RigError(f"{ob.name} is a shader rig, whose drivers read shape keys; switch to the live rig "
+                           "(Live rig) for channels from the deformation")
         if s.source == "DEFORMATION":
             deformation.prepare(ob)
         if s.live and not s.shader_rig:
