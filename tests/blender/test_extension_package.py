@@ -82,6 +82,7 @@ def test_zip_holds_the_entry_point_one_wheel_and_the_assets_only(extension_zip):
     inside = zipfile.ZipFile(io.BytesIO(zf.read(ours[0]))).namelist()
     assert "semm_blender/rig.py" in inside and "semm_model/model.py" in inside
     assert any(n.startswith("semm_model/weights/default.onnx/") for n in inside)
+    assert "semm_model/weights/strain_map.npz" in inside  # the deformation source's key strains
     assert not any(n.endswith(".safetensors") for n in inside)  # the extension runs on the ONNX graphs
     assert any(n.startswith("semm_model/teacher/") for n in inside)  # generated identities need the teacher
     assert not any("semm_model/training/" in n for n in inside)  # nor does it ship the training wing
