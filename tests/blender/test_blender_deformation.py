@@ -281,6 +281,11 @@ def test_a_saved_deformation_rig_reopens_and_follows_its_bone(tmp_path):
     bpy.context.scene.frame_set(5)
     assert not face.semm.last_error and "browInnerUp" in dict(deformation.shown_channels(face))
     assert bpy.ops.semm.update() == {"FINISHED"}  # Update makes the strain setup again
+    from semm_blender.cli import run
+    out = tmp_path / "baked"
+    assert run(["bake", str(tmp_path / "rig.blend"), "--out", str(out), "--start", "1", "--end", "5"]) == 0
+    first, last = (read_exr(frame_path(out, f, "OPEN_EXR"), size=None) for f in (1, 5))
+    assert np.abs(downsample(last) - downsample(first))[FOREHEAD].max() > 1e-3  # the command line follows the bone
 
 
 def test_an_animation_render_follows_the_bone_frame_by_frame(tmp_path):
