@@ -142,3 +142,13 @@ def test_the_bounded_solve_ends_where_it_ends_from_any_start():
     w = S.bounded_least_squares(gram, b)
     for start in (np.zeros(102, bool), np.ones(102, bool), rng.random(102) < 0.5, w > 0):
         np.testing.assert_allclose(S.bounded_least_squares(gram, b, start), w, atol=1e-9)
+
+
+def test_a_faces_own_key_replaces_every_shipped_key_of_its_channel():
+    m = S.default_map()
+    own = np.zeros(S.N_FEATURES)
+    own[:4] = [0.3, 0.0, 0.0, 0.2]  # one cell stretched along u and compressed along v
+    replaced = m.replaced({16: own})
+    assert (replaced.channels == 16).sum() == 1 and (m.channels == 16).sum() == 2
+    np.testing.assert_allclose(replaced.infer(0.5 * own)[16], 0.5, atol=0.02)
+    assert len(replaced.channels) == len(m.channels) - 1
