@@ -9,7 +9,7 @@ from __future__ import annotations
 import bpy
 from bpy.app.handlers import persistent
 
-from . import blender_data, identity_store, material, per_frame, session, shader_rig
+from . import blender_data, deformation, identity_store, material, per_frame, session, shader_rig
 from .blender_data import RigError
 
 
@@ -43,7 +43,7 @@ def on_frame_change(scene, depsgraph=None) -> None:
             if ob.semm.shader_rig:  # its drivers do its frame: only whether its nodes are still there
                 shader_rig.check(ob)
             else:
-                per_frame.write(ob)
+                per_frame.write(ob, depsgraph)  # a render's frame is in its own depsgraph, not the view layer's
             if ob.semm.last_error:
                 ob.semm.last_error = ""
         except Exception as exc:  # never break playback or a render
@@ -66,6 +66,7 @@ def _redraw_views() -> None:
 def on_load(*_args) -> None:
     """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""
     session.FIELD_CACHE.clear()
+    deformation.PREPARED.clear()  # the objects' session ids are new: each face prepares again on first use
     for ob in [ob for ob in rigs(bpy.context.scene) if ob.library is None]:
         if ob.semm.uid:  # it holds its id this session: a copy made from it gets a new one
             blender_data.owner_id(ob)

@@ -8,7 +8,7 @@ import bpy
 from semm_model.maps.detail_maps import EYE_CORNERS_MM
 from semm_model.region_strengths import REGIONS
 
-from . import rig_settings
+from . import deformation, rig_settings
 
 SUBDIVISION_HINT = ("Displacement moves the mesh's vertices: add a Subdivision Surface modifier (Adaptive in Cycles) "
                     "for wrinkles finer than the mesh; the bump shows them until then")
@@ -39,6 +39,12 @@ def shape_key_hint(ob) -> str | None:
     if keys is not None and len(keys.key_blocks) > 1:
         return None
     return "No shape keys: the wrinkles follow age only; add the 51 expression keys, then sculpt or key them"
+
+
+def inferred_text(ob) -> str:
+    """The panel's line for a DEFORMATION rig: the strongest channels its last frame's strain inferred."""
+    shown = deformation.shown_channels(ob)
+    return "Inferred: " + (", ".join(f"{n} {w:.2f}" for n, w in shown) if shown else "none (at rest)")
 
 
 def draw_regions(layout, regions) -> None:
@@ -78,8 +84,9 @@ class SEMM_PT_rig(bpy.types.Panel):
             row = box.row(align=True)
             row.operator("semm.make_semm_uv")
             row.operator("semm.clear_landmarks", text="", icon="X")
+            layout.prop(s, "source")
             layout.operator("semm.setup_rig")
-            if shape_key_hint(ob):
+            if s.source == "SHAPE_KEYS" and shape_key_hint(ob):
                 layout.label(text=shape_key_hint(ob), icon="INFO")
                 layout.operator("semm.add_expression_keys")
             return
@@ -130,7 +137,10 @@ class SEMM_PT_rig(bpy.types.Panel):
         row.operator("semm.use_live_rig", text="Live rig")
         box.operator("semm.export_engine", text="Export for engine", icon="EXPORT")
         box = layout.box()
-        if shape_key_hint(ob):
+        box.prop(s, "source")
+        if s.source == "DEFORMATION":
+            box.label(text=inferred_text(ob), icon="MOD_SIMPLEDEFORM")
+        elif shape_key_hint(ob):
             box.label(text=shape_key_hint(ob), icon="INFO")
             box.operator("semm.add_expression_keys")
         unmapped = [c.name for c in s.channels if not c.shape_keys]

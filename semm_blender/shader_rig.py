@@ -56,6 +56,9 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     stop its frame handler; returns the basis."""
     require_local(ob, "make it a shader rig")
     require_own_mesh(ob, "make it a shader rig")
+    if ob.semm.source == "DEFORMATION":
+        raise RigError(f"{ob.name}'s channels come from its deformation, which only the live rig measures (the "
+                       "shader rig's drivers read shape keys); set Channels from to Shape keys first")
     make_own(ob)
     materials = rig_materials(ob)
     code = detailed_code(ob)
@@ -245,6 +248,8 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
         for f, socket in zip(FIELDS, comp.inputs):
             nt.links.new(held[(k, f)], socket)
         total = vmath(f"sum {k}", "MULTIPLY_ADD", comp.outputs[0], a[k], total, (-2700, -100 * k))
+    if not isinstance(total, bpy.types.NodeSocket):  # no channel mapped and no mean: the age's part alone
+        total = node("ShaderNodeCombineXYZ", "no channels", (-2900, 0)).outputs[0]
     fields = node("ShaderNodeSeparateXYZ", "fields", (-1100, -600))
     nt.links.new(total, fields.inputs[0])
     channels = nt.nodes[CHANNELS]
