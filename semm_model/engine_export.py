@@ -3,7 +3,8 @@
 
 The folder holds `semm_identity.png` (16-bit RGB PNG, as a layered bake's: R the face's map, G its line weight
 halved, both (value - 32768) / 32768 in model units), `semm_basis_0.exr`.. (half-float RGBA EXR, 256 x 256: a
-`face_basis.FaceBasis`' fields, 4 channels a texture in its `packing` order) and `semm_engine.json`, written
+`face_basis.FaceBasis`' fields, 4 channels a texture in its `packing` order; "per_input": component k is
+input k's own fields, so a is the inputs scaled, mixing's diagonal) and `semm_engine.json`, written
 last, so a folder with it is complete. Per frame: x = [the 51 channels' shape-key weights clamped to 0..1,
 years = age - age_reference], a = M x, fields = mean + sum_k a_k C_k, frame = map + up(S) + up(P) * line weight
 + up(D) * map, up the cubic B-spline upsample to the map's size (a texture's Cubic filter), depth in mm =
@@ -131,6 +132,7 @@ def _document(basis: FaceBasis, keys: dict[int, str], mm: float, size: int, text
                           "faceshift": c.facescape} for c in vocabulary.CHANNELS],
             "inputs": "x: the 51 channels' weights in `channels` order, then years = age - age_reference",
             "age_reference": basis.age, "mixing": basis.mixing.tolist(), "components": basis.size,
+            "per_input": basis.per_input,  # component k is input k's fields: a_k = mixing[k][k] * x_k
             "mm_per_unit": mm, "features": basis.features,
             "identity": {"file": IDENTITY_FILE, "size": size, "R": "map", "G": "line weight / "
                          f"{LINE_WEIGHT_SCALE:g}", "encoding": "16-bit, model units = (value - 32768) / 32768"},
@@ -251,6 +253,10 @@ def read(directory: str | os.PathLike) -> dict:
     need(isinstance(mixing, list) and len(mixing) == k and all(
         isinstance(row, list) and len(row) == N_INPUTS and all(_number(v, MAX_MIXING) for v in row) for row in mixing),
         '"mixing"', mixing, f"{k} rows of {N_INPUTS} numbers within +-{MAX_MIXING:g}")
+    per_input = get(doc, "per_input")  # absent in exports from before the per-input layout
+    need(per_input is missing or per_input is False or (per_input is True and k == N_INPUTS and not np.any(
+        np.asarray(mixing) - np.diag(np.diag(mixing)))), '"per_input"', per_input,
+         f"false, or true with {N_INPUTS} components mixed by a diagonal matrix")
     lo, hi = vocabulary.AGE_LIMITS
     age = get(doc, "age_reference")
     need(_number(age) and lo <= age <= hi, '"age_reference"', age, f"an age in years {lo:g}..{hi:g}")

@@ -87,13 +87,18 @@ class FaceBasis:
 
     @classmethod
     def from_code(cls, model: "DetailModel", code: "DetailCode", components: int | None = None,
-                  features: float = 1.0, samples: int = 200, seed: int = 0) -> "FaceBasis":
+                  features: float = 1.0, samples: int = 200, seed: int = 0, per_input: bool = False) -> "FaceBasis":
         """The basis of `code`'s animation with `components` (1..52; None keeps all, exact for a change model);
-        without a change model, fitted to the networks at `samples` random inputs (at least 53)."""
+        without a change model, fitted to the networks at `samples` random inputs (at least 53). `per_input`:
+        the 52 inputs' own field maps as the components (`per_input`), as exact as all 52 and mixed with no
+        matrix (a = scale * x), for the shader rig and engines; `components` must then be None or 52."""
         if code.displacement is None or not np.any(code.displacement):
             raise InputError("a face basis needs a code made by `encode` from a face's map (its non-zero pixels "
                              "are the face); encode the face's map first")
         k = N_INPUTS if components is None else checked(components, "components", 1, N_INPUTS, integer=True)
+        if per_input and k != N_INPUTS:
+            raise InputError(f"a per-input basis holds all {N_INPUTS} inputs' maps, not {k}; ask for "
+                             f"components=None (or {N_INPUTS}), or per_input=False for {k} mixed components")
         features = checked(features, "features", 0.0, 1.0)
         if model.change_model is None:
             maps, mean = _fitted(model, code, features, samples, seed)
@@ -103,6 +108,11 @@ class FaceBasis:
             maps = np.stack([model.fields(code, e, code.age, features) for e in eye]
                             + [model.fields(code, None, code.age + step, features) / np.float32(step)])
             mean = np.zeros((3, SIZE, SIZE), np.float32)
+        if per_input:  # each input's three fields scaled to a largest value of 1 (half floats), the scale in M
+            scale = np.abs(maps).reshape(N_INPUTS, -1).max(1).astype(np.float64)
+            scale[scale == 0] = 1.0
+            return cls(mean, (maps / scale[:, None, None, None]).astype(np.float32), np.diag(scale), code.age,
+                       features)
         face = code.displacement != 0
         terms = maps[:, :, face] * np.stack([np.ones(face.sum()), code.line_weight[face], code.displacement[face]])
         moment = _input_moment(code.age)
@@ -114,6 +124,11 @@ class FaceBasis:
         scale[scale == 0] = 1.0
         mixing = (u.T @ np.linalg.inv(moment)) * scale[:, None]
         return cls(mean, (comps / scale[:, None, None, None]).astype(np.float32), mixing, code.age, features)
+
+    @property
+    def per_input(self) -> bool:
+        """Whether component k is input k's fields (M diagonal, 52 x 52: `from_code(per_input=True)`)."""
+        return self.mixing.shape == (N_INPUTS, N_INPUTS) and not np.any(self.mixing - np.diag(np.diag(self.mixing)))
 
     @property
     def size(self) -> int:
@@ -172,6 +187,9 @@ class FaceBasis:
     def truncated(self, components: int) -> "FaceBasis":
         """The same basis keeping its first `components` (they come in order of the frame error they carry)."""
         k = checked(components, "components", 1, self.size, integer=True)
+        if self.per_input and k < self.size:
+            raise InputError("a per-input basis' components are the inputs, not in order of the error they carry; "
+                             f"make a basis with components={k} instead")
         return dataclasses.replace(self, components=self.components[:k], mixing=self.mixing[:k])
 
 

@@ -100,6 +100,33 @@ def test_engine_export_gives_the_model_frame_from_its_files(model, code, basis, 
     assert np.abs(evaluate(tmp_path, weights, 62.0) - want).max() > 2e-3
 
 
+def test_a_per_input_basis_holds_the_model_fields_to_half_floats_and_exports_them(model, code, tmp_path):
+    exact = FaceBasis.from_code(model, code, per_input=True)
+    scale = np.diag(exact.mixing)
+    assert exact.per_input and not FaceBasis.from_code(model, code).per_input and np.all(scale > 0)
+    assert np.allclose(np.abs(exact.components).reshape(N_INPUTS, -1).max(1), 1.0)  # each input to 1, for halves
+    textures = exact.textures()
+    assert len(textures) == 39  # 156 planes, 4 a texture: no fewer hold them (see scripts/bench/basis_packing.py)
+    e, ages = random_inputs(np.random.default_rng(3), 4)
+    for x, age in zip(e, ages):
+        want = model.fields(code, x, age)
+        assert np.abs(exact.fields(x, age) - want).max() < 2e-6 * np.abs(want).max()
+    for p in exact.packing:  # each texture channel is input k's field, exact to half-float rounding
+        got = textures[p["texture"]][..., "RGBA".index(p["channel"])].astype(np.float64) * scale[p["component"]]
+        field = exact.components[p["component"], "SPD".index(p["field"])] * scale[p["component"]]
+        assert np.all(np.abs(got - field) <= 2.0 ** -11 * np.abs(field) + 2.0 ** -25 * scale[p["component"]])
+    names = {c.index: c.arkit for c in vocabulary.CHANNELS}
+    write(tmp_path, exact, code.detail, code.detail_line_weight, names)
+    assert json.loads((tmp_path / ENGINE_FILE).read_text())["per_input"] is True
+    x = vocabulary.key_expression("smile") + vocabulary.key_expression("brow raiser") * 0.5
+    frame = evaluate(tmp_path, {names[i]: float(v) for i, v in enumerate(x) if v}, 64.0)
+    assert np.abs(frame - model.frame(code, x, 64.0)).max() < 2e-3
+    with pytest.raises(InputError, match="per-input basis holds all 52"):
+        FaceBasis.from_code(model, code, components=8, per_input=True)
+    with pytest.raises(InputError, match="make a basis with components=8"):
+        exact.truncated(8)
+
+
 def test_engine_export_refusals(basis, code, tmp_path):
     with pytest.raises(EngineExportError, match="no semm_engine.json"):
         evaluate(tmp_path, {}, 30.0)
@@ -164,6 +191,8 @@ TAMPERED = {  # what a hand-edited or hostile semm_engine.json holds -> the fiel
     "mixing 1e300": (lambda d: d["mixing"][0].__setitem__(5, 1e300), '"mixing"'),
     "mixing ragged": (lambda d: d["mixing"][1].pop(), '"mixing"'),
     "components 2.0": (lambda d: d.update(components=2.0), '"components"'),
+    "per_input on mixed components": (lambda d: d.update(per_input=True), '"per_input"'),
+    "per_input 1": (lambda d: d.update(per_input=1), '"per_input"'),
     "version true": (lambda d: d.update(format_version=True), "format version True"),
     "identity size 300": (lambda d: d["identity"].update(size=300), "identity size"),
     "mm_per_unit 0": (lambda d: d.update(mm_per_unit=0), "mm_per_unit"),
