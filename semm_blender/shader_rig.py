@@ -19,7 +19,7 @@ import bpy
 import numpy as np
 
 from semm_model.maps.detail_maps import MAP_SIZE
-from semm_model.face_basis import FIELDS, FaceBasis
+from semm_model.face_basis import FIELDS, N_INPUTS, FaceBasis
 from semm_model.io.map_files import write_exr_channels
 
 from . import frame_uv, per_frame, session
@@ -57,7 +57,8 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     make_own(ob)
     materials = rig_materials(ob)
     code = detailed_code(ob)
-    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
+    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"),
+                                per_input=components == N_INPUTS)  # all 52: each input's own maps, no mixing nodes
     remove(ob)
     ob[AGE_PROPERTY] = setting(ob, "age")
     _follow_age(ob)
@@ -171,7 +172,9 @@ def _images(ob, basis: FaceBasis) -> list[bpy.types.Image]:
 
 def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
     """The nodes in `nt`: textures -> per component a (S, P, D) vector; Value nodes x (driven) -> a = M x three
-    components a node; fields = mean + sum_k a_k C_k into the composition's field sockets."""
+    components a node; fields = mean + sum_k a_k C_k into the composition's field sockets. A per-input basis'
+    Value nodes are a_k = scale_k * x_k themselves (the scale in the driver), summed over the driven inputs
+    only: 5 nodes an input instead of 52 x 52 / 3 mixing nodes (which took 20 s to build)."""
     def node(kind, label, at, **props):
         n = nt.nodes.new(kind)
         n.name = n.label = SHADER + label
@@ -189,23 +192,15 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
                 socket.default_value = value
         return n.outputs[0]
 
-    uv = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]  # the fields' own coordinates
-    planes = {}
-    for i, image in enumerate(images):
-        tex = node("ShaderNodeTexImage", f"basis {i}", (-3400, -200 * i), image=image,
-                   interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
-        nt.links.new(uv, tex.inputs["Vector"])
-        split = node("ShaderNodeSeparateColor", f"basis {i} channels", (-3200, -200 * i))
-        nt.links.new(tex.outputs["Color"], split.inputs["Color"])
-        planes[i] = [*split.outputs[:3], tex.outputs["Alpha"]]
-    held = {(p["component"], p["field"]): planes[p["texture"]]["RGBA".index(p["channel"])] for p in basis.packing}
     xs = [(i, expr, keys, f"x {i}") for i, expr, keys in inputs] + [(-1, f"age-{basis.age!r}", [], "years")]
+    if basis.per_input:
+        xs = [(i, f"{basis.mixing[i, i]!r}*({expr})", keys, label) for i, expr, keys, label in xs]
     values = []
     for row, (index, expression, keys, label) in enumerate(xs):
         value = node("ShaderNodeValue", label, (-3400, 400 + 60 * row))
         values.append((value.outputs[0], index))
-    a = []
-    for g in range(0, basis.size, 3):  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
+    a = dict(zip((i % basis.size for _, i in values), (v for v, _ in values))) if basis.per_input else {}
+    for g in range(0, 0 if basis.per_input else basis.size, 3):  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
         acc = None
         for row, (x, index) in enumerate(values):
             column = np.zeros(3)
@@ -215,14 +210,25 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
                         (-3000 + 150 * row, 400 + 60 * g))
         split = node("ShaderNodeSeparateXYZ", f"weights {g}", (-3000 + 150 * len(values), 400 + 60 * g))
         nt.links.new(acc, split.inputs[0])
-        a += list(split.outputs)[:min(3, basis.size - g)]
+        a.update(zip(range(g, basis.size), split.outputs))
+    uv = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]  # the fields' own coordinates
+    planes = {}
+    for i in sorted({p["texture"] for p in basis.packing if p["component"] in a or p["component"] == "mean"}):
+        tex = node("ShaderNodeTexImage", f"basis {i}", (-3400, -200 * i), image=images[i],
+                   interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
+        nt.links.new(uv, tex.inputs["Vector"])
+        split = node("ShaderNodeSeparateColor", f"basis {i} channels", (-3200, -200 * i))
+        nt.links.new(tex.outputs["Color"], split.inputs["Color"])
+        planes[i] = [*split.outputs[:3], tex.outputs["Alpha"]]
+    held = {(p["component"], p["field"]): planes[p["texture"]]["RGBA".index(p["channel"])]
+            for p in basis.packing if p["texture"] in planes}
     total = tuple(0.0 for _ in FIELDS)
     if basis.mean.any():
         mean = node("ShaderNodeCombineXYZ", "mean", (-2900, 0))
         for f, socket in zip(FIELDS, mean.inputs):
             nt.links.new(held[("mean", f)], socket)
         total = mean.outputs[0]
-    for k in range(basis.size):
+    for k in a:
         comp = node("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * k))
         for f, socket in zip(FIELDS, comp.inputs):
             nt.links.new(held[(k, f)], socket)

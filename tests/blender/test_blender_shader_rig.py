@@ -5,6 +5,7 @@ of a face evaluates to its live map."""
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -79,6 +80,26 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
         best = np.abs(compose(basis.fields(e, ob.semm.age), code.detail, code.detail_line_weight)
                       - per_frame.current_map(ob)).max()
         assert err <= best + 2e-3, frame
+
+
+def test_all_52_are_each_inputs_own_maps_built_in_a_few_nodes_and_show_the_live_fields():
+    ob = animated_face()
+    t0 = time.perf_counter()
+    shader_rig.use_shader_rig(ob, 52)
+    made = time.perf_counter() - t0
+    nt = ob.data.materials[0].node_tree
+    ours = [n for n in nt.nodes if n.name.startswith(shader_rig.SHADER)]
+    # 4 mapped channels and years: a Value, a Combine XYZ and a Multiply Add each, the textures holding them
+    assert not [n for n in ours if "mix" in n.name] and len(ours) < 40 and made < 5.0, (len(ours), made)
+    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in nt.animation_data.drivers)
+    for size in ("256", "1024"):  # Linear at 256, Cubic (the B-spline up()) at a detail size
+        ob.semm.detail_size = size
+        for frame in FRAMES:
+            got, want = shown(ob, frame), per_frame.current_fields(ob)
+            assert np.abs(got - want).max() <= 2.0 ** -10 * float(np.abs(want).max()) + 1e-6, (size, frame)
+            code = identity_store.detailed_code(ob)
+            frame_error = compose(got, code.detail, code.detail_line_weight) - per_frame.current_map(ob)
+            assert np.abs(frame_error).max() < 2e-3, (size, frame)
 
 
 def test_drivers_are_simple_the_handler_skips_the_face_and_live_comes_back(tmp_path):
