@@ -1,5 +1,5 @@
 """Command line: `python -m semm_blender bake FILE.blend --start S --end E --out DIR [...]`,
-`python -m semm_blender export-engine FILE.blend --out DIR [--components K] [--object NAME]` and
+`python -m semm_blender export-engine FILE.blend --out DIR [--components K | --exact] [--object NAME]` and
 `python -m semm_blender demo --out DIR`; inside a Blender binary the same through
 `blender -b FILE.blend -c semm bake --start S --end E --out DIR [...]`.
 
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import bpy
 
+from semm_model.face_basis import N_INPUTS
 from semm_model.input_checks import FRAME_LIMIT, argument
 
 from . import blender_data
@@ -56,8 +57,11 @@ def parser() -> argparse.ArgumentParser:
     eng = sub.add_parser("export-engine", help="write a face's identity, basis textures and mixing for a game engine")
     eng.add_argument("file", help="the .blend")
     eng.add_argument("--out", required=True, help="output folder")
-    eng.add_argument("--components", type=argument("--components", 1, 52, integer=True), default=8,
-                     help="basis maps mixed per frame (52: exact; default 8)")
+    size = eng.add_mutually_exclusive_group()
+    size.add_argument("--components", type=argument("--components", 1, 52, integer=True), default=8,
+                      help="basis maps mixed per frame (52: exact; default 8)")
+    size.add_argument("--exact", action="store_true", help="all 52 inputs' own maps, exact to half floats (the "
+                      "same as --components 52)")
     eng.add_argument("--object", help="the face (default: the only wrinkle rig)")
     demo = sub.add_parser("demo", help="template face, animation, bake, Cycles renders and a contact sheet")
     demo.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
@@ -130,8 +134,10 @@ def _export_engine(args) -> int:
         raise RigError(f"found {len(rigs)} wrinkle rigs{' named ' + repr(args.object) if args.object else ''}; "
                        "name one with --object")
     # the shell's folder, made absolute but not resolved: a link named as --out is refused, not written through
-    written = export_engine(rigs[0], os.path.abspath(args.out), args.components)
-    print(f"semm export-engine: {rigs[0].name}: {args.components} components -> {written.parent}")
+    components = N_INPUTS if args.exact else args.components
+    written = export_engine(rigs[0], os.path.abspath(args.out), components)
+    print(f"semm export-engine: {rigs[0].name}: {components} components{' (exact)' * (components == N_INPUTS)} -> "
+          f"{written.parent}")
     return 0
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from semm_model.face_basis import FaceBasis
+from semm_model.face_basis import N_INPUTS, FaceBasis
 
 from . import session
 from .identity_store import detailed_code
@@ -15,12 +15,14 @@ from .rig_settings import mapping, region_strengths, setting
 
 
 def export_engine(ob, directory: str, components: int | None = None) -> Path:
-    """`engine_export.write` for the face: its basis of `components` (None: all 52), its identity at its detail
+    """`engine_export.write` for the face: its basis of `components` (None or 52: all 52, each input's own
+    maps, `FaceBasis.from_code(per_input=True)`: exact, a = scale * x with no mixing), its identity at its detail
     size, each channel named by its first mapped shape key, with its region weights (`object.semm.regions`)
     where they are not all 1 (as the frame at export time has them); returns the JSON's path."""
     from semm_model import engine_export
     code = detailed_code(ob)
-    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
+    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"),
+                                per_input=components in (None, N_INPUTS))
     names = {src.index: src.keys[0] for src in mapping(ob) if src.keys}
     regions, model = region_strengths(ob), session.model()
     shaped = not regions.is_default  # all 1: the export as before, no region masks

@@ -1,11 +1,13 @@
 """Benchmark a frame change of one face in live mode (the frame handler computes and writes its fields) and as
 a shader rig (drivers only, no handler), in Blender.
 
-    .venv/bin/python scripts/bench/bench_shader_rig.py [--frames 40] [--keys 51] [--components 8 52] [--json OUT]
+    .venv/bin/python scripts/bench/bench_shader_rig.py [--frames 40] [--keys 51] [--components 8 52] [--repeats 3]
+        [--json OUT]
 
 The face is a grid with `--keys` ARKit-named shape keys, each keyed on its own ramp so every frame has a new
 expression (the live rig misses its cache on every frame); the medians are of `scene.frame_set` over
-`--frames` frames. Also: the time to make the shader rig and its packed textures' bytes (the .blend's growth).
+`--frames` frames. Also: the time to make the shader rig (median of `--repeats` makes) and its packed
+textures' bytes (the .blend's growth).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--keys", type=int, default=51, help="ARKit-named shape keys on the face (1..51)")
     p.add_argument("--components", type=int, nargs="+", default=[8, 52])
+    p.add_argument("--repeats", type=int, default=3, help="makes of each shader rig, for the median time")
     p.add_argument("--detail-size", choices=["256", "512", "1024", "2048", "4096"], default="2048")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
@@ -56,12 +59,14 @@ def main(argv=None) -> int:
     result["no_wrinkles_ms"] = median_frame_ms()  # the shape keys alone: what both modes pay anyway
     ob.semm.live = True
     for k in args.components:
-        t0 = time.perf_counter()
-        shader_rig.use_shader_rig(ob, k)
-        made = time.perf_counter() - t0
+        made = []
+        for _ in range(max(args.repeats, 1)):
+            t0 = time.perf_counter()
+            shader_rig.use_shader_rig(ob, k)
+            made.append(time.perf_counter() - t0)
         nt = ob.data.materials[0].node_tree
         images = [im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]
-        result["shader"][k] = {"frame_ms": median_frame_ms(), "make_s": made,
+        result["shader"][k] = {"frame_ms": median_frame_ms(), "make_s": statistics.median(made), "make_all_s": made,
                                "nodes": sum(1 for n in nt.nodes if n.name.startswith(shader_rig.SHADER)),
                                "drivers": len(nt.animation_data.drivers),
                                "packed_bytes": sum(im.packed_file.size for im in images)}
@@ -72,7 +77,7 @@ def main(argv=None) -> int:
           f"only) {result['no_wrinkles_ms']:.2f} ms")
     for k, r in result["shader"].items():
         print(f"  shader rig K={k}: {r['frame_ms']:.2f} ms per frame, {r['nodes']} nodes, {r['drivers']} drivers, "
-              f"{r['packed_bytes'] / 1024:.0f} KiB packed, made in {r['make_s']:.2f} s")
+              f"{r['packed_bytes'] / 1024:.0f} KiB packed, made in {r['make_s']:.2f} s (median of {len(r['make_all_s'])})")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return 0

@@ -209,6 +209,27 @@ def test_the_engine_export_from_the_command_line_evaluates_to_the_live_map(tmp_p
     assert engine_export.read(tmp_path / "op")["components"] == 4
 
 
+def test_an_exact_engine_export_evaluates_to_the_baked_frames(tmp_path):
+    from semm_blender.cli import run
+    from semm_model.io.bake_files import frame_path
+    from semm_model.io.map_files import read_exr
+    animated_face().semm.detail_size = "512"
+    path = tmp_path / "face.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    assert run(["export-engine", str(path), "--out", str(tmp_path / "engine"), "--exact"]) == 0
+    doc = engine_export.read(tmp_path / "engine")
+    assert doc["per_input"] and doc["components"] == 52 and len(doc["textures"]) == 39
+    ob = bpy.data.objects["Face"]
+    assert bpy.ops.semm.bake(directory=str(tmp_path / "bake"), frame_start=4, frame_end=9) == {"FINISHED"}
+    for frame in (5, 7, 9):
+        bpy.context.scene.frame_set(frame)
+        got = engine_export.evaluate(tmp_path / "engine", rig_settings.shape_key_values(ob), ob.semm.age)
+        baked = read_exr(frame_path(tmp_path / "bake", frame, "OPEN_EXR"), size=None)
+        assert baked.shape == (512, 512) and np.abs(got - baked).max() <= 2e-3, frame
+    with pytest.raises(SystemExit):  # argparse: not both
+        run(["export-engine", str(path), "--out", str(tmp_path / "e"), "--exact", "--components", "4"])
+
+
 def test_a_shader_rig_ages_with_the_age_keys():
     ob = animated_face()
     for frame, age in ((1, 30.0), (9, 70.0)):
