@@ -21,13 +21,14 @@ import numpy as np
 from semm_model.maps.detail_maps import MAP_SIZE
 from semm_model.face_basis import FIELDS, N_INPUTS, FaceBasis
 from semm_model.io.map_files import write_exr_channels
+from semm_model.region_strengths import ACTIVATION_FLOOR, REGIONS, RegionStrengths, mask_textures
 
 from . import frame_uv, per_frame, session
 from .blender_data import (RigError, face_materials, key_path, owner_id, packed_image, release_image, require_local,
                            require_own_mesh)
 from .identity_store import detailed_code
 from .material import MATERIAL_NODE_PREFIX, make_own
-from .rig_settings import detail_size, mapping, setting, shape_key_values
+from .rig_settings import detail_size, mapping, region_strengths, setting, shape_key_values
 
 SHADER = MATERIAL_NODE_PREFIX + "Shader "  # every shader-rig node's name starts with it
 FIELDS_NODE = SHADER + "fields"  # a Separate XYZ whose X, Y, Z are S, P, D
@@ -36,44 +37,77 @@ AGE_PROPERTY = "semm_age"  # the object's custom property the years driver reads
 IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it belongs to (`owner_id`)
 
 
-def channel_expressions(ob) -> list[tuple[int, str, list[str]]]:
-    """(channel index, simple driver expression, shape keys k0, k1.. it reads) per channel a present shape key
-    drives: `expression_from_keys` in driver form (missing keys count 0, the mean over the mapped ones)."""
+def channel_expressions(ob) -> list[tuple[int, float, list[str]]]:
+    """(channel index, factor, the present shape keys it reads) per channel a present shape key drives:
+    `expression_from_keys` in driver form, `_channel` (missing keys count 0, the mean over the mapped ones)."""
     present = set(shape_key_values(ob))
     out = []
     for src in mapping(ob):
         keys = [k for k in src.keys if k in present]
         if keys:
-            total = "+".join(f"k{i}" for i in range(len(keys)))
-            out.append((src.index, f"clamp({src.gain / len(src.keys)!r}*({total}),0,1)", keys))
+            out.append((src.index, src.gain / len(src.keys), keys))
     return out
+
+
+def _channel(factor: float, names: list[str]) -> str:
+    """A channel's weight as a simple driver expression over its keys' variables `names`."""
+    return f"clamp({factor!r}*({'+'.join(names)}),0,1)"
 
 
 def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     """Make `ob`'s material compute its fields from its basis of `components` (1..52) in nodes and drivers, and
-    stop its frame handler; returns the basis."""
+    stop its frame handler; returns the basis. Its region weights (`object.semm.regions`) are taken as they
+    are now, as the gains are (change one: make the shader rig again)."""
     require_local(ob, "make it a shader rig")
     require_own_mesh(ob, "make it a shader rig")
     make_own(ob)
     materials = rig_materials(ob)
-    code = detailed_code(ob)
-    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"),
+    code, model = detailed_code(ob), session.model()
+    basis = FaceBasis.from_code(model, code, components=components, features=setting(ob, "features"),
                                 per_input=components == N_INPUTS)  # all 52: each input's own maps, no mixing nodes
+    regions = region_strengths(ob)
     remove(ob)
     ob[AGE_PROPERTY] = setting(ob, "age")
     _follow_age(ob)
     ob.update_tag()  # a new custom property reaches the evaluated object (which drivers read) only when tagged
     inputs = channel_expressions(ob)
     cubic = detail_size(ob) != MAP_SIZE  # as the live Detail texture: up() is the cubic B-spline
+    shaped = None
+    if not regions.is_default:
+        shaped = _region_gains(regions, model.change_model.region_drive if model.change_model else None, inputs)
     try:
-        images = _images(ob, basis)
+        images = _images(ob, basis.textures(), "basis")
+        masks = _images(ob, mask_textures(), "regions") if shaped and shaped[1] else []
         for mat in materials:
-            _build(ob, mat.node_tree, basis, images, inputs, cubic)
+            _build(ob, mat.node_tree, basis, images, inputs, cubic, shaped, masks)
     except BaseException:  # no half-built graph, no orphaned basis images
         remove(ob)
         raise
     ob.semm.shader_rig, ob.semm.live, ob.semm.shader_components = True, False, basis.size
     return basis
+
+
+def _region_gains(regions: RegionStrengths, drive: np.ndarray | None, inputs) -> tuple[float, list[tuple]]:
+    """The overall strength o and per region whose weights are not 1: (index, its expression part's o * (g - 1) as a number or as a
+    (simple driver expression, shape keys) pair, its age part's o * (s - 1)), o the overall strength, g and s
+    as `RegionStrengths.gains` makes them: g = s * max(activation, floor) ** (curve - 1), the activation the
+    most any mapped channel drives the region (`ChangeModel.region_drive`; without one, 1)."""
+    o, out = regions.strength, []
+    for r, name in enumerate(REGIONS):
+        s, p = regions.strengths[name], regions.curves[name]
+        terms, keys = [], []
+        for index, factor, ks in inputs if drive is not None and p != 1.0 else ():
+            if drive[index, r] > 0:
+                names = [f"k{len(keys) + j}" for j in range(len(ks))]
+                terms.append(f"{float(drive[index, r])!r}*{_channel(factor, names)}")
+                keys += ks
+        if terms:
+            moving = (f"{o * s!r}*pow(max({','.join(terms)},{ACTIVATION_FLOOR!r}),{p - 1.0!r})-{o!r}", keys)
+        else:  # no activation: 1 without a drive, none (the floor) with one
+            moving = o * (s * (1.0 if drive is None or p == 1.0 else ACTIVATION_FLOOR ** (p - 1.0)) - 1.0)
+        if moving != 0.0 or s != 1.0:
+            out.append((r, moving, o * (s - 1.0)))
+    return o, out
 
 
 def check(ob) -> None:
@@ -155,12 +189,13 @@ def remove(ob) -> None:
         release_image(ob, image)
 
 
-def _images(ob, basis: FaceBasis) -> list[bpy.types.Image]:
-    """The basis' textures as Non-Color, channel-packed images, each a half-float RGBA EXR packed in the .blend."""
+def _images(ob, textures: list[np.ndarray], what: str) -> list[bpy.types.Image]:
+    """`textures` (the basis', the region masks') as Non-Color, channel-packed images, each a half-float RGBA EXR
+    packed in the .blend."""
     out, uid = [], owner_id(ob)
     with tempfile.TemporaryDirectory(prefix="semm_basis_") as tmp:
-        for i, texture in enumerate(basis.textures()):
-            name = f"SEMM basis {ob.name} {i}"
+        for i, texture in enumerate(textures):
+            name = f"SEMM {what} {ob.name} {i}"
             path = Path(tmp) / f"{i}.exr"
             write_exr_channels(path, {"RGBA": texture}, half=True)  # EXR row 0 is the image's top, as the frame's
             # A is a field like R, G, B: never multiplied into them
@@ -170,11 +205,13 @@ def _images(ob, basis: FaceBasis) -> list[bpy.types.Image]:
     return out
 
 
-def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
+def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, masks=()) -> None:
     """The nodes in `nt`: textures -> per component a (S, P, D) vector; Value nodes x (driven) -> a = M x three
     components a node; fields = mean + sum_k a_k C_k into the composition's field sockets. A per-input basis'
     Value nodes are a_k = scale_k * x_k themselves (the scale in the driver), summed over the driven inputs
-    only: 5 nodes an input instead of 52 x 52 / 3 mixing nodes (which took 20 s to build)."""
+    only: 5 nodes an input instead of 52 x 52 / 3 mixing nodes (which took 20 s to build). With region weights
+    (`shaped`, `_region_gains`) the expression's part and the age's are summed apart and weighted by the
+    gains G and H, blended by the region masks (`masks`' textures): fields = G * moving + H * ageing."""
     def node(kind, label, at, **props):
         n = nt.nodes.new(kind)
         n.name = n.label = SHADER + label
@@ -183,8 +220,8 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
             setattr(n, key, value)
         return n
 
-    def vmath(label, operation, a, b, c, at):
-        n = node("ShaderNodeVectorMath", label, at, operation=operation)
+    def vmath(label, operation, a, b, c, at, kind="ShaderNodeVectorMath"):
+        n = node(kind, label, at, operation=operation)
         for socket, value in zip(n.inputs, (a, b, c)):
             if isinstance(value, bpy.types.NodeSocket):
                 nt.links.new(value, socket)
@@ -192,60 +229,119 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
                 socket.default_value = value
         return n.outputs[0]
 
-    xs = [(i, expr, keys, f"x {i}") for i, expr, keys in inputs] + [(-1, f"age-{basis.age!r}", [], "years")]
+    def textures(label, chosen, at):  # the planes (R, G, B, A) of each chosen image, read at the fields' UVs
+        uv, out = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], {}
+        for i, image in chosen:
+            tex = node("ShaderNodeTexImage", f"{label} {i}", (at, -200 * i), image=image,
+                       interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
+            nt.links.new(uv, tex.inputs["Vector"])
+            split = node("ShaderNodeSeparateColor", f"{label} {i} channels", (at + 200, -200 * i))
+            nt.links.new(tex.outputs["Color"], split.inputs["Color"])
+            out[i] = [*split.outputs[:3], tex.outputs["Alpha"]]
+        return out
+
+    xs = [(i, _channel(f, [f"k{j}" for j in range(len(keys))]), keys, f"x {i}") for i, f, keys in inputs]
+    xs.append((-1, f"age-{basis.age!r}", [], "years"))
     if basis.per_input:
         xs = [(i, f"{basis.mixing[i, i]!r}*({expr})", keys, label) for i, expr, keys, label in xs]
     values = []
     for row, (index, expression, keys, label) in enumerate(xs):
         value = node("ShaderNodeValue", label, (-3400, 400 + 60 * row))
         values.append((value.outputs[0], index))
+    years = values[-1][0]
+    apart = shaped is not None and not basis.per_input  # the mixed basis' age part: years * sum_k M[k, 51] C_k
+    mixed = values[:-1] if apart else values
     a = dict(zip((i % basis.size for _, i in values), (v for v, _ in values))) if basis.per_input else {}
     for g in range(0, 0 if basis.per_input else basis.size, 3):  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
         acc = None
-        for row, (x, index) in enumerate(values):
+        for row, (x, index) in enumerate(mixed):
             column = np.zeros(3)
             rows = basis.mixing[g:g + 3, index]
             column[:len(rows)] = rows
             acc = vmath(f"mix {g} {row}", "MULTIPLY_ADD", x, tuple(column), acc or (0.0, 0.0, 0.0),
                         (-3000 + 150 * row, 400 + 60 * g))
-        split = node("ShaderNodeSeparateXYZ", f"weights {g}", (-3000 + 150 * len(values), 400 + 60 * g))
+        if acc is None:  # no channel is mapped
+            continue
+        split = node("ShaderNodeSeparateXYZ", f"weights {g}", (-3000 + 150 * len(mixed), 400 + 60 * g))
         nt.links.new(acc, split.inputs[0])
         a.update(zip(range(g, basis.size), split.outputs))
-    uv = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]  # the fields' own coordinates
-    planes = {}
-    for i in sorted({p["texture"] for p in basis.packing if p["component"] in a or p["component"] == "mean"}):
-        tex = node("ShaderNodeTexImage", f"basis {i}", (-3400, -200 * i), image=images[i],
-                   interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
-        nt.links.new(uv, tex.inputs["Vector"])
-        split = node("ShaderNodeSeparateColor", f"basis {i} channels", (-3200, -200 * i))
-        nt.links.new(tex.outputs["Color"], split.inputs["Color"])
-        planes[i] = [*split.outputs[:3], tex.outputs["Alpha"]]
+    ages = {k: float(basis.mixing[k, -1]) for k in range(basis.size) if basis.mixing[k, -1]} if apart else {}
+    used = set(a) | set(ages) | {"mean"}
+    planes = textures("basis", [(i, im) for i, im in enumerate(images)
+                                if any(p["texture"] == i and p["component"] in used for p in basis.packing)], -3800)
     held = {(p["component"], p["field"]): planes[p["texture"]]["RGBA".index(p["channel"])]
             for p in basis.packing if p["texture"] in planes}
-    total = tuple(0.0 for _ in FIELDS)
+    combined = {}
+
+    def component(k):
+        if k not in combined:
+            comp = node("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * len(combined)))
+            for f, socket in zip(FIELDS, comp.inputs):
+                nt.links.new(held[(k, f)], socket)
+            combined[k] = comp.outputs[0]
+        return combined[k]
+
+    def summed(label, weights, total):
+        for k, w in weights.items():
+            total = vmath(f"{label} {k}", "MULTIPLY_ADD", component(k), w, total, (-2700, -100 * k))
+        return total
+
+    zero, drivers = tuple(0.0 for _ in FIELDS), []
+    mean = zero
     if basis.mean.any():
-        mean = node("ShaderNodeCombineXYZ", "mean", (-2900, 0))
-        for f, socket in zip(FIELDS, mean.inputs):
+        comb = node("ShaderNodeCombineXYZ", "mean", (-2900, 200))
+        for f, socket in zip(FIELDS, comb.inputs):
             nt.links.new(held[("mean", f)], socket)
-        total = mean.outputs[0]
-    for k in a:
-        comp = node("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * k))
-        for f, socket in zip(FIELDS, comp.inputs):
-            nt.links.new(held[(k, f)], socket)
-        total = vmath(f"sum {k}", "MULTIPLY_ADD", comp.outputs[0], a[k], total, (-2700, -100 * k))
+        mean = comb.outputs[0]
+    if shaped is None:
+        total = summed("sum", a, mean)
+    else:
+        moving = summed("sum", {k: w for k, w in a.items() if not basis.per_input or k < N_INPUTS - 1}, zero)
+        if apart:
+            ageing = summed("age", {k: (w,) * 3 for k, w in ages.items()}, zero)
+            ageing = vmath("ageing", "MULTIPLY_ADD", ageing, years, mean, (-2400, 200)) if ages else mean
+        else:
+            ageing = summed("age", {k: w for k, w in a.items() if k == N_INPUTS - 1}, mean)
+        overall, regions = shaped
+        split = textures("regions", list(enumerate(masks)), -2600)
+        gains = []
+        for part in (1, 2):  # G, H = o + sum_r mask_r * (o * (gain_r - 1))
+            gain = overall
+            for r, *weights in regions:
+                w = weights[part - 1]
+                if not isinstance(w, tuple) and w == 0.0:
+                    continue
+                if isinstance(w, tuple):
+                    v = node("ShaderNodeValue", f"region {REGIONS[r]}", (-2400, -300 - 60 * r))
+                    drivers.append((v.outputs[0], *w))
+                    w = v.outputs[0]
+                gain = vmath(f"gain {part} {REGIONS[r]}", "MULTIPLY_ADD", split[r // 4][r % 4], w, gain,
+                             (-2200 + 150 * part, -300 - 60 * r), "ShaderNodeMath")
+            gains.append(gain)
+        weighted = vmath("ageing gain", "MULTIPLY", ageing, gains[1] if isinstance(gains[1], bpy.types.NodeSocket)
+                         else (gains[1],) * 3, None, (-1600, -500))
+        total = vmath("moving gain", "MULTIPLY_ADD", moving, gains[0] if isinstance(gains[0], bpy.types.NodeSocket)
+                      else (gains[0],) * 3, weighted, (-1400, -500))
     fields = node("ShaderNodeSeparateXYZ", "fields", (-1100, -600))
     nt.links.new(total, fields.inputs[0])
     channels = nt.nodes[CHANNELS]
     for link in [l for l in nt.links if l.from_node == channels]:
         nt.links.new(fields.outputs[list(channels.outputs).index(link.from_socket)], link.to_socket)
     for (socket, index), (_, expression, keys, _) in zip(values, xs):  # the drivers last, once the nodes are in
-        drv = socket.driver_add("default_value").driver
-        drv.type = "SCRIPTED"
-        for j, key in enumerate(keys):
-            _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
-        if index < 0:
-            _variable(drv, "age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')
-        drv.expression = expression
+        _driver(ob, socket, expression, keys, index < 0)
+    for socket, expression, keys in drivers:
+        _driver(ob, socket, expression, keys, False)
+
+
+def _driver(ob, socket, expression: str, keys: list[str], age: bool) -> None:
+    """A simple-expression driver on `socket` over the shape keys `keys` (k0, k1..) and, for years, the age."""
+    drv = socket.driver_add("default_value").driver
+    drv.type = "SCRIPTED"
+    for j, key in enumerate(keys):
+        _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
+    if age:
+        _variable(drv, "age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')
+    drv.expression = expression
 
 
 def _variable(drv, name: str, id_type: str, target, path: str) -> None:

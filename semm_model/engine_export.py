@@ -32,8 +32,7 @@ from .errors import DetailMapError, InputError
 from .face_basis import FIELDS, N_INPUTS, RGBA, FaceBasis
 from .io.map_files import atomic_write, identity_png, image_shape, read_identity_png, write_exr_channels
 from .input_checks import checked
-from .maps.regions import region_masks
-from .region_strengths import ACTIVATION_FLOOR, REGIONS, RegionStrengths
+from .region_strengths import ACTIVATION_FLOOR, REGIONS, RegionStrengths, mask_textures
 
 FORMAT_VERSION = 2  # 2: an optional "regions" block (per-region strength); an export without one is written as 1
 ENGINE_FILE = "semm_engine.json"
@@ -106,11 +105,8 @@ def write(directory: str | os.PathLike, basis: FaceBasis, detail: np.ndarray, li
         doc = _document(basis, keys, mm, detail.shape[0], textures)
         masks = []
         if regions is not None:
-            m = region_masks()
-            for i in range(0, len(REGIONS), 4):
-                planes = np.zeros((SIZE, SIZE, 4), np.float16)
-                planes[..., :len(m[i:i + 4])] = m[i:i + 4].transpose(1, 2, 0)
-                masks.append(REGION_FILE.format(i // 4))
+            for i, planes in enumerate(mask_textures()):
+                masks.append(REGION_FILE.format(i))
                 write_exr_channels(directory / masks[-1], {"RGBA": planes}, half=True)
             doc["format_version"] = 2
             doc["regions"] = {"formula": REGION_FORMULA, "names": list(REGIONS), "masks": masks,

@@ -102,3 +102,15 @@ class RegionStrengths:
             m = np.float32(1.0) + np.tensordot((g - 1.0).astype(np.float32), masks, 1)
             out.append((np.float32(self.strength) * m).astype(np.float32))
         return out[0], out[1]
+
+
+def mask_textures() -> list[np.ndarray]:
+    """The region masks (`regions.region_masks`) as RGBA float16 (256, 256, 4) arrays, 4 a texture in `REGIONS`
+    order, the last one's unused channels 0: what the shader rig and an engine export read the masks from."""
+    m = region_masks()
+    out = []
+    for i in range(0, len(REGIONS), 4):
+        planes = np.zeros((*m.shape[1:], 4), np.float16)
+        planes[..., :len(m[i:i + 4])] = m[i:i + 4].transpose(1, 2, 0)
+        out.append(planes)
+    return out

@@ -72,8 +72,10 @@ def shown_fields(ob, mat=None):
             return value(n.inputs[0])[out]
         if n.type == "COMBXYZ":
             return np.stack(np.broadcast_arrays(*(value(s) for s in n.inputs[:3])))
-        if n.type == "VECT_MATH" and n.operation == "MULTIPLY_ADD":
+        if n.type in ("VECT_MATH", "MATH") and n.operation == "MULTIPLY_ADD":
             return value(n.inputs[0]) * value(n.inputs[1]) + value(n.inputs[2])
+        if n.type == "VECT_MATH" and n.operation == "MULTIPLY":
+            return value(n.inputs[0]) * value(n.inputs[1])
         raise RigError(f"the shader rig has a node it does not build: {n.name}")
 
     return np.broadcast_to(value(nt.nodes[FIELDS_NODE].inputs[0]), (3, MAP_SIZE, MAP_SIZE)).astype(np.float32)

@@ -102,6 +102,35 @@ def test_all_52_are_each_inputs_own_maps_built_in_a_few_nodes_and_show_the_live_
             assert np.abs(frame_error).max() < 2e-3, (size, frame)
 
 
+def test_a_shader_rig_carries_the_region_strengths():
+    ob = animated_face()
+    r = ob.semm.regions
+    r.forehead.strength, r.mouth.curve, r.cheek_left.strength, r.cheek_left.curve, r.strength = 0.0, 0.5, 1.8, 1.6, 1.3
+    shader_rig.use_shader_rig(ob, 52)
+    nt = ob.data.materials[0].node_tree
+    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in nt.animation_data.drivers)
+    assert {n.label for n in nt.nodes if n.type == "VALUE" and n.label.startswith(shader_rig.SHADER + "region")} == {
+        shader_rig.SHADER + "region mouth", shader_rig.SHADER + "region cheek_left"}  # the curves need the keys
+    for frame in FRAMES:  # exact: each input's own maps
+        got, want = shown(ob, frame), per_frame.current_fields(ob)
+        assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-5, frame
+        e = np.clip(expression_from_keys(rig_settings.mapping(ob), rig_settings.shape_key_values(ob)), 0, 1)
+        plain = session.model().fields(identity_store.detailed_code(ob), e, ob.semm.age, ob.semm.features)
+        assert np.abs(want - plain).max() > 0.05 * np.abs(plain).max(), frame  # the weights change the fields
+    shader_rig.use_shader_rig(ob, 8)
+    model, code = session.model(), identity_store.detailed_code(ob)
+    basis = FaceBasis.from_code(model, code, components=8, features=ob.semm.features)
+    for frame in FRAMES:  # mixed: the basis weighted as engine_export.evaluate weights it
+        got = shown(ob, frame)
+        e = np.clip(expression_from_keys(rig_settings.mapping(ob), rig_settings.shape_key_values(ob)), 0, 1)
+        moving, ageing = rig_settings.region_strengths(ob).gains(e, model.change_model.region_drive)
+        want = moving * (basis.fields(e) - basis.mean) + ageing * basis.fields(None, ob.semm.age)
+        assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-5, frame
+    r.forehead.strength = r.mouth.curve = r.cheek_left.strength = r.cheek_left.curve = r.strength = 1.0
+    shader_rig.use_shader_rig(ob, 8)
+    assert not [im for im in bpy.data.images if im.name.startswith("SEMM regions")]  # all 1: no masks
+
+
 def test_drivers_are_simple_the_handler_skips_the_face_and_live_comes_back(tmp_path):
     ob = animated_face()
     bpy.context.scene.frame_set(5)
