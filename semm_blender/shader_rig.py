@@ -5,9 +5,14 @@ mean + sum_k a_k C_k from the basis' half-float textures (packed EXRs). a = M x 
 three components a node (x_i times M's column, added up), x from one Value node per mapped channel, driven by a
 simple expression over its shape keys (`clamp(gain*(k0+k1)/2, 0, 1)`), and one for years (`age - ref`): the
 Blender driver evaluator runs them without Python, so the saved .blend renders where SEMM is not installed.
-Gains are baked into the expressions (change one: make the shader rig again); age is read from the object's
-own custom property `AGE_PROPERTY` (set from the rig's age; `semm.age` is SEMM's, which a Blender without it
-cannot read: a driver would take it as 0); the age's keyframes are copied to it when the shader rig is made.
+With all 52 the basis is per input (`FaceBasis.per_input`): the Value nodes are a itself, no mixing nodes.
+Region weights (`object.semm.regions`) weight the expression's part and the age's by gains blended by the
+region masks (4 more packed EXRs), a curve's activation in a driver over the shape keys; the masks multiply
+the filtered fields, where the live rig filters the weighted fields: within 0.03 mm at a detail size.
+Gains and region weights are baked into the nodes (change one: make the shader rig again); age is read from
+the object's own custom property `AGE_PROPERTY` (set from the rig's age; `semm.age` is SEMM's, which a
+Blender without it cannot read: a driver would take it as 0); the age's keyframes are copied to it when the
+shader rig is made.
 """
 
 from __future__ import annotations
@@ -34,6 +39,8 @@ SHADER = MATERIAL_NODE_PREFIX + "Shader "  # every shader-rig node's name starts
 FIELDS_NODE = SHADER + "fields"  # a Separate XYZ whose X, Y, Z are S, P, D
 CHANNELS = MATERIAL_NODE_PREFIX + "Detail channels"  # the live composition's fields (a Separate Color)
 AGE_PROPERTY = "semm_age"  # the object's custom property the years driver reads
+EXPRESSION_CHARS = 255  # the most a driver's expression holds (Blender cuts it there)
+REGION_PROPERTY = "semm_region_"  # the object's custom properties holding parts of a region's activation
 IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it belongs to (`owner_id`)
 
 
@@ -76,6 +83,9 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     if not regions.is_default:
         shaped = _region_gains(regions, model.change_model.region_drive if model.change_model else None, inputs)
     try:
+        for k, (r, moving, ageing) in enumerate(shaped[1] if shaped else ()):
+            if isinstance(moving, tuple):  # the activation's parts in the object's properties, driven
+                shaped[1][k] = (r, (_activation(ob, REGIONS[r], moving[0]), *moving[1:]), ageing)
         images = _images(ob, basis.textures(), "basis")
         masks = _images(ob, mask_textures(), "regions") if shaped and shaped[1] else []
         for mat in materials:
@@ -87,27 +97,54 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     return basis
 
 
-def _region_gains(regions: RegionStrengths, drive: np.ndarray | None, inputs) -> tuple[float, list[tuple]]:
-    """The overall strength o and per region whose weights are not 1: (index, its expression part's o * (g - 1) as a number or as a
-    (simple driver expression, shape keys) pair, its age part's o * (s - 1)), o the overall strength, g and s
-    as `RegionStrengths.gains` makes them: g = s * max(activation, floor) ** (curve - 1), the activation the
-    most any mapped channel drives the region (`ChangeModel.region_drive`; without one, 1)."""
+def _region_gains(regions: RegionStrengths, drive: np.ndarray | None, inputs) -> tuple[float, list]:
+    """The overall strength o and, per region whose weights are not all 1, (index, its expression part's
+    o * (g - 1): a number, or (per mapped channel (its drive of the region, factor, keys), o * s, curve - 1)
+    when it follows the expression; its age part's o * (s - 1)), g and s as `RegionStrengths.gains` makes them:
+    g = s * max(activation, floor) ** (curve - 1), the activation the most any channel drives the region
+    (`ChangeModel.region_drive`; without one, 1)."""
     o, out = regions.strength, []
     for r, name in enumerate(REGIONS):
         s, p = regions.strengths[name], regions.curves[name]
-        terms, keys = [], []
-        for index, factor, ks in inputs if drive is not None and p != 1.0 else ():
-            if drive[index, r] > 0:
-                names = [f"k{len(keys) + j}" for j in range(len(ks))]
-                terms.append(f"{float(drive[index, r])!r}*{_channel(factor, names)}")
-                keys += ks
+        terms = [(float(drive[i, r]), f, keys) for i, f, keys in inputs if drive[i, r] > 0] if (
+            drive is not None and p != 1) else []
         if terms:
-            moving = (f"{o * s!r}*pow(max({','.join(terms)},{ACTIVATION_FLOOR!r}),{p - 1.0!r})-{o!r}", keys)
+            moving = (terms, o * s, p - 1.0)
         else:  # no activation: 1 without a drive, none (the floor) with one
             moving = o * (s * (1.0 if drive is None or p == 1.0 else ACTIVATION_FLOOR ** (p - 1.0)) - 1.0)
         if moving != 0.0 or s != 1.0:
             out.append((r, moving, o * (s - 1.0)))
     return o, out
+
+
+def _activation(ob, name: str, terms: list[tuple[float, float, list[str]]]) -> list[str]:
+    """The custom properties of `ob` whose largest is a region's activation, max over channels of drive times
+    the channel's weight: each driven by a simple expression over as many channels' keys as fit in one
+    (the node tree's drivers may not read each other: the node tree would depend on itself)."""
+    parts, chunk, keys = [], [], []
+
+    def term(d, factor, n, first):
+        return f"{d:.7g}*clamp({factor:.9g}*({'+'.join(f'k{first + j}' for j in range(n))}),0,1)"
+
+    def flush():
+        prop = f"{REGION_PROPERTY}{name}_{len(parts)}"
+        ob[prop] = 0.0
+        drv = ob.driver_add(f'["{prop}"]').driver
+        drv.type = "SCRIPTED"
+        for j, key in enumerate(keys):
+            _variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
+        drv.expression = f"max({','.join(chunk)},0)"
+        parts.append(prop)
+        chunk.clear()
+        keys.clear()
+
+    for d, factor, ks in terms:
+        if chunk and len(f"max({','.join(chunk)},{term(d, factor, len(ks), len(keys))},0)") > EXPRESSION_CHARS:
+            flush()
+        chunk.append(term(d, factor, len(ks), len(keys)))
+        keys += ks
+    flush()
+    return parts
 
 
 def check(ob) -> None:
@@ -184,6 +221,11 @@ def remove(ob) -> None:
                 nt.animation_data.drivers.remove(fc)
         for node in [n for n in nt.nodes if n.name.startswith(SHADER)]:
             nt.nodes.remove(node)
+    if ob.animation_data is not None:  # the region activations' parts
+        for fc in [fc for fc in ob.animation_data.drivers if fc.data_path.startswith(f'["{REGION_PROPERTY}')]:
+            ob.animation_data.drivers.remove(fc)
+    for prop in [k for k in ob.keys() if k.startswith(REGION_PROPERTY)]:
+        del ob[prop]
     uid = owner_id(ob)
     for image in [im for im in bpy.data.images if im.get(IMAGE_TAG) in (uid, ob.name)]:  # name: older files
         release_image(ob, image)
@@ -287,6 +329,14 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
         return total
 
     zero, drivers = tuple(0.0 for _ in FIELDS), []
+
+    def activation(name, props, gain, power, at):  # o * (g - 1), from the activation's parts (`_activation`)
+        total = node("ShaderNodeValue", f"region {name}", at)
+        most = ",".join(f"v{j}" for j in range(len(props)))
+        drivers.append((total.outputs[0], f"{gain!r}*pow(max({most},{ACTIVATION_FLOOR!r}),{power!r})-{shaped[0]!r}",
+                        props))
+        return total.outputs[0]
+
     mean = zero
     if basis.mean.any():
         comb = node("ShaderNodeCombineXYZ", "mean", (-2900, 200))
@@ -312,9 +362,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
                 if not isinstance(w, tuple) and w == 0.0:
                     continue
                 if isinstance(w, tuple):
-                    v = node("ShaderNodeValue", f"region {REGIONS[r]}", (-2400, -300 - 60 * r))
-                    drivers.append((v.outputs[0], *w))
-                    w = v.outputs[0]
+                    w = activation(REGIONS[r], *w, (-2400, -300 - 60 * r))
                 gain = vmath(f"gain {part} {REGIONS[r]}", "MULTIPLY_ADD", split[r // 4][r % 4], w, gain,
                              (-2200 + 150 * part, -300 - 60 * r), "ShaderNodeMath")
             gains.append(gain)
@@ -329,8 +377,12 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
         nt.links.new(fields.outputs[list(channels.outputs).index(link.from_socket)], link.to_socket)
     for (socket, index), (_, expression, keys, _) in zip(values, xs):  # the drivers last, once the nodes are in
         _driver(ob, socket, expression, keys, index < 0)
-    for socket, expression, keys in drivers:
-        _driver(ob, socket, expression, keys, False)
+    for socket, expression, props in drivers:  # a region's gain: from its activation's parts
+        drv = socket.driver_add("default_value").driver
+        drv.type = "SCRIPTED"
+        for j, prop in enumerate(props):
+            _variable(drv, f"v{j}", "OBJECT", ob, f'["{prop}"]')
+        drv.expression = expression
 
 
 def _driver(ob, socket, expression: str, keys: list[str], age: bool) -> None:

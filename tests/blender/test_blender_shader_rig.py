@@ -110,7 +110,7 @@ def test_a_shader_rig_carries_the_region_strengths():
     nt = ob.data.materials[0].node_tree
     assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in nt.animation_data.drivers)
     assert {n.label for n in nt.nodes if n.type == "VALUE" and n.label.startswith(shader_rig.SHADER + "region")} == {
-        shader_rig.SHADER + "region mouth", shader_rig.SHADER + "region cheek_left"}  # the curves need the keys
+        shader_rig.SHADER + "region mouth", shader_rig.SHADER + "region cheek_left"}  # the curves follow the keys
     for frame in FRAMES:  # exact: each input's own maps
         got, want = shown(ob, frame), per_frame.current_fields(ob)
         assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-5, frame
@@ -129,6 +129,27 @@ def test_a_shader_rig_carries_the_region_strengths():
     r.forehead.strength = r.mouth.curve = r.cheek_left.strength = r.cheek_left.curve = r.strength = 1.0
     shader_rig.use_shader_rig(ob, 8)
     assert not [im for im in bpy.data.images if im.name.startswith("SEMM regions")]  # all 1: no masks
+    assert not [k for k in ob.keys() if k.startswith(shader_rig.REGION_PROPERTY)] and not ob.animation_data.drivers
+
+
+def test_region_curves_over_all_51_channels_fit_in_drivers():
+    from semm_model import vocabulary
+    ob = make_face(keys=[c.arkit for c in vocabulary.CHANNELS])
+    bpy.ops.semm.setup_rig()
+    ob.semm.detail_size = "256"
+    rng = np.random.default_rng(4)
+    for kb, v in zip(ob.data.shape_keys.key_blocks[1:], rng.uniform(0, 1, 51) * (rng.uniform(size=51) < 0.4)):
+        kb.value = v
+    r = ob.semm.regions
+    r.glabella.curve, r.nasolabial_left.curve, r.chin.strength, r.chin.curve = 0.3, 1.9, 0.4, 0.7
+    shader_rig.use_shader_rig(ob, 52)
+    drivers = ob.data.materials[0].node_tree.animation_data.drivers
+    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in drivers)
+    assert len(drivers) == 52 + 3  # the x's and years, a gain per curved region; its activation on the object:
+    parts = [fc.driver for fc in ob.animation_data.drivers if fc.data_path.startswith('["semm_region_')]
+    assert len(parts) >= 3 * 6 and all(d.is_simple_expression and d.is_valid for d in parts)  # 51 channels in 255s
+    got, want = shown(ob, 1), per_frame.current_fields(ob)
+    assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-5
 
 
 def test_drivers_are_simple_the_handler_skips_the_face_and_live_comes_back(tmp_path):
