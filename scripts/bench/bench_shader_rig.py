@@ -2,12 +2,13 @@
 a shader rig (drivers only, no handler), in Blender.
 
     .venv/bin/python scripts/bench/bench_shader_rig.py [--frames 40] [--keys 51] [--components 8 52] [--repeats 3]
-        [--json OUT]
+        [--regions] [--json OUT]
 
 The face is a grid with `--keys` ARKit-named shape keys, each keyed on its own ramp so every frame has a new
 expression (the live rig misses its cache on every frame); the medians are of `scene.frame_set` over
 `--frames` frames. Also: the time to make the shader rig (median of `--repeats` makes) and its packed
-textures' bytes (the .blend's growth).
+textures' bytes (the .blend's growth). `--regions` weights every region (strength 1.2, curve 0.7: all 14
+activations follow the keys, the most drivers and nodes region weights take).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ def main(argv=None) -> int:
     p.add_argument("--components", type=int, nargs="+", default=[8, 52])
     p.add_argument("--repeats", type=int, default=3, help="makes of each shader rig, for the median time")
     p.add_argument("--detail-size", choices=["256", "512", "1024", "2048", "4096"], default="2048")
+    p.add_argument("--regions", action="store_true", help="weight every region (strength 1.2, curve 0.7)")
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
 
@@ -45,6 +47,10 @@ def main(argv=None) -> int:
     ob = rigged_grid(bpy, {c.arkit: [(1, 0.0), (args.frames + 2, 0.3 + 0.7 * ((i * 7) % 11) / 10)]
                            for i, c in enumerate(CHANNELS[:args.keys])})
     ob.semm.detail_size = args.detail_size
+    if args.regions:
+        from semm_model.region_strengths import REGIONS
+        for name in REGIONS:
+            getattr(ob.semm.regions, name).strength, getattr(ob.semm.regions, name).curve = 1.2, 0.7
     scene = bpy.context.scene
 
     def median_frame_ms() -> float:
@@ -53,7 +59,7 @@ def main(argv=None) -> int:
         return statistics.median(times)
 
     mapped = sum(1 for c in ob.semm.channels if c.shape_keys)
-    result = {"frames": args.frames, "mapped_channels": mapped, "detail_size": int(args.detail_size),
+    result = {"frames": args.frames, "regions": args.regions, "mapped_channels": mapped, "detail_size": int(args.detail_size),
               "live_ms": median_frame_ms(), "shader": {}}
     ob.semm.live = False
     result["no_wrinkles_ms"] = median_frame_ms()  # the shape keys alone: what both modes pay anyway
@@ -68,7 +74,8 @@ def main(argv=None) -> int:
         images = [im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]
         result["shader"][k] = {"frame_ms": median_frame_ms(), "make_s": statistics.median(made), "make_all_s": made,
                                "nodes": sum(1 for n in nt.nodes if n.name.startswith(shader_rig.SHADER)),
-                               "drivers": len(nt.animation_data.drivers),
+                               "drivers": len(nt.animation_data.drivers) + sum(
+                                   fc.data_path.startswith('["semm_region_') for fc in ob.animation_data.drivers),
                                "packed_bytes": sum(im.packed_file.size for im in images)}
     shader_rig.use_live_rig(ob)
     result["live_again_ms"] = median_frame_ms()

@@ -198,6 +198,7 @@ print("RESULT" + json.dumps(out))
 
 def test_a_saved_shader_rig_plays_in_a_blender_without_semm(tmp_path):
     ob = animated_face()
+    ob.semm.regions.mouth.curve = 0.5  # its activation's drivers live on the object
     bpy.ops.semm.use_shader_rig(components=8)
     nt = ob.data.materials[0].node_tree
     want = {}
