@@ -196,6 +196,50 @@ print("RESULT" + json.dumps(out))
 """
 
 
+def cycles_scene(pixels: int, samples: int):
+    """The scene with an orthographic camera over the 0.2 m face and a sun, rendering EXRs in Cycles on the CPU."""
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.data.type, cam.data.ortho_scale, cam.location = "ORTHO", 0.25, (0.0, 0.0, 0.5)
+    scene.collection.objects.link(cam)
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.rotation_euler = (0.6, 0.3, 0.0)
+    scene.collection.objects.link(sun)
+    scene.camera, scene.render.engine = cam, "CYCLES"
+    scene.cycles.samples, scene.cycles.device = samples, "CPU"
+    scene.render.resolution_x = scene.render.resolution_y = pixels
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    return scene
+
+
+def test_the_exact_shader_rig_renders_the_live_frame_to_half_floats_in_cycles(tmp_path):
+    import OpenEXR
+    ob = animated_face()
+    ob.semm.detail_size = "1024"  # the textures' Cubic filter against the live fields image's
+    ob.semm.regions.mouth.curve, ob.semm.regions.forehead.strength = 0.5, 0.3
+    scene = cycles_scene(64, 4)
+
+    def render(name, frame=9):
+        if frame is not None:
+            scene.frame_set(frame)
+        scene.render.filepath = str(tmp_path / f"{name}.exr")
+        bpy.ops.render.render(write_still=True)
+        return np.asarray(OpenEXR.File(scene.render.filepath).channels()["RGBA"].pixels)[..., :3]
+
+    rest, live = render("rest", 1), render("live")
+    ob.semm.live = False  # the handler leaves the fields image: the live frame's fields rounded to half floats
+    pixels = np.array(ob.semm.image.pixels, np.float32)
+    ob.semm.image.pixels.foreach_set(pixels.astype(np.float16).astype(np.float32))
+    halved = render("halved", None)
+    ob.semm.live = True
+    shader_rig.use_shader_rig(ob, 52)
+    exact = render("exact")
+    rounding = np.abs(halved - live)  # bump shading shows half-float rounding: seen 0.045 max, 7e-4 mean
+    assert np.abs(exact - live).max() <= 1.2 * rounding.max() and np.abs(exact - live).mean() <= 1.2 * rounding.mean()
+    assert np.abs(rest - live).max() > 4 * rounding.max() and rounding.max() < 0.1  # the wrinkles the frame shows
+
+
 def test_a_saved_shader_rig_plays_in_a_blender_without_semm(tmp_path):
     ob = animated_face()
     ob.semm.regions.mouth.curve = 0.5  # its activation's drivers live on the object
@@ -206,18 +250,7 @@ def test_a_saved_shader_rig_plays_in_a_blender_without_semm(tmp_path):
         bpy.context.scene.frame_set(frame)
         want[str(frame)] = {n.name: n.outputs[0].default_value for n in nt.nodes if n.type == "VALUE"}
     assert len({v["SEMM Shader years"] for v in want.values()}) == 1 and want["5"] != want["9"]  # they follow the keys
-    scene = bpy.context.scene
-    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    cam.data.type, cam.data.ortho_scale, cam.location = "ORTHO", 0.25, (0.0, 0.0, 0.5)
-    scene.collection.objects.link(cam)
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.rotation_euler = (0.6, 0.3, 0.0)
-    scene.collection.objects.link(sun)
-    scene.camera, scene.render.engine = cam, "CYCLES"
-    scene.cycles.samples, scene.cycles.device = 1, "CPU"
-    scene.render.resolution_x = scene.render.resolution_y = 16
-    scene.render.resolution_percentage = 100
-    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene = cycles_scene(16, 1)
     for frame in (1, 9):
         scene.frame_set(frame)
         scene.render.filepath = str(tmp_path / f"here{frame}.exr")
