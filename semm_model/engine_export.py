@@ -29,12 +29,13 @@ from .io.bake_files import BakeFolder, remove_stale_temporaries
 from .change_model import SIZE, compose
 from .maps.detail_maps import LINE_WEIGHT_SCALE, MAP_SIZES, MM_PER_MODEL_UNIT, check_map
 from .errors import DetailMapError, InputError
-from .face_basis import FIELDS, N_INPUTS, RGBA, FaceBasis
+from .face_basis import FIELDS, GUTTER, MAX_TILES, N_INPUTS, RGBA, UV_RANGE, FaceBasis, texture_plane
 from .io.map_files import atomic_write, identity_png, image_shape, read_identity_png, write_exr_channels
 from .input_checks import checked
 from .region_strengths import ACTIVATION_FLOOR, REGIONS, RegionStrengths, mask_textures
 
-FORMAT_VERSION = 2  # 2: an optional "regions" block (per-region strength); an export without one is written as 1
+FORMAT_VERSION = 3  # 2: an optional "regions" block (per-region strength); 3: an optional "atlas" block (the
+# basis in atlases of tiles); an export with neither is written as 1
 ENGINE_FILE = "semm_engine.json"
 IDENTITY_FILE = "semm_identity.png"
 TEXTURE_FILE = "semm_basis_{}.exr"
@@ -50,6 +51,12 @@ FORMULA = ("x = [w_0 .. w_50, years]: w_c the weight of channel c's shape key cl
            "upsample of a 256 field to the identity's size (pixel centres aligned, edges clamped: a texture's "
            "Cubic filter); frame = map + up(S) + up(P) * line_weight + up(D) * map in model units, map and "
            "line_weight from the identity image (R, and G times 2); depth in mm = frame * mm_per_unit")
+ATLAS_FORMULA = ("each texture holds tiles x tiles tiles of 256 x 256 texels with a gutter of edge copies round "
+                 "each; a packing entry's tile [row, column] counts from the top left; read a tile's fields at "
+                 "its own uv (v up) clamped to uv_range, then at uv * scale + offset in its texture: scale = "
+                 "256 / texture_size, offset = ((column * (256 + 2 * gutter) + gutter) / texture_size, "
+                 "(texture_size - row * (256 + 2 * gutter) - gutter - 256) / texture_size), as a 256 x 256 "
+                 "texture with EXTEND reads")
 MAX_JSON_BYTES = 1 << 22  # a 52-component export's JSON is about 100 kB
 MAX_MIXING = 1e6  # an export's mixing entries are below 1 (its components scale to 1); far larger overflow a frame
 MAX_MM_PER_UNIT = 100.0  # the rig's Depth at most
@@ -103,12 +110,16 @@ def write(directory: str | os.PathLike, basis: FaceBasis, detail: np.ndarray, li
             (directory / TEXTURE_FILE.format(stale)).unlink()
             stale += 1
         doc = _document(basis, keys, mm, detail.shape[0], textures)
+        if basis.tiles > 1:
+            doc["format_version"] = 3
+            doc["atlas"] = {"formula": ATLAS_FORMULA, "tiles": basis.tiles, "tile_size": SIZE, "gutter": GUTTER,
+                            "uv_range": list(UV_RANGE)}
         masks = []
         if regions is not None:
             for i, planes in enumerate(mask_textures()):
                 masks.append(REGION_FILE.format(i))
                 write_exr_channels(directory / masks[-1], {"RGBA": planes}, half=True)
-            doc["format_version"] = 2
+            doc["format_version"] = max(doc["format_version"], 2)
             doc["regions"] = {"formula": REGION_FORMULA, "names": list(REGIONS), "masks": masks,
                               "strength": regions.strength, "strengths": [regions.strengths[r] for r in REGIONS],
                               "curves": [regions.curves[r] for r in REGIONS],
@@ -132,7 +143,7 @@ def _document(basis: FaceBasis, keys: dict[int, str], mm: float, size: int, text
             "mm_per_unit": mm, "features": basis.features,
             "identity": {"file": IDENTITY_FILE, "size": size, "R": "map", "G": "line weight / "
                          f"{LINE_WEIGHT_SCALE:g}", "encoding": "16-bit, model units = (value - 32768) / 32768"},
-            "textures": textures, "texture_size": SIZE, "texture_format": "half-float RGBA EXR, ZIP",
+            "textures": textures, "texture_size": basis.texture_size, "texture_format": "half-float RGBA EXR, ZIP",
             "packing": basis.packing,
             "continuation": {"what": "above the canonical frame (a head's v > 1 - band[0]/256) the identity is "
                                      "read at two copies and blended, the basis at a mirrored v, and the frame "
@@ -174,13 +185,13 @@ def evaluate(directory: str | os.PathLike, weights: Mapping[str, float], age: fl
         raise EngineExportError(f"{directory} holds no region masks, so region strengths cannot apply: export it "
                                 "again with its regions")
     mixing = np.asarray(doc["mixing"], np.float64)
-    textures = [_read_texture(directory / name) for name in doc["textures"]]
+    textures = [_read_texture(directory / name, doc["texture_size"]) for name in doc["textures"]]
     if regions is None or regions.is_default:
         fields = _fields(doc, textures, mixing @ x, True)
     else:
         moving = x.copy()
         moving[-1] = 0.0
-        masks = np.concatenate([_read_texture(directory / name) for name in block["masks"]], axis=2)
+        masks = np.concatenate([_read_texture(directory / name, SIZE) for name in block["masks"]], axis=2)
         masks = masks.transpose(2, 0, 1)[:len(REGIONS)]
         drive = None if block["drive"] is None else np.asarray(block["drive"], np.float64)
         act = (np.ones(len(REGIONS)) if drive is None
@@ -204,7 +215,7 @@ def _fields(doc: dict, textures: list[np.ndarray], a: np.ndarray, mean: bool) ->
     """sum_k a_k C_k (3, 256, 256) float32 from the export's textures, plus the mean where `mean`."""
     fields = np.zeros((3, SIZE, SIZE), np.float32)
     for p in doc["packing"]:
-        plane = textures[p["texture"]][..., RGBA.index(p["channel"])]
+        plane = texture_plane(textures[p["texture"]], p)
         if p["component"] != "mean":
             fields[FIELDS.index(p["field"])] += np.float32(a[p["component"]]) * plane
         elif mean:
@@ -276,18 +287,26 @@ def read(directory: str | os.PathLike) -> dict:
          "an object naming its image file (a plain file name)")
     need(get(identity, "size") in MAP_SIZES and _integer(identity["size"]), "identity size",
          get(identity, "size"), f"one of {', '.join(map(str, MAP_SIZES))}")
+    atlas = get(doc, "atlas")
+    tiles = 1
+    if atlas is not missing:
+        tiles = get(atlas, "tiles")
+        need(version >= 3 and isinstance(atlas, dict) and _integer(tiles) and 2 <= tiles <= MAX_TILES
+             and get(atlas, "tile_size") == SIZE and get(atlas, "gutter") == GUTTER, '"atlas"', atlas,
+             f"an object (format version 3) of 2 to {MAX_TILES} tiles a side, tile_size {SIZE}, gutter {GUTTER}")
+    side = SIZE if tiles == 1 else tiles * (SIZE + 2 * GUTTER)
     textures = get(doc, "textures")
-    most = -(-3 * (k + 1) // 4)  # 3 fields a component and the mean's, 4 a texture
+    most = -(-3 * (k + 1) // (4 * tiles * tiles))  # 3 fields a component and the mean's, 4 a tile
     need(isinstance(textures, list) and all(map(_plain, textures)), '"textures"', textures,
          "a list of plain file names")
     need(len(set(textures)) == len(textures) and identity["file"] not in textures, '"textures"', textures,
          "a list of distinct files (each listed once, none the identity)")
     need(1 <= len(textures) <= most, '"textures"', textures, f"a list of 1 to {most} files")
-    need(get(doc, "texture_size") == SIZE and _integer(doc["texture_size"]), '"texture_size"',
-         get(doc, "texture_size"), str(SIZE))
+    need(get(doc, "texture_size") == side and _integer(doc["texture_size"]), '"texture_size"',
+         get(doc, "texture_size"), str(side))
     packing = get(doc, "packing")
-    need(isinstance(packing, list) and 1 <= len(packing) <= 4 * len(textures), '"packing"', packing,
-         f"a list of 1 to {4 * len(textures)} texture channels")
+    need(isinstance(packing, list) and 1 <= len(packing) <= 4 * tiles * tiles * len(textures), '"packing"', packing,
+         f"a list of 1 to {4 * tiles * tiles * len(textures)} texture channels")
     for i, p in enumerate(packing):
         need(isinstance(p, dict), f"packing entry {i}", p, "an object")
         need(get(p, "field") in FIELDS and isinstance(p["field"], str), f"packing entry {i}'s field",
@@ -299,7 +318,11 @@ def read(directory: str | os.PathLike) -> dict:
         c = get(p, "component")
         need(c == "mean" or (_integer(c) and 0 <= c < k), f"packing entry {i}'s component", c,
              f'"mean" or a component 0..{k - 1}')
-    slots = {(p["texture"], p["channel"]) for p in packing}
+        tile = get(p, "tile")
+        need((tile is missing) == (tiles == 1) and (tile is missing or (
+            isinstance(tile, list) and len(tile) == 2 and all(_integer(t) and 0 <= t < tiles for t in tile))),
+             f"packing entry {i}'s tile", tile, f"[row, column] in 0..{tiles - 1} in an atlas, absent without")
+    slots = {(p["texture"], *p.get("tile", ()), p["channel"]) for p in packing}
     held = {(p["component"], p["field"]) for p in packing}
     need(len(slots) == len(held) == len(packing) and {p["component"] for p in packing} - {"mean"} == set(range(k)),
          '"packing"', packing, "each component's fields once each, in distinct texture channels")
@@ -364,17 +387,17 @@ def _short(value) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def _read_texture(path: Path) -> np.ndarray:
-    """A basis texture (256, 256, 4) float32; its size is read from its header before any pixel."""
+def _read_texture(path: Path, size: int) -> np.ndarray:
+    """A basis texture or atlas (size, size, 4) float32; its size is read from its header before any pixel."""
     try:
         pixels = None
-        if image_shape(path, SIZE * SIZE * 4 * 4) == (SIZE, SIZE):
+        if image_shape(path, size * size * 4 * 4) == (size, size):
             with OpenEXR.File(str(path)) as f:
                 pixels = np.array(f.channels()["RGBA"].pixels, np.float32)
     except Exception:
         pixels = None
-    if pixels is None or pixels.shape != (SIZE, SIZE, 4) or not np.isfinite(pixels).all():
-        raise EngineExportError(f"{path} is not a 256 x 256 RGBA basis texture: write the export again")
+    if pixels is None or pixels.shape != (size, size, 4) or not np.isfinite(pixels).all():
+        raise EngineExportError(f"{path} is not a {size} x {size} RGBA basis texture: write the export again")
     return pixels
 
 

@@ -36,6 +36,10 @@ RGBA = "RGBA"
 AGES = (20.0, 70.0)  # the ages `random_inputs` draws (the change model's fitted range)
 MOMENT_SAMPLES = 4096  # inputs whose second moment weights the SVD (drawn with a fixed seed)
 FIT_RIDGE = 1e-3  # the least-squares fit's ridge, relative to the mean channel's energy
+GUTTER = 4  # texels of edge copies round each tile of an atlas: read at coordinates clamped to 1.5 texels
+# beyond the tile (`UV_RANGE`), a cubic filter's 4 x 4 texels stay in them, so a tile reads as its own
+# texture with EXTEND does, anywhere
+MAX_TILES = 4  # tiles a side: an atlas of 4 x 4 tiles is 1056 texels square
 
 
 def random_inputs(rng: np.random.Generator, n: int, ages: tuple[float, float] = AGES) -> tuple[np.ndarray, np.ndarray]:
@@ -69,6 +73,8 @@ class FaceBasis:
     mixing: np.ndarray  # (K, 52) float64: a = mixing @ [e_0..e_50, years]
     age: float  # the code's age: years are counted from it
     features: float = 1.0  # the base-mesh residue layer's strength the fields were taken at
+    tiles: int = 1  # `textures` as atlases of tiles x tiles RGBA tiles (fewer textures: EEVEE's and engines'
+    # samplers), each tile one texture's 4 channels of `packing` with a GUTTER of edge copies
 
     def __post_init__(self) -> None:
         k = len(self.components)
@@ -84,6 +90,7 @@ class FaceBasis:
             raise InputError("a face basis needs at least one component")
         object.__setattr__(self, "age", vocabulary.check_age(self.age, "the basis' age"))
         object.__setattr__(self, "features", checked(self.features, "features", 0.0, 1.0))
+        object.__setattr__(self, "tiles", checked(self.tiles, "tiles", 1, MAX_TILES, integer=True))
 
     @classmethod
     def from_code(cls, model: "DetailModel", code: "DetailCode", components: int | None = None,
@@ -170,19 +177,39 @@ class FaceBasis:
     @property
     def packing(self) -> list[dict]:
         """What each texture channel of `textures` holds, in order: component k's fields S, P, D for k = 0..K-1,
-        then the mean's (only where it is non-zero), 4 channels a texture (R, G, B, A); the last texture's
-        unused channels are 0 and unlisted."""
+        then the mean's (only where it is non-zero), 4 channels a tile (R, G, B, A), `tiles` x `tiles` tiles a
+        texture, row by row from the top ("tile": [row, column], only in atlases); the last tile's unused
+        channels are 0 and unlisted."""
         held = [(k, f) for k in range(self.size) for f in FIELDS] + ([("mean", f) for f in FIELDS]
                                                                     if self.mean.any() else [])
-        return [{"texture": i // 4, "channel": RGBA[i % 4], "component": k, "field": f}
+        n = self.tiles ** 2
+        return [{"texture": i // 4 // n, "channel": RGBA[i % 4], "component": k, "field": f,
+                 **({"tile": [i // 4 % n // self.tiles, i // 4 % self.tiles]} if n > 1 else {})}
                 for i, (k, f) in enumerate(held)]
 
+    @property
+    def texture_size(self) -> int:
+        """The side of each of `textures`: 256, or an atlas' tiles x (256 + 2 GUTTER)."""
+        return SIZE if self.tiles == 1 else self.tiles * (SIZE + 2 * GUTTER)
+
     def textures(self) -> list[np.ndarray]:
-        """The components' (and a non-zero mean's) fields as RGBA float16 (256, 256, 4) arrays, `packing` order."""
+        """The components' (and a non-zero mean's) fields as RGBA float16 (side, side, 4) arrays (`texture_size`),
+        in `packing` order, row 0 the top."""
         planes = [self.components[k, FIELDS.index(f)] if k != "mean" else self.mean[FIELDS.index(f)]
                   for k, f in ((p["component"], p["field"]) for p in self.packing)]
         planes += [np.zeros((SIZE, SIZE), np.float32)] * (-len(planes) % 4)
-        return [np.stack(planes[i:i + 4], -1).astype(np.float16) for i in range(0, len(planes), 4)]
+        tiles = [np.stack(planes[i:i + 4], -1).astype(np.float16) for i in range(0, len(planes), 4)]
+        if self.tiles == 1:
+            return tiles
+        side, step, n = self.texture_size, SIZE + 2 * GUTTER, self.tiles ** 2
+        out = []
+        for t, tile in enumerate(tiles):
+            if t % n == 0:
+                out.append(np.zeros((side, side, 4), np.float16))
+            row, col = divmod(t % n, self.tiles)
+            out[-1][row * step:(row + 1) * step, col * step:(col + 1) * step] = np.pad(
+                tile, ((GUTTER, GUTTER), (GUTTER, GUTTER), (0, 0)), mode="edge")
+        return out
 
     def truncated(self, components: int) -> "FaceBasis":
         """The same basis keeping its first `components` (they come in order of the frame error they carry)."""
@@ -191,6 +218,23 @@ class FaceBasis:
             raise InputError("a per-input basis' components are the inputs, not in order of the error they carry; "
                              f"make a basis with components={k} instead")
         return dataclasses.replace(self, components=self.components[:k], mixing=self.mixing[:k])
+
+
+def texture_plane(texture: np.ndarray, entry: dict) -> np.ndarray:
+    """The (256, 256) plane a `FaceBasis.packing` entry names, cut from its texture (a `textures` array)."""
+    y, x = (np.asarray(entry["tile"]) * (SIZE + 2 * GUTTER) + GUTTER) if "tile" in entry else (0, 0)
+    return texture[y:y + SIZE, x:x + SIZE, RGBA.index(entry["channel"])]
+
+
+def tile_uv(tile: tuple[int, int], tiles: int) -> tuple[float, tuple[float, float]]:
+    """(scale, offset): a tile's own coordinates uv (0..1, v up, clamped to `UV_RANGE`) read in its atlas at
+    uv * scale + offset."""
+    side, step = tiles * (SIZE + 2 * GUTTER), SIZE + 2 * GUTTER
+    x0, y0 = tile[1] * step + GUTTER, tile[0] * step + GUTTER  # texels from the left, and from the top
+    return SIZE / side, (x0 / side, (side - y0 - SIZE) / side)
+
+
+UV_RANGE = (-1.5 / SIZE, 1.0 + 1.5 / SIZE)  # where a tile's coordinates are clamped to (GUTTER)
 
 
 def _fitted(model: "DetailModel", code: "DetailCode", features: float, samples: int,

@@ -1,6 +1,7 @@
 """A face's basis (face_basis) and its engine export (engine_export): the bundled model's frame is linear in its
 inputs, all components reproduce it, fewer cost error in order, and the files alone give the model's frame."""
 
+import dataclasses
 import json
 import re
 import time
@@ -14,7 +15,7 @@ from semm_model.io.bake_files import BakeFolder, BakeFolderError
 from semm_model.change_model import compose
 from semm_model.engine_export import ENGINE_FILE, FORMAT_VERSION, EngineExportError, evaluate, write
 from semm_model.errors import SEMMError
-from semm_model.face_basis import N_INPUTS, FaceBasis, random_inputs
+from semm_model.face_basis import GUTTER, N_INPUTS, FaceBasis, random_inputs, texture_plane, tile_uv
 from semm_model.identity import IdentityMaps
 
 
@@ -125,6 +126,43 @@ def test_a_per_input_basis_holds_the_model_fields_to_half_floats_and_exports_the
         FaceBasis.from_code(model, code, components=8, per_input=True)
     with pytest.raises(InputError, match="make a basis with components=8"):
         exact.truncated(8)
+
+
+def test_an_atlas_holds_every_plane_in_6_textures_and_exports_the_same_frame(model, code, tmp_path):
+    exact = FaceBasis.from_code(model, code, per_input=True)
+    atlas = dataclasses.replace(exact, tiles=3)
+    textures, tiles = exact.textures(), atlas.textures()
+    assert len(tiles) == 5 <= 6 and all(t.shape == (792, 792, 4) and t.dtype == np.float16 for t in tiles)
+    for p, q in zip(atlas.packing, exact.packing):  # each plane in its tile, its gutter the plane's edge copied
+        assert p["component"] == q["component"] and p["field"] == q["field"] and p["tile"] == [
+            q["texture"] % 9 // 3, q["texture"] % 3]
+        assert np.array_equal(texture_plane(tiles[p["texture"]], p), texture_plane(textures[q["texture"]], q))
+        row, col = np.array(p["tile"]) * (256 + 2 * GUTTER)
+        framed = tiles[p["texture"]][row:row + 256 + 2 * GUTTER, col:col + 256 + 2 * GUTTER, "RGBA".index(p["channel"])]
+        assert np.array_equal(framed, np.pad(texture_plane(textures[q["texture"]], q), GUTTER, mode="edge"))
+    names = {c.index: c.arkit for c in vocabulary.CHANNELS}
+    write(tmp_path / "flat", exact, code.detail, code.detail_line_weight, names)
+    write(tmp_path / "atlas", atlas, code.detail, code.detail_line_weight, names)
+    doc = json.loads((tmp_path / "atlas" / ENGINE_FILE).read_text())
+    assert doc["format_version"] == 3 and doc["atlas"]["tiles"] == 3 and doc["texture_size"] == 792
+    weights = {"mouthSmile_L": 0.7, "browInnerUp": 1.0, "jawOpen": 0.4}
+    assert np.array_equal(evaluate(tmp_path / "atlas", weights, 58.0), evaluate(tmp_path / "flat", weights, 58.0))
+    scale, offset = tile_uv((2, 1), 3)  # the tile's first texel centre, in its atlas' uv (v up)
+    assert np.allclose(np.array([0.5, 255.5]) / 256 * scale + offset,
+                       [(264 + GUTTER + 0.5) / 792, 1 - (528 + GUTTER + 0.5) / 792])
+    path = tmp_path / "atlas" / ENGINE_FILE
+    for change, says in ((lambda d: d["atlas"].update(gutter=2), '"atlas"'),
+                         (lambda d: d["packing"][0].update(tile=[3, 0]), "packing entry 0's tile"),
+                         (lambda d: d["packing"][4].pop("tile"), "packing entry 4's tile"),
+                         (lambda d: d.update(texture_size=256), '"texture_size"'),
+                         (lambda d: d.update(format_version=2), '"atlas"')):
+        tampered = json.loads(json.dumps(doc))
+        change(tampered)
+        path.write_text(json.dumps(tampered))
+        with pytest.raises(EngineExportError, match=re.escape(says)):
+            evaluate(tmp_path / "atlas", weights, 58.0)
+    with pytest.raises(InputError, match="tiles"):
+        dataclasses.replace(exact, tiles=5)
 
 
 def test_engine_export_refusals(basis, code, tmp_path):
