@@ -145,7 +145,7 @@ def test_an_atlas_holds_every_plane_in_6_textures_and_exports_the_same_frame(mod
     write(tmp_path / "atlas", atlas, code.detail, code.detail_line_weight, names)
     doc = json.loads((tmp_path / "atlas" / ENGINE_FILE).read_text())
     assert doc["format_version"] == 3 and doc["atlas"]["tiles"] == 3 and doc["texture_size"] == 792
-    weights = {"mouthSmile_L": 0.7, "browInnerUp": 1.0, "jawOpen": 0.4}
+    weights = {"mouthSmileLeft": 0.7, "browInnerUp": 1.0, "jawOpen": 0.4}
     assert np.array_equal(evaluate(tmp_path / "atlas", weights, 58.0), evaluate(tmp_path / "flat", weights, 58.0))
     scale, offset = tile_uv((2, 1), 3)  # the tile's first texel centre, in its atlas' uv (v up)
     assert np.allclose(np.array([0.5, 255.5]) / 256 * scale + offset,
