@@ -16,13 +16,14 @@ from .rig_settings import mapping, region_strengths, setting
 
 def export_engine(ob, directory: str, components: int | None = None) -> Path:
     """`engine_export.write` for the face: its basis of `components` (None or 52: all 52, each input's own
-    maps, `FaceBasis.from_code(per_input=True)`: exact, a = scale * x with no mixing), its identity at its detail
-    size, each channel named by its first mapped shape key, with its region weights (`object.semm.regions`)
-    where they are not all 1 (as the frame at export time has them); returns the JSON's path."""
+    maps, `FaceBasis.from_code(per_input=True)`: exact, a = scale * x with no mixing), in atlases where more
+    than 6 textures would hold it (`FaceBasis.atlased`), its identity at its detail size, each channel named
+    by its first mapped shape key, with its region weights (`object.semm.regions`) where they are not all 1
+    (as the frame at export time has them); returns the JSON's path."""
     from semm_model import engine_export
     code = detailed_code(ob)
     basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"),
-                                per_input=components in (None, N_INPUTS))
+                                per_input=components in (None, N_INPUTS)).atlased()  # in 6 textures at most
     names = {src.index: src.keys[0] for src in mapping(ob) if src.keys}
     regions, model = region_strengths(ob), session.model()
     shaped = not regions.is_default  # all 1: the export as before, no region masks

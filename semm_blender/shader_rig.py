@@ -24,7 +24,7 @@ import bpy
 import numpy as np
 
 from semm_model.maps.detail_maps import MAP_SIZE
-from semm_model.face_basis import FIELDS, N_INPUTS, FaceBasis
+from semm_model.face_basis import FIELDS, N_INPUTS, UV_RANGE, FaceBasis, tile_uv
 from semm_model.io.map_files import write_exr_channels
 from semm_model.region_strengths import ACTIVATION_FLOOR, REGIONS, RegionStrengths, mask_textures
 
@@ -71,7 +71,7 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     materials = rig_materials(ob)
     code, model = detailed_code(ob), session.model()
     basis = FaceBasis.from_code(model, code, components=components, features=setting(ob, "features"),
-                                per_input=components == N_INPUTS)  # all 52: each input's own maps, no mixing nodes
+                                per_input=components == N_INPUTS).atlased()  # all 52: each input's own maps
     regions = region_strengths(ob)
     remove(ob)
     ob[AGE_PROPERTY] = setting(ob, "age")
@@ -241,7 +241,7 @@ def _images(ob, textures: list[np.ndarray], what: str) -> list[bpy.types.Image]:
             path = Path(tmp) / f"{i}.exr"
             write_exr_channels(path, {"RGBA": texture}, half=True)  # EXR row 0 is the image's top, as the frame's
             # A is a field like R, G, B: never multiplied into them
-            image = packed_image(name, path.read_bytes(), MAP_SIZE, ".exr", alpha_mode="CHANNEL_PACKED")
+            image = packed_image(name, path.read_bytes(), len(texture), ".exr", alpha_mode="CHANNEL_PACKED")
             image[IMAGE_TAG] = uid
             out.append(image)
     return out
@@ -271,15 +271,29 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
                 socket.default_value = value
         return n.outputs[0]
 
-    def textures(label, chosen, at):  # the planes (R, G, B, A) of each chosen image, read at the fields' UVs
-        uv, out = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], {}
-        for i, image in chosen:
-            tex = node("ShaderNodeTexImage", f"{label} {i}", (at, -200 * i), image=image,
+    uv, clamped = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], []
+
+    def textures(label, chosen, at):
+        """The planes (R, G, B, A) of each chosen (key, image, tile), read at the fields' UVs: a whole image
+        (tile None), or its tile [row, column] of an atlas, at the UVs clamped to UV_RANGE and moved there."""
+        out = {}
+        for row, (key, image, tile) in enumerate(chosen):
+            name, coords = f"{label} {key[0] if isinstance(key, tuple) else key}", uv
+            if tile is not None:
+                if not clamped:
+                    low = vmath("uv low", "MAXIMUM", uv, (UV_RANGE[0],) * 2 + (0.0,), None, (at - 600, 0))
+                    clamped.append(vmath("uv clamped", "MINIMUM", low, (UV_RANGE[1],) * 2 + (0.0,), None,
+                                         (at - 400, 0)))
+                scale, offset = tile_uv(tile, basis.tiles)
+                name += f" tile {tile[0]} {tile[1]}"
+                coords = vmath(f"{name} uv", "MULTIPLY_ADD", clamped[0], (scale, scale, 0.0), (*offset, 0.0),
+                               (at - 200, -200 * row))
+            tex = node("ShaderNodeTexImage", name, (at, -200 * row), image=image,
                        interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
-            nt.links.new(uv, tex.inputs["Vector"])
-            split = node("ShaderNodeSeparateColor", f"{label} {i} channels", (at + 200, -200 * i))
+            nt.links.new(coords, tex.inputs["Vector"])
+            split = node("ShaderNodeSeparateColor", f"{name} channels", (at + 200, -200 * row))
             nt.links.new(tex.outputs["Color"], split.inputs["Color"])
-            out[i] = [*split.outputs[:3], tex.outputs["Alpha"]]
+            out[key] = [*split.outputs[:3], tex.outputs["Alpha"]]
         return out
 
     xs = [(i, _channel(f, [f"k{j}" for j in range(len(keys))]), keys, f"x {i}") for i, f, keys in inputs]
@@ -309,10 +323,11 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
         a.update(zip(range(g, basis.size), split.outputs))
     ages = {k: float(basis.mixing[k, -1]) for k in range(basis.size) if basis.mixing[k, -1]} if apart else {}
     used = set(a) | set(ages) | {"mean"}
-    planes = textures("basis", [(i, im) for i, im in enumerate(images)
-                                if any(p["texture"] == i and p["component"] in used for p in basis.packing)], -3800)
-    held = {(p["component"], p["field"]): planes[p["texture"]]["RGBA".index(p["channel"])]
-            for p in basis.packing if p["texture"] in planes}
+    place = lambda p: (p["texture"], *p.get("tile", ()))  # noqa: E731  (a tile of the basis' textures)
+    chosen = sorted({place(p) for p in basis.packing if p["component"] in used})
+    planes = textures("basis", [(t, images[t[0]], t[1:] or None) for t in chosen], -3800)
+    held = {(p["component"], p["field"]): planes[place(p)]["RGBA".index(p["channel"])]
+            for p in basis.packing if place(p) in planes}
     combined = {}
 
     def component(k):
@@ -353,7 +368,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
         else:
             ageing = summed("age", {k: w for k, w in a.items() if k == N_INPUTS - 1}, mean)
         overall, regions = shaped
-        split = textures("regions", list(enumerate(masks)), -2600)
+        split = textures("regions", [(i, im, None) for i, im in enumerate(masks)], -2600)
         gains = []
         for part in (1, 2):  # G, H = o + sum_r mask_r * (o * (gain_r - 1))
             gain = overall

@@ -40,6 +40,7 @@ GUTTER = 4  # texels of edge copies round each tile of an atlas: read at coordin
 # beyond the tile (`UV_RANGE`), a cubic filter's 4 x 4 texels stay in them, so a tile reads as its own
 # texture with EXTEND does, anywhere
 MAX_TILES = 4  # tiles a side: an atlas of 4 x 4 tiles is 1056 texels square
+ATLAS_TEXTURES = 6  # the textures `atlased` puts a basis in: EEVEE and engines bind few samplers a material
 
 
 def random_inputs(rng: np.random.Generator, n: int, ages: tuple[float, float] = AGES) -> tuple[np.ndarray, np.ndarray]:
@@ -210,6 +211,12 @@ class FaceBasis:
             out[-1][row * step:(row + 1) * step, col * step:(col + 1) * step] = np.pad(
                 tile, ((GUTTER, GUTTER), (GUTTER, GUTTER), (0, 0)), mode="edge")
         return out
+
+    def atlased(self, most: int = ATLAS_TEXTURES) -> "FaceBasis":
+        """The same basis with the fewest `tiles` a side (up to MAX_TILES) that put its `textures` in `most`."""
+        planes = 4 * -(-len(self.packing) // 4)
+        tiles = next((t for t in range(1, MAX_TILES + 1) if -(-planes // (4 * t * t)) <= most), MAX_TILES)
+        return self if tiles == self.tiles else dataclasses.replace(self, tiles=tiles)
 
     def truncated(self, components: int) -> "FaceBasis":
         """The same basis keeping its first `components` (they come in order of the frame error they carry)."""

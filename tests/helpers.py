@@ -56,6 +56,14 @@ def shown_fields(ob, mat=None):
     from semm_model.maps.detail_maps import MAP_SIZE
     nt = (mat or ob.data.materials[0]).node_tree
 
+    def texels(tex):  # a texture node's image, or the tile of an atlas its coordinates are moved to
+        pixels, move = image_pixels(tex.image), tex.inputs["Vector"].links[0].from_node
+        if " tile " not in move.name:
+            return pixels
+        side, offset = pixels.shape[0], move.inputs[2].default_value
+        x, y = round(offset[0] * side), round(side - MAP_SIZE - offset[1] * side)
+        return pixels[y:y + MAP_SIZE, x:x + MAP_SIZE]
+
     def value(socket):
         if not socket.is_linked:
             v = socket.default_value
@@ -65,9 +73,9 @@ def shown_fields(ob, mat=None):
         if n.type == "VALUE":
             return np.float32(n.outputs[0].default_value)
         if n.type == "TEX_IMAGE":  # its Alpha (its Color goes through a Separate Color)
-            return image_pixels(n.image)[..., 3]
+            return texels(n)[..., 3]
         if n.type == "SEPARATE_COLOR":
-            return image_pixels(n.inputs[0].links[0].from_node.image)[..., out]
+            return texels(n.inputs[0].links[0].from_node)[..., out]
         if n.type == "SEPXYZ":
             return value(n.inputs[0])[out]
         if n.type == "COMBXYZ":

@@ -60,7 +60,7 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
         scale = float(np.abs(want).max()) + 1e-3
         assert np.abs(got - want).max() <= 2e-3 * scale + 1e-4, frame  # half-float textures
     ob.semm.detail_size = "512"  # a new identity image: the basis is made again, read cubic as the fields are
-    assert ob.semm.shader_rig and len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 39
+    assert ob.semm.shader_rig and len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 5  # atlases
     nodes = ob.data.materials[0].node_tree.nodes
     textures = [n for n in nodes if n.name.startswith(shader_rig.SHADER + "basis") and n.type == "TEX_IMAGE"]
     assert {n.interpolation for n in textures} == {"Cubic"}
@@ -302,7 +302,7 @@ def test_an_exact_engine_export_evaluates_to_the_baked_frames(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     assert run(["export-engine", str(path), "--out", str(tmp_path / "engine"), "--exact"]) == 0
     doc = engine_export.read(tmp_path / "engine")
-    assert doc["per_input"] and doc["components"] == 52 and len(doc["textures"]) == 39
+    assert doc["per_input"] and doc["components"] == 52 and len(doc["textures"]) == 5 and doc["atlas"]["tiles"] == 3
     ob = bpy.data.objects["Face"]
     assert bpy.ops.semm.bake(directory=str(tmp_path / "bake"), frame_start=4, frame_end=9) == {"FINISHED"}
     for frame in (5, 7, 9):

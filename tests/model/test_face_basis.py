@@ -131,6 +131,7 @@ def test_a_per_input_basis_holds_the_model_fields_to_half_floats_and_exports_the
 def test_an_atlas_holds_every_plane_in_6_textures_and_exports_the_same_frame(model, code, tmp_path):
     exact = FaceBasis.from_code(model, code, per_input=True)
     atlas = dataclasses.replace(exact, tiles=3)
+    basis_of = lambda k: FaceBasis(exact.mean, exact.components[:k], exact.mixing[:k], exact.age)  # noqa: E731
     textures, tiles = exact.textures(), atlas.textures()
     assert len(tiles) == 5 <= 6 and all(t.shape == (792, 792, 4) and t.dtype == np.float16 for t in tiles)
     for p, q in zip(atlas.packing, exact.packing):  # each plane in its tile, its gutter the plane's edge copied
@@ -163,6 +164,8 @@ def test_an_atlas_holds_every_plane_in_6_textures_and_exports_the_same_frame(mod
             evaluate(tmp_path / "atlas", weights, 58.0)
     with pytest.raises(InputError, match="tiles"):
         dataclasses.replace(exact, tiles=5)
+    assert exact.atlased().tiles == 3 and basis_of(8).atlased().tiles == 1 and basis_of(20).atlased().tiles == 2
+    assert len(basis_of(20).atlased().textures()) == 4  # 60 planes: 15 tiles, 4 a texture
 
 
 def test_engine_export_refusals(basis, code, tmp_path):
