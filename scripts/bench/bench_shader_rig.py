@@ -59,8 +59,8 @@ def main(argv=None) -> int:
         return statistics.median(times)
 
     mapped = sum(1 for c in ob.semm.channels if c.shape_keys)
-    result = {"frames": args.frames, "regions": args.regions, "mapped_channels": mapped, "detail_size": int(args.detail_size),
-              "live_ms": median_frame_ms(), "shader": {}}
+    result = {"frames": args.frames, "regions": args.regions, "mapped_channels": mapped,
+              "detail_size": int(args.detail_size), "live_ms": median_frame_ms(), "shader": {}}
     ob.semm.live = False
     result["no_wrinkles_ms"] = median_frame_ms()  # the shape keys alone: what both modes pay anyway
     ob.semm.live = True
@@ -74,8 +74,9 @@ def main(argv=None) -> int:
         images = [im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]
         result["shader"][k] = {"frame_ms": median_frame_ms(), "make_s": statistics.median(made), "make_all_s": made,
                                "nodes": sum(1 for n in nt.nodes if n.name.startswith(shader_rig.SHADER)),
-                               "drivers": len(nt.animation_data.drivers) + sum(
-                                   fc.data_path.startswith('["semm_region_') for fc in ob.animation_data.drivers),
+                               "drivers": len(nt.animation_data.drivers) + sum(  # and the region activations'
+                                   fc.data_path.startswith('["semm_region_')
+                                   for fc in (ob.animation_data.drivers if ob.animation_data else ())),
                                "packed_bytes": sum(im.packed_file.size for im in images)}
     shader_rig.use_live_rig(ob)
     result["live_again_ms"] = median_frame_ms()
@@ -84,7 +85,8 @@ def main(argv=None) -> int:
           f"only) {result['no_wrinkles_ms']:.2f} ms")
     for k, r in result["shader"].items():
         print(f"  shader rig K={k}: {r['frame_ms']:.2f} ms per frame, {r['nodes']} nodes, {r['drivers']} drivers, "
-              f"{r['packed_bytes'] / 1024:.0f} KiB packed, made in {r['make_s']:.2f} s (median of {len(r['make_all_s'])})")
+              f"{r['packed_bytes'] / 1024:.0f} KiB packed, made in {r['make_s']:.2f} s "
+              f"(median of {len(r['make_all_s'])})")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return 0
