@@ -3,8 +3,9 @@
 
 The folder holds `semm_identity.png` (16-bit RGB PNG, as a layered bake's: R the face's map, G its line weight
 halved, both (value - 32768) / 32768 in model units), `semm_basis_0.exr`.. (half-float RGBA EXR, 256 x 256: a
-`face_basis.FaceBasis`' fields, 4 channels a texture in its `packing` order; "per_input": component k is
-input k's own fields, so a is the inputs scaled, mixing's diagonal) and `semm_engine.json`, written
+`face_basis.FaceBasis`' fields, 4 channels a texture in its `packing` order, or "atlas" (format 3) tiles of
+them in larger textures; "per_input": component k is input k's own fields, so a is the inputs scaled,
+mixing's diagonal) and `semm_engine.json`, written
 last, so a folder with it is complete. Per frame: x = [the 51 channels' shape-key weights clamped to 0..1,
 years = age - age_reference], a = M x, fields = mean + sum_k a_k C_k, frame = map + up(S) + up(P) * line weight
 + up(D) * map, up the cubic B-spline upsample to the map's size (a texture's Cubic filter), depth in mm =

@@ -9,7 +9,9 @@ face (S, line weight x P, map x D), the inputs weighted by L, the Cholesky facto
 `random_inputs`, so that cutting at K loses the least frame error for such expressions. With all 52 the
 fields are exact (to float rounding). A model without a change model (an official checkpoint) is not linear:
 its basis is the least-squares affine fit (`mean` + sum a_k C_k) to the networks' change at sampled inputs,
-and only as good as `error` measures.
+and only as good as `error` measures. `per_input` keeps the 52 maps themselves (M diagonal); `tiles` packs the
+textures in atlases, so 52 components' 156 planes fit 5 textures (the planes all overlap: no two can share a
+channel, `scripts/bench/basis_packing.py`).
 """
 
 from __future__ import annotations
