@@ -107,7 +107,7 @@ def test_a_per_input_basis_holds_the_model_fields_to_half_floats_and_exports_the
     assert exact.per_input and not FaceBasis.from_code(model, code).per_input and np.all(scale > 0)
     assert np.allclose(np.abs(exact.components).reshape(N_INPUTS, -1).max(1), 1.0)  # each input to 1, for halves
     textures = exact.textures()
-    assert len(textures) == 39  # 156 planes, 4 a texture: no fewer hold them (see scripts/bench/basis_packing.py)
+    assert len(textures) == 39  # 156 planes, 4 a texture (no two can share one: scripts/bench/basis_packing.py)
     e, ages = random_inputs(np.random.default_rng(3), 4)
     for x, age in zip(e, ages):
         want = model.fields(code, x, age)
