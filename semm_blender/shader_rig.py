@@ -253,7 +253,8 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
     Value nodes are a_k = scale_k * x_k themselves (the scale in the driver), summed over the driven inputs
     only: 5 nodes an input instead of 52 x 52 / 3 mixing nodes (which took 20 s to build). With region weights
     (`shaped`, `_region_gains`) the expression's part and the age's are summed apart and weighted by the
-    gains G and H, blended by the region masks (`masks`' textures): fields = G * moving + H * ageing."""
+    gains G and H, blended by the region masks (`masks`' textures): fields = G * moving + H * ageing. An
+    atlas' tiles (`FaceBasis.tiles`) are read at the fields' UVs clamped and moved to them (`tile_uv`)."""
     def node(kind, label, at, **props):
         n = nt.nodes.new(kind)
         n.name = n.label = SHADER + label
@@ -381,10 +382,9 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, shaped=None, m
                 gain = vmath(f"gain {part} {REGIONS[r]}", "MULTIPLY_ADD", split[r // 4][r % 4], w, gain,
                              (-2200 + 150 * part, -300 - 60 * r), "ShaderNodeMath")
             gains.append(gain)
-        weighted = vmath("ageing gain", "MULTIPLY", ageing, gains[1] if isinstance(gains[1], bpy.types.NodeSocket)
-                         else (gains[1],) * 3, None, (-1600, -500))
-        total = vmath("moving gain", "MULTIPLY_ADD", moving, gains[0] if isinstance(gains[0], bpy.types.NodeSocket)
-                      else (gains[0],) * 3, weighted, (-1400, -500))
+        g, h = (v if isinstance(v, bpy.types.NodeSocket) else (v,) * 3 for v in gains)  # a number: a vector's
+        total = vmath("moving gain", "MULTIPLY_ADD", moving, g,
+                      vmath("ageing gain", "MULTIPLY", ageing, h, None, (-1600, -500)), (-1400, -500))
     fields = node("ShaderNodeSeparateXYZ", "fields", (-1100, -600))
     nt.links.new(total, fields.inputs[0])
     channels = nt.nodes[CHANNELS]
