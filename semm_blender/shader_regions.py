@@ -1,19 +1,18 @@
 """The shader rig's region weights: `object.semm.regions` in nodes and drivers, as `RegionStrengths` shapes the
-live change.
+live change, building only what the weights need (`level`).
 
-fields' = G (x) F + H (x) years A: F the shader rig's sum over the channels (and the basis' mean), A the basis'
-field per year of age, G and H the expression's and the age's gain maps, G = o (1 + sum_r mask_r (g_r - 1)) and
-H = o (1 + sum_r mask_r (s_r - 1)), the masks three a texture (RGB). The age is kept apart from F, not taken
-out of it: a curve below 1 makes g_r large where a region is at rest, which would magnify F's rounding. (A basis
-with a mean, fitted to networks without a change model, has no region drive: then G = H and the split is exact.)
-Each region's g_r - 1 and s_r - 1 is one simple driver (its activation a max over the object's `ACTIVATION`
-entries, each driven from the shape keys themselves as the channels' drivers read them), over custom properties `PROPERTY` holds (a Blender without SEMM cannot read
-`semm.regions`), which take the panel's values and keys; all weights 1 give the shader rig's fields exactly.
+With strengths alone (no curve) the expression's gain and the age's are one map, G = o (1 + sum_r mask_r
+(s_r - 1)), on the shader rig's sum. With a curve they differ: fields' = G (x) F + H (x) years A, F the shader
+rig's sum over the channels alone (and the basis' mean), A the basis' field per year of age, G = o (1 + sum_r
+mask_r (g_r - 1)), H the strengths' map, the masks three a texture (RGB). The age is kept apart from F, not
+taken out of it: a curve below 1 makes g_r large where a region is at rest, which would magnify F's rounding
+(a basis with a mean, fitted to networks without a change model, has no region drive: there G = H).
+Each region's weight is one simple driver (a curve's activation a max over the object's `ACTIVATION`
+entries, each driven from the shape keys as the channels' drivers read them) over custom properties
+`PROPERTY` names (a Blender without SEMM cannot read `semm.regions`), which take the panel's values and keys.
 """
 
 from __future__ import annotations
-
-import re
 
 import numpy as np
 
@@ -62,12 +61,12 @@ def age_part(basis: FaceBasis) -> tuple[np.ndarray, float]:
     return (per_year / np.float32(scale)).astype(np.float32), scale
 
 
-def textures(per_year: np.ndarray, masks: np.ndarray | None) -> list[np.ndarray]:
-    """The RGBA float16 (256, 256, 4) images the nodes read: the age field, then the masks three a texture
-    (where the regions are weighted)."""
-    planes = [] if masks is None else list(masks) + [np.zeros_like(masks[0])] * (-len(masks) % MASKS_PER_TEXTURE)
-    rgb = [per_year] + [np.stack(planes[i:i + 3]) for i in range(0, len(planes), 3)]
-    zero = np.zeros((1, *per_year.shape[1:]), np.float32)
+def textures(per_year: np.ndarray | None, masks: np.ndarray) -> list[np.ndarray]:
+    """The RGBA float16 (256, 256, 4) images the nodes read: the age field where it is summed apart (with a
+    curve), then the masks three a texture."""
+    planes = list(masks) + [np.zeros_like(masks[0])] * (-len(masks) % MASKS_PER_TEXTURE)
+    rgb = ([] if per_year is None else [per_year]) + [np.stack(planes[i:i + 3]) for i in range(0, len(planes), 3)]
+    zero = np.zeros((1, *masks.shape[1:]), np.float32)
     return [np.concatenate([t, zero]).transpose(1, 2, 0).astype(np.float16) for t in rgb]
 
 
@@ -102,20 +101,21 @@ def apply_settings(ob) -> str:
             "apply them")
 
 
-def gain_expressions(channels: list[tuple[int, str, list[str]]], drive: np.ndarray | None
+def gain_expressions(channels: list[tuple[int, float, list[str]]], drive: np.ndarray | None
                      ) -> tuple[list[tuple[str, list[int]]], list[tuple[str, list[str]]], list[str]]:
     """The region drivers' expressions: per region (the expression of o (g_r - 1), the `ACTIVATION` entries it
     reads as a0, a1, ..), each `ACTIVATION` entry's (expression, the shape keys it reads as k0, k1, ..), and per
     region the expression of o (s_r - 1); o, s, p are the overall strength and the region's strength and curve.
     g_r = s max(a_r, floor) ** (p - 1), a_r = min(max(0, d_c e_c ..), 1) over the channels c that drive the
-    region at least the floor (`ChangeModel.region_drive`; none: a_r = 1), e_c each channel's own driver
-    expression; a driver's expression holds at most EXPRESSION_CHARS, so a_r is a max over entries of a few."""
+    region at least the floor (`ChangeModel.region_drive`; none: a_r = 1), e_c = clamp(factor (k0 + ..), 0, 1)
+    as each channel's own driver (`shader_rig.channel_expressions`); a driver's expression holds at most
+    EXPRESSION_CHARS, so a_r is a max over entries of a few."""
     gains, entries = [], []
     for r in range(len(REGIONS)):
         if drive is None:
             gains.append(("o*(s-1)", []))
             continue
-        terms = [(f"{float(drive[c, r]):.6g}*", expression, names) for c, expression, names in channels
+        terms = [(float(drive[c, r]), factor, names) for c, factor, names in channels
                  if drive[c, r] >= ACTIVATION_FLOOR]  # below the floor a term never lifts a_r past it
         mine = []
         while terms:
@@ -130,9 +130,9 @@ def gain_expressions(channels: list[tuple[int, str, list[str]]], drive: np.ndarr
     return gains, entries, ["o*(s-1)"] * len(REGIONS)
 
 
-def _term(scale: str, expression: str, names: list[str], first: int) -> str:
+def _term(drive: float, factor: float, names: list[str], first: int) -> str:
     """One channel's d_c e_c in an activation entry, its keys numbered from `first`."""
-    return scale + re.sub(r"\bk(\d+)\b", lambda m: f"k{first + int(m.group(1))}", expression)
+    return f"{drive:.6g}*clamp({factor:.9g}*({'+'.join(f'k{first + j}' for j in range(len(names)))}),0,1)"
 
 
 def remove(ob) -> None:
@@ -147,9 +147,10 @@ def remove(ob) -> None:
 
 def build(ob, nt, fields, uv, images, cubic: bool, channels, drive, age_property: str, age_reference: float,
           age_scale: float, needs: str) -> object:
-    """The nodes in `nt` that add the age's part to `fields` (the shader rig's S, P, D summed over its
-    channels) and weight both by region as far as `needs` (LEVELS) asks; returns the socket of the result.
-    `images`: `textures` as images; `channels`: the shader rig's channel drivers."""
+    """The nodes in `nt` that weight `fields` (the shader rig's sum: S, P, D) by region as `needs` (LEVELS other
+    than NONE) asks, STRENGTHS by one gain map, CURVES by G on `fields` (then the channels' alone) plus H on
+    the age's part, which they add; returns the socket of the result. `images`: `textures` as images;
+    `channels`: `shader_rig.channel_expressions`."""
     def node(kind, label, at, **props):
         n = nt.nodes.new(kind)
         n.name = n.label = NODE + label
@@ -173,16 +174,18 @@ def build(ob, nt, fields, uv, images, cubic: bool, channels, drive, age_property
             ("s", "OBJECT", ob, f'["{PROPERTY.format(name + "_strength")}"]'),
             ("p", "OBJECT", ob, f'["{PROPERTY.format(name + "_curve")}"]')])
 
+    first_mask = 1 if needs == "CURVES" else 0  # the age field comes first where it is summed apart
+
     def gain(which, expressions, reads, row):
         """o (1 + sum_r mask_r w_r) from driven weights w_r (`expressions`, reading `ACTIVATION` at `reads`)."""
         overall = node("ShaderNodeValue", f"{which} overall", (-1500, row))
         driven(overall.outputs[0], "o", own(None))
         total = overall.outputs[0]
-        for t in range(len(texels) - 1):
+        for t in range(len(texels) - first_mask):
             at = row - 100 - 60 * t
             weights = node("ShaderNodeCombineXYZ", f"{which} weights {t}", (-1500, at))
             dot = node("ShaderNodeVectorMath", f"{which} dot {t}", (-1350, at), operation="DOT_PRODUCT")
-            link(texels[1 + t], dot.inputs[0])
+            link(texels[first_mask + t], dot.inputs[0])
             link(weights.outputs[0], dot.inputs[1])
             add = node("ShaderNodeMath", f"{which} sum {t}", (-1200, at), operation="ADD")
             link(total, add.inputs[0])
@@ -199,19 +202,13 @@ def build(ob, nt, fields, uv, images, cubic: bool, channels, drive, age_property
                    interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
         link(uv, tex.inputs["Vector"])
         texels.append(tex.outputs["Color"])
-    years = node("ShaderNodeValue", "years", (-1500, -700))
-    driven(years.outputs[0], f"(age-{age_reference!r})*{age_scale!r}", [("age", "OBJECT", ob, f'["{age_property}"]')])
-    if needs != "CURVES":  # one gain map for both parts (G = H), or none
-        out = node("ShaderNodeVectorMath", "with age", (-1050, -700), operation="MULTIPLY_ADD")
-        link(texels[0], out.inputs[0])
-        link(years.outputs[0], out.inputs[1])
-        link(fields, out.inputs[2])
-        if needs == "NONE":
-            return out.outputs[0]
+    if needs == "STRENGTHS":  # no curve: one gain map for both parts (G = H) on the shader rig's sum
         weighted = node("ShaderNodeVectorMath", "weighted fields", (-900, -700), operation="SCALE")
-        link(out.outputs[0], weighted.inputs[0])
+        link(fields, weighted.inputs[0])
         link(gain("strength", ["o*(s-1)"] * len(REGIONS), [[]] * len(REGIONS), -800), weighted.inputs["Scale"])
         return weighted.outputs[0]
+    years = node("ShaderNodeValue", "years", (-1500, -700))
+    driven(years.outputs[0], f"(age-{age_reference!r})*{age_scale!r}", [("age", "OBJECT", ob, f'["{age_property}"]')])
     expression_gains, entries, age_gains = gain_expressions(channels, drive)
     remove(ob)
     if entries:

@@ -3,12 +3,16 @@
 The live material's composition stays; its three field sockets are fed from `SHADER + "fields"`, which sums
 mean + sum_k a_k C_k from the basis' half-float textures (packed EXRs). a = M x is done in vector math nodes,
 three components a node (x_i times M's column, added up), x from one Value node per mapped channel, driven by a
-simple expression over its shape keys (`clamp(gain*(k0+k1)/2, 0, 1)`); the age's part and the region weights
-are `shader_regions`' (years `age - ref` among them). The Blender driver evaluator runs them without Python, so
-the saved .blend renders where SEMM is not installed.
-Gains are baked into the expressions (change one: make the shader rig again); age is read from the object's
-own custom property `AGE_PROPERTY` (set from the rig's age; `semm.age` is SEMM's, which a Blender without it
-cannot read: a driver would take it as 0); the age's keyframes are copied to it when the shader rig is made.
+simple expression over its shape keys (`clamp(gain*(k0+k1)/2, 0, 1)`), and one for years (`age - ref`): the
+Blender driver evaluator runs them without Python, so the saved .blend renders where SEMM is not installed.
+With all 52 the basis is per input (`FaceBasis.per_input`): the Value nodes are a itself, no mixing nodes.
+Region weights (`object.semm.regions`) are `shader_regions`' nodes after the sum: gain maps from the region
+masks, over custom properties that take the panel's values and keys; with a curve the age's part is summed
+apart. The masks multiply the filtered fields, where the live rig filters the weighted fields: within 0.03 mm
+at a detail size. Gains are baked into the expressions (change one: make the shader rig again); age is read
+from the object's own custom property `AGE_PROPERTY` (set from the rig's age; `semm.age` is SEMM's, which a
+Blender without it cannot read: a driver would take it as 0); the keyframes of the age and of the region
+weights are copied to such properties when the shader rig is made.
 """
 
 from __future__ import annotations
@@ -20,13 +24,13 @@ import bpy
 import numpy as np
 
 from semm_model.maps.detail_maps import MAP_SIZE
-from semm_model.face_basis import FIELDS, FaceBasis
+from semm_model.face_basis import FIELDS, N_INPUTS, UV_RANGE, FaceBasis, tile_uv
 from semm_model.io.map_files import write_exr_channels
 from semm_model.maps.regions import region_masks
 
 from . import frame_uv, per_frame, session, shader_regions
-from .blender_data import (RigError, channelbag, driver_variable, face_materials, key_path, owner_id, packed_image, release_image,
-                           require_local, require_own_mesh)
+from .blender_data import (RigError, channelbag, driver_variable, face_materials, key_path, owner_id, packed_image,
+                           release_image, require_local, require_own_mesh)
 from .identity_store import detailed_code
 from .material import MATERIAL_NODE_PREFIX, make_own
 from .rig_settings import detail_size, mapping, setting, shape_key_values
@@ -38,22 +42,27 @@ AGE_PROPERTY = "semm_age"  # the object's custom property the years driver reads
 IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it belongs to (`owner_id`)
 
 
-def channel_expressions(ob) -> list[tuple[int, str, list[str]]]:
-    """(channel index, simple driver expression, shape keys k0, k1.. it reads) per channel a present shape key
-    drives: `expression_from_keys` in driver form (missing keys count 0, the mean over the mapped ones)."""
+def channel_expressions(ob) -> list[tuple[int, float, list[str]]]:
+    """(channel index, factor, the present shape keys it reads) per channel a present shape key drives:
+    `expression_from_keys` in driver form, `_channel` (missing keys count 0, the mean over the mapped ones)."""
     present = set(shape_key_values(ob))
     out = []
     for src in mapping(ob):
         keys = [k for k in src.keys if k in present]
         if keys:
-            total = "+".join(f"k{i}" for i in range(len(keys)))
-            out.append((src.index, f"clamp({src.gain / len(src.keys)!r}*({total}),0,1)", keys))
+            out.append((src.index, src.gain / len(src.keys), keys))
     return out
+
+
+def _channel(factor: float, names: list[str]) -> str:
+    """A channel's weight as a simple driver expression over its keys' variables `names`."""
+    return f"clamp({factor!r}*({'+'.join(names)}),0,1)"
 
 
 def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     """Make `ob`'s material compute its fields from its basis of `components` (1..52) in nodes and drivers, and
-    stop its frame handler; returns the basis."""
+    stop its frame handler; returns the basis. Its region weights (`object.semm.regions`) and their keys are
+    copied to custom properties its drivers read (`shader_regions`)."""
     require_local(ob, "make it a shader rig")
     require_own_mesh(ob, "make it a shader rig")
     if ob.semm.source == "DEFORMATION":
@@ -61,8 +70,9 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
                        "shader rig's drivers read shape keys); set Channels from to Shape keys first")
     make_own(ob)
     materials = rig_materials(ob)
-    code = detailed_code(ob)
-    basis = FaceBasis.from_code(session.model(), code, components=components, features=setting(ob, "features"))
+    code, model = detailed_code(ob), session.model()
+    basis = FaceBasis.from_code(model, code, components=components, features=setting(ob, "features"),
+                                per_input=components == N_INPUTS).atlased()  # all 52: each input's own maps
     remove(ob)
     ob[AGE_PROPERTY] = setting(ob, "age")
     shader_regions.copy_settings(ob)
@@ -71,22 +81,22 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
     ob.update_tag()  # a new custom property reaches the evaluated object (which drivers read) only when tagged
     inputs = channel_expressions(ob)
     cubic = detail_size(ob) != MAP_SIZE  # as the live Detail texture: up() is the cubic B-spline
+    needs = shader_regions.level(ob)
     try:
         images = _images(ob, basis.textures(), "basis")
-        per_year, per_year_scale = shader_regions.age_part(basis)
-        model = session.model()
-        needs = shader_regions.level(ob)
-        region_images = _images(ob, shader_regions.textures(per_year, None if needs == "NONE" else region_masks()),
-                                "regions")
+        per_year, per_year_scale = shader_regions.age_part(basis) if needs == "CURVES" else (None, 1.0)
+        region_images = [] if needs == "NONE" else _images(ob, shader_regions.textures(per_year, region_masks()),
+                                                           "regions")
         drive = model.change_model.region_drive if model.change_model is not None else None
         for mat in materials:
             nt = mat.node_tree
-            _build(ob, nt, basis, images, inputs, cubic)
-            fields = nt.nodes[FIELDS_NODE].inputs[0]
-            weighted = shader_regions.build(ob, nt, fields.links[0].from_socket, nt.nodes[
-                MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], region_images, cubic, inputs, drive,
-                AGE_PROPERTY, basis.age, per_year_scale, needs)
-            nt.links.new(weighted, fields)
+            _build(ob, nt, basis, images, inputs, cubic, years=needs != "CURVES")
+            if needs != "NONE":
+                fields = nt.nodes[FIELDS_NODE].inputs[0]
+                weighted = shader_regions.build(ob, nt, fields.links[0].from_socket, nt.nodes[
+                    MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], region_images, cubic, inputs, drive,
+                    AGE_PROPERTY, basis.age, per_year_scale, needs)
+                nt.links.new(weighted, fields)
     except BaseException:  # no half-built graph, no orphaned basis images
         remove(ob)
         raise
@@ -175,8 +185,8 @@ def remove(ob) -> None:
 
 
 def _images(ob, textures: list[np.ndarray], what: str) -> list[bpy.types.Image]:
-    """RGBA float16 `textures` (the basis', the regions') as Non-Color, channel-packed images named by `what`,
-    each a half-float RGBA EXR packed in the .blend."""
+    """`textures` (the basis', the region masks') as Non-Color, channel-packed images, each a half-float RGBA EXR
+    packed in the .blend."""
     out, uid = [], owner_id(ob)
     with tempfile.TemporaryDirectory(prefix="semm_basis_") as tmp:
         for i, texture in enumerate(textures):
@@ -184,15 +194,19 @@ def _images(ob, textures: list[np.ndarray], what: str) -> list[bpy.types.Image]:
             path = Path(tmp) / f"{i}.exr"
             write_exr_channels(path, {"RGBA": texture}, half=True)  # EXR row 0 is the image's top, as the frame's
             # A is a field like R, G, B: never multiplied into them
-            image = packed_image(name, path.read_bytes(), MAP_SIZE, ".exr", alpha_mode="CHANNEL_PACKED")
+            image = packed_image(name, path.read_bytes(), len(texture), ".exr", alpha_mode="CHANNEL_PACKED")
             image[IMAGE_TAG] = uid
             out.append(image)
     return out
 
 
-def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
+def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, years: bool = True) -> None:
     """The nodes in `nt`: textures -> per component a (S, P, D) vector; Value nodes x (driven) -> a = M x three
-    components a node; fields = mean + sum_k a_k C_k into the composition's field sockets."""
+    components a node; fields = mean + sum_k a_k C_k into the composition's field sockets. A per-input basis'
+    Value nodes are a_k = scale_k * x_k themselves (the scale in the driver), summed over the driven inputs
+    only: 5 nodes an input instead of 52 x 52 / 3 mixing nodes (which took 20 s to build). Without `years` the
+    age's part is left out (`shader_regions` adds it, weighted apart). An atlas' tiles (`FaceBasis.tiles`) are
+    read at the fields' UVs clamped and moved to them (`tile_uv`)."""
     def node(kind, label, at, **props):
         n = nt.nodes.new(kind)
         n.name = n.label = SHADER + label
@@ -210,23 +224,42 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
                 socket.default_value = value
         return n.outputs[0]
 
-    uv = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]  # the fields' own coordinates
-    planes = {}
-    for i, image in enumerate(images):
-        tex = node("ShaderNodeTexImage", f"basis {i}", (-3400, -200 * i), image=image,
-                   interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
-        nt.links.new(uv, tex.inputs["Vector"])
-        split = node("ShaderNodeSeparateColor", f"basis {i} channels", (-3200, -200 * i))
-        nt.links.new(tex.outputs["Color"], split.inputs["Color"])
-        planes[i] = [*split.outputs[:3], tex.outputs["Alpha"]]
-    held = {(p["component"], p["field"]): planes[p["texture"]]["RGBA".index(p["channel"])] for p in basis.packing}
-    xs = [(i, expr, keys, f"x {i}") for i, expr, keys in inputs]  # years: `shader_regions` adds the age part
+    uv, clamped = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], []
+
+    def textures(chosen, at):
+        """The planes (R, G, B, A) of each chosen (key, image, tile), read at the fields' UVs: a whole image
+        (tile None), or its tile [row, column] of an atlas, at the UVs clamped to UV_RANGE and moved there."""
+        out = {}
+        for row, (key, image, tile) in enumerate(chosen):
+            name, coords = f"basis {key[0]}", uv
+            if tile is not None:
+                if not clamped:
+                    low = vmath("uv low", "MAXIMUM", uv, (UV_RANGE[0],) * 2 + (0.0,), None, (at - 600, 0))
+                    clamped.append(vmath("uv clamped", "MINIMUM", low, (UV_RANGE[1],) * 2 + (0.0,), None,
+                                         (at - 400, 0)))
+                scale, offset = tile_uv(tile, basis.tiles)
+                name += f" tile {tile[0]} {tile[1]}"
+                coords = vmath(f"{name} uv", "MULTIPLY_ADD", clamped[0], (scale, scale, 0.0), (*offset, 0.0),
+                               (at - 200, -200 * row))
+            tex = node("ShaderNodeTexImage", name, (at, -200 * row), image=image,
+                       interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
+            nt.links.new(coords, tex.inputs["Vector"])
+            split = node("ShaderNodeSeparateColor", f"{name} channels", (at + 200, -200 * row))
+            nt.links.new(tex.outputs["Color"], split.inputs["Color"])
+            out[key] = [*split.outputs[:3], tex.outputs["Alpha"]]
+        return out
+
+    xs = [(i, _channel(f, [f"k{j}" for j in range(len(keys))]), keys, f"x {i}") for i, f, keys in inputs]
+    if years:
+        xs.append((-1, f"age-{basis.age!r}", [], "years"))
+    if basis.per_input:
+        xs = [(i, f"{basis.mixing[i, i]!r}*({expr})", keys, label) for i, expr, keys, label in xs]
     values = []
     for row, (index, expression, keys, label) in enumerate(xs):
         value = node("ShaderNodeValue", label, (-3400, 400 + 60 * row))
         values.append((value.outputs[0], index))
-    a = []
-    for g in range(0, basis.size, 3) if values else ():  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
+    a = dict(zip((i % basis.size for _, i in values), (v for v, _ in values))) if basis.per_input else {}
+    for g in range(0, 0 if basis.per_input else basis.size, 3):  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
         acc = None
         for row, (x, index) in enumerate(values):
             column = np.zeros(3)
@@ -234,22 +267,26 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
             column[:len(rows)] = rows
             acc = vmath(f"mix {g} {row}", "MULTIPLY_ADD", x, tuple(column), acc or (0.0, 0.0, 0.0),
                         (-3000 + 150 * row, 400 + 60 * g))
+        if acc is None:  # no channel is mapped (and the age apart)
+            continue
         split = node("ShaderNodeSeparateXYZ", f"weights {g}", (-3000 + 150 * len(values), 400 + 60 * g))
         nt.links.new(acc, split.inputs[0])
-        a += list(split.outputs)[:min(3, basis.size - g)]
-    total = tuple(0.0 for _ in FIELDS)
+        a.update(zip(range(g, basis.size), split.outputs))
+    place = lambda p: (p["texture"], *p.get("tile", ()))  # noqa: E731  (a tile of the basis' textures)
+    chosen = sorted({place(p) for p in basis.packing if p["component"] in a or p["component"] == "mean"})
+    planes = textures([(t, images[t[0]], t[1:] or None) for t in chosen], -3800)
+    held = {(p["component"], p["field"]): planes[place(p)]["RGBA".index(p["channel"])]
+            for p in basis.packing if place(p) in planes}
+    total = node("ShaderNodeCombineXYZ", "mean" if basis.mean.any() else "zero", (-2900, 200))
     if basis.mean.any():
-        mean = node("ShaderNodeCombineXYZ", "mean", (-2900, 0))
-        for f, socket in zip(FIELDS, mean.inputs):
+        for f, socket in zip(FIELDS, total.inputs):
             nt.links.new(held[("mean", f)], socket)
-        total = mean.outputs[0]
-    for k in range(len(a)):
-        comp = node("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * k))
+    total = total.outputs[0]
+    for row, (k, weight) in enumerate(a.items()):
+        comp = node("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * row))
         for f, socket in zip(FIELDS, comp.inputs):
             nt.links.new(held[(k, f)], socket)
-        total = vmath(f"sum {k}", "MULTIPLY_ADD", comp.outputs[0], a[k], total, (-2700, -100 * k))
-    if not isinstance(total, bpy.types.NodeSocket):  # no channel mapped and no mean: the age's part alone
-        total = node("ShaderNodeCombineXYZ", "no channels", (-2900, 0)).outputs[0]
+        total = vmath(f"sum {k}", "MULTIPLY_ADD", comp.outputs[0], weight, total, (-2700, -100 * row))
     fields = node("ShaderNodeSeparateXYZ", "fields", (-1100, -600))
     nt.links.new(total, fields.inputs[0])
     channels = nt.nodes[CHANNELS]
@@ -260,4 +297,6 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool) -> None:
         drv.type = "SCRIPTED"
         for j, key in enumerate(keys):
             driver_variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
+        if index < 0:
+            driver_variable(drv, "age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')
         drv.expression = expression

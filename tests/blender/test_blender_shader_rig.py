@@ -5,6 +5,7 @@ of a face evaluates to its live map."""
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -60,7 +61,7 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
         scale = float(np.abs(want).max()) + 1e-3
         assert np.abs(got - want).max() <= 2e-3 * scale + 1e-4, frame  # half-float textures
     ob.semm.detail_size = "512"  # a new identity image: the basis is made again, read cubic as the fields are
-    assert ob.semm.shader_rig and len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 39 + 1  # and the age field
+    assert ob.semm.shader_rig and len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 5  # atlases
     nodes = ob.data.materials[0].node_tree.nodes
     textures = [n for n in nodes if n.name.startswith(shader_rig.SHADER + "basis") and n.type == "TEX_IMAGE"]
     assert {n.interpolation for n in textures} == {"Cubic"}
@@ -68,7 +69,7 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
     fields = per_frame.current_fields(ob)
     assert np.abs(got - fields).max() <= 2e-3 * np.abs(fields).max() + 1e-4
     assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"}
-    assert len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 6 + 1  # 8 x 3 planes 4 a texture, the age field
+    assert len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 6  # 8 x 3 planes, 4 a texture
     basis = FaceBasis.from_code(session.model(), identity_store.detailed_code(ob), components=8, features=ob.semm.features)
     for frame in FRAMES:
         got = shown(ob, frame)
@@ -82,6 +83,76 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
         assert err <= best + 2e-3, frame
 
 
+def test_all_52_are_each_inputs_own_maps_built_in_a_few_nodes_and_show_the_live_fields():
+    ob = animated_face()
+    t0 = time.perf_counter()
+    shader_rig.use_shader_rig(ob, 52)
+    made = time.perf_counter() - t0
+    nt = ob.data.materials[0].node_tree
+    ours = [n for n in nt.nodes if n.name.startswith(shader_rig.SHADER)]
+    # 4 mapped channels and years: a Value, a Combine XYZ and a Multiply Add each, the textures holding them
+    assert not [n for n in ours if "mix" in n.name] and len(ours) < 40 and made < 5.0, (len(ours), made)
+    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in nt.animation_data.drivers)
+    for size in ("256", "1024"):  # Linear at 256, Cubic (the B-spline up()) at a detail size
+        ob.semm.detail_size = size
+        for frame in FRAMES:
+            got, want = shown(ob, frame), per_frame.current_fields(ob)
+            assert np.abs(got - want).max() <= 2.0 ** -10 * float(np.abs(want).max()) + 1e-6, (size, frame)
+            code = identity_store.detailed_code(ob)
+            frame_error = compose(got, code.detail, code.detail_line_weight) - per_frame.current_map(ob)
+            assert np.abs(frame_error).max() < 2e-3, (size, frame)
+
+
+def test_a_shader_rig_carries_the_region_strengths():
+    ob = animated_face()
+    r = ob.semm.regions
+    r.forehead.strength, r.mouth.curve, r.cheek_left.strength, r.cheek_left.curve, r.strength = 0.0, 0.5, 1.8, 1.6, 1.3
+    shader_rig.use_shader_rig(ob, 52)
+    nt = ob.data.materials[0].node_tree
+    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in nt.animation_data.drivers)
+    assert shader_regions.built_level(ob) == "CURVES"  # the curves follow the keys through their activations
+    for frame in FRAMES:  # exact: each input's own maps
+        got, want = shown(ob, frame), per_frame.current_fields(ob)
+        assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-5, frame
+        e = np.clip(expression_from_keys(rig_settings.mapping(ob), rig_settings.shape_key_values(ob)), 0, 1)
+        plain = session.model().fields(identity_store.detailed_code(ob), e, ob.semm.age, ob.semm.features)
+        assert np.abs(want - plain).max() > 0.05 * np.abs(plain).max(), frame  # the weights change the fields
+    shader_rig.use_shader_rig(ob, 8)
+    model, code = session.model(), identity_store.detailed_code(ob)
+    basis = FaceBasis.from_code(model, code, components=8, features=ob.semm.features)
+    for frame in FRAMES:  # mixed: the basis weighted as engine_export.evaluate weights it
+        got = shown(ob, frame)
+        e = np.clip(expression_from_keys(rig_settings.mapping(ob), rig_settings.shape_key_values(ob)), 0, 1)
+        moving, ageing = rig_settings.region_strengths(ob).gains(e, model.change_model.region_drive)
+        want = moving * (basis.fields(e) - basis.mean) + ageing * basis.fields(None, ob.semm.age)
+        assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-5, frame
+    r.forehead.strength = r.mouth.curve = r.cheek_left.strength = r.cheek_left.curve = r.strength = 1.0
+    shader_rig.use_shader_rig(ob, 8)
+    assert not [im for im in bpy.data.images if im.name.startswith("SEMM regions")]  # all 1: no masks
+    assert shader_regions.ACTIVATION not in ob and not ob.animation_data.drivers
+
+
+def test_region_curves_over_all_51_channels_fit_in_drivers():
+    from semm_model import vocabulary
+    ob = make_face(keys=[c.arkit for c in vocabulary.CHANNELS])
+    bpy.ops.semm.setup_rig()
+    ob.semm.detail_size = "256"
+    rng = np.random.default_rng(4)
+    for kb, v in zip(ob.data.shape_keys.key_blocks[1:], rng.uniform(0, 1, 51) * (rng.uniform(size=51) < 0.4)):
+        kb.value = v
+    r = ob.semm.regions
+    r.glabella.curve, r.nasolabial_left.curve, r.chin.strength, r.chin.curve = 0.3, 1.9, 0.4, 0.7
+    shader_rig.use_shader_rig(ob, 52)
+    drivers = ob.data.materials[0].node_tree.animation_data.drivers
+    assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in drivers)
+    assert len(drivers) == 51 + 2 * (len(REGIONS) + 1) + 1  # the x's; per region and overall G and H; years; and
+    # each region's activation on the object:
+    parts = [fc.driver for fc in ob.animation_data.drivers if fc.data_path.startswith('["semm_region_')]
+    assert len(parts) >= 3 * 6 and all(d.is_simple_expression and d.is_valid for d in parts)  # 51 channels in 255s
+    got, want = shown(ob, 1), per_frame.current_fields(ob)
+    assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-5
+
+
 def test_drivers_are_simple_the_handler_skips_the_face_and_live_comes_back(tmp_path):
     ob = animated_face()
     bpy.context.scene.frame_set(5)
@@ -90,8 +161,7 @@ def test_drivers_are_simple_the_handler_skips_the_face_and_live_comes_back(tmp_p
     nt = ob.data.materials[0].node_tree
     drivers = list(nt.animation_data.drivers)
     regions = [fc for fc in drivers if fc.data_path.startswith(f'nodes["{shader_regions.NODE}')]
-    assert len(drivers) - len(regions) == len(KEYS)  # one per mapped channel
-    assert len(regions) == 1  # years (region weights all 1: no gain nodes)
+    assert len(drivers) == len(KEYS) + 1 and not regions  # one per mapped channel and one for years; weights all 1
     assert all(fc.driver.is_simple_expression and fc.driver.is_valid for fc in drivers)
     bpy.context.scene.frame_set(9)
     assert np.array_equal(np.array(ob.semm.image.pixels), live)  # the fields image is untouched
@@ -128,20 +198,8 @@ print("RESULT" + json.dumps(out))
 """
 
 
-def test_a_saved_shader_rig_plays_in_a_blender_without_semm(tmp_path):
-    ob = animated_face()
-    for frame, strength in ((1, 0.5), (9, 1.8)):  # keyed region weights play there too
-        ob.semm.regions.strength = ob.semm.regions.forehead.strength = strength
-        ob.semm.regions.keyframe_insert("strength", frame=frame)
-        ob.semm.regions.forehead.keyframe_insert("strength", frame=frame)
-    ob.semm.regions.mouth.curve = 0.6
-    bpy.ops.semm.use_shader_rig(components=8)
-    nt = ob.data.materials[0].node_tree
-    want = {}
-    for frame in FRAMES:
-        bpy.context.scene.frame_set(frame)
-        want[str(frame)] = {n.name: n.outputs[0].default_value for n in nt.nodes if n.type == "VALUE"}
-    assert len({v[shader_regions.NODE + "years"] for v in want.values()}) == 1 and want["5"] != want["9"]  # they follow the keys
+def cycles_scene(pixels: int, samples: int):
+    """The scene with an orthographic camera over the 0.2 m face and a sun, rendering EXRs in Cycles on the CPU."""
     scene = bpy.context.scene
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     cam.data.type, cam.data.ortho_scale, cam.location = "ORTHO", 0.25, (0.0, 0.0, 0.5)
@@ -150,10 +208,57 @@ def test_a_saved_shader_rig_plays_in_a_blender_without_semm(tmp_path):
     sun.rotation_euler = (0.6, 0.3, 0.0)
     scene.collection.objects.link(sun)
     scene.camera, scene.render.engine = cam, "CYCLES"
-    scene.cycles.samples, scene.cycles.device = 1, "CPU"
-    scene.render.resolution_x = scene.render.resolution_y = 16
+    scene.cycles.samples, scene.cycles.device = samples, "CPU"
+    scene.render.resolution_x = scene.render.resolution_y = pixels
     scene.render.resolution_percentage = 100
     scene.render.image_settings.file_format = "OPEN_EXR"
+    return scene
+
+
+def test_the_exact_shader_rig_renders_the_live_frame_to_half_floats_in_cycles(tmp_path):
+    import OpenEXR
+    ob = animated_face()
+    ob.semm.detail_size = "1024"  # the textures' Cubic filter against the live fields image's
+    ob.semm.regions.mouth.curve, ob.semm.regions.forehead.strength = 0.5, 0.3
+    scene = cycles_scene(64, 4)
+
+    def render(name, frame=9):
+        if frame is not None:
+            scene.frame_set(frame)
+        scene.render.filepath = str(tmp_path / f"{name}.exr")
+        bpy.ops.render.render(write_still=True)
+        return np.asarray(OpenEXR.File(scene.render.filepath).channels()["RGBA"].pixels)[..., :3]
+
+    rest, live = render("rest", 1), render("live")
+    ob.semm.live = False  # the handler leaves the fields image: the live frame's fields rounded to half floats
+    pixels = np.array(ob.semm.image.pixels, np.float32)
+    ob.semm.image.pixels.foreach_set(pixels.astype(np.float16).astype(np.float32))
+    halved = render("halved", None)
+    ob.semm.live = True
+    shader_rig.use_shader_rig(ob, 52)
+    exact = render("exact")
+    rounding = np.abs(halved - live)  # bump shading shows half-float rounding: seen 0.045 max, 7e-4 mean
+    assert np.abs(exact - live).max() <= 1.2 * rounding.max() and np.abs(exact - live).mean() <= 1.2 * rounding.mean()
+    assert np.abs(rest - live).max() > 4 * rounding.max() and rounding.max() < 0.1  # the wrinkles the frame shows
+
+
+def test_a_saved_shader_rig_plays_in_a_blender_without_semm(tmp_path):
+    ob = animated_face()
+    for frame, strength in ((1, 0.5), (9, 1.8)):  # keyed region weights play there too
+        ob.semm.regions.strength = ob.semm.regions.forehead.strength = strength
+        ob.semm.regions.keyframe_insert("strength", frame=frame)
+        ob.semm.regions.forehead.keyframe_insert("strength", frame=frame)
+    ob.semm.regions.mouth.curve = 0.5  # its activation's drivers live on the object
+    bpy.ops.semm.use_shader_rig(components=8)
+    nt = ob.data.materials[0].node_tree
+    want = {}
+    for frame in FRAMES:
+        bpy.context.scene.frame_set(frame)
+        want[str(frame)] = {n.name: n.outputs[0].default_value for n in nt.nodes if n.type == "VALUE"}
+    assert len({v[shader_regions.NODE + "years"] for v in want.values()}) == 1 and want["5"] != want["9"]  # keys
+    assert want["1"][shader_regions.NODE + "expression overall"] == pytest.approx(0.5)  # the copied region keys
+    assert want["9"][shader_regions.NODE + "expression overall"] == pytest.approx(1.8)
+    scene = cycles_scene(16, 1)
     for frame in (1, 9):
         scene.frame_set(frame)
         scene.render.filepath = str(tmp_path / f"here{frame}.exr")
@@ -194,6 +299,27 @@ def test_the_engine_export_from_the_command_line_evaluates_to_the_live_map(tmp_p
     assert run(["export-engine", str(path), "--out", str(tmp_path / "e"), "--object", "Nope"]) == 1
     assert bpy.ops.semm.export_engine(directory=str(tmp_path / "op"), components=4) == {"FINISHED"}
     assert engine_export.read(tmp_path / "op")["components"] == 4
+
+
+def test_an_exact_engine_export_evaluates_to_the_baked_frames(tmp_path):
+    from semm_blender.cli import run
+    from semm_model.io.bake_files import frame_path
+    from semm_model.io.map_files import read_exr
+    animated_face().semm.detail_size = "512"
+    path = tmp_path / "face.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    assert run(["export-engine", str(path), "--out", str(tmp_path / "engine"), "--exact"]) == 0
+    doc = engine_export.read(tmp_path / "engine")
+    assert doc["per_input"] and doc["components"] == 52 and len(doc["textures"]) == 5 and doc["atlas"]["tiles"] == 3
+    ob = bpy.data.objects["Face"]
+    assert bpy.ops.semm.bake(directory=str(tmp_path / "bake"), frame_start=4, frame_end=9) == {"FINISHED"}
+    for frame in (5, 7, 9):
+        bpy.context.scene.frame_set(frame)
+        got = engine_export.evaluate(tmp_path / "engine", rig_settings.shape_key_values(ob), ob.semm.age)
+        baked = read_exr(frame_path(tmp_path / "bake", frame, "OPEN_EXR"), size=None)
+        assert baked.shape == (512, 512) and np.abs(got - baked).max() <= 2e-3, frame
+    with pytest.raises(SystemExit):  # argparse: not both
+        run(["export-engine", str(path), "--out", str(tmp_path / "e"), "--exact", "--components", "4"])
 
 
 def test_a_shader_rig_ages_with_the_age_keys():
@@ -307,7 +433,7 @@ def test_shape_keys_named_with_quotes_commas_and_backslashes_drive_every_path(tm
         kb.value = 0.8
     assert bpy.ops.semm.use_shader_rig(components=52) == {"FINISHED"}
     drivers = ob.data.materials[0].node_tree.animation_data.drivers
-    assert len([fc for fc in drivers if not fc.data_path.startswith(f'nodes["{shader_regions.NODE}')]) == 3
+    assert len([fc for fc in drivers if not fc.data_path.startswith(f'nodes["{shader_regions.NODE}')]) == 4
     assert all(fc.driver.is_valid and fc.driver.is_simple_expression for fc in drivers)  # the regions' read them too
     got, want = shown(ob, 1), per_frame.current_fields(ob)
     assert np.abs(got - want).max() <= 2e-3 * float(np.abs(want).max()) + 1e-4
