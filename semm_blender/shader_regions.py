@@ -130,9 +130,15 @@ def gain_expressions(channels: list[tuple[int, float, list[str]]], drive: np.nda
     return gains, entries, ["o*(s-1)"] * len(REGIONS)
 
 
+def weight_expression(factor: float, names: list[str]) -> str:
+    """A channel's weight as a simple driver expression over its keys' variables `names`: clamp(factor (k0 +
+    k1 ..), 0, 1), `expression_from_keys` in driver form."""
+    return f"clamp({factor!r}*({'+'.join(names)}),0,1)"
+
+
 def _term(drive: float, factor: float, names: list[str], first: int) -> str:
     """One channel's d_c e_c in an activation entry, its keys numbered from `first`."""
-    return f"{drive:.6g}*clamp({factor:.9g}*({'+'.join(f'k{first + j}' for j in range(len(names)))}),0,1)"
+    return f"{drive:.6g}*" + weight_expression(factor, [f"k{first + j}" for j in range(len(names))])
 
 
 def remove(ob) -> None:

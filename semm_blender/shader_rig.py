@@ -44,7 +44,8 @@ IMAGE_TAG = "semm_shader_rig"  # a basis image's custom property: the face it be
 
 def channel_expressions(ob) -> list[tuple[int, float, list[str]]]:
     """(channel index, factor, the present shape keys it reads) per channel a present shape key drives:
-    `expression_from_keys` in driver form, `_channel` (missing keys count 0, the mean over the mapped ones)."""
+    `expression_from_keys` in driver form, `shader_regions.weight_expression` (missing keys count 0, the mean
+    over the mapped ones)."""
     present = set(shape_key_values(ob))
     out = []
     for src in mapping(ob):
@@ -52,11 +53,6 @@ def channel_expressions(ob) -> list[tuple[int, float, list[str]]]:
         if keys:
             out.append((src.index, src.gain / len(src.keys), keys))
     return out
-
-
-def _channel(factor: float, names: list[str]) -> str:
-    """A channel's weight as a simple driver expression over its keys' variables `names`."""
-    return f"clamp({factor!r}*({'+'.join(names)}),0,1)"
 
 
 def use_shader_rig(ob, components: int = 8) -> FaceBasis:
@@ -249,7 +245,8 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, years: bool = 
             out[key] = [*split.outputs[:3], tex.outputs["Alpha"]]
         return out
 
-    xs = [(i, _channel(f, [f"k{j}" for j in range(len(keys))]), keys, f"x {i}") for i, f, keys in inputs]
+    xs = [(i, shader_regions.weight_expression(f, [f"k{j}" for j in range(len(keys))]), keys, f"x {i}")
+          for i, f, keys in inputs]
     if years:
         xs.append((-1, f"age-{basis.age!r}", [], "years"))
     if basis.per_input:

@@ -85,8 +85,8 @@ def main(argv=None) -> int:
     shader_rig.use_live_rig(ob)
     result["live_again_ms"] = median_frame_ms()
     print(f"{mapped} mapped channels, {args.detail_size} identity, median scene.frame_set of {args.frames} frames: "
-          f"regions {args.regions}: live {result['live_ms']:.2f} ms (again {result['live_again_ms']:.2f} ms); handler off (shape keys "
-          f"only) {result['no_wrinkles_ms']:.2f} ms")
+          f"regions {args.regions}: live {result['live_ms']:.2f} ms (again {result['live_again_ms']:.2f} ms); "
+          f"handler off (shape keys only) {result['no_wrinkles_ms']:.2f} ms")
     for k, r in result["shader"].items():
         print(f"  shader rig K={k}: {r['frame_ms']:.2f} ms per frame, {r['nodes']} nodes, {r['drivers']} drivers, "
               f"{r['packed_bytes'] / 1024:.0f} KiB packed, made in {r['make_s']:.2f} s "

@@ -13,7 +13,8 @@ import pytest
 from helpers import make_face, shown_fields, shown_map
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import blender_data, identity_store, per_frame, rig_settings, session, shader_regions, shader_rig  # noqa: E402
+from semm_blender import (blender_data, identity_store, per_frame, rig_settings, session, shader_regions,  # noqa: E402
+                          shader_rig)
 from semm_blender.engine_export import export_engine  # noqa: E402
 from semm_model import engine_export  # noqa: E402
 from semm_model.change_model import compose  # noqa: E402
