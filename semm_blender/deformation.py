@@ -3,7 +3,7 @@ strain in the canonical frame gives the 51 channel weights (`semm_model.face.str
 keys, modifiers and a Mesh Sequence Cache all drive the wrinkles, whatever their names.
 
 What a face's strain needs besides its positions (triangles, SEMM UVs, rest shape, the map) is prepared once
-per mesh (`prepare`, at setup and when the source changes; after a file load on first use) and kept in
+per mesh (`prepare`, at setup, when the source changes and when a file loads) and kept in
 `PREPARED`; a frame reads the evaluated vertex positions with one `foreach_get` of the `position` attribute
 into a kept buffer. The rig adds no modifier (its material displaces), so its own wrinkles never feed back
 into the strain. Under Subdivision Surface modifiers the strain is read from the subdivided mesh's first
@@ -68,7 +68,7 @@ def prepare(ob: bpy.types.Object) -> Prepared:
     """Make (again) the face's strain setup from its mesh as it is, undeformed: the rest shape is its vertices'
     own positions (the basis), its triangles' SEMM UVs the canonical frame. The channels whose shape keys the
     rig maps take their key strain from the face's own keys (its proportions, not the template's); the rest
-    keep the shipped map's (`strain.default_map`: the template's and ICT-FaceKit's keys)."""
+    keep the shipped map's (`strain.default_map`: the template's keys)."""
     me = ob.data
     if UV_LAYER not in me.uv_layers:
         raise RigError(f"{ob.name} has no '{UV_LAYER}' UV layer, which the strain is measured in; make it from "

@@ -66,12 +66,14 @@ def _redraw_views() -> None:
 def on_load(*_args) -> None:
     """A reopened file animates at once: drop maps cached for the previous file, refresh the current frame."""
     session.FIELD_CACHE.clear()
-    deformation.PREPARED.clear()  # the objects' session ids are new: each face prepares again on first use
+    deformation.PREPARED.clear()  # the objects' session ids are new: each face's strain setup is made here
     for ob in [ob for ob in rigs(bpy.context.scene) if ob.library is None]:
         if ob.semm.uid:  # it holds its id this session: a copy made from it gets a new one
             blender_data.owner_id(ob)
-        try:  # a baked rig's files, which its frames do not check
+        try:  # a baked rig's files, which its frames do not check; a deformation rig's strain setup, not in a frame
             material.check_images(ob)
+            if ob.semm.source == "DEFORMATION":
+                deformation.prepare(ob)
         except RigError as exc:
             ob.semm.last_error = f"SEMM: {ob.name}: {exc}"
     sync_identity_images(bpy.context.scene)

@@ -296,9 +296,10 @@ def test_a_saved_deformation_rig_reopens_and_follows_its_bone(tmp_path):
     bone.keyframe_insert("location", frame=1)
     name = face.name
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "rig.blend"))
-    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "rig.blend"))  # its setup is made again on first use
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "rig.blend"))
     face = bpy.data.objects[name]
     assert face.semm.source == "DEFORMATION" and not face.semm.last_error
+    assert face.session_uid in deformation.PREPARED  # made as the file loads, not inside a frame
     bpy.context.scene.frame_set(5)
     assert not face.semm.last_error and "browInnerUp" in dict(deformation.shown_channels(face))
     assert bpy.ops.semm.update() == {"FINISHED"}  # Update makes the strain setup again
