@@ -18,6 +18,7 @@ import numpy as np
 
 from semm_model.face_basis import FaceBasis
 from semm_model.region_strengths import ACTIVATION_FLOOR, REGIONS
+from semm_model.vocabulary import AGE_LIMITS
 
 from .blender_data import channelbag, driver_variable, face_materials, key_path
 from .material import MATERIAL_NODE_PREFIX
@@ -55,7 +56,7 @@ def age_part(basis: FaceBasis) -> tuple[np.ndarray, float]:
     """The basis' field per year of age (3, 256, 256), scaled to a largest value of 1 for half floats, and that
     scale."""
     rest = basis.fields()
-    step = 1.0 if basis.age + 1.0 <= 120.0 else -1.0
+    step = 1.0 if basis.age + 1.0 <= AGE_LIMITS[1] else -1.0
     per_year = (basis.fields(None, basis.age + step) - rest) / np.float32(step)
     scale = float(np.abs(per_year).max()) or 1.0
     return (per_year / np.float32(scale)).astype(np.float32), scale
@@ -120,7 +121,7 @@ def gain_expressions(channels: list[tuple[int, float, list[str]]], drive: np.nda
         mine = []
         while terms:
             text, keys = "", []
-            while terms and len(text) + len(_term(*terms[0], len(keys))) + 8 <= EXPRESSION_CHARS:
+            while terms and (not text or len(text) + len(_term(*terms[0], len(keys))) + 8 <= EXPRESSION_CHARS):
                 text += "," + _term(*terms[0], len(keys))
                 keys += terms.pop(0)[2]
             mine.append(len(entries))
