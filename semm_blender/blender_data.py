@@ -99,11 +99,16 @@ def channelbag(ob):
     return anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot) if ad and ad.action else None
 
 
-def driver_variable(drv, name: str, id_type: str, target, path: str) -> None:
-    """A single-property variable `name` of driver `drv`, reading `path` of the ID `target` (of `id_type`)."""
-    v = drv.variables.new()
-    v.name, v.type = name, "SINGLE_PROP"
-    v.targets[0].id_type, v.targets[0].id, v.targets[0].data_path = id_type, target, path
+def scripted_driver(owner, path: str, expression: str, variables, index: int = -1) -> None:
+    """A simple-expression driver on `owner`'s `path` (`index` of an array), over `variables`: (name, ID type,
+    ID, data path) each, read as single properties."""
+    drv = owner.driver_add(path, index).driver
+    drv.type = "SCRIPTED"
+    for name, id_type, target, data_path in variables:
+        v = drv.variables.new()
+        v.name, v.type = name, "SINGLE_PROP"
+        v.targets[0].id_type, v.targets[0].id, v.targets[0].data_path = id_type, target, data_path
+    drv.expression = expression
 
 
 def read_array(collection, attr: str, dtype, width: int) -> np.ndarray:

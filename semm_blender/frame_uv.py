@@ -33,9 +33,19 @@ class Nodes:
             self.set(socket, value)
         return node.outputs[0]
 
+    def vector_math(self, label: str, operation: str, *inputs, at=(0, 0)):
+        """A Vector Math node's first output, its inputs sockets, vectors (tuples) or None (left as they are)."""
+        node = self.new("ShaderNodeVectorMath", label, at, operation=operation)
+        for socket, value in zip(node.inputs, inputs):
+            self.set(socket, value)
+        return node.outputs[0]
+
     def set(self, socket, value) -> None:
+        """`value` into `socket`: a number or a vector (tuple) as its default, a socket linked to it."""
         if isinstance(value, (int, float)):
             socket.default_value = float(value)
+        elif isinstance(value, tuple):
+            socket.default_value = value
         elif value is not None:
             self.nt.links.new(value, socket)
 

@@ -20,7 +20,8 @@ from semm_model.face_basis import FaceBasis
 from semm_model.region_strengths import ACTIVATION_FLOOR, REGIONS
 from semm_model.vocabulary import AGE_LIMITS
 
-from .blender_data import channelbag, driver_variable, face_materials, key_path
+from .blender_data import channelbag, face_materials, key_path, scripted_driver
+from .frame_uv import Nodes
 from .material import MATERIAL_NODE_PREFIX
 from .rig_settings import region_strengths
 
@@ -152,29 +153,27 @@ def remove(ob) -> None:
         del ob[ACTIVATION]
 
 
-def build(ob, nt, fields, uv, images, cubic: bool, channels, drive, age_property: str, age_reference: float,
+def drive_activations(ob, channels: list[tuple[int, float, list[str]]], drive: np.ndarray | None
+                      ) -> tuple[list[tuple[str, list[int]]], list[str]]:
+    """The object's `ACTIVATION` entries, made again and driven from the shape keys (`gain_expressions`), once
+    for all the face's materials; returns the gains' expressions `build` takes for CURVES."""
+    expression_gains, entries, age_gains = gain_expressions(channels, drive)
+    remove(ob)
+    if entries:
+        ob[ACTIVATION] = [0.0] * len(entries)
+        for i, (expression, keys) in enumerate(entries):
+            scripted_driver(ob, f'["{ACTIVATION}"]', expression, [
+                (f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value") for j, key in enumerate(keys)], i)
+    return expression_gains, age_gains
+
+
+def build(ob, nt, fields, uv, images, cubic: bool, gains, age_property: str, age_reference: float,
           age_scale: float, needs: str) -> object:
     """The nodes in `nt` that weight `fields` (the shader rig's sum: S, P, D) by region as `needs` (LEVELS other
     than NONE) asks, STRENGTHS by one gain map, CURVES by G on `fields` (then the channels' alone) plus H on
-    the age's part, which they add; returns the socket of the result. `images`: `textures` as images;
-    `channels`: `shader_rig.channel_expressions`."""
-    def node(kind, label, at, **props):
-        n = nt.nodes.new(kind)
-        n.name = n.label = NODE + label
-        n.location = at
-        for key, value in props.items():
-            setattr(n, key, value)
-        return n
-
-    def link(a, b):
-        nt.links.new(a, b)
-
-    def driven(socket, expression, variables):
-        drv = socket.driver_add("default_value").driver
-        drv.type = "SCRIPTED"
-        for name, id_type, target, path in variables:
-            driver_variable(drv, name, id_type, target, path)
-        drv.expression = expression
+    the age's part, which they add; returns the socket of the result. `images`: `textures` as images; `gains`:
+    `drive_activations`' expressions (CURVES only)."""
+    n = Nodes(nt, NODE)
 
     def own(name):
         return [("o", "OBJECT", ob, f'["{PROPERTY.format("overall")}"]')] + ([] if name is None else [
@@ -185,57 +184,42 @@ def build(ob, nt, fields, uv, images, cubic: bool, channels, drive, age_property
 
     def gain(which, expressions, reads, row):
         """o (1 + sum_r mask_r w_r) from driven weights w_r (`expressions`, reading `ACTIVATION` at `reads`)."""
-        overall = node("ShaderNodeValue", f"{which} overall", (-1500, row))
-        driven(overall.outputs[0], "o", own(None))
+        overall = n.new("ShaderNodeValue", f"{which} overall", (-1500, row))
+        scripted_driver(overall.outputs[0], "default_value", "o", own(None))
         total = overall.outputs[0]
         for t in range(len(texels) - first_mask):
             at = row - 100 - 60 * t
-            weights = node("ShaderNodeCombineXYZ", f"{which} weights {t}", (-1500, at))
-            dot = node("ShaderNodeVectorMath", f"{which} dot {t}", (-1350, at), operation="DOT_PRODUCT")
-            link(texels[first_mask + t], dot.inputs[0])
-            link(weights.outputs[0], dot.inputs[1])
-            add = node("ShaderNodeMath", f"{which} sum {t}", (-1200, at), operation="ADD")
-            link(total, add.inputs[0])
-            link(dot.outputs["Value"], add.inputs[1])
-            total = add.outputs[0]
+            weights = n.new("ShaderNodeCombineXYZ", f"{which} weights {t}", (-1500, at))
+            dot = n.new("ShaderNodeVectorMath", f"{which} dot {t}", (-1350, at), operation="DOT_PRODUCT")
+            n.set(dot.inputs[0], texels[first_mask + t])
+            n.set(dot.inputs[1], weights.outputs[0])
+            total = n.math(f"{which} sum {t}", "ADD", total, dot.outputs["Value"], at=(-1200, at))
             for c, r in enumerate(range(MASKS_PER_TEXTURE * t, min(MASKS_PER_TEXTURE * (t + 1), len(REGIONS)))):
-                driven(weights.inputs[c], expressions[r], own(REGIONS[r]) + [
+                scripted_driver(weights.inputs[c], "default_value", expressions[r], own(REGIONS[r]) + [
                     (f"a{j}", "OBJECT", ob, f'["{ACTIVATION}"][{i}]') for j, i in enumerate(reads[r])])
         return total
 
+    def scaled(label, vector, scale, at):
+        node = n.new("ShaderNodeVectorMath", label, at, operation="SCALE")
+        n.set(node.inputs[0], vector)
+        n.set(node.inputs["Scale"], scale)
+        return node.outputs[0]
+
     texels = []
     for i, image in enumerate(images):
-        tex = node("ShaderNodeTexImage", f"texture {i}", (-1700, -900 - 220 * i), image=image,
-                   interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
-        link(uv, tex.inputs["Vector"])
+        tex = n.new("ShaderNodeTexImage", f"texture {i}", (-1700, -900 - 220 * i), image=image,
+                    interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
+        n.set(tex.inputs["Vector"], uv)
         texels.append(tex.outputs["Color"])
     if needs == "STRENGTHS":  # no curve: one gain map for both parts (G = H) on the shader rig's sum
-        weighted = node("ShaderNodeVectorMath", "weighted fields", (-900, -700), operation="SCALE")
-        link(fields, weighted.inputs[0])
-        link(gain("strength", ["o*(s-1)"] * len(REGIONS), [[]] * len(REGIONS), -800), weighted.inputs["Scale"])
-        return weighted.outputs[0]
-    years = node("ShaderNodeValue", "years", (-1500, -700))
-    driven(years.outputs[0], f"(age-{age_reference!r})*{age_scale!r}", [("age", "OBJECT", ob, f'["{age_property}"]')])
-    expression_gains, entries, age_gains = gain_expressions(channels, drive)
-    remove(ob)
-    if entries:
-        ob[ACTIVATION] = [0.0] * len(entries)
-        for i, (expression, keys) in enumerate(entries):
-            drv = ob.driver_add(f'["{ACTIVATION}"]', i).driver
-            drv.type = "SCRIPTED"
-            for j, key in enumerate(keys):
-                driver_variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
-            drv.expression = expression
+        return scaled("weighted fields", fields, gain("strength", ["o*(s-1)"] * len(REGIONS), [[]] * len(REGIONS),
+                                                      -800), (-900, -700))
+    expression_gains, age_gains = gains
+    years = n.new("ShaderNodeValue", "years", (-1500, -700))
+    scripted_driver(years.outputs[0], "default_value", f"(age-{age_reference!r})*{age_scale!r}",
+                    [("age", "OBJECT", ob, f'["{age_property}"]')])
     g = gain("expression", [e for e, _ in expression_gains], [r for _, r in expression_gains], -800)
     h = gain("age", age_gains, [[]] * len(REGIONS), -1300)
-    ageing = node("ShaderNodeVectorMath", "ageing", (-1200, -1800), operation="SCALE")
-    link(texels[0], ageing.inputs[0])
-    link(years.outputs[0], ageing.inputs["Scale"])
-    weighted_age = node("ShaderNodeVectorMath", "ageing weighted", (-1050, -1700), operation="SCALE")
-    link(ageing.outputs[0], weighted_age.inputs[0])
-    link(h, weighted_age.inputs["Scale"])
-    out = node("ShaderNodeVectorMath", "weighted fields", (-900, -700), operation="MULTIPLY_ADD")
-    link(fields, out.inputs[0])
-    link(g, out.inputs[1])
-    link(weighted_age.outputs[0], out.inputs[2])
-    return out.outputs[0]
+    ageing = scaled("ageing weighted", scaled("ageing", texels[0], years.outputs[0], (-1200, -1800)), h,
+                    (-1050, -1700))
+    return n.vector_math("weighted fields", "MULTIPLY_ADD", fields, g, ageing, at=(-900, -700))

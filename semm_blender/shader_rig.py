@@ -29,8 +29,8 @@ from semm_model.io.map_files import write_exr_channels
 from semm_model.maps.regions import region_masks
 
 from . import frame_uv, per_frame, session, shader_regions
-from .blender_data import (RigError, channelbag, driver_variable, face_materials, key_path, owner_id, packed_image,
-                           release_image, require_local, require_own_mesh)
+from .blender_data import (RigError, channelbag, face_materials, key_path, owner_id, packed_image,
+                           release_image, require_local, require_own_mesh, scripted_driver)
 from .identity_store import detailed_code
 from .material import MATERIAL_NODE_PREFIX, make_own
 from .rig_settings import detail_size, mapping, setting, shape_key_values
@@ -84,14 +84,15 @@ def use_shader_rig(ob, components: int = 8) -> FaceBasis:
         region_images = [] if needs == "NONE" else _images(ob, shader_regions.textures(per_year, region_masks()),
                                                            "regions")
         drive = model.change_model.region_drive if model.change_model is not None else None
+        gains = shader_regions.drive_activations(ob, inputs, drive) if needs == "CURVES" else None
         for mat in materials:
             nt = mat.node_tree
             _build(ob, nt, basis, images, inputs, cubic, years=needs != "CURVES")
             if needs != "NONE":
                 fields = nt.nodes[FIELDS_NODE].inputs[0]
-                weighted = shader_regions.build(ob, nt, fields.links[0].from_socket, nt.nodes[
-                    MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], region_images, cubic, inputs, drive,
-                    AGE_PROPERTY, basis.age, per_year_scale, needs)
+                uv = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0]
+                weighted = shader_regions.build(ob, nt, fields.links[0].from_socket, uv, region_images, cubic, gains,
+                                                AGE_PROPERTY, basis.age, per_year_scale, needs)
                 nt.links.new(weighted, fields)
     except BaseException:  # no half-built graph, no orphaned basis images
         remove(ob)
@@ -203,23 +204,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, years: bool = 
     only: 5 nodes an input instead of 52 x 52 / 3 mixing nodes (which took 20 s to build). Without `years` the
     age's part is left out (`shader_regions` adds it, weighted apart). An atlas' tiles (`FaceBasis.tiles`) are
     read at the fields' UVs clamped and moved to them (`tile_uv`)."""
-    def node(kind, label, at, **props):
-        n = nt.nodes.new(kind)
-        n.name = n.label = SHADER + label
-        n.location = at
-        for key, value in props.items():
-            setattr(n, key, value)
-        return n
-
-    def vmath(label, operation, a, b, c, at):
-        n = node("ShaderNodeVectorMath", label, at, operation=operation)
-        for socket, value in zip(n.inputs, (a, b, c)):
-            if isinstance(value, bpy.types.NodeSocket):
-                nt.links.new(value, socket)
-            elif value is not None:
-                socket.default_value = value
-        return n.outputs[0]
-
+    n = frame_uv.Nodes(nt, SHADER)
     uv, clamped = nt.nodes[MATERIAL_NODE_PREFIX + frame_uv.FIELDS_UV_LABEL].outputs[0], []
 
     def textures(chosen, at):
@@ -230,17 +215,17 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, years: bool = 
             name, coords = f"basis {key[0]}", uv
             if tile is not None:
                 if not clamped:
-                    low = vmath("uv low", "MAXIMUM", uv, (UV_RANGE[0],) * 2 + (0.0,), None, (at - 600, 0))
-                    clamped.append(vmath("uv clamped", "MINIMUM", low, (UV_RANGE[1],) * 2 + (0.0,), None,
-                                         (at - 400, 0)))
+                    low = n.vector_math("uv low", "MAXIMUM", uv, (UV_RANGE[0],) * 2 + (0.0,), at=(at - 600, 0))
+                    clamped.append(n.vector_math("uv clamped", "MINIMUM", low, (UV_RANGE[1],) * 2 + (0.0,),
+                                                 at=(at - 400, 0)))
                 scale, offset = tile_uv(tile, basis.tiles)
                 name += f" tile {tile[0]} {tile[1]}"
-                coords = vmath(f"{name} uv", "MULTIPLY_ADD", clamped[0], (scale, scale, 0.0), (*offset, 0.0),
-                               (at - 200, -200 * row))
-            tex = node("ShaderNodeTexImage", name, (at, -200 * row), image=image,
+                coords = n.vector_math(f"{name} uv", "MULTIPLY_ADD", clamped[0], (scale, scale, 0.0),
+                                       (*offset, 0.0), at=(at - 200, -200 * row))
+            tex = n.new("ShaderNodeTexImage", name, (at, -200 * row), image=image,
                        interpolation="Cubic" if cubic else "Linear", extension="EXTEND")
             nt.links.new(coords, tex.inputs["Vector"])
-            split = node("ShaderNodeSeparateColor", f"{name} channels", (at + 200, -200 * row))
+            split = n.new("ShaderNodeSeparateColor", f"{name} channels", (at + 200, -200 * row))
             nt.links.new(tex.outputs["Color"], split.inputs["Color"])
             out[key] = [*split.outputs[:3], tex.outputs["Alpha"]]
         return out
@@ -253,7 +238,7 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, years: bool = 
         xs = [(i, f"{basis.mixing[i, i]!r}*({expr})", keys, label) for i, expr, keys, label in xs]
     values = []
     for row, (index, expression, keys, label) in enumerate(xs):
-        value = node("ShaderNodeValue", label, (-3400, 400 + 60 * row))
+        value = n.new("ShaderNodeValue", label, (-3400, 400 + 60 * row))
         values.append((value.outputs[0], index))
     a = dict(zip((i % basis.size for _, i in values), (v for v, _ in values))) if basis.per_input else {}
     for g in range(0, 0 if basis.per_input else basis.size, 3):  # (a_g, a_g+1, a_g+2) = sum_i x_i * M[g:g+3, i]
@@ -262,11 +247,11 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, years: bool = 
             column = np.zeros(3)
             rows = basis.mixing[g:g + 3, index]
             column[:len(rows)] = rows
-            acc = vmath(f"mix {g} {row}", "MULTIPLY_ADD", x, tuple(column), acc or (0.0, 0.0, 0.0),
-                        (-3000 + 150 * row, 400 + 60 * g))
+            acc = n.vector_math(f"mix {g} {row}", "MULTIPLY_ADD", x, tuple(column), acc or (0.0, 0.0, 0.0),
+                                at=(-3000 + 150 * row, 400 + 60 * g))
         if acc is None:  # no channel is mapped (and the age apart)
             continue
-        split = node("ShaderNodeSeparateXYZ", f"weights {g}", (-3000 + 150 * len(values), 400 + 60 * g))
+        split = n.new("ShaderNodeSeparateXYZ", f"weights {g}", (-3000 + 150 * len(values), 400 + 60 * g))
         nt.links.new(acc, split.inputs[0])
         a.update(zip(range(g, basis.size), split.outputs))
     place = lambda p: (p["texture"], *p.get("tile", ()))  # noqa: E731  (a tile of the basis' textures)
@@ -274,26 +259,22 @@ def _build(ob, nt, basis: FaceBasis, images, inputs, cubic: bool, years: bool = 
     planes = textures([(t, images[t[0]], t[1:] or None) for t in chosen], -3800)
     held = {(p["component"], p["field"]): planes[place(p)]["RGBA".index(p["channel"])]
             for p in basis.packing if place(p) in planes}
-    total = node("ShaderNodeCombineXYZ", "mean" if basis.mean.any() else "zero", (-2900, 200))
+    total = n.new("ShaderNodeCombineXYZ", "mean" if basis.mean.any() else "zero", (-2900, 200))
     if basis.mean.any():
         for f, socket in zip(FIELDS, total.inputs):
             nt.links.new(held[("mean", f)], socket)
     total = total.outputs[0]
     for row, (k, weight) in enumerate(a.items()):
-        comp = node("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * row))
+        comp = n.new("ShaderNodeCombineXYZ", f"component {k}", (-2900, -100 * row))
         for f, socket in zip(FIELDS, comp.inputs):
             nt.links.new(held[(k, f)], socket)
-        total = vmath(f"sum {k}", "MULTIPLY_ADD", comp.outputs[0], weight, total, (-2700, -100 * row))
-    fields = node("ShaderNodeSeparateXYZ", "fields", (-1100, -600))
+        total = n.vector_math(f"sum {k}", "MULTIPLY_ADD", comp.outputs[0], weight, total, at=(-2700, -100 * row))
+    fields = n.new("ShaderNodeSeparateXYZ", "fields", (-1100, -600))
     nt.links.new(total, fields.inputs[0])
     channels = nt.nodes[CHANNELS]
     for link in [l for l in nt.links if l.from_node == channels]:
         nt.links.new(fields.outputs[list(channels.outputs).index(link.from_socket)], link.to_socket)
     for (socket, index), (_, expression, keys, _) in zip(values, xs):  # the drivers last, once the nodes are in
-        drv = socket.driver_add("default_value").driver
-        drv.type = "SCRIPTED"
-        for j, key in enumerate(keys):
-            driver_variable(drv, f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value")
-        if index < 0:
-            driver_variable(drv, "age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')
-        drv.expression = expression
+        scripted_driver(socket, "default_value", expression, [
+            (f"k{j}", "KEY", ob.data.shape_keys, key_path(key) + ".value") for j, key in enumerate(keys)] + (
+            [("age", "OBJECT", ob, f'["{AGE_PROPERTY}"]')] if index < 0 else []))

@@ -117,3 +117,18 @@ def make_face(name="Face", uv="SEMM", keys=("browInnerUp", "mouthSmile_L", "mout
         for k in keys:
             ob.shape_key_add(name=k).value = 0.0
     return ob
+
+
+def linked_face(tmp_path, name: str = "Face"):
+    """The scene's face saved as a library, a new empty scene, and the face linked back from it (read-only data,
+    as a studio's character file), active."""
+    import bpy
+    library = tmp_path / "character.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(library))
+    bpy.ops.wm.read_homefile(use_empty=True)
+    with bpy.data.libraries.load(str(library), link=True) as (_, dst):
+        dst.objects = [name]
+    linked = dst.objects[0]
+    bpy.context.scene.collection.objects.link(linked)
+    bpy.context.view_layer.objects.active = linked
+    return linked

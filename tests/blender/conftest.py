@@ -1,5 +1,5 @@
-"""Blender fixtures for the tests of the add-on: bpy with the add-on registered and a small seeded model,
-and an empty scene."""
+"""Blender fixtures for the tests of the add-on: bpy with the add-on registered and a small seeded model, the
+bundled default model instead, and an empty scene."""
 
 import pytest
 
@@ -17,6 +17,15 @@ def blender():
     yield bpy
     session.set_model(None)
     semm_blender.unregister()
+
+
+@pytest.fixture(scope="module")
+def default_model(blender):
+    """The bundled default model instead of the small one, for the module (`usefixtures("default_model")`):
+    figures that need its change (exactly 0 at rest, linear in the channels) and its look."""
+    from semm_blender import session
+    session.set_model(None)
+    yield
 
 
 @pytest.fixture

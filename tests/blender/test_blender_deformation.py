@@ -10,13 +10,14 @@ import pytest
 from semm_model.maps.detail_maps import downsample
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import bake, deformation, panel, per_frame, session  # noqa: E402
-from semm_model.face.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
+from semm_blender import bake, deformation, panel, per_frame  # noqa: E402
 from semm_model.io.bake_files import frame_path  # noqa: E402
 from semm_model.io.map_files import read_exr  # noqa: E402
 from semm_model.vocabulary import CHANNELS  # noqa: E402
 from helpers import make_face, shared  # noqa: E402
 from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
+
+pytestmark = pytest.mark.usefixtures("template_assets", "blender", "default_model")
 
 CHANNELS_BY_NAME = {c.arkit: c.index for c in CHANNELS}
 
@@ -27,16 +28,6 @@ BROWS_UP = BROW_RAISE + ("eyeLookUpLeft", "eyeLookUpRight")  # FaceScape's brow 
 SHOT = ((SMILE, 1, 4, 7), (BROW_RAISE, 6, 9, 12), (FROWN, 11, 14, 17))  # keys: 0 at a, 1 at b, 0 at c
 FRAMES = range(1, 18)
 ALONE = {SMILE: range(2, 6), BROW_RAISE: range(8, 11), FROWN: range(13, 17)}  # SHOT's frames where only they move
-
-
-@pytest.fixture(scope="module", autouse=True)
-def addon(blender):
-    try:
-        require_assets()
-    except TemplateAssetsMissing as exc:
-        pytest.skip(str(exc))
-    session.set_model(None)  # the bundled default
-    yield
 
 
 def template(renamed: bool = False, source: str = "SHAPE_KEYS"):

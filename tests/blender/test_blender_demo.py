@@ -8,20 +8,9 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 from semm_blender import demo  # noqa: E402
-from semm_model.face.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
 
 
-@pytest.fixture(scope="module", autouse=True)
-def addon():
-    try:
-        require_assets()
-    except TemplateAssetsMissing as exc:
-        pytest.skip(str(exc))
-
-
-@pytest.fixture(scope="module", autouse=True)
-def registered(addon, blender):
-    yield
+pytestmark = pytest.mark.usefixtures("template_assets", "blender")
 
 
 def test_demo_bakes_renders_and_saves_a_file_that_plays(tmp_path):

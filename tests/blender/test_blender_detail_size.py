@@ -12,14 +12,7 @@ from semm_model.io.bake_files import IDENTITY_FILE, frame_path  # noqa: E402
 from semm_model.change_model import compose  # noqa: E402
 from semm_model.io.map_files import read_exr, read_identity_png, write_exr  # noqa: E402
 
-pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
-
-
-@pytest.fixture(scope="module", autouse=True)
-def default_model(blender):
-    """The bundled model, whose change is exactly 0 at rest (the small random networks' is not)."""
-    session.set_model(None)
-    yield
+pytestmark = pytest.mark.usefixtures("blender", "default_model", "empty_scene")
 
 
 def smiling_face():

@@ -11,19 +11,11 @@ import pytest
 from helpers import make_face
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import session  # noqa: E402
 from semm_blender.cli import run  # noqa: E402
 from semm_model import engine_export  # noqa: E402
 from semm_model.io.bake_files import BakeFolder  # noqa: E402
 
-pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
-
-
-@pytest.fixture(scope="module", autouse=True)
-def default_model(blender):
-    """The bundled model (a change model: its basis needs no fit)."""
-    session.set_model(None)
-    yield
+pytestmark = pytest.mark.usefixtures("blender", "default_model", "empty_scene")
 
 
 @pytest.fixture

@@ -123,12 +123,7 @@ def test_missing_wrong_or_collinear_landmarks_give_clear_errors(tmp_path):
         bpy.ops.semm.make_semm_uv()
 
 
-def test_the_template_face_is_a_preset():
-    from semm_model.face.template_face import TemplateAssetsMissing, require_assets
-    try:
-        require_assets()
-    except TemplateAssetsMissing as exc:
-        pytest.skip(str(exc))
+def test_the_template_face_is_a_preset(template_assets):
     bpy.ops.semm.add_template_face()
     ob = bpy.context.active_object
     ob.data.uv_layers.remove(ob.data.uv_layers["SEMM"])

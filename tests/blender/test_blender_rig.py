@@ -4,7 +4,7 @@ and clear errors. Uses a small seeded model; `test_rig_default_model.py` checks 
 import numpy as np
 import pytest
 
-from helpers import detail_pixels as pixels, make_face, shown_map
+from helpers import detail_pixels as pixels, linked_face, make_face, shown_map
 from semm_model.maps.detail_maps import downsample
 
 bpy = pytest.importorskip("bpy")
@@ -240,14 +240,7 @@ def test_setup_copes_with_odd_materials_and_a_deleted_image():
 def test_a_linked_rig_is_refused_with_what_to_do(tmp_path):
     ob = make_face()
     bpy.ops.semm.setup_rig()
-    library = tmp_path / "character.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(library))
-    bpy.ops.wm.read_homefile(use_empty=True)
-    with bpy.data.libraries.load(str(library), link=True) as (src, dst):
-        dst.objects = ["Face"]
-    linked = dst.objects[0]
-    bpy.context.scene.collection.objects.link(linked)
-    bpy.context.view_layer.objects.active = linked
+    linked = linked_face(tmp_path)
     code = linked.semm.identity_code
     for op, kwargs in ((bpy.ops.semm.setup_rig, {}), (bpy.ops.semm.bake, {"directory": str(tmp_path / "b")}),
                        (bpy.ops.semm.import_capture, {"filepath": str(tmp_path / "x.csv")})):

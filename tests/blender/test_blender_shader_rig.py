@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from helpers import make_face, shown_fields, shown_map
+from helpers import linked_face, make_face, shown_fields, shown_map
 
 bpy = pytest.importorskip("bpy")
 from semm_blender import (blender_data, identity_store, per_frame, rig_settings, session, shader_regions,  # noqa: E402
@@ -22,16 +22,9 @@ from semm_model.face.channel_mapping import expression_from_keys  # noqa: E402
 from semm_model.face_basis import FaceBasis  # noqa: E402
 from semm_model.region_strengths import REGIONS  # noqa: E402
 
-pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
+pytestmark = pytest.mark.usefixtures("blender", "default_model", "empty_scene")
 KEYS = ("mouthSmile_L", "mouthSmile_R", "browInnerUp", "jawOpen")
 FRAMES = {1: (0.0, 0.0, 0.0, 0.0), 5: (1.0, 0.6, 0.3, 0.0), 9: (0.4, 1.0, 1.0, 0.8)}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def default_model(blender):
-    """The bundled model (a change model: its fields are exactly linear in the channels)."""
-    session.set_model(None)
-    yield
 
 
 def animated_face():
@@ -390,14 +383,7 @@ def test_a_renamed_shader_rig_keeps_its_basis_when_a_new_face_takes_its_name():
 def test_live_rig_on_a_linked_shader_rig_is_refused(tmp_path):
     animated_face()
     bpy.ops.semm.use_shader_rig(components=2)
-    library = tmp_path / "character.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(library))
-    bpy.ops.wm.read_homefile(use_empty=True)
-    with bpy.data.libraries.load(str(library), link=True) as (src, dst):
-        dst.objects = ["Face"]
-    linked = dst.objects[0]
-    bpy.context.scene.collection.objects.link(linked)
-    bpy.context.view_layer.objects.active = linked
+    linked = linked_face(tmp_path)
     nodes, code = len(linked.data.materials[0].node_tree.nodes), linked.semm.identity_code
     for op, kwargs in ((bpy.ops.semm.use_live_rig, {}), (bpy.ops.semm.use_shader_rig, {}),
                        (bpy.ops.semm.update, {"reencode": True}), (bpy.ops.semm.add_expression_keys, {}),

@@ -203,14 +203,9 @@ def test_scripted_strokes_find_the_surface_point_of_a_map_pixel():
         sketch.points_on_face(face, dg, [(200, 200)])
 
 
-def test_scripted_strokes_on_the_template_face_land_on_their_pixels():
+def test_scripted_strokes_on_the_template_face_land_on_their_pixels(template_assets):
     from scipy import ndimage
 
-    from semm_model.face.template_face import TemplateAssetsMissing, require_assets
-    try:
-        require_assets()
-    except TemplateAssetsMissing as exc:
-        pytest.skip(str(exc))
     bpy.ops.semm.add_template_face()
     face = bpy.context.active_object
     bpy.ops.semm.setup_rig()

@@ -9,21 +9,11 @@ from helpers import detail_pixels as detail
 from semm_model.maps.detail_maps import downsample
 
 bpy = pytest.importorskip("bpy")
-from semm_blender import identity_store, per_frame, session  # noqa: E402
-from semm_model.face.template_face import TemplateAssetsMissing, require_assets  # noqa: E402
-
+from semm_blender import identity_store, per_frame  # noqa: E402
 from semm_model.landmarks import LANDMARKS_RC as L  # noqa: E402
 from test_default_model import CHIN, FOREHEAD, energy  # noqa: E402
 
-
-@pytest.fixture(scope="module", autouse=True)
-def addon(blender):
-    try:
-        require_assets()
-    except TemplateAssetsMissing as exc:
-        pytest.skip(str(exc))
-    session.set_model(None)  # the bundled default
-    yield
+pytestmark = pytest.mark.usefixtures("template_assets", "blender", "default_model")
 
 
 @pytest.fixture

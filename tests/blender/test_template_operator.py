@@ -15,11 +15,8 @@ pytestmark = pytest.mark.usefixtures("blender", "empty_scene")
 
 
 @pytest.fixture
-def face():
-    try:
-        return template_face.template()
-    except template_face.TemplateAssetsMissing as exc:
-        pytest.skip(f"template assets not fetched: {exc}")
+def face(template_assets):
+    return template_face.template(template_assets)
 
 
 def read(collection, attr, width):

@@ -12,21 +12,14 @@ MIRRORED = [("36", "45"), ("39", "42"), ("48", "54"), ("19", "24"), ("21", "22")
 MIDLINE = ["8", "27", "28", "29", "30", "33", "51", "57", "stomion"]
 
 
-def _assets():
-    try:
-        return tf.require_assets()
-    except tf.TemplateAssetsMissing as exc:
-        pytest.skip(f"template assets not fetched: {exc}")
+@pytest.fixture(scope="module")
+def face(template_assets):
+    return tf.build(template_assets)
 
 
 @pytest.fixture(scope="module")
-def face():
-    return tf.build(_assets())
-
-
-@pytest.fixture(scope="module")
-def mesh():
-    return tf.load_obj(_assets() / tf.OBJ_PATH)
+def mesh(template_assets):
+    return tf.load_obj(template_assets / tf.OBJ_PATH)
 
 
 def test_missing_assets_name_the_fetch_command(tmp_path, monkeypatch):
@@ -107,14 +100,14 @@ def test_semm_uv_covers_the_frame_inside_the_landmarks(face):
     # below the jaw outline, hidden from the front, the eye openings and triangles crossing the frame's edge)
 
 
-def test_no_folded_triangles_on_the_face(face):
+def test_no_folded_triangles_on_the_face(face, template_assets):
     assert len(checks.folded_triangles(face)) == 0
-    raw = tf.build(_assets(), fix_folds=False)
+    raw = tf.build(template_assets, fix_folds=False)
     assert len(checks.folded_triangles(raw)) < 20  # a few slivers along the lid and lip edges
     assert np.abs(raw.semm_uv - face.semm_uv).max() * 256 < 0.5  # ... unfolded by sub-pixel moves
 
 
-def test_preset_matches_the_geometric_finder(mesh):
-    root = _assets()
+def test_preset_matches_the_geometric_finder(mesh, template_assets):
+    root = template_assets
     targets = {n: tf.load_target(root / tf.TARGETS_DIR / f"{n}.target", len(mesh.vertices)) for n in tf.ARKIT_NAMES}
     assert checks.find_landmarks(mesh, targets) == tf.LANDMARK_PRESET
