@@ -25,7 +25,7 @@ from ..errors import InputError
 from ..input_checks import checked
 from ..vocabulary import CHANNELS, N_CHANNELS
 
-GRID = 16  # cells per side of the canonical frame (16 mm cells on its ~214 mm width): apart the brows, lids, lips
+GRID = 16  # cells per side of the canonical frame (13 mm cells on its ~214 mm width): apart the brows, lids, lips
 N_FEATURES = GRID * GRID * 4  # per cell: stretch u, compression u, stretch v, compression v
 PER_CELL = 48  # triangles measured per cell at most (the template has about 40 in a cell of the face)
 RIDGE = 1e-3  # the ridge, relative to the keys' mean squared strain: channels no strain tells apart share
@@ -100,7 +100,7 @@ class StrainTopology:
         x = np.asarray(deformed, np.float32).reshape(-1, 3)
         if len(x) != self.n_vertices:
             raise StrainError(f"the deformed mesh has {len(x)} vertices, its rest shape {self.n_vertices}; a "
-                              "modifier that changes the vertex count (Subdivision Surface, say) hides the strain")
+                              "modifier that changes the vertex count hides the strain")
         products = _edge_products(x, self.corners)
         s = np.empty((4, len(self.cell)), np.float32)  # strain along u, v; then their sizes
         for d in (0, 1):
@@ -174,11 +174,6 @@ class StrainMap:
         for k, c in enumerate(have):
             keys[:, k] = topology.features(rest + _array(offsets[c.arkit], c.arkit, rest.shape))
         return cls(keys, [c.index for c in have], ridge)
-
-    @classmethod
-    def joined(cls, maps: list["StrainMap"], ridge: float = RIDGE) -> "StrainMap":
-        """The keys of several faces' maps in one: a channel is what any face's key for it explains."""
-        return cls(np.concatenate([m.keys for m in maps], 1), np.concatenate([m.channels for m in maps]), ridge)
 
     def replaced(self, columns: dict[int, np.ndarray]) -> "StrainMap":
         """This map with the given channels' keys ({channel: key strain (N_FEATURES,)}) instead of its own."""

@@ -1,8 +1,6 @@
-"""The strain map shipped with the model (`semm_model/weights/strain_map.npz`), fitted from the template face's
-51 ARKit keys (MakeHuman with the Face Units, CC0), and ICT-FaceKit's head (the team's
-`../shared/data/ict_facekit`) to evaluate it on another artist's keys: the team's data is for tests and
-evaluation only, so no map fitted to it ships. Build time only (`scripts/build/fit_strain_map.py`); the rig
-loads the file."""
+"""ICT-FaceKit's head (the team's `../shared/data/ict_facekit`) as strain: how the shipped map (the template's
+keys, `face.strain.template_map`) reads another artist's keys. The team's data is for tests and evaluation
+only, so no map fitted to it ships."""
 
 from __future__ import annotations
 
@@ -13,14 +11,11 @@ import numpy as np
 from ..face.canonical_frame import fit_canonical_uv
 from ..face.channel_mapping import auto_mapping
 from ..face.landmark_files import read_landmark_file
-from ..face.strain import StrainMap, face_map, template_map
+from ..face.strain import StrainMap, face_map
 from ..face.template_face import load_obj
 from ..vocabulary import CHANNELS
 
-ICT_FOLDER = Path(__file__).resolve().parents[3] / "shared" / "data" / "ict_facekit"
-
-
-def ict_face(folder: Path = ICT_FOLDER) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+def ict_face(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """ICT-FaceKit's face (`face_only.obj`) as (vertices, triangles, per-vertex SEMM UVs from its 68 landmarks
     as the rig makes them, {ARKit name: offsets} from its 53 expression deltas matched as the rig matches
     names, the split halves averaged)."""
@@ -35,11 +30,6 @@ def ict_face(folder: Path = ICT_FOLDER) -> tuple[np.ndarray, np.ndarray, np.ndar
     return mesh.vertices, tris, fit.uv, offsets
 
 
-def ict_map(folder: Path = ICT_FOLDER) -> StrainMap:
+def ict_map(folder: Path) -> StrainMap:
     """ICT-FaceKit's own strain map (`ict_face`)."""
     return face_map(*ict_face(folder))
-
-
-def shipped_map(template_root: Path | None = None) -> StrainMap:
-    """The map that ships: the template's keys (CC0)."""
-    return template_map(template_root)

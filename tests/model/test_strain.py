@@ -102,8 +102,7 @@ def template(template_assets):
 
 
 def test_the_shipped_map_is_the_templates_keys(template_assets):
-    from semm_model.training.strain_fit import shipped_map
-    shipped, fitted = S.StrainMap.load(), shipped_map(template_assets)
+    shipped, fitted = S.StrainMap.load(), S.template_map(template_assets)
     assert np.array_equal(shipped.channels, fitted.channels) and len(shipped.channels) == N_CHANNELS
     np.testing.assert_allclose(shipped.keys, fitted.keys, atol=1e-6)  # else run scripts/build/fit_strain_map.py
     assert S.MAP_FILE.stat().st_size < 300_000
