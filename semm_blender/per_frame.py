@@ -81,8 +81,8 @@ def write_fields(image: bpy.types.Image, pixels: np.ndarray) -> None:
 
 
 def write(ob: bpy.types.Object, depsgraph=None) -> None:
-    """Compute (or fetch from the cache) and write the object's change fields for its current frame. Shader image nodes read the new pixels without any
-    depsgraph tag (only a Displace modifier would need `ob.update_tag()`), so none is sent."""
+    """Compute (or fetch from the cache) and write the object's change fields for its current frame. Shader
+    image nodes read the new pixels without any depsgraph tag (only a Displace modifier would need `ob.update_tag()`), so none is sent."""
     if ob.semm.image is None:
         raise RigError(f"{ob.name}'s detail image was deleted; run Setup Wrinkle Rig again to recreate it")
     if not ob.semm.live:  # a baked rig's files (a live rig's images are packed or generated: per frame, no check)

@@ -94,10 +94,12 @@ class SEMMRegion(bpy.types.PropertyGroup):
     """One region's weights on the change (`region_strengths.RegionStrengths`): a strength and a power curve."""
 
     strength: FloatProperty(name="Strength", default=1.0, min=0.0, max=region_strengths.STRENGTH_MAX,
-                            update=_regions_changed, description="How strongly this region's wrinkles change: 0 none, 1 as the model makes "
+                            update=_regions_changed,
+                            description="How strongly this region's wrinkles change: 0 none, 1 as the model makes "
                                         "them, 2 double (the face at rest stays)")
     curve: FloatProperty(name="Curve", default=1.0, min=region_strengths.CURVE_MIN, max=region_strengths.CURVE_MAX,
-                         update=_regions_changed, description="A power on the region's activation: above 1 its wrinkles come in late, "
+                         update=_regions_changed,
+                         description="A power on the region's activation: above 1 its wrinkles come in late, "
                                      "below 1 early; 1 as the channels drive them")
 
 
@@ -111,7 +113,8 @@ SEMMRegions = type("SEMMRegions", (bpy.types.PropertyGroup,), {
     "__doc__": "The change's weights by region: an overall strength and one `SEMMRegion` per region.",
     "__annotations__": {
         "strength": FloatProperty(name="Overall strength", default=1.0, min=0.0, max=region_strengths.STRENGTH_MAX,
-                                  update=_regions_changed, description="Multiplies every region's change (0-2); the face at rest stays"),
+                                  update=_regions_changed,
+                                  description="Multiplies every region's change (0-2); the face at rest stays"),
         "show": BoolProperty(name="Region strength", default=False, description="Show the per-region weights"),
         **_region_pointers()}})
 

@@ -64,7 +64,8 @@ def test_all_components_give_the_live_fields_and_8_stay_within_the_basis_error()
     assert np.abs(got - fields).max() <= 2e-3 * np.abs(fields).max() + 1e-4
     assert bpy.ops.semm.use_shader_rig(components=8) == {"FINISHED"}
     assert len([im for im in bpy.data.images if im.get(shader_rig.IMAGE_TAG)]) == 6  # 8 x 3 planes, 4 a texture
-    basis = FaceBasis.from_code(session.model(), identity_store.detailed_code(ob), components=8, features=ob.semm.features)
+    basis = FaceBasis.from_code(session.model(), identity_store.detailed_code(ob), components=8,
+                                features=ob.semm.features)
     for frame in FRAMES:
         got = shown(ob, frame)
         e = expression_from_keys(rig_settings.mapping(ob), rig_settings.shape_key_values(ob))
